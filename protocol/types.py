@@ -1,0 +1,40 @@
+"""Value types that cross the seam between the learner and any vehicle, in NED/FRD and SI."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class VehicleState:
+    """What a vehicle reports, as the learner needs it (LOCAL_POSITION_NED + ATTITUDE)."""
+
+    t_s: float
+    north_m: float
+    east_m: float
+    down_m: float
+    vn_m_s: float
+    ve_m_s: float
+    vd_m_s: float
+    roll_rad: float
+    pitch_rad: float
+    yaw_rad: float
+    rollspeed_rad_s: float
+    pitchspeed_rad_s: float
+    yawspeed_rad_s: float
+
+
+@dataclass(frozen=True)
+class AttitudeThrustTarget:
+    """An attitude+thrust setpoint before a vehicle profile normalizes the thrust.
+
+    ``specific_thrust_m_s2`` is the collective thrust divided by mass (hover = g).
+    Body rates are FRD, in rad/s (SET_ATTITUDE_TARGET's body_*_rate).
+    """
+
+    roll_rad: float
+    pitch_rad: float
+    yaw_rad: float
+    roll_rate_rad_s: float
+    pitch_rate_rad_s: float
+    yaw_rate_rad_s: float
+    specific_thrust_m_s2: float
