@@ -24,7 +24,7 @@ that form).
 """
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import numpy as np
 from numba import njit
@@ -33,6 +33,7 @@ from numpy.typing import ArrayLike, NDArray
 from sitl_plant.params import QuadParams
 
 if TYPE_CHECKING:
+    from sitl_plant.disturbances import Disturbance
     from sitl_plant.inner_loop import AttitudeSetpoint
 
 STATE_SIZE = 17
@@ -189,16 +190,24 @@ def state_derivative(state: ArrayLike, rotor_cmd_rad_s: ArrayLike, params: QuadP
 
 
 def simulate_rotor_commands(state: ArrayLike, rotor_cmd_rad_s: ArrayLike, n_steps: int, params: QuadParams,
-                            physics_rate_hz: float = 1000.0) -> NDArray[np.float64]:
-    """Open loop: hold rotor commands for n_steps RK4 steps, no disturbance; returns the new state."""
+                            physics_rate_hz: float = 1000.0, disturbance: "Disturbance | None" = None,
+                            t0_s: float = 0.0) -> NDArray[np.float64]:
+    """Open loop: hold rotor commands for n_steps RK4 steps from t0_s; returns the new state."""
     if n_steps < 0 or physics_rate_hz <= 0:
         raise ValueError("n_steps must be >= 0 and physics_rate_hz > 0")
+    n = int(n_steps)
+    dt = 1.0 / physics_rate_hz
+    if disturbance is None:
+        table = np.zeros((n, 3, 4))
+    else:
+        t = t0_s + (np.arange(n)[:, None] + np.array([0.0, 0.5, 1.0])) * dt
+        table = np.ascontiguousarray(disturbance.sample(t))
     x = np.array(state, dtype=float)
-    simulate_open_loop(x, np.asarray(rotor_cmd_rad_s, dtype=float), int(n_steps), 1.0 / physics_rate_hz,
-                       pack_params(params), np.zeros((int(n_steps), 3, 4)))
+    simulate_open_loop(x, np.asarray(rotor_cmd_rad_s, dtype=float), n, dt, pack_params(params), table)
     return x
 
 
+@runtime_checkable
 class PlantModel(Protocol):
     """What a plant process or an in-process runner needs from a simulated vehicle."""
 
