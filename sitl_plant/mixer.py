@@ -8,7 +8,8 @@ u = A s::
 
 The mixer inverts A, then saturates to [0, omega_max] while keeping attitude authority: the
 collective (u1/4 per rotor) moves first, the differentials are kept; only if the differentials
-alone do not fit in [0, omega_max^2] are they scaled, yaw before roll/pitch (OS4's yaw needs
+alone do not fit in [0, omega_max^2] are they scaled: yaw first, then (if roll/pitch alone do
+not fit) roll/pitch by a common factor, yaw then keeping whatever still fits (OS4's yaw needs
 Omega^2 differentials ~ l b / d = 9.7 times larger than roll/pitch for the same torque, and
 roll/pitch are what keep the vehicle upright).
 """
@@ -72,21 +73,21 @@ def mix_into(
     status = MIX_UNSATURATED
     diff = rp + yw
     if _span(diff) > s_max:
-        if _span(rp) <= s_max:
-            # largest k in [0, 1] with span(rp + k yw) <= s_max: every ordered pair (i, j) must
-            # satisfy (rp_i - rp_j) + k (yw_i - yw_j) <= s_max
-            k = 1.0
-            for i in range(4):
-                for j in range(4):
-                    db = yw[i] - yw[j]
-                    if db > 0.0:
-                        k = min(k, (s_max - (rp[i] - rp[j])) / db)
-            k = max(0.0, k)
-            diff = rp + k * yw
-            status = MIX_YAW_SCALED
-        else:
-            diff = rp * (s_max / _span(rp))
+        status = MIX_YAW_SCALED
+        span_rp = _span(rp)
+        if span_rp > s_max:
+            rp = rp * (s_max / span_rp)
             status = MIX_ROLL_PITCH_SCALED
+        # largest k in [0, 1] with span(rp + k yw) <= s_max: every ordered pair (i, j) must
+        # satisfy (rp_i - rp_j) + k (yw_i - yw_j) <= s_max
+        k = 1.0
+        for i in range(4):
+            for j in range(4):
+                db = yw[i] - yw[j]
+                if db > 0.0:
+                    k = min(k, (s_max - (rp[i] - rp[j])) / db)
+        k = max(0.0, k)
+        diff = rp + k * yw
     lo = -diff.min()
     hi = s_max - diff.max()
     if collective < lo:
