@@ -169,13 +169,15 @@ class AttitudeControlledPlant:
         """advance() without building an AttitudeSetpoint; same meaning and units."""
         if n_ticks < 0:
             raise ValueError(f"n_ticks must be >= 0, got {n_ticks!r}")
+        u2, u3, u4 = stored_u
+        # one check for all: NaN and inf propagate through the sum (so does a sum overflowing)
+        if not math.isfinite(roll_rad + pitch_rad + yaw_rad + droll_rad_s + dpitch_rad_s + dyaw_rad_s
+                             + thrust_n + u2 + u3 + u4):
+            raise ValueError("setpoint must be finite")
         a, r, s = self._angles_d, self._rates_d, self._stored_u
         a[0], a[1], a[2] = roll_rad, pitch_rad, yaw_rad
         r[0], r[1], r[2] = droll_rad_s, dpitch_rad_s, dyaw_rad_s
-        s[0], s[1], s[2] = stored_u
-        if not (np.all(np.isfinite(a)) and np.all(np.isfinite(r)) and np.all(np.isfinite(s))
-                and math.isfinite(thrust_n)):
-            raise ValueError("setpoint must be finite")
+        s[0], s[1], s[2] = u2, u3, u4
         table = self._disturbance_table(int(n_ticks))
         self.saturated_ticks += advance_attitude_controlled(
             self._x, int(n_ticks), self._dt, self._p, a, r, float(thrust_n), s, self._kp, self._kd, table,

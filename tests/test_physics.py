@@ -188,18 +188,20 @@ def test_held_roll_accelerates_east_by_g_tan() -> None:
     assert abs(plant.pos_ned_m[2]) < 1e-6 and abs(plant.pos_ned_m[0]) < 1e-9
 
 
-def test_roll_step_with_thesis_gains_follows_the_linear_second_order_response() -> None:
+@pytest.mark.parametrize("rate_hz", [500.0, 1000.0, 2000.0])
+def test_roll_step_with_thesis_gains_follows_the_linear_second_order_response(rate_hz: float) -> None:
     """Pure roll: phi_dd = (l/Ixx)(Kp e - Kd phi_d) exactly, so the step response is analytic.
     With the thesis gains it is overdamped: poles near -0.67 and -278 1/s."""
     gains = AttitudeGains()
     a = P.arm_length_m / P.ixx_kg_m2
     s1, s2 = np.roots([1.0, a * gains.kd[0], a * gains.kp[0]])
     step = math.radians(10.0)
-    plant = AttitudeControlledPlant(gains=gains)
+    plant = AttitudeControlledPlant(gains=gains, physics_rate_hz=rate_hz)
     plant.reset()
     sp = AttitudeSetpoint(roll_rad=step, thrust_n=plant.hover_thrust_n / math.cos(step))
     for t_check in (0.5, 1.0, 3.0):
-        plant.advance(sp, int(round((t_check - plant.t_s) * 1000)))
+        plant.advance(sp, int(round((t_check - plant.t_s) * rate_hz)))
+        assert plant.t_s == pytest.approx(t_check, abs=1e-9)
         expected = step * (1 - (s2 * math.exp(s1 * t_check) - s1 * math.exp(s2 * t_check)) / (s2 - s1))
         assert plant.euler_rad[0] == pytest.approx(expected, rel=2e-3)
     assert abs(plant.euler_rad[1]) < 1e-5 and abs(plant.euler_rad[2]) < 1e-5
@@ -261,3 +263,32 @@ def test_bad_setpoint_is_rejected_and_the_plant_keeps_running() -> None:
     plant.advance(AttitudeSetpoint(thrust_n=plant.hover_thrust_n), 10)
     assert plant.t_s == pytest.approx(0.01)
     assert abs(plant.pos_ned_m[2]) < 1e-9
+
+
+def test_stored_u_feedforward_shifts_the_equilibrium_by_u_over_kp() -> None:
+    """Eq. 4.78 at rest: 0 = stored_u2 + Kp4 (phi_d - phi), so phi = phi_d + stored_u2 / Kp4."""
+    plant = AttitudeControlledPlant()
+    plant.reset(pos_ned_m=(0.0, 0.0, -100.0))
+    sp = AttitudeSetpoint(pitch_rad=0.02, thrust_n=plant.hover_thrust_n, stored_u=(0.4, -0.1, 0.0))
+    for _ in range(1200):
+        plant.advance(sp, 10)
+    np.testing.assert_allclose(plant.euler_rad[:2], [0.4 / 5.0, 0.02 - 0.1 / 5.0], atol=1e-4)
+
+
+def test_setpoint_from_protocol_target_and_vehicle_state() -> None:
+    from protocol.types import AttitudeThrustTarget
+
+    target = AttitudeThrustTarget(0.1, -0.2, 0.3, 0.5, 0.0, -0.4, specific_thrust_m_s2=G)
+    sp = AttitudeSetpoint.from_thrust_target(target, P.mass_kg)
+    assert sp.thrust_n == pytest.approx(HOVER_THRUST)
+    np.testing.assert_allclose([sp.droll_rad_s, sp.dpitch_rad_s, sp.dyaw_rad_s],
+                               euler_rates_from_body_rates(0.1, -0.2, 0.5, 0.0, -0.4))
+    plant = AttitudeControlledPlant()
+    plant.reset(pos_ned_m=(1.0, 2.0, -3.0), vel_ned_m_s=(0.5, 0.0, 0.0), euler_rad=(0.1, -0.2, 0.3))
+    plant.advance(sp, 10)
+    vs = plant.vehicle_state()
+    assert vs.t_s == pytest.approx(0.01)
+    np.testing.assert_allclose([vs.north_m, vs.east_m, vs.down_m], plant.pos_ned_m)
+    np.testing.assert_allclose([vs.roll_rad, vs.pitch_rad, vs.yaw_rad], plant.euler_rad)
+    np.testing.assert_allclose([vs.rollspeed_rad_s, vs.pitchspeed_rad_s, vs.yawspeed_rad_s], plant.omega_frd_rad_s)
+    assert vs.north_m == pytest.approx(1.0 + 0.5 * 0.01, abs=1e-4)
