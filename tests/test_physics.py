@@ -292,3 +292,17 @@ def test_setpoint_from_protocol_target_and_vehicle_state() -> None:
     np.testing.assert_allclose([vs.roll_rad, vs.pitch_rad, vs.yaw_rad], plant.euler_rad)
     np.testing.assert_allclose([vs.rollspeed_rad_s, vs.pitchspeed_rad_s, vs.yawspeed_rad_s], plant.omega_frd_rad_s)
     assert vs.north_m == pytest.approx(1.0 + 0.5 * 0.01, abs=1e-4)
+
+
+def test_attitude_loop_with_motor_lag_still_tracks_and_rotors_lag_commands() -> None:
+    params = P.with_overrides(motor_time_constant_s=0.02)
+    plant = AttitudeControlledPlant(params=params, gains=AttitudeGains(kp=(10.0, 10.0, 500.0), kd=(1.0, 1.0, 750.0)))
+    plant.reset(pos_ned_m=(0.0, 0.0, -10.0))
+    step = math.radians(10.0)
+    sp = AttitudeSetpoint(roll_rad=step, thrust_n=plant.hover_thrust_n / math.cos(step))
+    plant.advance(sp, 5)
+    lag = plant.rotor_cmd_rad_s - plant.rotor_omega_rad_s
+    assert lag[3] > 1.0 and lag[1] < -1.0      # left rotor still below its raised command, right above
+    plant.advance(sp, 995)
+    assert abs(plant.euler_rad[0] - step) < math.radians(0.5)
+    np.testing.assert_allclose(plant.rotor_omega_rad_s, plant.rotor_cmd_rad_s, atol=0.01)
