@@ -1,0 +1,100 @@
+"""sitl-plant: a simulated quadrotor autopilot over MAVLink 2 (python -m sitl_plant --help)."""
+from __future__ import annotations
+
+import argparse
+import sys
+
+from sitl_plant.config import AUTOPILOTS, CLOCKS, DEFAULT_OUTS, DISTURBANCES, PlantConfig
+
+DEFAULT_NOISE_POS_M, DEFAULT_NOISE_ATT_RAD = 0.005, 0.001
+
+
+def _param(text: str) -> tuple[str, float]:
+    name, sep, value = text.partition("=")
+    if not sep or not name:
+        raise argparse.ArgumentTypeError(f"--param wants NAME=VALUE, got {text!r}")
+    try:
+        return name.strip(), float(value)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"--param {name}: {value!r} is not a number") from exc
+
+
+def _home(text: str) -> tuple[float, float, float]:
+    parts = text.split(",")
+    if len(parts) != 3:
+        raise argparse.ArgumentTypeError(f"--home wants LAT,LON,ALT, got {text!r}")
+    try:
+        lat, lon, alt = (float(p) for p in parts)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"--home: {text!r} is not three numbers") from exc
+    return lat, lon, alt
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="sitl-plant", description=__doc__,
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--out", action="append", metavar="CONN",
+                   help="mavutil connection string, repeatable (e.g. udpin:127.0.0.1:14560, udpout:HOST:PORT, "
+                        f"tcpin:0.0.0.0:5760); default: {' and '.join(DEFAULT_OUTS)}")
+    p.add_argument("--sysid", type=int, default=1, help="MAVLink system id (component id is 1, autopilot)")
+    p.add_argument("--autopilot", choices=AUTOPILOTS, default="px4", help="personality on the wire")
+    p.add_argument("--clock", choices=CLOCKS, default="realtime",
+                   help="realtime: paced to wall time; lockstep: one control period per received setpoint")
+    p.add_argument("--speed", type=float, default=1.0, help="realtime only: run N times faster than wall time")
+    p.add_argument("--rate-hz", type=float, default=100.0, help="control rate (lockstep step size = 1/rate)")
+    p.add_argument("--physics-hz", type=float, default=1000.0, help="physics and attitude-loop rate")
+    p.add_argument("--home", type=_home, default=(47.397742, 8.545594, 488.0), metavar="LAT,LON,ALT",
+                   help="home for GLOBAL_POSITION_INT / HOME_POSITION (deg, deg, m AMSL)")
+    p.add_argument("--tlog", metavar="PATH", help="write a .tlog of all traffic (both directions)")
+    p.add_argument("--disturbance", choices=DISTURBANCES, default="none", help="eq. 5.2 (repetitive) or random")
+    p.add_argument("--disturbance-level", type=float, default=1.0, help="disturbance scale")
+    p.add_argument("--noise", action="store_true",
+                   help=f"measurement noise ({DEFAULT_NOISE_POS_M} m, {DEFAULT_NOISE_ATT_RAD} rad std) on telemetry")
+    p.add_argument("--noise-pos-m", type=float, help="position noise std (m), implies --noise")
+    p.add_argument("--noise-att-rad", type=float, help="attitude noise std (rad), implies --noise")
+    p.add_argument("--seed", type=int, default=0, help="seed for random disturbance and noise")
+    p.add_argument("--learn-attitude", action="store_true", help="plant-side online ILC on u2..u4 (not yet available)")
+    p.add_argument("--param", type=_param, action="append", default=[], metavar="NAME=VALUE",
+                   help="initial parameter value, repeatable (e.g. GUID_OPTIONS=8, PLT_FS_HOLD_S=1)")
+    p.add_argument("--epoch-unix-s", type=float, help="SYSTEM_TIME epoch (default: wall clock; lockstep: fixed)")
+    p.add_argument("--max-wall-s", type=float, help="exit after this many wall seconds (for scripts)")
+    return p
+
+
+def config_from_args(args: argparse.Namespace) -> PlantConfig:
+    noisy = args.noise or args.noise_pos_m is not None or args.noise_att_rad is not None
+    pos = args.noise_pos_m if args.noise_pos_m is not None else (DEFAULT_NOISE_POS_M if noisy else 0.0)
+    att = args.noise_att_rad if args.noise_att_rad is not None else (DEFAULT_NOISE_ATT_RAD if noisy else 0.0)
+    return PlantConfig(
+        outs=tuple(args.out) if args.out else DEFAULT_OUTS, sysid=args.sysid, autopilot=args.autopilot,
+        clock=args.clock, speed=args.speed, control_rate_hz=args.rate_hz, physics_rate_hz=args.physics_hz,
+        home_lat_deg=args.home[0], home_lon_deg=args.home[1], home_alt_m=args.home[2], tlog_path=args.tlog,
+        disturbance=args.disturbance, disturbance_level=args.disturbance_level, noise_pos_m=pos, noise_att_rad=att,
+        seed=args.seed, learn_attitude=args.learn_attitude, param_overrides=tuple(args.param),
+        epoch_unix_s=args.epoch_unix_s, max_wall_s=args.max_wall_s)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        cfg = config_from_args(args)
+    except ValueError as exc:
+        parser.error(str(exc))
+    if cfg.learn_attitude:
+        parser.error("--learn-attitude is not available yet (plant-side ILC pending in ilc_gcs.learning)")
+    from sitl_plant.params_table import ParamError
+    from sitl_plant.server import PlantServer
+    try:
+        server = PlantServer(cfg)
+    except (ParamError, ValueError) as exc:
+        print(f"sitl-plant: {exc}", file=sys.stderr)
+        return 2
+    print(f"sitl-plant: {cfg.autopilot} sysid {cfg.sysid}, {cfg.clock}"
+          f"{'' if cfg.clock == 'lockstep' else f' x{cfg.speed:g}'}, links: {', '.join(cfg.outs)}", flush=True)
+    server.run()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

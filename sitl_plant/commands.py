@@ -1,0 +1,108 @@
+"""COMMAND_LONG / COMMAND_INT handling: every command gets a COMMAND_ACK.
+
+Supported: COMPONENT_ARM_DISARM (400), DO_SET_MODE (176), SET_MESSAGE_INTERVAL (511),
+GET_MESSAGE_INTERVAL (510), REQUEST_MESSAGE (512: AUTOPILOT_VERSION, HOME_POSITION, any streamed
+message, PARAM-free), REQUEST_AUTOPILOT_CAPABILITIES (520), GET_HOME_POSITION (410),
+NAV_LAND (21), and the iteration reset (protocol.mavlink_profile.CMD_ITERATION_RESET).
+Anything else: MAV_RESULT_UNSUPPORTED.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Protocol
+
+from protocol import mavlink_profile as prof
+from sitl_plant.link import Link, mavlink
+from sitl_plant.streams import NAMES_BY_ID, StreamSchedule
+from sitl_plant.vehicle import Vehicle
+
+FORCE_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: force
+
+ACCEPTED = mavlink.MAV_RESULT_ACCEPTED
+DENIED = mavlink.MAV_RESULT_DENIED
+FAILED = mavlink.MAV_RESULT_FAILED
+UNSUPPORTED = mavlink.MAV_RESULT_UNSUPPORTED
+
+
+@dataclass(frozen=True)
+class CommandResult:
+    """MAV_RESULT, optional STATUSTEXT reason, result_param2 for the ACK."""
+
+    result: int
+    reason: str | None = None
+    result_param2: int = 0
+
+
+class PlantServices(Protocol):
+    """What commands need from the server."""
+
+    vehicle: Vehicle
+
+    def send_autopilot_version(self, link: Link) -> None: ...
+    def send_home_position(self, link: Link) -> None: ...
+    def send_message_now(self, link: Link, name: str) -> None: ...
+    def iteration_reset(self, north_m: float, east_m: float, down_m: float, yaw_rad: float, hover: bool) -> int: ...
+
+
+def handle_command(svc: PlantServices, link: Link, streams: StreamSchedule, cmd: int,
+                   p: tuple[float, float, float, float, float, float, float]) -> CommandResult:
+    """Execute one command; never raises for bad input."""
+    v = svc.vehicle
+    if cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+        force = int(round(p[1])) == FORCE_MAGIC
+        if p[0] == 1.0:
+            reason = v.arm(force)
+        elif p[0] == 0.0:
+            reason = v.disarm(force)
+        else:
+            return CommandResult(DENIED, f"ARM_DISARM param1 must be 0 or 1, got {p[0]:g}")
+        return CommandResult(DENIED if reason else ACCEPTED, reason)
+    if cmd == mavlink.MAV_CMD_DO_SET_MODE:
+        mode = v.pers.decode_do_set_mode(p[0], p[1], p[2])
+        if mode is None:
+            return CommandResult(DENIED, f"Mode ({p[0]:g}, {p[1]:g}, {p[2]:g}) not supported by {v.pers.key}")
+        reason = v.set_mode(mode)
+        return CommandResult(DENIED if reason else ACCEPTED, reason)
+    if cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+        if not (math.isfinite(p[0]) and math.isfinite(p[1])):
+            return CommandResult(DENIED, "SET_MESSAGE_INTERVAL: non-finite parameters")
+        ok = streams.set_message_interval(int(p[0]), p[1])
+        return CommandResult(ACCEPTED if ok else UNSUPPORTED,
+                             None if ok else f"SET_MESSAGE_INTERVAL: message {int(p[0])} not streamed")
+    if cmd == mavlink.MAV_CMD_GET_MESSAGE_INTERVAL:
+        msg_id = int(p[0]) if math.isfinite(p[0]) else -1
+        if msg_id not in NAMES_BY_ID:
+            return CommandResult(UNSUPPORTED)
+        iv = streams.interval_us(NAMES_BY_ID[msg_id])
+        link.send(mavlink.MAVLink_message_interval_message(msg_id, iv if iv > 0 else -1))
+        return CommandResult(ACCEPTED)
+    if cmd == mavlink.MAV_CMD_REQUEST_MESSAGE:
+        msg_id = int(p[0]) if math.isfinite(p[0]) else -1
+        if msg_id == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            svc.send_autopilot_version(link)
+        elif msg_id == mavlink.MAVLINK_MSG_ID_HOME_POSITION:
+            svc.send_home_position(link)
+        elif msg_id in NAMES_BY_ID:
+            svc.send_message_now(link, NAMES_BY_ID[msg_id])
+        else:
+            return CommandResult(UNSUPPORTED, f"REQUEST_MESSAGE: message {msg_id} not available")
+        return CommandResult(ACCEPTED)
+    if cmd == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+        svc.send_autopilot_version(link)
+        return CommandResult(ACCEPTED)
+    if cmd == mavlink.MAV_CMD_GET_HOME_POSITION:
+        svc.send_home_position(link)
+        return CommandResult(ACCEPTED)
+    if cmd == mavlink.MAV_CMD_NAV_LAND:
+        reason = v.set_mode(v.pers.mode_by_name(v.pers.land_mode))
+        return CommandResult(DENIED if reason else ACCEPTED, reason)
+    if cmd == prof.CMD_ITERATION_RESET:
+        if not all(math.isfinite(x) for x in p[:5]) or p[4] not in (0.0, 1.0):
+            return CommandResult(DENIED, "Reset: params 1-4 must be finite, param5 0 or 1")
+        try:
+            t0_ms = svc.iteration_reset(p[0], p[1], p[2], p[3], p[4] == 1.0)
+        except ValueError as exc:
+            return CommandResult(DENIED, f"Reset denied: {exc}")
+        return CommandResult(ACCEPTED, None, t0_ms)
+    return CommandResult(UNSUPPORTED, None)

@@ -1,0 +1,69 @@
+"""Options of one plant process (the CLI's parsed form), as a frozen dataclass."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+AUTOPILOTS = ("generic", "px4", "ardupilot")
+CLOCKS = ("realtime", "lockstep")
+DISTURBANCES = ("none", "repetitive", "random")
+# PX4 SITL: a GCS listens on 14550, an API (MAVSDK, offboard) on 14540; we answer whoever talks back.
+DEFAULT_OUTS = ("udpout:127.0.0.1:14550", "udpout:127.0.0.1:14540")
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """Everything the server needs besides the MAVLink parameter table."""
+
+    outs: tuple[str, ...] = DEFAULT_OUTS
+    sysid: int = 1
+    autopilot: str = "px4"
+    clock: str = "realtime"
+    speed: float = 1.0
+    control_rate_hz: float = 100.0
+    physics_rate_hz: float = 1000.0
+    home_lat_deg: float = 47.397742
+    home_lon_deg: float = 8.545594
+    home_alt_m: float = 488.0
+    tlog_path: str | None = None
+    disturbance: str = "none"
+    disturbance_level: float = 1.0
+    noise_pos_m: float = 0.0
+    noise_att_rad: float = 0.0
+    seed: int = 0
+    learn_attitude: bool = False
+    param_overrides: tuple[tuple[str, float], ...] = field(default_factory=tuple)
+    epoch_unix_s: float | None = None
+    heartbeat_hz: float = 1.0
+    max_wall_s: float | None = None
+
+    def __post_init__(self) -> None:
+        if not self.outs:
+            raise ValueError("at least one --out connection is needed")
+        if not 1 <= self.sysid <= 255:
+            raise ValueError(f"--sysid must be in 1..255, got {self.sysid}")
+        if self.autopilot not in AUTOPILOTS:
+            raise ValueError(f"--autopilot must be one of {AUTOPILOTS}, got {self.autopilot!r}")
+        if self.clock not in CLOCKS:
+            raise ValueError(f"--clock must be one of {CLOCKS}, got {self.clock!r}")
+        if self.disturbance not in DISTURBANCES:
+            raise ValueError(f"--disturbance must be one of {DISTURBANCES}, got {self.disturbance!r}")
+        for name in ("speed", "control_rate_hz", "physics_rate_hz", "heartbeat_hz"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be a positive number, got {v!r}")
+        ratio = self.physics_rate_hz / self.control_rate_hz
+        if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
+            raise ValueError(f"physics rate {self.physics_rate_hz} Hz must be an integer multiple of the "
+                             f"control rate {self.control_rate_hz} Hz")
+        if min(self.noise_pos_m, self.noise_att_rad, self.disturbance_level) < 0:
+            raise ValueError("--noise and --disturbance-level must be >= 0")
+
+    @property
+    def ticks_per_control(self) -> int:
+        """Physics ticks per control period (10 at 100 Hz control, 1 kHz physics)."""
+        return int(round(self.physics_rate_hz / self.control_rate_hz))
+
+    @property
+    def physics_dt_s(self) -> float:
+        return 1.0 / self.physics_rate_hz

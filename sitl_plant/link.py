@@ -1,0 +1,98 @@
+"""MAVLink 2 endpoints: one pymavlink mavutil connection per ``--out`` string, plus optional tlog.
+
+``udpout:HOST:PORT`` sends there and answers replies that come back to its socket (PX4 SITL's
+default toward a GCS on 14550 and an API on 14540); ``udpin:HOST:PORT`` listens and answers
+every peer that has talked to it; any other mavutil string (tcp:, tcpin:, serial) works too.
+Receiving bypasses mavutil's per-message bookkeeping: raw bytes -> ``mav.parse_buffer``.
+The tlog is the standard format (8-byte big-endian Unix time in us, then the raw packet), both
+directions, readable by mavlogdump.py.
+"""
+from __future__ import annotations
+
+import os
+import struct
+import time
+from typing import BinaryIO
+
+os.environ.setdefault("MAVLINK20", "1")   # must precede the mavutil import: MAVLink 2 framing
+
+from pymavlink import mavutil  # noqa: E402
+
+mavlink = mavutil.mavlink
+MAVError = mavlink.MAVError
+
+
+class Link:
+    """One endpoint."""
+
+    def __init__(self, conn_str: str, sysid: int, compid: int, tlog: BinaryIO | None) -> None:
+        self.name = conn_str
+        self.conn = mavutil.mavlink_connection(conn_str, source_system=sysid, source_component=compid,
+                                               autoreconnect=True)
+        self.mav = self.conn.mav
+        self.mav.robust_parsing = True
+        self.conn.WIRE_PROTOCOL_VERSION = "2.0"
+        self._tlog = tlog
+        if tlog is not None:
+            self.mav.set_send_callback(self._log_sent)
+        self.fd = self.conn.fd if self.conn.fd is not None else self.conn.port.fileno()
+
+    def _log_sent(self, msg: object) -> None:
+        assert self._tlog is not None
+        self._tlog.write(struct.pack(">Q", int(time.time() * 1e6)) + msg.get_msgbuf())  # type: ignore[attr-defined]
+
+    def send(self, msg: object) -> None:
+        """Pack with this link's sequence number and write; socket errors are dropped (UDP)."""
+        try:
+            self.mav.send(msg)
+        except OSError:
+            pass
+
+    def receive(self) -> list[object]:
+        """All complete messages currently readable (non-blocking); bad bytes are skipped."""
+        out: list[object] = []
+        for _ in range(64):
+            try:
+                data = self.conn.recv()
+            except OSError:
+                return out
+            if not data:
+                return out
+            if isinstance(data, str):
+                data = data.encode("latin-1")
+            try:
+                msgs = self.mav.parse_buffer(data)
+            except MAVError:
+                continue
+            if msgs:
+                for m in msgs:
+                    if m.get_type() == "BAD_DATA":
+                        continue
+                    if self._tlog is not None:
+                        self._tlog.write(struct.pack(">Q", int(time.time() * 1e6)) + m.get_msgbuf())
+                    out.append(m)
+        return out
+
+    def close(self) -> None:
+        self.conn.close()
+
+
+class Links:
+    """All endpoints of one plant."""
+
+    def __init__(self, outs: tuple[str, ...], sysid: int, compid: int, tlog_path: str | None) -> None:
+        self._tlog: BinaryIO | None = open(tlog_path, "wb") if tlog_path else None
+        self.links = [Link(o, sysid, compid, self._tlog) for o in outs]
+
+    def fds(self) -> list[int]:
+        return [lk.fd for lk in self.links]
+
+    def broadcast(self, msg: object) -> None:
+        for lk in self.links:
+            lk.send(msg)
+
+    def close(self) -> None:
+        for lk in self.links:
+            lk.close()
+        if self._tlog is not None:
+            self._tlog.close()

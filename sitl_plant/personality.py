@@ -1,0 +1,89 @@
+"""Autopilot personalities: what the plant claims to be (generic, PX4, ArduCopter) on the wire.
+
+A personality fixes the heartbeat's autopilot type, the custom-mode encoding and mode table
+(protocol/mavlink_profile.py), how MAV_CMD_DO_SET_MODE / SET_MODE are decoded, the meaning of
+SET_ATTITUDE_TARGET's thrust, and which streams are on at boot.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from protocol import mavlink_profile as prof
+
+
+@dataclass(frozen=True)
+class Personality:
+    """Static description of one autopilot personality."""
+
+    key: str
+    autopilot_type: int
+    modes: tuple[prof.ModeSpec, ...]
+    initial_mode: str
+    setpoint_mode: str
+    land_mode: str
+    hold_mode: str
+    thrust_is_climb_rate_by_default: bool
+    streams_on_by_default: bool
+    flight_sw_version: int
+    requires_setpoint_stream_for_setpoint_mode: bool
+
+    def mode_by_name(self, name: str) -> prof.ModeSpec:
+        for m in self.modes:
+            if m.name == name:
+                return m
+        raise KeyError(f"{self.key} has no mode {name!r}")
+
+    def mode_by_custom(self, custom_mode: int) -> prof.ModeSpec | None:
+        """The mode a heartbeat custom_mode (or SET_MODE custom_mode) designates, or None."""
+        if self.key == "px4":
+            main, sub = prof.px4_main_sub(custom_mode)
+            if main == prof.PX4_MAIN_MODE_OFFBOARD:
+                sub = 0
+            custom_mode = prof.px4_custom_mode(main, sub)
+        for m in self.modes:
+            if m.custom_mode == custom_mode:
+                return m
+        return None
+
+    def decode_do_set_mode(self, p1: float, p2: float, p3: float) -> prof.ModeSpec | None:
+        """MAV_CMD_DO_SET_MODE (176): p1 base mode (custom-mode flag needed), p2 main/custom, p3 sub."""
+        if not int(p1) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            return None
+        if self.key == "px4":
+            return self.mode_by_custom(prof.px4_custom_mode(int(p2), int(p3)))
+        return self.mode_by_custom(int(p2))
+
+    def base_mode(self, armed: bool, mode: prof.ModeSpec) -> int:
+        """Heartbeat base_mode: custom mode enabled, stabilize/guided flags, armed flag."""
+        flags = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
+        if mode.behaviour != prof.MODE_CLASS_HOLD:
+            flags |= mavlink.MAV_MODE_FLAG_GUIDED_ENABLED
+        if self.key == "px4" and mode.behaviour != prof.MODE_CLASS_SETPOINT:
+            flags |= mavlink.MAV_MODE_FLAG_AUTO_ENABLED
+        if armed:
+            flags |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        return flags
+
+
+def _version(major: int, minor: int, patch: int) -> int:
+    """AUTOPILOT_VERSION.flight_sw_version: major.minor.patch, release type 0xFF (official)."""
+    return major << 24 | minor << 16 | patch << 8 | 0xFF
+
+
+PERSONALITIES: dict[str, Personality] = {
+    "generic": Personality("generic", mavlink.MAV_AUTOPILOT_GENERIC, prof.GENERIC_MODES, "ALT_HOLD",
+                           "GUIDED_NOGPS", "LAND", "ALT_HOLD", False, True, _version(0, 1, 0), False),
+    "px4": Personality("px4", mavlink.MAV_AUTOPILOT_PX4, prof.PX4_MODES, "HOLD", "OFFBOARD", "LAND", "HOLD",
+                       False, True, _version(1, 14, 0), True),
+    "ardupilot": Personality("ardupilot", mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, prof.ARDUCOPTER_MODES, "STABILIZE",
+                             "GUIDED_NOGPS", "LAND", "BRAKE", True, False, _version(4, 5, 0), False),
+}
+
+
+def personality(key: str) -> Personality:
+    """Look up a personality by its --autopilot name."""
+    if key not in PERSONALITIES:
+        raise ValueError(f"unknown autopilot personality {key!r}; known: {', '.join(PERSONALITIES)}")
+    return PERSONALITIES[key]

@@ -1,0 +1,282 @@
+"""The plant's main loop: receive and dispatch MAVLink, step the vehicle, publish telemetry.
+
+Realtime: control periods are stepped as the RealtimeClock says, telemetry goes out after each.
+Lockstep: each SET_ATTITUDE_TARGET addressed to us (valid or not: an invalid one keeps the
+previous setpoint) advances one control period (1/PLT_CTRL_HZ s); the telemetry due is sent
+right after, before the next message is read. Heartbeats go out at 1 Hz of wall time in both
+clocks so that GCSs see an idle vehicle.
+"""
+from __future__ import annotations
+
+import select
+import signal
+import time
+
+from protocol import mavlink_profile as prof
+from sitl_plant.clock import RealtimeClock
+from sitl_plant.commands import handle_command
+from sitl_plant.config import PlantConfig
+from sitl_plant.link import Link, Links, mavlink
+from sitl_plant.params_table import STREAM_PARAMS, ParamError, ParamTable, build_specs
+from sitl_plant.personality import personality
+from sitl_plant.setpoints import SetpointError, decode_set_attitude_target
+from sitl_plant.streams import StreamSchedule
+from sitl_plant.telemetry import BUILDERS, TelemetryContext, home_position
+from sitl_plant.vehicle import StatusText, Vehicle
+
+CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+                | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT)
+REJECT_TEXT_MIN_US = 100_000        # at most one STATUSTEXT per 0.1 s (sim) for rejected setpoints
+LOCKSTEP_EPOCH_UNIX_US = 1_700_000_000_000_000
+
+
+class PlantServer:
+    """One plant process: config -> links, parameters, vehicle; run() until stopped."""
+
+    def __init__(self, cfg: PlantConfig) -> None:
+        self.cfg = cfg
+        self.pers = personality(cfg.autopilot)
+        defaults = dict(prof.DEFAULT_STREAM_RATES_HZ) if self.pers.streams_on_by_default else {}
+        from sitl_plant.params import OS4
+        self.params = ParamTable(build_specs(cfg, OS4, defaults))
+        for name, value in cfg.param_overrides:
+            self.params.set(name, value)
+        self.vehicle = Vehicle(cfg, self.pers, self.params)
+        self.links = Links(cfg.outs, cfg.sysid, prof.AUTOPILOT_COMPONENT_ID, cfg.tlog_path)
+        rates = {msg: self.params.get(p) for p, msg in STREAM_PARAMS.items()}
+        self.streams: dict[int, StreamSchedule] = {id(lk): StreamSchedule(rates) for lk in self.links.links}
+        if cfg.epoch_unix_s is not None:
+            epoch_us = int(cfg.epoch_unix_s * 1e6)
+        elif cfg.clock == "lockstep":
+            epoch_us = LOCKSTEP_EPOCH_UNIX_US
+        else:
+            epoch_us = int(time.time() * 1e6)
+        self.ctx = TelemetryContext(self.vehicle, cfg.home_lat_deg, cfg.home_lon_deg, cfg.home_alt_m, epoch_us)
+        self.running = True
+        self._last_reject_us = -REJECT_TEXT_MIN_US
+        self._next_hb_wall = time.monotonic()
+
+    # ----- outgoing -----
+    def statustext(self, severity: int, text: str) -> None:
+        self.links.broadcast(mavlink.MAVLink_statustext_message(severity, text[:50].encode(), 0, 0))
+
+    def heartbeat(self) -> None:
+        v = self.vehicle
+        status = mavlink.MAV_STATE_ACTIVE if v.armed else mavlink.MAV_STATE_STANDBY
+        if v.failsafe.stage:
+            status = mavlink.MAV_STATE_CRITICAL
+        self.links.broadcast(mavlink.MAVLink_heartbeat_message(
+            mavlink.MAV_TYPE_QUADROTOR, self.pers.autopilot_type, self.pers.base_mode(v.armed, v.mode),
+            v.mode.custom_mode, status, 3))
+
+    def send_autopilot_version(self, link: Link) -> None:
+        link.send(mavlink.MAVLink_autopilot_version_message(
+            CAPABILITIES, self.pers.flight_sw_version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0,
+            self.cfg.sysid, [0] * 18))
+
+    def send_home_position(self, link: Link) -> None:
+        link.send(home_position(self.ctx))
+
+    def send_message_now(self, link: Link, name: str) -> None:
+        link.send(BUILDERS[name](self.ctx))
+
+    def _flush_outbox(self) -> None:
+        box = self.vehicle.outbox
+        while box:
+            st: StatusText = box.pop(0)
+            self.statustext(st.severity, st.text)
+
+    def _publish_due(self) -> None:
+        t = self.vehicle.t_us
+        built: dict[str, object] = {}
+        for lk in self.links.links:
+            for name in self.streams[id(lk)].due(t):
+                msg = built.get(name) if name in built else None
+                if msg is None:
+                    msg = built[name] = BUILDERS[name](self.ctx)
+                lk.send(msg)
+
+    def step(self) -> None:
+        """One control period, then announcements and the telemetry due."""
+        ticks = int(round(self.cfg.physics_rate_hz / self.params.get(prof.PARAM_CTRL_RATE_HZ)))
+        self.vehicle.step(ticks)
+        self._flush_outbox()
+        self._publish_due()
+
+    def iteration_reset(self, north_m: float, east_m: float, down_m: float, yaw_rad: float, hover: bool) -> int:
+        self.vehicle.iteration_reset((north_m, east_m, down_m), yaw_rad, hover)
+        t0_ms = self.vehicle.t_us // 1000
+        self.statustext(mavlink.MAV_SEVERITY_INFO, f"{prof.RESET_STATUSTEXT_PREFIX}: t=0 at boot {t0_ms} ms")
+        return t0_ms
+
+    # ----- incoming -----
+    def _for_us(self, msg: object) -> bool:
+        ts = getattr(msg, "target_system", 0)
+        tc = getattr(msg, "target_component", 0)
+        return ts in (0, self.cfg.sysid) and tc in (0, prof.AUTOPILOT_COMPONENT_ID)
+
+    def _param_value(self, link: Link, index: int) -> None:
+        name, value = self.params.by_index(index)
+        link.send(mavlink.MAVLink_param_value_message(name.encode(), value, mavlink.MAV_PARAM_TYPE_REAL32,
+                                                      len(self.params), index))
+
+    def _param_set(self, link: Link, msg: object) -> None:
+        name = msg.param_id.rstrip("\x00") if isinstance(msg.param_id, str) else msg.param_id.decode()  # type: ignore[attr-defined]
+        if name not in self.params:
+            self.statustext(mavlink.MAV_SEVERITY_WARNING, f"PARAM_SET: unknown parameter {name}")
+            return
+        old = self.params.get(name)
+        try:
+            value = self.params.set(name, float(msg.param_value))  # type: ignore[attr-defined]
+            if name == prof.PARAM_CTRL_RATE_HZ:
+                ratio = self.cfg.physics_rate_hz / value
+                if abs(ratio - round(ratio)) > 1e-9:
+                    self.params.set(name, old)
+                    raise ParamError(f"{name}: physics rate must be a multiple of it")
+            if name in STREAM_PARAMS:
+                for s in self.streams.values():
+                    s.set_default_rate(STREAM_PARAMS[name], value)
+            if self.params.spec(name).applies == "reset" and value != old:
+                self.statustext(mavlink.MAV_SEVERITY_INFO, f"{name} takes effect at the next reset")
+        except ParamError as exc:
+            self.statustext(mavlink.MAV_SEVERITY_WARNING, f"PARAM_SET: {exc}")
+        self._param_value(link, self.params.index_of(name))
+
+    def _setpoint(self, msg: object) -> bool:
+        """Returns whether the message counts as a lockstep tick (addressed to us)."""
+        v = self.vehicle
+        try:
+            sp = decode_set_attitude_target(msg, self.cfg.sysid, v.setpoint, v.thrust_semantics())
+        except SetpointError as exc:
+            if v.t_us - self._last_reject_us >= REJECT_TEXT_MIN_US:
+                self._last_reject_us = v.t_us
+                self.statustext(mavlink.MAV_SEVERITY_WARNING, f"Setpoint rejected: {exc}")
+            return msg.target_system in (0, self.cfg.sysid)  # type: ignore[attr-defined]
+        v.accept_setpoint(sp)
+        return True
+
+    def handle(self, link: Link, msg: object, lockstep: bool) -> None:
+        """Dispatch one received message; bad content gets STATUSTEXT / a failed ACK, never an exception."""
+        kind = msg.get_type()  # type: ignore[attr-defined]
+        if kind == "SET_ATTITUDE_TARGET":
+            if self._setpoint(msg) and lockstep:
+                self.step()
+            return
+        if kind in ("COMMAND_LONG", "COMMAND_INT"):
+            if not self._for_us(msg):
+                return
+            m = msg
+            if kind == "COMMAND_LONG":
+                p = (m.param1, m.param2, m.param3, m.param4, m.param5, m.param6, m.param7)  # type: ignore[attr-defined]
+            else:
+                p = (m.param1, m.param2, m.param3, m.param4, float(m.x), float(m.y), m.z)  # type: ignore[attr-defined]
+            res = handle_command(self, link, self.streams[id(link)], m.command, tuple(float(x) for x in p))  # type: ignore[attr-defined,arg-type]
+            link.send(mavlink.MAVLink_command_ack_message(m.command, res.result, 0, res.result_param2,  # type: ignore[attr-defined]
+                                                          m.get_srcSystem(), m.get_srcComponent()))  # type: ignore[attr-defined]
+            if res.reason:
+                self.statustext(mavlink.MAV_SEVERITY_WARNING, res.reason)
+            self._flush_outbox()
+            return
+        if kind == "SET_MODE":
+            if msg.target_system not in (0, self.cfg.sysid):  # type: ignore[attr-defined]
+                return
+            mode = self.pers.mode_by_custom(msg.custom_mode)  # type: ignore[attr-defined]
+            if mode is None or not msg.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:  # type: ignore[attr-defined]
+                reason: str | None = f"Mode {msg.custom_mode} not supported by {self.pers.key}"  # type: ignore[attr-defined]
+            else:
+                reason = self.vehicle.set_mode(mode)
+            link.send(mavlink.MAVLink_command_ack_message(mavlink.MAVLINK_MSG_ID_SET_MODE,
+                                                          mavlink.MAV_RESULT_DENIED if reason else mavlink.MAV_RESULT_ACCEPTED))
+            if reason:
+                self.statustext(mavlink.MAV_SEVERITY_WARNING, reason)
+            return
+        if kind == "PARAM_REQUEST_LIST":
+            if self._for_us(msg):
+                for i in range(len(self.params)):
+                    self._param_value(link, i)
+            return
+        if kind == "PARAM_REQUEST_READ":
+            if not self._for_us(msg):
+                return
+            try:
+                if msg.param_index >= 0:  # type: ignore[attr-defined]
+                    idx = msg.param_index  # type: ignore[attr-defined]
+                    self.params.by_index(idx)
+                else:
+                    raw = msg.param_id  # type: ignore[attr-defined]
+                    idx = self.params.index_of(raw.rstrip("\x00") if isinstance(raw, str) else raw.decode())
+                self._param_value(link, idx)
+            except ParamError as exc:
+                self.statustext(mavlink.MAV_SEVERITY_WARNING, f"PARAM_REQUEST_READ: {exc}")
+            return
+        if kind == "PARAM_SET":
+            if self._for_us(msg):
+                self._param_set(link, msg)
+            return
+        if kind == "REQUEST_DATA_STREAM":
+            if self._for_us(msg):
+                self.streams[id(link)].request_data_stream(msg.req_stream_id, msg.req_message_rate,  # type: ignore[attr-defined]
+                                                           bool(msg.start_stop))  # type: ignore[attr-defined]
+            return
+        if kind == "TIMESYNC":
+            if msg.tc1 == 0:  # type: ignore[attr-defined]
+                link.send(mavlink.MAVLink_timesync_message(self.vehicle.t_us * 1000, msg.ts1))  # type: ignore[attr-defined]
+            return
+        if kind == "PING":
+            if msg.target_system == 0:  # type: ignore[attr-defined]
+                link.send(mavlink.MAVLink_ping_message(msg.time_usec, msg.seq, msg.get_srcSystem(),  # type: ignore[attr-defined]
+                                                       msg.get_srcComponent()))  # type: ignore[attr-defined]
+            return
+        if kind == "MISSION_REQUEST_LIST":
+            if self._for_us(msg):
+                link.send(mavlink.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(), 0,  # type: ignore[attr-defined]
+                                                                msg.mission_type))  # type: ignore[attr-defined]
+            return
+
+    def _receive_all(self, lockstep: bool) -> None:
+        for lk in self.links.links:
+            for msg in lk.receive():
+                try:
+                    self.handle(lk, msg, lockstep)
+                except (ValueError, TypeError, AttributeError, UnicodeDecodeError, OverflowError) as exc:
+                    self.statustext(mavlink.MAV_SEVERITY_ERROR, f"Bad {msg.get_type()}: {type(exc).__name__}")  # type: ignore[attr-defined]
+
+    # ----- loop -----
+    def _heartbeat_due(self) -> float:
+        now = time.monotonic()
+        if now >= self._next_hb_wall:
+            self.heartbeat()
+            self._next_hb_wall = max(self._next_hb_wall + 1.0 / self.cfg.heartbeat_hz, now)
+        return self._next_hb_wall - now
+
+    def run(self) -> None:
+        """Serve until SIGINT/SIGTERM (or --max-wall-s)."""
+        def stop(_sig: int, _frm: object) -> None:
+            self.running = False
+        signal.signal(signal.SIGTERM, stop)
+        signal.signal(signal.SIGINT, stop)
+        deadline = None if self.cfg.max_wall_s is None else time.monotonic() + self.cfg.max_wall_s
+        fds = self.links.fds()
+        lockstep = self.cfg.clock == "lockstep"
+        clock = None if lockstep else RealtimeClock(self.cfg.speed)
+        try:
+            while self.running and (deadline is None or time.monotonic() < deadline):
+                hb_wait = self._heartbeat_due()
+                if lockstep:
+                    wait = hb_wait
+                else:
+                    assert clock is not None
+                    ctrl_us = int(round(1e6 / self.params.get(prof.PARAM_CTRL_RATE_HZ)))
+                    n = 0
+                    while self.vehicle.t_us + ctrl_us <= clock.target_us():
+                        self.step()
+                        n += 1
+                        if n >= 50:
+                            clock.slip_to(self.vehicle.t_us)
+                            break
+                    wait = min(hb_wait, clock.wall_until(self.vehicle.t_us + ctrl_us))
+                readable, _, _ = select.select(fds, [], [], max(0.0, min(wait, 0.5)))
+                if readable:
+                    self._receive_all(lockstep)
+        finally:
+            self.links.close()

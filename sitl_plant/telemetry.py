@@ -1,0 +1,138 @@
+"""Telemetry message builders: vehicle state -> MAVLink messages (NED/FRD, SI -> MAVLink units).
+
+All timestamps are simulation time (time_boot_ms, time_usec), so lockstep runs repeat exactly.
+GLOBAL_POSITION_INT is the local NED position on a flat earth around the configured home.
+Rotor outputs: SERVO_OUTPUT_RAW PWM = 1000 + 1000 Omega/Omega_max; ACTUATOR_OUTPUT_STATUS
+carries Omega/Omega_max (0..1).
+"""
+from __future__ import annotations
+
+import math
+from typing import Callable
+
+from sitl_plant.link import mavlink
+from sitl_plant.vehicle import Vehicle
+
+EARTH_RADIUS_M = 6378137.0
+MAV_STATE_STANDBY, MAV_STATE_ACTIVE = 3, 4
+# SYS_STATUS sensor bits: gyro, accel, mag, baro, GPS, rate control, attitude, yaw, z/alt, xy,
+# motor outputs, battery, prearm check.
+_SENSORS = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+            | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG | mavlink.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+            | mavlink.MAV_SYS_STATUS_SENSOR_GPS | mavlink.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+            | mavlink.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION | mavlink.MAV_SYS_STATUS_SENSOR_YAW_POSITION
+            | mavlink.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL | mavlink.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+            | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
+            | mavlink.MAV_SYS_STATUS_PREARM_CHECK)
+
+Builder = Callable[["TelemetryContext"], object]
+
+
+class TelemetryContext:
+    """What builders need: the vehicle, home, and the Unix epoch offset for SYSTEM_TIME."""
+
+    def __init__(self, vehicle: Vehicle, home_lat_deg: float, home_lon_deg: float, home_alt_m: float,
+                 epoch_unix_us: int) -> None:
+        self.v = vehicle
+        self.home_lat_deg, self.home_lon_deg, self.home_alt_m = home_lat_deg, home_lon_deg, home_alt_m
+        self.epoch_unix_us = epoch_unix_us
+
+    @property
+    def time_boot_ms(self) -> int:
+        return self.v.t_us // 1000
+
+    def lat_lon_e7(self, north_m: float, east_m: float) -> tuple[int, int]:
+        lat = self.home_lat_deg + math.degrees(north_m / EARTH_RADIUS_M)
+        lon = self.home_lon_deg + math.degrees(east_m / (EARTH_RADIUS_M * math.cos(math.radians(self.home_lat_deg))))
+        return int(round(lat * 1e7)), int(round(lon * 1e7))
+
+
+def attitude(c: TelemetryContext) -> object:
+    r = c.v.reported()
+    return mavlink.MAVLink_attitude_message(c.time_boot_ms, *map(float, r.euler_rad), *map(float, r.omega_frd_rad_s))
+
+
+def attitude_quaternion(c: TelemetryContext) -> object:
+    r = c.v.reported()
+    return mavlink.MAVLink_attitude_quaternion_message(c.time_boot_ms, *map(float, r.q_wxyz),
+                                                       *map(float, r.omega_frd_rad_s), [0.0, 0.0, 0.0, 0.0])
+
+
+def local_position_ned(c: TelemetryContext) -> object:
+    r = c.v.reported()
+    return mavlink.MAVLink_local_position_ned_message(c.time_boot_ms, *map(float, r.pos_ned_m), *map(float, r.vel_ned_m_s))
+
+
+def global_position_int(c: TelemetryContext) -> object:
+    r = c.v.reported()
+    n, e, d = (float(x) for x in r.pos_ned_m)
+    vn, ve, vd = (float(x) for x in r.vel_ned_m_s)
+    lat, lon = c.lat_lon_e7(n, e)
+    hdg = int(round(math.degrees(float(r.euler_rad[2])) % 360.0 * 100)) % 36000
+    return mavlink.MAVLink_global_position_int_message(
+        c.time_boot_ms, lat, lon, int(round((c.home_alt_m - d) * 1000)), int(round(-d * 1000)),
+        int(round(vn * 100)), int(round(ve * 100)), int(round(vd * 100)), hdg)
+
+
+def attitude_target(c: TelemetryContext) -> object:
+    sp = c.v.setpoint
+    return mavlink.MAVLink_attitude_target_message(c.time_boot_ms, sp.type_mask, list(sp.q), *sp.body_rates_rad_s,
+                                                   float(sp.thrust_norm))
+
+
+def _rotor_fraction(c: TelemetryContext) -> list[float]:
+    omax = c.v.quad.omega_max_rad_s
+    return [min(1.0, max(0.0, float(w) / omax)) for w in c.v.rotor_omega_rad_s()]
+
+
+def servo_output_raw(c: TelemetryContext) -> object:
+    pwm = [int(round(1000 + 1000 * f)) for f in _rotor_fraction(c)] + [0] * 12
+    return mavlink.MAVLink_servo_output_raw_message(c.v.t_us & 0xFFFFFFFF, 0, *pwm)
+
+
+def actuator_output_status(c: TelemetryContext) -> object:
+    return mavlink.MAVLink_actuator_output_status_message(c.v.t_us, 4, _rotor_fraction(c) + [0.0] * 28)
+
+
+def sys_status(c: TelemetryContext) -> object:
+    v = c.v
+    return mavlink.MAVLink_sys_status_message(
+        _SENSORS, _SENSORS, _SENSORS, 200, int(v.battery_voltage_v() * 1000), int(v.battery_current_a() * 100),
+        v.battery_remaining_pct(), 0, 0, 0, 0, 0, 0)
+
+
+def extended_sys_state(c: TelemetryContext) -> object:
+    return mavlink.MAVLink_extended_sys_state_message(mavlink.MAV_VTOL_STATE_UNDEFINED, c.v.landed_state())
+
+
+def battery_status(c: TelemetryContext) -> object:
+    v = c.v
+    cell_mv = int(v.battery_voltage_v() / 4 * 1000)
+    return mavlink.MAVLink_battery_status_message(
+        0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO, 2500, [cell_mv] * 4 + [65535] * 6,
+        int(v.battery_current_a() * 100), int(v.consumed_mah), -1, v.battery_remaining_pct())
+
+
+def system_time(c: TelemetryContext) -> object:
+    return mavlink.MAVLink_system_time_message(c.epoch_unix_us + c.v.t_us, c.time_boot_ms)
+
+
+BUILDERS: dict[str, Builder] = {
+    "ATTITUDE": attitude,
+    "ATTITUDE_QUATERNION": attitude_quaternion,
+    "LOCAL_POSITION_NED": local_position_ned,
+    "GLOBAL_POSITION_INT": global_position_int,
+    "ATTITUDE_TARGET": attitude_target,
+    "SERVO_OUTPUT_RAW": servo_output_raw,
+    "ACTUATOR_OUTPUT_STATUS": actuator_output_status,
+    "SYS_STATUS": sys_status,
+    "EXTENDED_SYS_STATE": extended_sys_state,
+    "BATTERY_STATUS": battery_status,
+    "SYSTEM_TIME": system_time,
+}
+
+
+def home_position(c: TelemetryContext) -> object:
+    lat, lon = c.lat_lon_e7(0.0, 0.0)
+    return mavlink.MAVLink_home_position_message(lat, lon, int(round(c.home_alt_m * 1000)), 0.0, 0.0, 0.0,
+                                                 [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, c.v.t_us)

@@ -1,0 +1,365 @@
+"""The simulated vehicle: arming, modes, setpoint tracking, failsafe, ground contact, battery.
+
+Physics and the attitude loop (eq. 4.78 at the physics rate, through the mixer) are
+``sitl_plant.inner_loop.AttitudeControlledPlant``; this module decides what it tracks:
+
+* setpoint modes (OFFBOARD, GUIDED_NOGPS): the last valid SET_ATTITUDE_TARGET;
+* hold (HOLD, ALT_HOLD, ..., or the failsafe's first stage): level, yaw held, altitude held;
+* land: level, descend at LAND_SPEED, disarm once on the ground.
+
+Altitude hold, land and ArduCopter's climb-rate thrust share one vertical-speed loop:
+a_down = K_V (vz_cmd - vz), thrust = m (g - a_down) / (cos(roll) cos(pitch)).
+NED z = 0 is the ground: the vehicle never goes below it.
+Simulation time is an integer count of physics ticks since boot.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from protocol import mavlink_profile as prof
+from protocol.frames import euler_to_quaternion
+from sitl_plant.config import DISTURBANCES, PlantConfig
+from sitl_plant.disturbances import MeasurementNoise, make_disturbance
+from sitl_plant.failsafe import STAGE_HOLD, STAGE_LAND, FailsafeEvent, SetpointFailsafe
+from sitl_plant.inner_loop import AttitudeControlledPlant, AttitudeGains
+from sitl_plant.params import OS4, QuadParams
+from sitl_plant.params_table import GAIN_PARAMS, ParamTable
+from sitl_plant.personality import Personality
+from sitl_plant.physics import make_state, simulate_rotor_commands
+from sitl_plant.setpoints import AttitudeSetpoint, ThrustSemantics
+
+K_ALT_1_S = 1.5           # altitude error -> vertical speed command
+K_VZ_1_S = 4.0            # vertical speed error -> vertical acceleration
+MAX_HOLD_VZ_M_S = 2.0
+GROUND_EPS_M = 1e-3
+STREAM_GAP_S = 0.5        # a setpoint stream with a gap longer than this restarts (PX4: >= 2 Hz)
+LANDED_DISARM_S = 1.0     # LAND: disarm after this long on the ground
+BATT_FULL_V, BATT_EMPTY_V, BATT_CELLS = 4.2, 3.5, 4
+IDLE_CURRENT_A, CURRENT_PER_N_A = 0.5, 1.5
+
+
+@dataclass(frozen=True)
+class StatusText:
+    """A message for the GCS (MAV_SEVERITY_*, text <= 50 chars preferred)."""
+
+    severity: int
+    text: str
+
+
+@dataclass(frozen=True)
+class Reported:
+    """The state as telemetry reports it at one tick (with measurement noise if configured)."""
+
+    tick: int
+    pos_ned_m: np.ndarray
+    vel_ned_m_s: np.ndarray
+    euler_rad: np.ndarray
+    q_wxyz: np.ndarray
+    omega_frd_rad_s: np.ndarray
+
+
+class Vehicle:
+    """One simulated quadrotor with an autopilot's state machine."""
+
+    def __init__(self, cfg: PlantConfig, pers: Personality, params: ParamTable) -> None:
+        self.cfg, self.pers, self.params = cfg, pers, params
+        self.dt_us = int(round(1e6 / cfg.physics_rate_hz))
+        if abs(self.dt_us - 1e6 / cfg.physics_rate_hz) > 1e-6:
+            raise ValueError("physics rate must give an integer tick in microseconds")
+        self.tick = 0
+        self.mission_start_us = 0
+        self.armed = False
+        self.mode = pers.mode_by_name(pers.initial_mode)
+        self.failsafe = SetpointFailsafe()
+        self.outbox: list[StatusText] = []
+        self.setpoint = AttitudeSetpoint.level(0.0, 0.0)
+        self.setpoint_count = 0
+        self.stream_start_us: int | None = None
+        self.last_setpoint_us: int | None = None
+        self.hold_z_m, self.hold_yaw_rad = 0.0, 0.0
+        self.on_ground = True
+        self.ground_since_us = 0
+        self.consumed_mah = 0.0
+        self.thrust_cmd_n = 0.0
+        self.tracked_thrust_norm = 0.0
+        self._at_rest = False
+        self._build_plant()
+        self._place((0.0, 0.0, 0.0), 0.0, hover=False)
+
+    # ----- time -----
+    @property
+    def t_us(self) -> int:
+        """Simulation time since boot (us): time_boot_ms / time_usec on the wire."""
+        return self.tick * self.dt_us
+
+    @property
+    def mission_t_s(self) -> float:
+        return (self.t_us - self.mission_start_us) * 1e-6
+
+    # ----- construction and reset -----
+    def _build_plant(self) -> None:
+        self.quad: QuadParams = self.params.quad_params(OS4)
+        g = self.params
+        gains = AttitudeGains(kp=(g.get("ATT_KP_ROLL"), g.get("ATT_KP_PITCH"), g.get("ATT_KP_YAW")),
+                              kd=(g.get("ATT_KD_ROLL"), g.get("ATT_KD_PITCH"), g.get("ATT_KD_YAW")))
+        assert set(GAIN_PARAMS) == {"ATT_KP_ROLL", "ATT_KP_PITCH", "ATT_KP_YAW", "ATT_KD_ROLL", "ATT_KD_PITCH",
+                                    "ATT_KD_YAW"}
+        kind = DISTURBANCES[int(g.get("DIST_MODE"))]
+        self.plant = AttitudeControlledPlant(self.quad, gains, self.cfg.physics_rate_hz,
+                                             make_disturbance(kind, g.get("DIST_LEVEL"), self.cfg.seed))
+        noise = MeasurementNoise(g.get("NOISE_POS_M"), g.get("NOISE_ATT_RAD"), self.cfg.seed)
+        self._noise = noise.generator() if noise.position_std_m > 0 or noise.attitude_std_rad > 0 else None
+        self._reported: Reported | None = None
+        self.params.set(prof.PARAM_MAX_THRUST_N, self.quad.max_total_thrust_n, force=True)
+        self.params.set(prof.HOVER_THRUST_PARAM[self.cfg.autopilot], self.quad.hover_thrust_fraction, force=True)
+
+    def _place(self, pos_ned_m: tuple[float, float, float], yaw_rad: float, hover: bool) -> None:
+        self.plant.reset(pos_ned_m=pos_ned_m, euler_rad=(0.0, 0.0, yaw_rad), t_s=self.mission_t_s)
+        self.motors_on = hover
+        self.on_ground = pos_ned_m[2] >= -GROUND_EPS_M
+        self.hold_z_m, self.hold_yaw_rad = pos_ned_m[2], yaw_rad
+        thrust = self.quad.hover_thrust_fraction if hover else 0.0
+        self.setpoint = AttitudeSetpoint.level(yaw_rad, thrust)
+        if self.pers.thrust_is_climb_rate_by_default and not self._thrust_is_thrust():
+            self.setpoint = AttitudeSetpoint(self.setpoint.q, 0.0, 0.0, yaw_rad, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
+                                             0.5, 0.0, prof.TYPEMASK_BODY_RATES_IGNORE, False)
+        self.tracked_thrust_norm = thrust
+        self.thrust_cmd_n = thrust * self.quad.max_total_thrust_n
+
+    def iteration_reset(self, pos_ned_m: tuple[float, float, float], yaw_rad: float, hover: bool) -> None:
+        """MAV_CMD_USER_1: new model from the parameters, pose, armed+hover or disarmed on ground; t = 0."""
+        if not all(math.isfinite(v) for v in (*pos_ned_m, yaw_rad)):
+            raise ValueError("reset pose must be finite")
+        if pos_ned_m[2] > 0:
+            raise ValueError("reset down must be <= 0 (NED z = 0 is the ground)")
+        if not hover and pos_ned_m[2] < -GROUND_EPS_M:
+            raise ValueError("a disarmed reset must be on the ground (down = 0)")
+        self._build_plant()
+        self.mission_start_us = self.t_us
+        self._place(pos_ned_m, yaw_rad, hover)
+        self.armed = hover
+        self.failsafe.restart(self.t_us)
+        self.last_setpoint_us = None
+        self.stream_start_us = None
+        self.ground_since_us = self.t_us
+
+    # ----- GCS requests -----
+    def _thrust_is_thrust(self) -> bool:
+        if self.cfg.autopilot != "ardupilot":
+            return True
+        return bool(int(self.params.get(prof.PARAM_GUID_OPTIONS)) & prof.GUID_OPTIONS_THRUST_AS_THRUST)
+
+    def thrust_semantics(self) -> ThrustSemantics:
+        if self._thrust_is_thrust():
+            return ThrustSemantics(climb_rate=False)
+        return ThrustSemantics(True, self.params.get("PILOT_SPEED_UP") / 100.0, self.params.get("PILOT_SPEED_DN") / 100.0)
+
+    def setpoint_stream_s(self) -> float:
+        """How long valid setpoints have streamed without a gap > STREAM_GAP_S (0 if not streaming)."""
+        if self.last_setpoint_us is None or self.stream_start_us is None:
+            return 0.0
+        if (self.t_us - self.last_setpoint_us) * 1e-6 > STREAM_GAP_S:
+            return 0.0
+        return (self.last_setpoint_us - self.stream_start_us) * 1e-6
+
+    def accept_setpoint(self, sp: AttitudeSetpoint) -> None:
+        """A validated SET_ATTITUDE_TARGET."""
+        t = self.t_us
+        if self.last_setpoint_us is None or (t - self.last_setpoint_us) * 1e-6 > STREAM_GAP_S:
+            self.stream_start_us = t
+        self.last_setpoint_us = t
+        self.setpoint = sp
+        self.setpoint_count += 1
+        ev = self.failsafe.setpoint_received(t)
+        if ev is not None:
+            self._announce_failsafe(ev)
+
+    def set_mode(self, mode: prof.ModeSpec) -> str | None:
+        """Switch mode; returns a refusal reason or None."""
+        if mode.behaviour == prof.MODE_CLASS_SETPOINT and self.pers.requires_setpoint_stream_for_setpoint_mode:
+            need = self.params.get(prof.PARAM_OFB_STREAM_S)
+            have = self.setpoint_stream_s()
+            if have < need or self.last_setpoint_us is None:
+                return f"{mode.name} denied: no setpoint stream ({have:.1f}/{need:.1f} s)"
+        if mode.behaviour == prof.MODE_CLASS_HOLD:
+            self._capture_hold()
+        self.mode = mode
+        self.failsafe.restart(self.t_us if self.last_setpoint_us is None else max(self.last_setpoint_us, self.t_us))
+        return None
+
+    def arm(self, force: bool) -> str | None:
+        """Arm; returns a refusal reason or None."""
+        if self.armed:
+            return None
+        if not force:
+            if self.mode.behaviour == prof.MODE_CLASS_LAND:
+                return f"Arming denied: {self.mode.name} mode"
+            if self.mode.behaviour == prof.MODE_CLASS_SETPOINT and self.pers.requires_setpoint_stream_for_setpoint_mode \
+                    and self.setpoint_stream_s() <= 0.0:
+                return "Arming denied: no offboard setpoint stream"
+            if self.battery_remaining_pct() <= 5:
+                return "Arming denied: battery empty"
+        self.armed = True
+        self.motors_on = True
+        self.ground_since_us = self.t_us
+        self.failsafe.restart(self.t_us)
+        self._capture_hold()
+        return None
+
+    def disarm(self, force: bool) -> str | None:
+        if not self.armed:
+            return None
+        if not force and not self.on_ground:
+            return "Disarming denied: not landed"
+        self.armed = False
+        self.motors_on = False
+        return None
+
+    def _capture_hold(self) -> None:
+        self.hold_z_m = float(self.plant.pos_ned_m[2])
+        self.hold_yaw_rad = float(self.plant.euler_rad[2])
+
+    def _announce_failsafe(self, ev: FailsafeEvent) -> None:
+        sev = 4 if ev.stage else 6   # MAV_SEVERITY_WARNING / INFO
+        self.outbox.append(StatusText(sev, ev.text))
+        if ev.stage == STAGE_HOLD:
+            self._capture_hold()
+        elif ev.stage == STAGE_LAND:
+            self.mode = self.pers.mode_by_name(self.pers.land_mode)
+
+    # ----- stepping -----
+    def _vertical_thrust_n(self, vz_cmd_down_m_s: float, roll: float, pitch: float) -> float:
+        vz = float(self.plant.vel_ned_m_s[2])
+        a_down = K_VZ_1_S * (vz_cmd_down_m_s - vz)
+        tilt = max(0.5, math.cos(roll) * math.cos(pitch))
+        thrust = self.quad.mass_kg * (self.quad.gravity_m_s2 - a_down) / tilt
+        return min(max(thrust, 0.0), self.quad.max_total_thrust_n)
+
+    def _hold_vz_cmd(self) -> float:
+        z = float(self.plant.pos_ned_m[2])
+        return max(-MAX_HOLD_VZ_M_S, min(MAX_HOLD_VZ_M_S, K_ALT_1_S * (self.hold_z_m - z)))
+
+    def _command(self, dt_s: float) -> tuple[float, float, float, float, float, float, float]:
+        """(roll, pitch, yaw, droll, dpitch, dyaw, thrust_n) for this control period."""
+        behaviour = self.mode.behaviour
+        if behaviour == prof.MODE_CLASS_SETPOINT and self.failsafe.stage == STAGE_HOLD:
+            behaviour = prof.MODE_CLASS_HOLD
+        if behaviour == prof.MODE_CLASS_SETPOINT:
+            sp = self.setpoint
+            if sp.integrate_rates:
+                r, p, y = (sp.roll_rad + sp.euler_rates_rad_s[0] * dt_s, sp.pitch_rad + sp.euler_rates_rad_s[1] * dt_s,
+                           sp.yaw_rad + sp.euler_rates_rad_s[2] * dt_s)
+                self.setpoint = AttitudeSetpoint(sp.q, r, p, y, sp.body_rates_rad_s, sp.euler_rates_rad_s,
+                                                 sp.thrust_norm, sp.climb_rate_m_s, sp.type_mask, True)
+                sp = self.setpoint
+            if sp.climb_rate_m_s is not None:
+                thrust_n = self._vertical_thrust_n(-sp.climb_rate_m_s, sp.roll_rad, sp.pitch_rad)
+                self.hold_z_m = float(self.plant.pos_ned_m[2])
+            else:
+                thrust_n = sp.thrust_norm * self.quad.max_total_thrust_n
+            return (sp.roll_rad, sp.pitch_rad, sp.yaw_rad, *sp.euler_rates_rad_s, thrust_n)
+        if behaviour == prof.MODE_CLASS_LAND:
+            vz_cmd = self.params.get("LAND_SPEED")
+        else:
+            vz_cmd = self._hold_vz_cmd()
+        return (0.0, 0.0, self.hold_yaw_rad, 0.0, 0.0, 0.0, self._vertical_thrust_n(vz_cmd, 0.0, 0.0))
+
+    def step(self, n_ticks: int) -> None:
+        """Advance simulation by n_ticks physics ticks (one control period normally)."""
+        dt_s = n_ticks * self.dt_us * 1e-6
+        if self.armed:
+            cmd = self._command(dt_s)
+            self.thrust_cmd_n = cmd[6]
+            self.tracked_thrust_norm = cmd[6] / self.quad.max_total_thrust_n
+            self.plant.advance_raw(*cmd, (0.0, 0.0, 0.0), n_ticks)
+        else:
+            self.thrust_cmd_n = 0.0
+            if not self.on_ground:   # motors off in the air: it falls
+                x = simulate_rotor_commands(self.plant.state, np.zeros(4), n_ticks, self.quad, self.cfg.physics_rate_hz)
+                self.plant.reset(pos_ned_m=x[0:3], vel_ned_m_s=x[3:6], q_wxyz=x[6:10], omega_frd_rad_s=x[10:13],
+                                 t_s=self.plant.t_s + dt_s)
+        self.tick += n_ticks
+        self._ground_contact()
+        self._battery(dt_s)
+        self._state_machine()
+
+    def _ground_contact(self) -> None:
+        pos = self.plant.pos_ned_m
+        was = self.on_ground
+        if pos[2] >= -GROUND_EPS_M and (pos[2] > 0 or self.plant.vel_ned_m_s[2] >= 0 or not self.motors_on):
+            if pos[2] > 0 or not was:
+                yaw = float(self.plant.euler_rad[2])
+                self.plant.reset(pos_ned_m=(pos[0], pos[1], 0.0), euler_rad=(0.0, 0.0, yaw), t_s=self.plant.t_s)
+            if not was:
+                self.ground_since_us = self.t_us
+            self.on_ground = True
+        else:
+            self.on_ground = False
+        if self.on_ground and not self.armed and not self._at_rest:   # disarmed on the ground: at rest
+            self.plant.reset(pos_ned_m=(pos[0], pos[1], 0.0), euler_rad=(0.0, 0.0, float(self.plant.euler_rad[2])),
+                             t_s=self.plant.t_s)
+            self._at_rest = True
+        if self.armed:
+            self._at_rest = False
+
+    def _state_machine(self) -> None:
+        t = self.t_us
+        active = self.armed and self.mode.behaviour == prof.MODE_CLASS_SETPOINT
+        ev = self.failsafe.update(t, active, self.params.get(prof.PARAM_FS_HOLD_S), self.params.get(prof.PARAM_FS_LAND_S))
+        if ev is not None:
+            self._announce_failsafe(ev)
+        if not (self.armed and self.on_ground):
+            return
+        on_ground_s = (t - self.ground_since_us) * 1e-6
+        if self.mode.behaviour == prof.MODE_CLASS_LAND and on_ground_s >= LANDED_DISARM_S:
+            self.armed = self.motors_on = False
+            self.outbox.append(StatusText(6, "Landed, disarmed"))
+        delay = self.params.get("DISARM_DELAY")
+        if self.armed and delay > 0 and on_ground_s >= delay and self.thrust_cmd_n < self.quad.mass_kg * self.quad.gravity_m_s2:
+            self.armed = self.motors_on = False
+            self.outbox.append(StatusText(6, f"Auto-disarmed: on the ground for {delay:.0f} s"))
+
+    # ----- telemetry helpers -----
+    def reported(self) -> Reported:
+        """Reported state at this tick (noise drawn once per tick, shared by all messages)."""
+        r = self._reported
+        if r is not None and r.tick == self.tick:
+            return r
+        p = self.plant
+        pos, euler, q = p.pos_ned_m, p.euler_rad, p.q_wxyz
+        if self._noise is not None:
+            pos = self._noise.position_ned_m(pos)
+            euler = self._noise.euler_rad(euler)
+            q = np.array(euler_to_quaternion(*(float(v) for v in euler)))
+        r = Reported(self.tick, pos, p.vel_ned_m_s, euler, q, p.omega_frd_rad_s)
+        self._reported = r
+        return r
+
+    def landed_state(self) -> int:
+        """MAV_LANDED_STATE: 1 on ground, 2 in air, 4 landing."""
+        if self.on_ground:
+            return 1
+        return 4 if self.mode.behaviour == prof.MODE_CLASS_LAND else 2
+
+    def _battery(self, dt_s: float) -> None:
+        current = self.battery_current_a()
+        self.consumed_mah += current * dt_s / 3.6
+
+    def battery_current_a(self) -> float:
+        return IDLE_CURRENT_A + CURRENT_PER_N_A * self.thrust_cmd_n if self.armed else 0.1
+
+    def battery_remaining_pct(self) -> int:
+        cap = self.params.get("BATT_CAPACITY")
+        return int(max(0.0, min(100.0, 100.0 * (1.0 - self.consumed_mah / cap))))
+
+    def battery_voltage_v(self) -> float:
+        frac = self.battery_remaining_pct() / 100.0
+        return BATT_CELLS * (BATT_EMPTY_V + (BATT_FULL_V - BATT_EMPTY_V) * frac)
+
+    def rotor_omega_rad_s(self) -> np.ndarray:
+        if not self.motors_on or (not self.armed):
+            return np.zeros(4)
+        return self.plant.rotor_omega_rad_s
