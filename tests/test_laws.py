@@ -269,8 +269,6 @@ def test_offline_p_without_lead_does_not_converge_on_relative_degree_one() -> No
 
 # ---------------------------------------------------------------- a defect found in make_law
 
-@pytest.mark.xfail(strict=True, reason="make_law('spd', config=...) overwrites config.schedule with s(k)=k "
-                                       "unless schedule= is passed (ilc_gcs/learning/laws.py make_law)")
 def test_make_law_keeps_an_explicit_config_schedule_for_spd() -> None:
     mem = IterationMemory.zeros(np.linspace(0, 1, 11), ("x",))
     sched = BoundedSchedule(s_max=2.0)

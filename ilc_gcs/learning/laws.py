@@ -192,10 +192,13 @@ class PDILC:
 
 def make_law(law: str, kp: list[float] | NDArray[np.float64], kd: list[float] | NDArray[np.float64],
              memory: IterationMemory, config: LawConfig | None = None, schedule: str | None = None) -> PDILC:
-    """Build a named law ('pd_on', 'spd', ...) over a memory. SPD defaults to the schedule s(k) = k."""
+    """Build a named law ('pd_on', 'spd', ...) over a memory.
+
+    SPD uses ``schedule`` by name if given, else the schedule in ``config``, else s(k) = k.
+    """
     gains = gains_for_law(law, kp, kd)
     config = config or LawConfig()
-    if law.startswith("spd"):
+    if law.startswith("spd") and (schedule is not None or isinstance(config.schedule, ConstantSchedule)):
         sched = make_schedule(schedule or "k")
         config = LawConfig(schedule=sched, qfilter=config.qfilter, u_min=config.u_min, u_max=config.u_max,
                            lead_samples=config.lead_samples)
