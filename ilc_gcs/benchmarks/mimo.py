@@ -285,6 +285,10 @@ def mimo_report(out_dir: str | Path, config: MimoConfig | None = None) -> dict:
         "checks": {k: bool(v) for k, v in checks.items()},
         "check_meaning": meaning,
         "all_checks_hold": bool(all(checks.values())),
+        "notes": ["online feedback is a 1 ms zero-order hold with the D-term algebraic loop solved exactly;"
+                  " converged errors sit on an O(dt) hold floor (about 0.019 for e1 at 1 ms), equal for all laws",
+                  "Fig. 4-4's K_on is not given in sec. 4.3; fig44_k_on = 1 (SPD's K(0)) was chosen before running",
+                  "SPD is online-only with s(k) = k (eq. 4.84); the noise index k is 0 in the first run"],
         "figures": {k: str(p) for k, p in paths.items()},
         "wall_time_s": time.perf_counter() - start,
     }
