@@ -32,6 +32,7 @@ class CommandResult:
     result: int
     reason: str | None = None
     result_param2: int = 0
+    followups: tuple[object, ...] = ()
 
 
 class PlantServices(Protocol):
@@ -39,9 +40,9 @@ class PlantServices(Protocol):
 
     vehicle: Vehicle
 
-    def send_autopilot_version(self, link: Link) -> None: ...
-    def send_home_position(self, link: Link) -> None: ...
-    def send_message_now(self, link: Link, name: str) -> None: ...
+    def autopilot_version(self) -> object: ...
+    def home_position(self) -> object: ...
+    def message_now(self, name: str) -> object: ...
     def iteration_reset(self, north_m: float, east_m: float, down_m: float, yaw_rad: float, hover: bool) -> int: ...
 
 
@@ -75,25 +76,20 @@ def handle_command(svc: PlantServices, link: Link, streams: StreamSchedule, cmd:
         if msg_id not in NAMES_BY_ID:
             return CommandResult(UNSUPPORTED)
         iv = streams.interval_us(NAMES_BY_ID[msg_id])
-        link.send(mavlink.MAVLink_message_interval_message(msg_id, iv if iv > 0 else -1))
-        return CommandResult(ACCEPTED)
+        return CommandResult(ACCEPTED, followups=(mavlink.MAVLink_message_interval_message(msg_id, iv if iv > 0 else -1),))
     if cmd == mavlink.MAV_CMD_REQUEST_MESSAGE:
         msg_id = int(p[0]) if math.isfinite(p[0]) else -1
         if msg_id == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
-            svc.send_autopilot_version(link)
-        elif msg_id == mavlink.MAVLINK_MSG_ID_HOME_POSITION:
-            svc.send_home_position(link)
-        elif msg_id in NAMES_BY_ID:
-            svc.send_message_now(link, NAMES_BY_ID[msg_id])
-        else:
-            return CommandResult(UNSUPPORTED, f"REQUEST_MESSAGE: message {msg_id} not available")
-        return CommandResult(ACCEPTED)
+            return CommandResult(ACCEPTED, followups=(svc.autopilot_version(),))
+        if msg_id == mavlink.MAVLINK_MSG_ID_HOME_POSITION:
+            return CommandResult(ACCEPTED, followups=(svc.home_position(),))
+        if msg_id in NAMES_BY_ID:
+            return CommandResult(ACCEPTED, followups=(svc.message_now(NAMES_BY_ID[msg_id]),))
+        return CommandResult(UNSUPPORTED, f"REQUEST_MESSAGE: message {msg_id} not available")
     if cmd == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-        svc.send_autopilot_version(link)
-        return CommandResult(ACCEPTED)
+        return CommandResult(ACCEPTED, followups=(svc.autopilot_version(),))
     if cmd == mavlink.MAV_CMD_GET_HOME_POSITION:
-        svc.send_home_position(link)
-        return CommandResult(ACCEPTED)
+        return CommandResult(ACCEPTED, followups=(svc.home_position(),))
     if cmd == mavlink.MAV_CMD_NAV_LAND:
         reason = v.set_mode(v.pers.mode_by_name(v.pers.land_mode))
         return CommandResult(DENIED if reason else ACCEPTED, reason)

@@ -36,6 +36,7 @@ class Link:
         if tlog is not None:
             self.mav.set_send_callback(self._log_sent)
         self.fd = self.conn.fd if self.conn.fd is not None else self.conn.port.fileno()
+        self._datagrams = isinstance(self.conn, mavutil.mavudp)
 
     def _log_sent(self, msg: object) -> None:
         assert self._tlog is not None
@@ -63,7 +64,9 @@ class Link:
             try:
                 msgs = self.mav.parse_buffer(data)
             except MAVError:
-                continue
+                msgs = None
+            if self._datagrams and self.mav.buf_len() > 0:
+                self._reset_parser()   # a UDP datagram holds whole packets: drop a truncated tail
             if msgs:
                 for m in msgs:
                     if m.get_type() == "BAD_DATA":
@@ -72,6 +75,13 @@ class Link:
                         self._tlog.write(struct.pack(">Q", int(time.time() * 1e6)) + m.get_msgbuf())
                     out.append(m)
         return out
+
+    def _reset_parser(self) -> None:
+        mav = self.mav
+        mav.buf = bytearray()
+        mav.buf_index = 0
+        mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+        mav.have_prefix_error = False
 
     def close(self) -> None:
         self.conn.close()

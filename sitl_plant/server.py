@@ -69,16 +69,16 @@ class PlantServer:
             mavlink.MAV_TYPE_QUADROTOR, self.pers.autopilot_type, self.pers.base_mode(v.armed, v.mode),
             v.mode.custom_mode, status, 3))
 
-    def send_autopilot_version(self, link: Link) -> None:
-        link.send(mavlink.MAVLink_autopilot_version_message(
+    def autopilot_version(self) -> object:
+        return mavlink.MAVLink_autopilot_version_message(
             CAPABILITIES, self.pers.flight_sw_version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0,
-            self.cfg.sysid, [0] * 18))
+            self.cfg.sysid, [0] * 18)
 
-    def send_home_position(self, link: Link) -> None:
-        link.send(home_position(self.ctx))
+    def home_position(self) -> object:
+        return home_position(self.ctx)
 
-    def send_message_now(self, link: Link, name: str) -> None:
-        link.send(BUILDERS[name](self.ctx))
+    def message_now(self, name: str) -> object:
+        return BUILDERS[name](self.ctx)
 
     def _flush_outbox(self) -> None:
         box = self.vehicle.outbox
@@ -173,6 +173,8 @@ class PlantServer:
             res = handle_command(self, link, self.streams[id(link)], m.command, tuple(float(x) for x in p))  # type: ignore[attr-defined,arg-type]
             link.send(mavlink.MAVLink_command_ack_message(m.command, res.result, 0, res.result_param2,  # type: ignore[attr-defined]
                                                           m.get_srcSystem(), m.get_srcComponent()))  # type: ignore[attr-defined]
+            for follow in res.followups:
+                link.send(follow)
             if res.reason:
                 self.statustext(mavlink.MAV_SEVERITY_WARNING, res.reason)
             self._flush_outbox()
