@@ -146,9 +146,13 @@ class PDILC:
         """The input to apply at grid sample i given this run's error and error rate there."""
         if self._applied is None or self._offline_ff is None or self._e is None or self._de is None:
             raise RuntimeError("begin_iteration() must be called first")
-        u = self._offline_ff[i] + self._factor * (self._kp_on * e + self._kd_on * de)
+        u = self.propose(i, e, de)
         self.record(i, e, de, u)
         return u
+
+    def propose(self, i: int, e: NDArray[np.float64], de: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The law's input at sample i, not yet recorded (a caller may clamp it, then ``record()``)."""
+        return self.feedforward(i) + self._factor * (self._kp_on * e + self._kd_on * de)
 
     def record(self, i: int, e: NDArray[np.float64], de: NDArray[np.float64], applied: NDArray[np.float64]) -> None:
         """Store what was applied at sample i (when a caller post-processes the input, e.g. clamps it)."""
@@ -191,7 +195,8 @@ class PDILC:
 
 
 def make_law(law: str, kp: list[float] | NDArray[np.float64], kd: list[float] | NDArray[np.float64],
-             memory: IterationMemory, config: LawConfig | None = None, schedule: str | None = None) -> PDILC:
+             memory: IterationMemory, config: LawConfig | None = None,
+             schedule: str | GainSchedule | None = None) -> PDILC:
     """Build a named law ('pd_on', 'spd', ...) over a memory.
 
     SPD uses ``schedule`` by name if given, else the schedule in ``config``, else s(k) = k.
@@ -199,7 +204,7 @@ def make_law(law: str, kp: list[float] | NDArray[np.float64], kd: list[float] | 
     gains = gains_for_law(law, kp, kd)
     config = config or LawConfig()
     if law.startswith("spd") and (schedule is not None or isinstance(config.schedule, ConstantSchedule)):
-        sched = make_schedule(schedule or "k")
+        sched = schedule if (schedule is not None and not isinstance(schedule, str)) else make_schedule(schedule or "k")
         config = LawConfig(schedule=sched, qfilter=config.qfilter, u_min=config.u_min, u_max=config.u_max,
                            lead_samples=config.lead_samples)
     return PDILC(gains, memory, config)

@@ -1,0 +1,180 @@
+"""The quadrotor learner: online PD / SPD ILC on u1, u_x, u_y, du_x, du_y (eqs. 4.78-4.85), sampled.
+
+Channels and their errors (thesis frame, Z up; ERRATA item 10 and the robustness study):
+
+=======  ==============  ======================  ==================
+channel  e               de                      gains (Kp, Kd)
+=======  ==============  ======================  ==================
+u1       Z_d - Z         dZ_d - dZ               g Kp_z, g Kd_z
+ux       X_d - X         dX_d - dX               Kp_x, Kd_x
+uy       Y_d - Y         dY_d - dY               Kp_y, Kd_y
+dux      dX_d - dX       ddX_d - ddX (measured)  Kp_x, Kd_x
+duy      dY_d - dY       ddY_d - ddY (measured)  Kp_y, Kd_y
+=======  ==============  ======================  ==================
+
+u1 is learned as specific thrust (m/s^2, hover = g), which is the thesis's (b/m) u1; the vehicle
+profile turns it into normalized thrust. Measured acceleration is the backward difference of the
+reported velocity, not the nominal model's (b/m) u1, so vehicles of unknown mass still learn.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from protocol.frames import body_rates_from_euler_rates, ned_to_thesis_position
+from protocol.summary import summarize
+from protocol.types import AttitudeThrustTarget, VehicleState
+
+from .laws import LawConfig, PDILC, make_law
+from .learner import IterationOutcome
+from .memory import IterationMemory
+from .qfilter import QFilter
+from .schedules import make_schedule
+from .quad_outer import desired_attitude
+
+CHANNELS = ("u1", "ux", "uy", "dux", "duy")
+
+
+@dataclass(frozen=True)
+class OuterGains:
+    """Outer-loop gains on (x, y, z): the first three of eq. 5.1's six, K_don separately.
+
+    Defaults suit a 100 Hz sampled link (ERRATA, 'continuous-time gains versus a sampled link'):
+    Kd_z = 3 keeps g T Kd_z well inside the zero-order-hold stability bound of 2.
+    """
+
+    kp_xyz: tuple[float, float, float] = (0.4, 0.4, 12.0)
+    kd_xyz: tuple[float, float, float] = (0.6, 0.6, 3.0)
+
+    def __post_init__(self) -> None:
+        if len(self.kp_xyz) != 3 or len(self.kd_xyz) != 3:
+            raise ValueError(f"outer gains need 3 entries each (x, y, z), got {len(self.kp_xyz)} and {len(self.kd_xyz)}")
+        if not all(math.isfinite(v) and v >= 0 for v in (*self.kp_xyz, *self.kd_xyz)):
+            raise ValueError("outer gains must be finite and >= 0")
+
+
+@dataclass(frozen=True)
+class LearnerConfig:
+    """How the quadrotor learner flies and learns a mission."""
+
+    control_rate_hz: float = 100.0
+    law: str = "spd"
+    schedule: str = "bounded"
+    schedule_s_max: float = 3.0
+    schedule_error_threshold_m: float = 2e-3
+    gains: OuterGains = field(default_factory=OuterGains)
+    qfilter_hz: float | None = 5.0
+    lead_samples: int = 1
+    gravity_m_s2: float = 9.81
+    max_specific_thrust_m_s2: float = 40.0
+    yaw_rad: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.control_rate_hz) and self.control_rate_hz > 0):
+            raise ValueError(f"control_rate_hz must be > 0, got {self.control_rate_hz}")
+        if self.lead_samples < 0:
+            raise ValueError("lead_samples must be >= 0")
+
+    @property
+    def dt_s(self) -> float:
+        return 1.0 / self.control_rate_hz
+
+
+class QuadLearner:
+    """Implements :class:`ilc_gcs.learning.learner.Learner` for a quadrotor mission."""
+
+    def __init__(self, trajectory, config: LearnerConfig | None = None, memory: IterationMemory | None = None) -> None:
+        self.config = config or LearnerConfig()
+        self.trajectory = trajectory
+        dt = self.config.dt_s
+        n = int(math.floor(trajectory.duration_s / dt + 1e-9)) + 1
+        t = np.arange(n) * dt
+        self._des = trajectory.sample(t)
+        g = self.config.gravity_m_s2
+        if memory is None:
+            memory = IterationMemory.zeros(t, CHANNELS)
+            memory.u[:, 0] = g                      # iteration 1 feedforward: hover everywhere
+        memory.check_compatible(t, CHANNELS)
+        kx, ky, kz = self.config.gains.kp_xyz
+        dx, dy, dz = self.config.gains.kd_xyz
+        kp = [g * kz, kx, ky, kx, ky]
+        kd = [g * dz, dx, dy, dx, dy]
+        qf = QFilter(self.config.qfilter_hz, self.config.control_rate_hz) if self.config.qfilter_hz else None
+        big = self.config.max_specific_thrust_m_s2
+        cfg = LawConfig(qfilter=qf, lead_samples=self.config.lead_samples,
+                        u_min=(0.0, -0.95, -0.95, -1e3, -1e3), u_max=(big, 0.95, 0.95, 1e3, 1e3))
+        schedule = make_schedule(self.config.schedule, self.config.schedule_s_max,
+                                 self.config.schedule_error_threshold_m) if self.config.law.startswith("spd") else None
+        self._law: PDILC = make_law(self.config.law, kp, kd, memory, cfg, schedule=schedule)
+        self._pos = np.zeros((n, 3))
+        self._ang = np.zeros((n, 3))
+        self._prev_vel: NDArray[np.float64] | None = None
+        self._active = False
+
+    @property
+    def grid_t_s(self) -> NDArray[np.float64]:
+        return self.memory.t_s
+
+    @property
+    def memory(self) -> IterationMemory:
+        return self._law.memory
+
+    @property
+    def law(self) -> PDILC:
+        return self._law
+
+    @property
+    def desired(self):
+        return self._des
+
+    def begin_iteration(self) -> int:
+        self._law.begin_iteration()
+        self._pos[:] = np.nan
+        self._ang[:] = np.nan
+        self._prev_vel = None
+        self._active = True
+        return self._law.k_next
+
+    def setpoint(self, i: int, state: VehicleState) -> AttitudeThrustTarget:
+        """The attitude+thrust target for grid sample i, from the state measured at t_i."""
+        if not self._active:
+            raise RuntimeError("begin_iteration() must be called before setpoint()")
+        pos = ned_to_thesis_position(np.array([state.north_m, state.east_m, state.down_m]))
+        vel = ned_to_thesis_position(np.array([state.vn_m_s, state.ve_m_s, state.vd_m_s]))
+        d = self._des
+        acc = d.acc_m_s2[i] if self._prev_vel is None else (vel - self._prev_vel) / self.config.dt_s
+        self._prev_vel = vel
+        e_pos = d.pos_m[i] - pos
+        e_vel = d.vel_m_s[i] - vel
+        e_acc = d.acc_m_s2[i] - acc
+        e = np.array([e_pos[2], e_pos[0], e_pos[1], e_vel[0], e_vel[1]])
+        de = np.array([e_vel[2], e_vel[0], e_vel[1], e_acc[0], e_acc[1]])
+        u = self._law.propose(i, e, de)
+        att = desired_attitude(u[1], u[2], u[3], u[4], state.roll_rad, state.rollspeed_rad_s)
+        thrust = min(max(u[0], 0.0), self.config.max_specific_thrust_m_s2)
+        self._law.record(i, e, de, np.array([thrust, att.ux_used, att.uy_used, u[3], u[4]]))
+        self._pos[i] = pos
+        self._ang[i] = (state.roll_rad, state.pitch_rad, state.yaw_rad)
+        yaw = self.config.yaw_rad
+        p, q, r = body_rates_from_euler_rates(att.roll_rad, att.pitch_rad, att.roll_rate_rad_s,
+                                              att.pitch_rate_rad_s, 0.0)
+        return AttitudeThrustTarget(att.roll_rad, att.pitch_rad, yaw, p, q, r, thrust)
+
+    def end_iteration(self, wall_time_s: float) -> IterationOutcome:
+        if not self._active:
+            raise RuntimeError("no iteration in progress")
+        k = self._law.k_next
+        err = self._des.pos_m - self._pos
+        summary = summarize(k, err, self._ang, float(self.grid_t_s[-1]), wall_time_s)
+        self._law.end_iteration(summary.max_position_error_m)
+        self._active = False
+        errors = {"e_x_m": err[:, 0].copy(), "e_y_m": err[:, 1].copy(), "e_z_m": err[:, 2].copy()}
+        return IterationOutcome(summary, self.grid_t_s.copy(), self._pos.copy(), self._des.pos_m.copy(),
+                                self._ang.copy(), errors)
+
+    def abort_iteration(self, reason: str) -> None:
+        self._law.abort_iteration()
+        self._active = False

@@ -1,0 +1,77 @@
+"""In-process runner: the learner flies the physical plant in the same process, no network.
+
+It drives the learner through the same :class:`~ilc_gcs.learning.learner.Learner` seam as the
+MAVLink ground station: state at t_i in, attitude+thrust target for [t_i, t_i+1) out, then the
+plant advances one control period (its own 1 kHz attitude loop and mixer inside).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from protocol.frames import thesis_to_ned_position
+from sitl_plant.disturbances import make_disturbance
+from sitl_plant.inner_loop import AttitudeControlledPlant, AttitudeGains, AttitudeSetpoint
+from sitl_plant.params import QuadParams
+
+from ..learning.learner import IterationOutcome, Learner
+
+
+@dataclass(frozen=True)
+class PlantSetup:
+    """The simulated vehicle of an in-process run."""
+
+    params: QuadParams = QuadParams()
+    attitude_gains: AttitudeGains = AttitudeGains()
+    physics_rate_hz: float = 1000.0
+    disturbance: str = "repetitive"
+    disturbance_level: float = 1.0
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class InProcessIteration:
+    outcome: IterationOutcome
+    rotor_omega_rad_s: NDArray[np.float64]   # (N, 4)
+
+
+class InProcessRunner:
+    """Flies ``learner`` on an :class:`AttitudeControlledPlant`, iteration after iteration."""
+
+    def __init__(self, learner: Learner, initial_pos_m: NDArray[np.float64], setup: PlantSetup | None = None,
+                 control_rate_hz: float = 100.0) -> None:
+        self.learner = learner
+        self.setup = setup or PlantSetup()
+        s = self.setup
+        ticks = s.physics_rate_hz / control_rate_hz
+        if abs(ticks - round(ticks)) > 1e-9 or round(ticks) < 1:
+            raise ValueError(f"physics rate {s.physics_rate_hz} Hz must be a multiple of the control rate {control_rate_hz} Hz")
+        self.ticks_per_control = int(round(ticks))
+        self.initial_ned_m = thesis_to_ned_position(np.asarray(initial_pos_m, dtype=float))
+        self.plant = AttitudeControlledPlant(
+            s.params, s.attitude_gains, physics_rate_hz=s.physics_rate_hz,
+            disturbance=make_disturbance(s.disturbance, s.disturbance_level, s.seed))
+
+    def run_iteration(self) -> InProcessIteration:
+        plant, learner = self.plant, self.learner
+        plant.reset(pos_ned_m=self.initial_ned_m)
+        learner.begin_iteration()
+        n = len(learner.grid_t_s)
+        rotors = np.zeros((n, 4))
+        mass = self.setup.params.mass_kg
+        wall0 = time.perf_counter()
+        for i in range(n):
+            state = plant.vehicle_state()
+            rotors[i] = plant.rotor_omega_rad_s
+            target = learner.setpoint(i, state)
+            plant.advance(AttitudeSetpoint.from_thrust_target(target, mass), self.ticks_per_control)
+        outcome = learner.end_iteration(time.perf_counter() - wall0)
+        return InProcessIteration(outcome, rotors)
+
+    def run(self, iterations: int) -> list[InProcessIteration]:
+        if iterations < 1:
+            raise ValueError(f"iterations must be >= 1, got {iterations}")
+        return [self.run_iteration() for _ in range(iterations)]
