@@ -3,7 +3,8 @@
 Default: ``mode=peer``, multicast scouting off (nothing leaves loopback, safe for CI), listening on
 ``tcp/127.0.0.1:<port>`` (a free port unless given). ``--zenoh-connect tcp/HOST:7447`` adds
 endpoints to connect to (a router, or another peer); ``--zenoh-config FILE.json5`` replaces all of
-it by a Zenoh configuration file. ``python -m ilc_gcs.zenoh_session --listen tcp/127.0.0.1:7447``
+it by a Zenoh configuration file. A peer told not to listen (``--zenoh-listen none``) that connects
+somewhere runs as a Zenoh client, since peers route nothing to a listener-less peer. ``python -m ilc_gcs.zenoh_session --listen tcp/127.0.0.1:7447``
 runs a Python Zenoh router (what the tests start when zenohd is absent).
 """
 from __future__ import annotations
@@ -88,8 +89,13 @@ def build_config(options: ZenohOptions) -> tuple[zenoh.Config, tuple[str, ...]]:
             cfg.insert_json5("connect/endpoints", json.dumps(list(options.connect)))
         return cfg, tuple(raw) if isinstance(raw, list) else ()
     listen = options.resolved_listen()
+    mode = options.mode
+    if mode == "peer" and not listen and options.connect:
+        # A peer without a listener behind a router is not routed to by other peers (zenoh 1.10);
+        # a client sends everything through the endpoint it connects to, which is what is meant.
+        mode = "client"
     cfg = zenoh.Config()
-    cfg.insert_json5("mode", json.dumps(options.mode))
+    cfg.insert_json5("mode", json.dumps(mode))
     cfg.insert_json5("scouting/multicast/enabled", "false")
     cfg.insert_json5("listen/endpoints", json.dumps(list(listen)))
     cfg.insert_json5("connect/endpoints", json.dumps(list(options.connect)))
