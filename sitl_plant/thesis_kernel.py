@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 LIM_U = 0.95
 
@@ -157,3 +157,43 @@ def thesis_iteration(x0, t_s, table, des_stage, des_sample, kp, kd, c, om_r, dis
         omega_out[i, 3] = o4
         last_om_r = o1 - o2 + o3 - o4
     return last_om_r
+
+
+@njit(cache=True, parallel=True)
+def thesis_batch(x0, t_s, table0, des_stage_list, des_sample, kp0, kd0, factors, c, dist_mode, dist_level, n_sub,
+                 out_max):
+    """Many gain configurations at once (prange over configurations), each flown for
+    ``len(factors)`` iterations with gain factor s(k) = factors[k-1].
+
+    kp0, kd0: (M, 6). n_sub: (M,) substeps per configuration; des_stage_list[j] the matching stage table.
+    out_max: (M, K, 6) max |e_x|, |e_y|, |e_z| (m) and |phi|, |theta|, |psi| (rad).
+    The listing's 5-digit table rounding is not applied here.
+    """
+    m = kp0.shape[0]
+    n = t_s.shape[0]
+    n_iter = factors.shape[0]
+    for j in prange(m):
+        table = table0.copy()
+        table_out = np.empty_like(table0)
+        x = np.empty((n, 12))
+        omega = np.empty((n, 4))
+        kp = np.empty(6)
+        kd = np.empty(6)
+        om_r = 0.0
+        for it in range(n_iter):
+            for q in range(6):
+                kp[q] = factors[it] * kp0[j, q]
+                kd[q] = factors[it] * kd0[j, q]
+            om_r = thesis_iteration(x0, t_s, table, des_stage_list[j], des_sample, kp, kd, c, om_r, dist_mode,
+                                    dist_level, np.int64(n_sub[j]), x, table_out, omega)
+            table[:, :] = table_out
+            for q in range(6):
+                out_max[j, it, q] = 0.0
+            for i in range(n):
+                for q in range(3):
+                    ep = abs(des_sample[i, q] - x[i, q])
+                    if ep > out_max[j, it, q]:
+                        out_max[j, it, q] = ep
+                    ea = abs(x[i, 3 + q])
+                    if ea > out_max[j, it, 3 + q]:
+                        out_max[j, it, 3 + q] = ea

@@ -54,7 +54,7 @@ class ThesisExactConfig:
     iy_from_listing: bool = True          # Iy = Ix = 6.228e-3 (ERRATA item 2)
     round_table_5_digits: bool = True     # the listing's %7.4e file round trip (item 15)
     sample_time_s: float = SAMPLE_TIME_S
-    max_stage_pole_dt: float = 0.25       # RK4 substeps so that pole * h <= this
+    max_stage_pole_dt: float = 0.5        # RK4 substeps so that pole * h <= this (error < 1e-5 rel.)
     max_substeps: int = 4000              # per 0.01 s sample; beyond it the run stops (StiffnessBudgetError)
     params: QuadParams = field(default_factory=QuadParams)
 
@@ -184,3 +184,37 @@ class ThesisExactRunner:
         if iterations < 1:
             raise ValueError(f"iterations must be >= 1, got {iterations}")
         return [self.run_iteration() for _ in range(iterations)]
+
+
+def batch_sweep(trajectory: SampledTrajectory, k_pon_sets: NDArray[np.float64], factors: NDArray[np.float64],
+                config: ThesisExactConfig | None = None) -> NDArray[np.float64]:
+    """Fly M gain sets (rows of ``k_pon_sets``, 6 each) for len(factors) iterations, in parallel.
+
+    Returns (M, K, 6): max |e_x|, |e_y|, |e_z| in m and max |phi|, |theta|, |psi| in deg.
+    The stored table is kept at full precision (no 5-digit rounding), so rows differ from
+    :class:`ThesisExactRunner` by well under 0.1 % (ERRATA item 15).
+    """
+    from .thesis_kernel import thesis_batch
+
+    config = config or ThesisExactConfig()
+    sets = np.atleast_2d(np.asarray(k_pon_sets, dtype=float))
+    if sets.shape[1] != 6:
+        raise ValueError(f"each gain set must have 6 entries (x, y, z, phi, theta, psi), got {sets.shape[1]}")
+    if not np.all(np.isfinite(sets)):
+        raise ValueError("gain sets contain NaN or inf")
+    factors = np.asarray(factors, dtype=float)
+    kp0 = config.k_on * sets
+    kd0 = config.kd_ratio * (config.k_on * kp0 if config.listing_kd_quirk else kp0)
+    runner = ThesisExactRunner(trajectory, schedule=None, config=config)  # type: ignore[arg-type]
+    from numba.typed import List
+
+    f_max = float(factors.max())
+    n_sub = np.array([runner._substeps(f_max * kp, f_max * kd) for kp, kd in zip(kp0, kd0)], dtype=np.int64)
+    if n_sub.max() > config.max_substeps:
+        raise StiffnessBudgetError(f"gain factor {f_max:g} needs {n_sub.max()} RK4 substeps per sample")
+    stages = List([runner._des_stage(int(n)) for n in n_sub])
+    out = np.zeros((len(sets), len(factors), 6))
+    thesis_batch(runner.x0, runner.t_s, runner.table, stages, runner._des_sample, kp0, kd0, factors,
+                 runner._c, DISTURBANCE_MODES[config.disturbance], config.disturbance_level, n_sub, out)
+    out[:, :, 3:] = np.degrees(out[:, :, 3:])
+    return out
