@@ -113,18 +113,26 @@ class MemoryClient:
         keys = [ikey] if record.summary.aborted else [ikey, latest_key(record.vehicle_id, record.mission, record.loop)]
         with self.session.declare_publisher(ikey, encoding=RECORD_ENCODING) as pub:
             self._wait(lambda: pub.matching_status.matching, f"subscribes to {ikey}", t)
-        for key in keys:
-            self.session.put(key, payload, encoding=RECORD_ENCODING)
+        self._put(keys, payload)
         if confirm:
             deadline = time.monotonic() + t
+            next_put = time.monotonic() + 1.0
             while True:
                 samples = self._query(keys[-1], max(0.05, deadline - time.monotonic()))
                 if any(s.payload.to_bytes() == payload for s in samples if str(s.key_expr) == keys[-1]):
                     break
-                if time.monotonic() >= deadline:
+                now = time.monotonic()
+                if now >= deadline:
                     raise MemoryTimeoutError(f"store did not confirm {keys[-1]} within {t:.1f} s")
+                if now >= next_put:                 # puts are idempotent: repeat one that got lost
+                    self._put(keys, payload)
+                    next_put = now + 1.0
                 time.sleep(0.005)
         return payload
+
+    def _put(self, keys: list[str], payload: bytes) -> None:
+        for key in keys:   # BLOCK: a record must never be dropped by congestion control
+            self.session.put(key, payload, encoding=RECORD_ENCODING, congestion_control=zenoh.CongestionControl.BLOCK)
 
     def publish_summary(self, vehicle: str, mission: str, summary: IterationSummary) -> None:
         """Publish the iteration summary on ``mavilc/<vehicle>/ilc/<mission>/summary`` (JSON)."""

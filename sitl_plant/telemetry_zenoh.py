@@ -31,7 +31,8 @@ def plant_zenoh_config(connect: Sequence[str] = (), listen: Sequence[str] = (),
             cfg.insert_json5("connect/endpoints", json.dumps(list(connect)))
         return cfg
     cfg = zenoh.Config()
-    cfg.insert_json5("mode", '"peer"')
+    # a listener-less peer behind a router is not routed to; a client is (see ilc_gcs.zenoh_session)
+    cfg.insert_json5("mode", '"client"' if connect and not listen else '"peer"')
     cfg.insert_json5("scouting/multicast/enabled", "false")
     cfg.insert_json5("listen/endpoints", json.dumps(list(listen)))
     cfg.insert_json5("connect/endpoints", json.dumps(list(connect)))

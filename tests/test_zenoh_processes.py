@@ -1,0 +1,160 @@
+"""Store, router, telemetry and tools as separate processes talking Zenoh over loopback."""
+from __future__ import annotations
+
+import signal
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from ilc_gcs.memory_client import MemoryClient
+from ilc_gcs.zenoh_session import free_tcp_endpoint, open_session
+from protocol.records import RECORD_ENCODING, decode_record, encode_record
+from protocol.zenoh_keys import iteration_key, latest_key
+from test_records import make_record
+from test_zenoh_session import Proc, client_options, start_router, start_store
+
+PUBLISHER = """
+import sys, time, math
+import zenoh
+from sitl_plant.telemetry_zenoh import TelemetryPublisher, plant_zenoh_config
+from protocol.types import AttitudeThrustTarget, VehicleState
+session = zenoh.open(plant_zenoh_config(connect=[sys.argv[1]]))
+pub = TelemetryPublisher(session, "quad7", rate_hz=40.0).start()
+print("publishing", flush=True)
+t0 = time.monotonic()
+while time.monotonic() - t0 < 20.0:
+    t = time.monotonic() - t0
+    st = VehicleState(t, math.sin(t), 2.0, -1.0, 0.0, 0.0, 0.0, 0.01, -0.02, 0.5, 0.0, 0.0, 0.0)
+    pub.offer_state(st, (200.0, 201.0, 202.0, 203.0), AttitudeThrustTarget(0.01, 0.0, 0.5, 0.0, 0.0, 0.0, 9.81))
+    time.sleep(0.001)
+"""
+
+
+def _records_equal_after_restart(root: Path, n: int) -> None:
+    ep = free_tcp_endpoint()
+    store = start_store(root, listen=ep)
+    try:
+        with open_session(client_options(ep)) as s:
+            c = MemoryClient(s.session, timeout_s=10.0)
+            assert c.list("quad1", "square") == list(range(n))
+            assert encode_record(c.latest("quad1", "square")) == encode_record(make_record(k=n - 1, seed=n - 1))
+            for k in range(n):
+                assert encode_record(c.get("quad1", "square", k)) == encode_record(make_record(k=k, seed=k))
+    finally:
+        store.kill()
+
+
+def test_store_process_keeps_memory_across_kill_9(tmp_path: Path) -> None:
+    ep = free_tcp_endpoint()
+    store = start_store(tmp_path, listen=ep)
+    try:
+        with open_session(client_options(ep)) as s:
+            c = MemoryClient(s.session, timeout_s=10.0)
+            for k in range(3):
+                c.put_record(make_record(k=k, seed=k))    # confirmed: on disk when it returns
+    finally:
+        store.kill(signal.SIGKILL)
+    assert store.p.returncode == -signal.SIGKILL
+    _records_equal_after_restart(tmp_path, 3)
+
+
+def test_store_killed_mid_stream_serves_only_whole_records(tmp_path: Path) -> None:
+    ep = free_tcp_endpoint()
+    store = start_store(tmp_path, listen=ep)
+    payloads = {k: encode_record(make_record(k=k, seed=k)) for k in range(40)}
+    try:
+        with open_session(client_options(ep)) as s:
+            MemoryClient(s.session, timeout_s=10.0).put_record(make_record(k=0, seed=0))
+            for k in range(1, 40):                        # unconfirmed puts, as fast as possible ...
+                s.session.put(iteration_key("quad1", "square", k), payloads[k], encoding=RECORD_ENCODING)
+                s.session.put(latest_key("quad1", "square"), payloads[k], encoding=RECORD_ENCODING)
+                if k == 20:
+                    store.p.send_signal(signal.SIGKILL)   # ... and the store dies in the middle of them
+    finally:
+        store.kill()
+    ep2 = free_tcp_endpoint()
+    store = start_store(tmp_path, listen=ep2)
+    try:
+        assert not [p for p in tmp_path.rglob(".*") if p.is_file()], "temp files left after load"
+        with open_session(client_options(ep2)) as s:
+            c = MemoryClient(s.session, timeout_s=10.0)
+            ks = c.list("quad1", "square")
+            assert ks[0] == 0 and len(ks) >= 1
+            for k in ks:                                  # every visible record is complete and valid
+                assert encode_record(c.get("quad1", "square", k)) == payloads[k]
+            latest = c.latest("quad1", "square")
+            assert encode_record(latest) == payloads[latest.k]
+        assert not any("skipping" in line for line in store.err_lines)
+    finally:
+        store.kill()
+
+
+def test_plant_store_gcs_and_viewer_through_a_router(tmp_path: Path) -> None:
+    """Each process knows only the router's endpoint."""
+    ep = free_tcp_endpoint()
+    procs: list[Proc] = []
+    try:
+        procs.append(start_router(ep))
+        procs.append(start_store(tmp_path, connect=ep))
+        procs.append(Proc([sys.executable, "-c", PUBLISHER, ep], "plant-telemetry"))
+        procs[-1].wait_line("publishing")
+        tele = Proc([sys.executable, "-m", "ilc_gcs.memory_cli", "watch", "--no-summaries", "--count", "5",
+                     "--duration", "20", "--vehicle", "quad7", "--zenoh-listen", "none", "--zenoh-connect", ep], "watch")
+        summ = Proc([sys.executable, "-m", "ilc_gcs.memory_cli", "watch", "--no-telemetry", "--count", "1",
+                     "--duration", "20", "--zenoh-listen", "none", "--zenoh-connect", ep], "watch-summary")
+        procs += [tele, summ]
+        with open_session(client_options(ep)) as s:       # the ground station
+            c = MemoryClient(s.session, timeout_s=10.0)
+            for k in range(2):
+                c.put_record(make_record(k=k, seed=k))
+            assert c.latest("quad1", "square").k == 1 and c.list("quad1", "square") == [0, 1]
+            deadline = time.monotonic() + 15
+            while summ.p.poll() is None and time.monotonic() < deadline:
+                c.publish_summary("quad1", "square", make_record(k=1).summary)
+                time.sleep(0.2)
+        assert summ.p.wait(timeout=15) == 0 and tele.p.wait(timeout=20) == 0
+        time.sleep(0.2)
+        assert len(summ.lines) == 1 and summ.lines[0].startswith("summary quad1/square iter   1")
+        assert len(tele.lines) == 5 and all(line.startswith("telemetry quad7 t ") for line in tele.lines)
+        times = [float(line.split()[3]) for line in tele.lines]
+        assert times == sorted(times) and times[-1] > times[0]
+        assert all("omega 200.0 201.0 202.0 203.0 rad/s" in line and "roll_rad=0.01" in line for line in tele.lines)
+        # the memory CLI, as yet another process behind the router
+        ls = Proc([sys.executable, "-m", "ilc_gcs.memory_cli", "memory", "ls", "quad1/square", "--timeout", "10",
+                   "--zenoh-listen", "none", "--zenoh-connect", ep], "memory-ls")
+        procs.append(ls)
+        assert ls.p.wait(timeout=20) == 0, ls.err_lines
+        time.sleep(0.1)
+        assert [line.split()[:3] for line in ls.lines] == [["quad1/square", "iter", "0"], ["quad1/square", "iter", "1"]]
+    finally:
+        for p in reversed(procs):
+            p.kill()
+
+
+def test_memory_cli_on_a_store_directory(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from ilc_gcs.memory_cli import main
+    from ilc_gcs.store import DiskStore
+    disk = DiskStore(tmp_path / "store")
+    for k in range(3):
+        disk.put(iteration_key("quad1", "square", k), encode_record(make_record(k=k, seed=k)))
+    disk.put(latest_key("quad1", "square"), encode_record(make_record(k=2, seed=2)))
+    common = ["--store-root", str(tmp_path / "store"), "--zenoh-listen", "none"]
+    assert main(["memory", "ls", *common]) == 0
+    assert "quad1/square  latest k=2  law=pd-pd" in capsys.readouterr().out
+    assert main(["memory", "show", "quad1/square", "--k", "1", *common]) == 0
+    assert '"k": 1' in capsys.readouterr().out
+    out = tmp_path / "k1.raw"
+    assert main(["memory", "export", "quad1/square", "--k", "1", "--out", str(out), *common]) == 0
+    assert decode_record(out.read_bytes()).k == 1 and out.read_bytes() == encode_record(make_record(k=1, seed=1))
+    csv = tmp_path / "latest.csv"
+    assert main(["memory", "export", "quad1/square", "--out", str(csv), *common]) == 0
+    rows = csv.read_text().splitlines()
+    assert rows[0].startswith("t_s[s],u1[rad^2/s^2]") and len(rows) == 502
+    png = tmp_path / "plot.png"
+    assert main(["memory", "plot", "quad1/square", "--out", str(png), *common]) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    capsys.readouterr()
+    assert main(["memory", "show", "quad1/square", "--k", "9", *common]) == 2
+    assert "no record stored at mavilc/quad1/ilc/square/iter/9" in capsys.readouterr().err
