@@ -1,0 +1,108 @@
+"""Median latency of put, store and query for one iteration record, and the resume time.
+
+The record is realistic: 501 samples x 12 channels (t_s, u1 ux uy dux duy u2 u3 u4, e_x e_y e_z).
+The store runs as its own ``mavilc-store`` process on loopback (``--embedded``: in this process).
+
+    put     session.put of the encoded record on iter/<k> (returns when handed to Zenoh)
+    store   MemoryClient.put_record: put iter/<k> + latest, until the store serves it back (on disk)
+    query   get of iter/<k>: request to payload received, not decoded
+    resume  MemoryClient.latest(): fetch and fully validate/decode the last record
+"""
+from __future__ import annotations
+
+import argparse
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ilc_gcs.memory_client import MemoryClient
+from ilc_gcs.store import MemoryStore
+from ilc_gcs.zenoh_session import ZenohOptions, free_tcp_endpoint, open_session
+from protocol.records import RECORD_ENCODING, IterationRecord, decode_record, encode_record
+from protocol.summary import IterationSummary
+from protocol.zenoh_keys import iteration_key
+
+import zenoh
+
+
+def make_record(k: int) -> IterationRecord:
+    rng = np.random.default_rng(k)
+    t = np.linspace(0.0, 10.0, 501)
+    inputs = {n: rng.standard_normal(501) for n in ("u1", "ux", "uy", "dux", "duy", "u2", "u3", "u4")}
+    errors = {n: rng.standard_normal(501) * 1e-2 for n in ("e_x_m", "e_y_m", "e_z_m")}
+    return IterationRecord("bench", "square", k, "pd-pd", {"kp": [0.1, 0.1, 35, 15, 2, 75]}, {"s": 0.5}, t,
+                           inputs, errors, IterationSummary(k, .1, .1, .1, 1, 1, 1, 10, .3),
+                           {"duration_s": 10.0}, {"mass_kg": 0.52})
+
+
+def ms(values: list[float]) -> str:
+    return f"{1e3 * statistics.median(values):8.3f} ms  (p90 {1e3 * float(np.percentile(values, 90)):.3f})"
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--reps", type=int, default=50, help="repetitions per measurement (default 50)")
+    p.add_argument("--embedded", action="store_true", help="run the store in this process instead")
+    args = p.parse_args()
+    root = Path(tempfile.mkdtemp(prefix="mavilc-bench-"))
+    ep = free_tcp_endpoint()
+    proc = None
+    if not args.embedded:
+        proc = subprocess.Popen([sys.executable, "-m", "ilc_gcs.store.cli", "--root", str(root), "--zenoh-listen", ep],
+                                stdout=subprocess.PIPE, text=True)
+        assert proc.stdout is not None and "ready" in proc.stdout.readline()
+    try:
+        opts = ZenohOptions(listen=("none",), connect=(ep,)) if proc else ZenohOptions(listen=(ep,))
+        with open_session(opts) as opened:
+            s = opened.session
+            store = MemoryStore(s, root).start() if args.embedded else None
+            client = MemoryClient(s, timeout_s=10.0)
+            recs = [make_record(k) for k in range(args.reps)]
+            payload = encode_record(recs[0])
+            enc, dec, put, stored, query, resume = [], [], [], [], [], []
+            for rec in recs:
+                t0 = time.perf_counter(); data = encode_record(rec); enc.append(time.perf_counter() - t0)
+                t0 = time.perf_counter(); decode_record(data); dec.append(time.perf_counter() - t0)
+                t0 = time.perf_counter(); client.put_record(rec); stored.append(time.perf_counter() - t0)
+            for rec in recs:
+                t0 = time.perf_counter()
+                s.put(iteration_key("bench", "square", rec.k), encode_record(rec), encoding=RECORD_ENCODING,
+                      congestion_control=zenoh.CongestionControl.BLOCK)
+                put.append(time.perf_counter() - t0)
+            time.sleep(0.5)
+            with s.declare_querier(iteration_key("bench", "square", 3), timeout=10.0) as querier:
+                for _ in recs:
+                    t0 = time.perf_counter()
+                    got = [r.ok.payload.to_bytes() for r in querier.get() if r.ok]
+                    query.append(time.perf_counter() - t0)
+                    assert got and len(got[0]) == len(payload)
+            for _ in recs:
+                t0 = time.perf_counter()
+                latest = MemoryClient(s, timeout_s=10.0).latest("bench", "square")
+                resume.append(time.perf_counter() - t0)
+                assert latest is not None and latest.k == args.reps - 1
+            if store is not None:
+                store.close()
+    finally:
+        if proc is not None:
+            proc.terminate()
+            proc.wait(timeout=10)
+    where = "embedded in this process" if args.embedded else "mavilc-store process over tcp/127.0.0.1"
+    print(f"one iteration record: 501 samples x 12 channels = {len(payload)} bytes; store {where}; "
+          f"{args.reps} reps (median)")
+    print(f"  encode  {ms(enc)}")
+    print(f"  decode  {ms(dec)}")
+    print(f"  put     {ms(put)}")
+    print(f"  store   {ms(stored)}   (put iter+latest, fsync'ed, served back)")
+    print(f"  query   {ms(query)}")
+    print(f"  resume  {ms(resume)}   (fetch latest + validate + decode)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

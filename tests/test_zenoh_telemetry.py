@@ -1,0 +1,76 @@
+"""Plant telemetry publisher: rate-limited newest-sample publishing; bad samples never reach the plant."""
+from __future__ import annotations
+
+import io
+import math
+import threading
+import time
+
+from ilc_gcs.watch import watch
+from ilc_gcs.zenoh_session import open_session
+from protocol.records import encode_summary
+from protocol.summary import IterationSummary
+from protocol.telemetry import decode_telemetry
+from protocol.zenoh_keys import summary_key, telemetry_key
+from sitl_plant.telemetry_zenoh import TelemetryPublisher
+from test_zenoh_session import client_options
+
+
+def test_publishes_newest_sample_at_the_configured_rate() -> None:
+    with open_session() as a, open_session(client_options(*a.listen)) as b:
+        got = []
+        sub = b.session.declare_subscriber(telemetry_key("quad3"), lambda s: got.append(decode_telemetry(s.payload.to_bytes())))
+        with TelemetryPublisher(a.session, "quad3", rate_hz=20.0) as pub:
+            t0 = time.monotonic()
+            offers = 0
+            while time.monotonic() - t0 < 1.0:
+                t = time.monotonic() - t0
+                pub.offer(t, (t, 0, -1), (1, 0, 0), (0, 0, 0), (200, 200, 200, 200), {"north_m": t})
+                offers += 1
+                time.sleep(0.0005)
+            elapsed = time.monotonic() - t0
+        time.sleep(0.2)
+        sub.undeclare()
+    assert offers > 200
+    assert 0.5 * 20 * elapsed <= len(got) <= 20 * elapsed + 3      # ~20 Hz, not one per offer
+    seqs = [s.seq for s in got]
+    assert seqs == sorted(seqs) and len(set(seqs)) == len(seqs)
+    assert all(abs(s.setpoint["north_m"] - s.position_ned_m[0]) < 1e-12 for s in got)
+    assert max(s.t_s for s in got) > 0.8                           # the newest samples, not a backlog
+
+
+def test_bad_sample_is_dropped_and_publishing_goes_on() -> None:
+    with open_session() as a:
+        got = []
+        sub = a.session.declare_subscriber(telemetry_key("quad3"), lambda s: got.append(decode_telemetry(s.payload.to_bytes())))
+        with TelemetryPublisher(a.session, "quad3", rate_hz=50.0) as pub:
+            pub.offer(0.0, (0, 0, math.nan), (0, 0, 0), (0, 0, 0), (1, 1, 1, 1))      # returns at once
+            deadline = time.monotonic() + 3
+            while pub.errors == 0 and time.monotonic() < deadline:
+                time.sleep(0.01)
+            pub.offer(1.0, (0, 0, -1), (0, 0, 0), (0, 0, 0), (1, 1, 1, 1))
+            while not got and time.monotonic() < deadline:
+                time.sleep(0.01)
+        sub.undeclare()
+    assert pub.errors == 1 and "non-finite" in pub.last_error
+    assert [s.t_s for s in got] == [1.0]
+
+
+def test_watch_prints_lines_and_warns_on_bad_payloads() -> None:
+    with open_session() as a, open_session(client_options(*a.listen)) as b:
+        out, err = io.StringIO(), io.StringIO()
+        result = {}
+        th = threading.Thread(target=lambda: result.setdefault("n", watch(b.session, "quad3", duration_s=10.0,
+                                                                         count=2, out=out, err=err)))
+        th.start()
+        s = IterationSummary(5, 0.01, 0.02, 0.03, 1, 2, 3, 10, 0.2)
+        deadline = time.monotonic() + 8
+        while th.is_alive() and time.monotonic() < deadline:
+            a.session.put(telemetry_key("quad3"), b"not json")
+            a.session.put(summary_key("quad3", "square"), encode_summary("quad3", "square", s))
+            time.sleep(0.1)
+        th.join(timeout=5)
+    assert result["n"] == 2
+    lines = out.getvalue().splitlines()
+    assert lines == [s.progress_line("summary quad3/square")] * 2
+    assert "ignoring bad payload on mavilc/quad3/telemetry/state" in err.getvalue()
