@@ -54,6 +54,7 @@ def _record(client: MemoryClient, args: argparse.Namespace) -> IterationRecord:
 
 
 def cmd_ls(args: argparse.Namespace, client: MemoryClient) -> int:
+    """ilc-gcs memory ls: the missions and iterations in memory."""
     if args.target is None:
         for vehicle, mission in client.missions(args.vehicle):
             try:
@@ -87,6 +88,7 @@ def _describe(rec: IterationRecord) -> dict:
 
 
 def cmd_show(args: argparse.Namespace, client: MemoryClient) -> int:
+    """ilc-gcs memory show: one record's header and summary."""
     print(json.dumps(_describe(_record(client, args)), indent=2))
     return 0
 
@@ -111,6 +113,7 @@ def export_record(rec: IterationRecord, path: Path, fmt: str) -> None:
 
 
 def cmd_export(args: argparse.Namespace, client: MemoryClient) -> int:
+    """ilc-gcs memory export: a record's arrays to npz, csv, json or the raw bytes."""
     rec = _record(client, args)
     fmt = args.format or (args.out.suffix.lstrip(".") if args.out.suffix.lstrip(".") in FORMATS else "npz")
     export_record(rec, args.out, fmt)
@@ -119,6 +122,7 @@ def cmd_export(args: argparse.Namespace, client: MemoryClient) -> int:
 
 
 def cmd_plot(args: argparse.Namespace, client: MemoryClient) -> int:
+    """ilc-gcs memory plot: convergence and learned inputs as PNG."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -205,6 +209,7 @@ def add_memory_parser(subparsers: argparse._SubParsersAction) -> argparse.Argume
 
 
 def cmd_watch(args: argparse.Namespace) -> int:
+    """ilc-gcs watch: live telemetry and iteration lines from Zenoh."""
     try:
         with open_session(options_from_args(args)) as opened:
             n = watch(opened.session, args.vehicle, args.duration, args.count,

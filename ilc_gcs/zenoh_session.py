@@ -36,6 +36,7 @@ def free_tcp_port(host: str = "127.0.0.1") -> int:
 
 
 def free_tcp_endpoint(host: str = "127.0.0.1") -> str:
+    """A tcp/127.0.0.1:<port> endpoint on a port that is free now."""
     return f"tcp/{host}:{free_tcp_port(host)}"
 
 
@@ -148,6 +149,7 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def options_from_args(args: argparse.Namespace) -> ZenohOptions:
+    """Session options from the parsed --zenoh-* arguments."""
     return ZenohOptions(mode=args.zenoh_mode, listen=tuple(args.zenoh_listen),
                         connect=tuple(args.zenoh_connect), config_file=args.zenoh_config)
 

@@ -367,6 +367,7 @@ def encode_summary(vehicle_id: str, mission: str, summary: IterationSummary) -> 
 
 
 def decode_summary(payload: bytes | bytearray | memoryview) -> tuple[str, str, IterationSummary]:
+    """Decode and check a summary envelope (schema, version, CRC32); raises RecordError."""
     _, body = decode_json_payload(payload, SUMMARY_SCHEMA)
     try:
         return str(body["vehicle_id"]), str(body["mission"]), _summary_from_json(body["summary"])

@@ -66,6 +66,7 @@ class TelemetrySample:
 
 
 def encode_telemetry(sample: TelemetrySample) -> bytes:
+    """Telemetry sample -> JSON envelope bytes with a CRC32."""
     body = {"vehicle_id": sample.vehicle_id, "seq": sample.seq, "t_s": sample.t_s,
             "position_ned_m": list(sample.position_ned_m), "velocity_ned_m_s": list(sample.velocity_ned_m_s),
             "attitude_rpy_rad": list(sample.attitude_rpy_rad), "rotor_omega_rad_s": list(sample.rotor_omega_rad_s),
@@ -74,6 +75,7 @@ def encode_telemetry(sample: TelemetrySample) -> bytes:
 
 
 def decode_telemetry(payload: bytes | bytearray | memoryview) -> TelemetrySample:
+    """JSON envelope bytes -> telemetry sample; raises RecordError when corrupt or of another schema."""
     _, body = decode_json_payload(payload, TELEMETRY_SCHEMA)
     try:
         return TelemetrySample(**body)

@@ -48,6 +48,7 @@ def _loop_part(loop: str) -> str:
 
 
 def mission_prefix(vehicle: str, mission: str) -> str:
+    """Key prefix of one vehicle's memory of one mission."""
     return f"{ROOT}/{validate_chunk(vehicle, 'vehicle id')}/ilc/{validate_chunk(mission, 'mission name')}"
 
 
@@ -85,6 +86,7 @@ def telemetry_selector(vehicle: str | None = None) -> str:
 
 
 def summary_selector(vehicle: str | None = None) -> str:
+    """Key of the per-iteration summary of one vehicle's mission."""
     v = "*" if vehicle is None else validate_chunk(vehicle, "vehicle id")
     return f"{ROOT}/{v}/ilc/*/summary"
 

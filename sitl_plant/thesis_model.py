@@ -38,6 +38,7 @@ class SampledTrajectory(Protocol):
 
 
 class Schedule(Protocol):
+    """s(k), as ilc_gcs.learning.schedules.GainSchedule defines it."""
     def factor(self, k: int, last_max_error: float | None, previous: float | None) -> float: ...
 
 

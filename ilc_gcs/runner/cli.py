@@ -81,6 +81,7 @@ def _physical(traj, args) -> tuple[list[IterationSummary], list[IterationTrace],
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Entry point of mavilc-inprocess; returns the exit code."""
     args = _parser().parse_args(argv)
     try:
         if args.iterations < 1:

@@ -34,6 +34,7 @@ class PlantSetup:
 
 @dataclass(frozen=True)
 class InProcessIteration:
+    """One in-process iteration: the learner's outcome and the rotor speeds flown."""
     outcome: IterationOutcome
     rotor_omega_rad_s: NDArray[np.float64]   # (N, 4)
 

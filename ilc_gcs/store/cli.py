@@ -17,6 +17,7 @@ DEFAULT_ROOT = Path.home() / ".local" / "share" / "mavilc" / "store"
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of mavilc-store; returns the exit code."""
     p = argparse.ArgumentParser(
         prog="mavilc-store",
         description="Keep every mavilc iteration record durably and answer Zenoh queries on "

@@ -23,6 +23,7 @@ log = logging.getLogger("mavilc.store")
 
 
 def encoding_for(key: str) -> str:
+    """The Zenoh encoding a stored key's payload is served with."""
     return JSON_ENCODING if key.endswith("/summary") else RECORD_ENCODING
 
 
