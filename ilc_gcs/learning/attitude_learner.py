@@ -1,0 +1,81 @@
+"""Attitude-loop learning (eq. 4.78 for u2..u4), for a plant that learns its own attitude loop.
+
+The plant's inner loop applies ``u_k(t) + Kp e(t) + Kd de(t)`` continuously (at its physics
+rate); this class keeps u_k on the control grid. At each control sample t_i the plant measures
+the attitude error and the stored table is updated to ``u_k(t_i) + Kp e(t_i) + Kd de(t_i)``,
+the online PD ILC of eq. 4.78 as the listing samples it (ERRATA item 9). The memory resets
+with the iteration counter when asked (``reset_memory``).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .laws import PDILC, LawConfig, gains_for_law
+from .memory import IterationMemory
+
+ATTITUDE_CHANNELS = ("u2", "u3", "u4")
+
+
+class AttitudeLearner:
+    """Online PD ILC on (u2, u3, u4) over a fixed control grid."""
+
+    def __init__(self, duration_s: float, control_rate_hz: float, kp: tuple[float, float, float],
+                 kd: tuple[float, float, float], u_limit: tuple[float, float, float] = (50.0, 50.0, 1e5)) -> None:
+        if not (math.isfinite(duration_s) and duration_s > 0):
+            raise ValueError(f"duration_s must be > 0, got {duration_s}")
+        n = int(math.floor(duration_s * control_rate_hz + 1e-9)) + 1
+        self._t = np.arange(n) / control_rate_hz
+        self._kp, self._kd, self._lim = tuple(kp), tuple(kd), tuple(u_limit)
+        self.reset_memory()
+
+    def reset_memory(self) -> None:
+        """Forget everything learned (a new mission)."""
+        memory = IterationMemory.zeros(self._t, ATTITUDE_CHANNELS)
+        lim = np.asarray(self._lim)
+        self._law = PDILC(gains_for_law("pd_on", self._kp, self._kd), memory,
+                          LawConfig(u_min=tuple(-lim), u_max=tuple(lim)))
+        self._active = False
+        self._last = -1
+
+    @property
+    def memory(self) -> IterationMemory:
+        return self._law.memory
+
+    @property
+    def n_samples(self) -> int:
+        return len(self._t)
+
+    def begin_iteration(self) -> int:
+        """Start iteration k+1 (abandoning an unfinished one); returns k+1."""
+        if self._active:
+            self._law.abort_iteration()
+        self._law.begin_iteration()
+        self._active = True
+        self._last = -1
+        return self._law.k_next
+
+    def step(self, i: int, angle_err_rad: NDArray[np.float64], rate_err_rad_s: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Record the error at control sample i; return the stored feedforward u_k(t_i) to apply
+        over [t_i, t_i+1). Past the end of the grid the last stored value holds and nothing is learned."""
+        if not self._active:
+            return np.zeros(3)
+        if i >= self.n_samples:
+            return self._law.feedforward(self.n_samples - 1).copy()
+        ff = self._law.feedforward(i).copy()
+        self._law.input(i, np.asarray(angle_err_rad, dtype=float), np.asarray(rate_err_rad_s, dtype=float))
+        self._last = i
+        return ff
+
+    def end_iteration(self) -> bool:
+        """Commit the run if it covered the whole grid; otherwise drop it. Returns True if committed."""
+        if not self._active:
+            return False
+        self._active = False
+        if self._last < self.n_samples - 1:
+            self._law.abort_iteration()
+            return False
+        self._law.end_iteration()
+        return True

@@ -1,0 +1,48 @@
+"""Plant-side attitude learning (eq. 4.78 on u2..u4) flown on the physical plant."""
+from __future__ import annotations
+
+import numpy as np
+
+from ilc_gcs.learning.attitude_learner import AttitudeLearner
+from sitl_plant.disturbances import make_disturbance
+from sitl_plant.inner_loop import AttitudeControlledPlant, AttitudeSetpoint
+from sitl_plant.params import OS4
+
+
+def _fly(learner: AttitudeLearner | None, iterations: int) -> list[float]:
+    plant = AttitudeControlledPlant(OS4, physics_rate_hz=1000.0, disturbance=make_disturbance("repetitive"))
+    worst = []
+    for _ in range(iterations):
+        plant.reset(pos_ned_m=(0.0, 0.0, -10.0))
+        if learner:
+            learner.begin_iteration()
+        peak = 0.0
+        for i in range(201):
+            e_ang = -plant.euler_rad                 # desired attitude: level, yaw 0
+            e_rate = -plant.euler_rates_rad_s
+            ff = learner.step(i, e_ang, e_rate) if learner else np.zeros(3)
+            peak = max(peak, float(np.max(np.abs(plant.euler_rad[:2]))))
+            plant.advance(AttitudeSetpoint(thrust_n=OS4.mass_kg * OS4.gravity_m_s2, stored_u=tuple(ff)), 10)
+        if learner:
+            assert learner.end_iteration()
+        worst.append(peak)
+    return worst
+
+
+def test_attitude_learning_rejects_the_repetitive_disturbance():
+    learner = AttitudeLearner(2.0, 100.0, kp=(5.0, 5.0, 500.0), kd=(7.5, 7.5, 750.0))
+    learned = _fly(learner, 6)
+    plain = _fly(None, 1)[0]
+    assert abs(learned[0] - plain) < 1e-9      # iteration 1 is feedback only: nothing stored yet
+    assert learned[-1] < 0.2 * learned[0]
+    assert learner.memory.k == 6
+
+
+def test_incomplete_iteration_is_dropped():
+    learner = AttitudeLearner(1.0, 100.0, kp=(5.0, 5.0, 500.0), kd=(7.5, 7.5, 750.0))
+    learner.begin_iteration()
+    for i in range(50):
+        learner.step(i, np.ones(3), np.zeros(3))
+    before = learner.memory.u.copy()
+    assert not learner.end_iteration()
+    assert learner.memory.k == 0 and np.array_equal(learner.memory.u, before)
