@@ -106,7 +106,8 @@ class PlantServer:
     def iteration_reset(self, north_m: float, east_m: float, down_m: float, yaw_rad: float, hover: bool) -> int:
         self.vehicle.iteration_reset((north_m, east_m, down_m), yaw_rad, hover)
         t0_ms = self.vehicle.t_us // 1000
-        self.statustext(mavlink.MAV_SEVERITY_INFO, f"{prof.RESET_STATUSTEXT_PREFIX}: t=0 at boot {t0_ms} ms")
+        self.vehicle.outbox.append(StatusText(mavlink.MAV_SEVERITY_INFO,
+                                              f"{prof.RESET_STATUSTEXT_PREFIX}: t=0 at boot {t0_ms} ms"))
         return t0_ms
 
     # ----- incoming -----

@@ -45,6 +45,8 @@ class PlantProcess:
         try:
             self.conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{self.port}", source_system=GCS_SYSID,
                                                    source_component=mavlink.MAV_COMP_ID_MISSIONPLANNER)
+            # the plant streams ~300 msg/s: a test that pauses reading must not overflow and lose an ACK
+            self.conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 * 1024 * 1024)
             deadline = time.monotonic() + self.startup_timeout_s
             while time.monotonic() < deadline:
                 if self.proc.poll() is not None:
@@ -94,7 +96,8 @@ class PlantProcess:
                 return
 
     def command(self, cmd: int, *params: float, timeout_s: float = 3.0) -> Any:
-        """COMMAND_LONG; returns the matching COMMAND_ACK (or None)."""
+        """COMMAND_LONG; returns the matching COMMAND_ACK (or None). Drops the backlog first."""
+        self.drain()
         p = list(params) + [0.0] * (7 - len(params))
         self.conn.mav.command_long_send(self.sysid, 1, cmd, 0, *p)
         return self.recv("COMMAND_ACK", timeout_s, lambda m: m.command == cmd)
