@@ -46,8 +46,8 @@ class OuterGains:
     Kd_z = 3 keeps g T Kd_z well inside the zero-order-hold stability bound of 2.
     """
 
-    kp_xyz: tuple[float, float, float] = (0.4, 0.4, 12.0)
-    kd_xyz: tuple[float, float, float] = (0.6, 0.6, 3.0)
+    kp_xyz: tuple[float, float, float] = (2.0, 2.0, 12.0)
+    kd_xyz: tuple[float, float, float] = (2.0, 2.0, 3.0)
 
     def __post_init__(self) -> None:
         if len(self.kp_xyz) != 3 or len(self.kd_xyz) != 3:
@@ -58,7 +58,18 @@ class OuterGains:
 
 @dataclass(frozen=True)
 class LearnerConfig:
-    """How the quadrotor learner flies and learns a mission."""
+    """How the quadrotor learner flies and learns a mission.
+
+    ``lead_samples``: per channel (u1, ux, uy, dux, duy), how many samples later the feedback that
+    is committed to the stored input at t_n was taken (u_{k+1}(t_n) = u_k(t_n) + fb_k(t_{n+L})): the
+    error at t_n cannot depend on the input at t_n, so a lead matching the relative degree lets every
+    sample learn (ERRATA, robustness study). One int applies to every channel.
+
+    ``max_specific_thrust_m_s2``: the vehicle's maximum collective thrust over its mass, that is
+    g / hover_thrust_norm (the vehicle profile knows it). The default is the OS4's 9.75 N / 0.52 kg.
+
+    ``compensate_yaw``: rotate the learned (u_x, u_y) into the measured heading (quad_outer).
+    """
 
     control_rate_hz: float = 100.0
     law: str = "spd"
@@ -67,16 +78,27 @@ class LearnerConfig:
     schedule_error_threshold_m: float = 2e-3
     gains: OuterGains = field(default_factory=OuterGains)
     qfilter_hz: float | None = 5.0
-    lead_samples: int = 1
+    lead_samples: int | tuple[int, int, int, int, int] = (1, 2, 2, 2, 2)
     gravity_m_s2: float = 9.81
-    max_specific_thrust_m_s2: float = 40.0
+    max_specific_thrust_m_s2: float = 18.75
     yaw_rad: float = 0.0
+    compensate_yaw: bool = True
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.control_rate_hz) and self.control_rate_hz > 0):
             raise ValueError(f"control_rate_hz must be > 0, got {self.control_rate_hz}")
-        if self.lead_samples < 0:
-            raise ValueError("lead_samples must be >= 0")
+        leads = self.leads
+        if len(leads) != len(CHANNELS) or any(v < 0 for v in leads):
+            raise ValueError(f"lead_samples must be one int >= 0 or {len(CHANNELS)} of them, got {self.lead_samples!r}")
+        if not (math.isfinite(self.max_specific_thrust_m_s2) and self.max_specific_thrust_m_s2 > self.gravity_m_s2):
+            raise ValueError(f"max_specific_thrust_m_s2 must exceed g = {self.gravity_m_s2} (a vehicle that can hover),"
+                             f" got {self.max_specific_thrust_m_s2}")
+
+    @property
+    def leads(self) -> tuple[int, ...]:
+        if isinstance(self.lead_samples, int):
+            return (self.lead_samples,) * len(CHANNELS)
+        return tuple(int(v) for v in self.lead_samples)
 
     @property
     def dt_s(self) -> float:
@@ -104,14 +126,18 @@ class QuadLearner:
         kd = [g * dz, dx, dy, dx, dy]
         qf = QFilter(self.config.qfilter_hz, self.config.control_rate_hz) if self.config.qfilter_hz else None
         big = self.config.max_specific_thrust_m_s2
-        cfg = LawConfig(qfilter=qf, lead_samples=self.config.lead_samples,
+        cfg = LawConfig(qfilter=qf, lead_samples=1,
                         u_min=(0.0, -0.95, -0.95, -1e3, -1e3), u_max=(big, 0.95, 0.95, 1e3, 1e3))
         schedule = make_schedule(self.config.schedule, self.config.schedule_s_max,
                                  self.config.schedule_error_threshold_m) if self.config.law.startswith("spd") else None
         self._law: PDILC = make_law(self.config.law, kp, kd, memory, cfg, schedule=schedule)
         self._pos = np.zeros((n, 3))
         self._ang = np.zeros((n, 3))
-        self._prev_vel: NDArray[np.float64] | None = None
+        self._prev_e_vel: NDArray[np.float64] | None = None
+        self._ff = np.zeros((n, len(CHANNELS)))
+        self._applied = np.zeros((n, len(CHANNELS)))
+        self._e = np.zeros((n, len(CHANNELS)))
+        self._de = np.zeros((n, len(CHANNELS)))
         self._active = False
 
     @property
@@ -134,7 +160,8 @@ class QuadLearner:
         self._law.begin_iteration()
         self._pos[:] = np.nan
         self._ang[:] = np.nan
-        self._prev_vel = None
+        self._prev_e_vel = None
+        self._applied[:] = np.nan
         self._active = True
         return self._law.k_next
 
@@ -145,17 +172,25 @@ class QuadLearner:
         pos = ned_to_thesis_position(np.array([state.north_m, state.east_m, state.down_m]))
         vel = ned_to_thesis_position(np.array([state.vn_m_s, state.ve_m_s, state.vd_m_s]))
         d = self._des
-        acc = d.acc_m_s2[i] if self._prev_vel is None else (vel - self._prev_vel) / self.config.dt_s
-        self._prev_vel = vel
         e_pos = d.pos_m[i] - pos
         e_vel = d.vel_m_s[i] - vel
-        e_acc = d.acc_m_s2[i] - acc
+        # acceleration error: backward difference of the velocity error, i.e. measured acceleration
+        # (v_i - v_{i-1}) / T against the desired one taken the same way, so that both lag T/2 alike
+        e_acc = np.zeros(3) if self._prev_e_vel is None else (e_vel - self._prev_e_vel) / self.config.dt_s
+        self._prev_e_vel = e_vel
         e = np.array([e_pos[2], e_pos[0], e_pos[1], e_vel[0], e_vel[1]])
         de = np.array([e_vel[2], e_vel[0], e_vel[1], e_acc[0], e_acc[1]])
         u = self._law.propose(i, e, de)
-        att = desired_attitude(u[1], u[2], u[3], u[4], state.roll_rad, state.rollspeed_rad_s)
+        if self.config.compensate_yaw:
+            att = desired_attitude(u[1], u[2], u[3], u[4], state.roll_rad, state.rollspeed_rad_s,
+                                   yaw_rad=state.yaw_rad, yaw_rate_rad_s=state.yawspeed_rad_s)
+        else:
+            att = desired_attitude(u[1], u[2], u[3], u[4], state.roll_rad, state.rollspeed_rad_s)
         thrust = min(max(u[0], 0.0), self.config.max_specific_thrust_m_s2)
-        self._law.record(i, e, de, np.array([thrust, att.ux_used, att.uy_used, u[3], u[4]]))
+        self._ff[i] = self._law.feedforward(i)
+        self._applied[i] = (thrust, att.ux_used, att.uy_used, u[3], u[4])
+        self._e[i] = e
+        self._de[i] = de
         self._pos[i] = pos
         self._ang[i] = (state.roll_rad, state.pitch_rad, state.yaw_rad)
         yaw = self.config.yaw_rad
@@ -163,12 +198,27 @@ class QuadLearner:
                                               att.pitch_rate_rad_s, 0.0)
         return AttitudeThrustTarget(att.roll_rad, att.pitch_rad, yaw, p, q, r, thrust)
 
+    def _commit_table(self) -> None:
+        """Hand the law the table to store: feedforward at t_n plus the feedback applied at t_{n+L}."""
+        fb = self._applied - self._ff
+        n = fb.shape[0]
+        rows = np.arange(n)
+        table = self._ff.copy()
+        for c, lead in enumerate(self.config.leads):
+            table[:, c] += fb[np.minimum(rows + lead, n - 1), c]
+        for i in range(n):
+            self._law.record(i, self._e[i], self._de[i], table[i])
+
     def end_iteration(self, wall_time_s: float) -> IterationOutcome:
         if not self._active:
             raise RuntimeError("no iteration in progress")
         k = self._law.k_next
         err = self._des.pos_m - self._pos
         summary = summarize(k, err, self._ang, float(self.grid_t_s[-1]), wall_time_s)
+        missing = np.isnan(self._applied).any(axis=1)
+        if missing.any():
+            raise RuntimeError(f"iteration incomplete: no setpoint at sample {int(np.argmax(missing))}; abort it instead")
+        self._commit_table()
         self._law.end_iteration(summary.max_position_error_m)
         self._active = False
         errors = {"e_x_m": err[:, 0].copy(), "e_y_m": err[:, 1].copy(), "e_z_m": err[:, 2].copy()}

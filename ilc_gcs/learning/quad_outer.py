@@ -3,6 +3,11 @@
 u_y and u_x are normalized horizontal accelerations: eq. 3.7 gives Ydd = sin(phi) T/m and
 Xdd = -sin(theta) cos(phi) T/m, so phi_d = asin(u_y) and theta_d = -asin(u_x / cos(phi)).
 Both are clamped to 0.95 as in the listing (ERRATA item 11).
+
+Eq. 3.7 holds at psi = 0. A real vehicle's yaw wanders (eq. 5.2's d4 turns the OS4 by up to 36 deg
+on the circle, and its yaw loop is weak), so the learned (u_x, u_y), which live in the thesis frame
+(north, east), are first rotated into the heading frame by the measured yaw. With yaw 0 the
+mapping is exactly eqs. 4.81 and 4.82.
 """
 from __future__ import annotations
 
@@ -14,7 +19,8 @@ LIM_U = 0.95
 
 @dataclass(frozen=True)
 class DesiredAttitude:
-    """Eqs. 4.81-4.83: desired roll, pitch and their rates; the clamped dummy inputs actually used."""
+    """Eqs. 4.81-4.83: desired roll, pitch and their rates; the clamped dummy inputs actually used
+    (thesis frame: u_x north, u_y east)."""
 
     roll_rad: float
     pitch_rad: float
@@ -28,14 +34,30 @@ def _clamp(v: float, lim: float) -> float:
     return max(-lim, min(lim, v))
 
 
+def to_heading_frame(ux: float, uy: float, dux: float, duy: float, yaw_rad: float,
+                     yaw_rate_rad_s: float) -> tuple[float, float, float, float]:
+    """(u_x, u_y) and their rates from the thesis frame into the frame turned by yaw (and its rate)."""
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    uxh = c * ux + s * uy
+    uyh = -s * ux + c * uy
+    duxh = c * dux + s * duy + yaw_rate_rad_s * uyh
+    duyh = -s * dux + c * duy - yaw_rate_rad_s * uxh
+    return uxh, uyh, duxh, duyh
+
+
 def desired_attitude(ux: float, uy: float, dux: float, duy: float, roll_rad: float, roll_rate_rad_s: float,
-                     lim: float = LIM_U) -> DesiredAttitude:
-    """Eqs. 4.81 and 4.82 with the listing's clamps on u_y and u_x / cos(phi)."""
-    uy_c = _clamp(uy, lim)
+                     lim: float = LIM_U, yaw_rad: float = 0.0, yaw_rate_rad_s: float = 0.0) -> DesiredAttitude:
+    """Eqs. 4.81 and 4.82 with the listing's clamps on u_y and u_x / cos(phi), in the heading frame
+    of the measured yaw (module doc)."""
+    uxh, uyh, duxh, duyh = to_heading_frame(ux, uy, dux, duy, yaw_rad, yaw_rate_rad_s)
+    uy_c = _clamp(uyh, lim)
     cphi = math.cos(roll_rad)
-    uxc = _clamp(ux / cphi, lim)
+    uxc = _clamp(uxh / cphi, lim)
     roll_d = math.asin(uy_c)
     pitch_d = -math.asin(uxc)
-    roll_rate_d = duy / math.sqrt(1.0 - uy_c * uy_c)
-    pitch_rate_d = -(dux + math.tan(roll_rad) * roll_rate_rad_s * ux) / (cphi * math.sqrt(1.0 - uxc * uxc))
-    return DesiredAttitude(roll_d, pitch_d, roll_rate_d, pitch_rate_d, uxc * cphi, uy_c)
+    roll_rate_d = duyh / math.sqrt(1.0 - uy_c * uy_c)
+    pitch_rate_d = -(duxh + math.tan(roll_rad) * roll_rate_rad_s * uxh) / (cphi * math.sqrt(1.0 - uxc * uxc))
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    ux_used_h = uxc * cphi
+    return DesiredAttitude(roll_d, pitch_d, roll_rate_d, pitch_rate_d,
+                           c * ux_used_h - s * uy_c, s * ux_used_h + c * uy_c)

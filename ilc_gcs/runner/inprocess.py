@@ -22,7 +22,13 @@ from ..learning.learner import IterationOutcome, Learner
 
 @dataclass(frozen=True)
 class PlantSetup:
-    """The simulated vehicle of an in-process run."""
+    """The simulated vehicle of an in-process run.
+
+    ``hover_thrust_norm``: the hover thrust (0..1 of the maximum) the ground station believes the
+    vehicle has; specific thrust a becomes thrust hover_thrust_norm * a / g of the maximum, as a
+    vehicle profile normalizes it. None: the vehicle's own (exact). Set it to the nominal OS4's
+    0.523 with a heavier ``params`` to fly a vehicle whose mass the learner does not know.
+    """
 
     params: QuadParams = QuadParams()
     attitude_gains: AttitudeGains = AttitudeGains()
@@ -30,6 +36,19 @@ class PlantSetup:
     disturbance: str = "repetitive"
     disturbance_level: float = 1.0
     seed: int = 0
+    hover_thrust_norm: float | None = None
+
+    def __post_init__(self) -> None:
+        h = self.hover_thrust_norm
+        if h is not None and not (0.0 < h < 1.0):
+            raise ValueError(f"hover_thrust_norm must lie in (0, 1), got {h!r}")
+
+    @property
+    def thrust_per_specific_thrust_kg(self) -> float:
+        """Newtons the vehicle makes per m/s^2 of commanded specific thrust (its mass if known exactly)."""
+        p = self.params
+        h = p.hover_thrust_fraction if self.hover_thrust_norm is None else self.hover_thrust_norm
+        return h * p.max_total_thrust_n / p.gravity_m_s2
 
 
 @dataclass(frozen=True)
@@ -62,7 +81,7 @@ class InProcessRunner:
         learner.begin_iteration()
         n = len(learner.grid_t_s)
         rotors = np.zeros((n, 4))
-        mass = self.setup.params.mass_kg
+        mass = self.setup.thrust_per_specific_thrust_kg
         wall0 = time.perf_counter()
         for i in range(n):
             state = plant.vehicle_state()
