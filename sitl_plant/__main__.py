@@ -31,6 +31,7 @@ def _home(text: str) -> tuple[float, float, float]:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The sitl-plant command line."""
     p = argparse.ArgumentParser(prog="sitl-plant", description=__doc__,
                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--out", action="append", metavar="CONN",
@@ -62,6 +63,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def config_from_args(args: argparse.Namespace) -> PlantConfig:
+    """Parsed arguments -> PlantConfig (raises ValueError on inconsistent options)."""
     noisy = args.noise or args.noise_pos_m is not None or args.noise_att_rad is not None
     pos = args.noise_pos_m if args.noise_pos_m is not None else (DEFAULT_NOISE_POS_M if noisy else 0.0)
     att = args.noise_att_rad if args.noise_att_rad is not None else (DEFAULT_NOISE_ATT_RAD if noisy else 0.0)
@@ -75,6 +77,7 @@ def config_from_args(args: argparse.Namespace) -> PlantConfig:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Console entry point: parse, build the server, serve until SIGINT/SIGTERM."""
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

@@ -48,22 +48,26 @@ class TelemetryContext:
 
 
 def attitude(c: TelemetryContext) -> object:
+    """ATTITUDE (30): ZYX Euler angles and FRD body rates."""
     r = c.v.reported()
     return mavlink.MAVLink_attitude_message(c.time_boot_ms, *map(float, r.euler_rad), *map(float, r.omega_frd_rad_s))
 
 
 def attitude_quaternion(c: TelemetryContext) -> object:
+    """ATTITUDE_QUATERNION (31): body-to-NED quaternion (w, x, y, z) and body rates."""
     r = c.v.reported()
     return mavlink.MAVLink_attitude_quaternion_message(c.time_boot_ms, *map(float, r.q_wxyz),
                                                        *map(float, r.omega_frd_rad_s), [0.0, 0.0, 0.0, 0.0])
 
 
 def local_position_ned(c: TelemetryContext) -> object:
+    """LOCAL_POSITION_NED (32): position and velocity, NED from home, z down."""
     r = c.v.reported()
     return mavlink.MAVLink_local_position_ned_message(c.time_boot_ms, *map(float, r.pos_ned_m), *map(float, r.vel_ned_m_s))
 
 
 def global_position_int(c: TelemetryContext) -> object:
+    """GLOBAL_POSITION_INT (33): flat-earth lat/lon around home, altitudes in mm."""
     r = c.v.reported()
     n, e, d = (float(x) for x in r.pos_ned_m)
     vn, ve, vd = (float(x) for x in r.vel_ned_m_s)
@@ -75,6 +79,7 @@ def global_position_int(c: TelemetryContext) -> object:
 
 
 def attitude_target(c: TelemetryContext) -> object:
+    """ATTITUDE_TARGET (83): the setpoint being tracked."""
     sp = c.v.setpoint
     return mavlink.MAVLink_attitude_target_message(c.time_boot_ms, sp.type_mask, list(sp.q), *sp.body_rates_rad_s,
                                                    float(sp.thrust_norm))
@@ -86,15 +91,18 @@ def _rotor_fraction(c: TelemetryContext) -> list[float]:
 
 
 def servo_output_raw(c: TelemetryContext) -> object:
+    """SERVO_OUTPUT_RAW (36): PWM 1000 + 1000 Omega/Omega_max per rotor."""
     pwm = [int(round(1000 + 1000 * f)) for f in _rotor_fraction(c)] + [0] * 12
     return mavlink.MAVLink_servo_output_raw_message(c.v.t_us & 0xFFFFFFFF, 0, *pwm)
 
 
 def actuator_output_status(c: TelemetryContext) -> object:
+    """ACTUATOR_OUTPUT_STATUS (375): Omega/Omega_max per rotor."""
     return mavlink.MAVLink_actuator_output_status_message(c.v.t_us, 4, _rotor_fraction(c) + [0.0] * 28)
 
 
 def sys_status(c: TelemetryContext) -> object:
+    """SYS_STATUS (1): sensors present/enabled/healthy (prearm ok), battery."""
     v = c.v
     return mavlink.MAVLink_sys_status_message(
         _SENSORS, _SENSORS, _SENSORS, 200, int(v.battery_voltage_v() * 1000), int(v.battery_current_a() * 100),
@@ -102,10 +110,12 @@ def sys_status(c: TelemetryContext) -> object:
 
 
 def extended_sys_state(c: TelemetryContext) -> object:
+    """EXTENDED_SYS_STATE (245): landed state."""
     return mavlink.MAVLink_extended_sys_state_message(mavlink.MAV_VTOL_STATE_UNDEFINED, c.v.landed_state())
 
 
 def battery_status(c: TelemetryContext) -> object:
+    """BATTERY_STATUS (147): a 4S LiPo discharged by the commanded thrust."""
     v = c.v
     cell_mv = int(v.battery_voltage_v() / 4 * 1000)
     return mavlink.MAVLink_battery_status_message(
@@ -114,6 +124,7 @@ def battery_status(c: TelemetryContext) -> object:
 
 
 def system_time(c: TelemetryContext) -> object:
+    """SYSTEM_TIME (2): Unix time = epoch + simulation time."""
     return mavlink.MAVLink_system_time_message(c.epoch_unix_us + c.v.t_us, c.time_boot_ms)
 
 
@@ -133,6 +144,7 @@ BUILDERS: dict[str, Builder] = {
 
 
 def home_position(c: TelemetryContext) -> object:
+    """HOME_POSITION (242): the configured home, NED origin."""
     lat, lon = c.lat_lon_e7(0.0, 0.0)
     return mavlink.MAVLink_home_position_message(lat, lon, int(round(c.home_alt_m * 1000)), 0.0, 0.0, 0.0,
                                                  [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, c.v.t_us)
