@@ -1,0 +1,161 @@
+"""``ilc-gcs fly --config FILE.toml``: mission, learner gains and link options from a TOML file.
+
+Every section and key is optional; command-line options override the file. Unknown sections or
+keys, wrong types and bad values are errors that name the file, section and key::
+
+    [mission]
+    name = "takeoff"          # a built-in mission, or
+    # file = "my_path.toml"   # a trajectory file (.toml or .csv), relative to this file, or
+    # [[mission.segment]]     # segments inline (the mission-file format of ilc_gcs.missions)
+    origin_up_m = 2.0         # shift the mission up (m); "auto": lowest point 2 m above ground
+
+    [learner]
+    law = "spd"               # spd, pd (= pd_on), or any ilc_gcs.learning.laws.LAW_NAMES
+    schedule = "bounded"      # SPD schedule: const, k, k!, bounded
+    schedule_s_max = 3.0
+    schedule_error_threshold_m = 0.002
+    control_rate_hz = 100.0
+    qfilter_hz = 5.0          # 0 disables the Q-filter
+    lead_samples = 1
+
+    [gains]                   # outer-loop gains on (x, y, z), sampled-link defaults (quad_learner.py)
+    kp_xyz = [0.4, 0.4, 12.0]
+    kd_xyz = [0.6, 0.6, 3.0]
+
+    [link]
+    connect = "udpin:0.0.0.0:14550"
+    vehicle = "auto"          # auto, plant, px4, ardupilot
+    target_system = 1
+    heartbeat_timeout_s = 10.0
+    loss_timeout_s = 1.5
+
+    [safety]
+    max_position_error_m = 5.0
+    land = true               # land at the end / after an abort (false: hand over to a hold mode)
+    abort_hover_s = 1.0
+
+    [settle]                  # vehicles without a reset: when they are back at the initial state
+    position_tol_m = 0.05
+    speed_tol_m_s = 0.05
+    tilt_deg = 2.0
+    hold_s = 1.0
+    timeout_s = 60.0
+"""
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .missions import Trajectory, TrajectoryFileError, load_trajectory, mission_from_toml_dict
+
+
+class ConfigError(ValueError):
+    """A malformed configuration file; the message names file, section and key."""
+
+
+NUM, INT, STR, BOOL, VEC3 = "number", "integer", "string", "boolean", "list of 3 numbers"
+SCHEMA: dict[str, dict[str, str]] = {
+    "mission": {"name": STR, "file": STR, "origin_up_m": "number or \"auto\"", "segment": "segments", "yaw_rad": NUM},
+    "learner": {"law": STR, "schedule": STR, "schedule_s_max": NUM, "schedule_error_threshold_m": NUM,
+                "control_rate_hz": NUM, "qfilter_hz": NUM, "lead_samples": INT},
+    "gains": {"kp_xyz": VEC3, "kd_xyz": VEC3},
+    "link": {"connect": STR, "vehicle": STR, "target_system": INT, "heartbeat_timeout_s": NUM, "loss_timeout_s": NUM},
+    "safety": {"max_position_error_m": NUM, "land": BOOL, "abort_hover_s": NUM},
+    "settle": {"position_tol_m": NUM, "speed_tol_m_s": NUM, "tilt_deg": NUM, "hold_s": NUM, "timeout_s": NUM},
+}
+
+
+@dataclass(frozen=True)
+class GcsConfig:
+    """The parsed file: per section, the keys that were given (validated), plus the mission."""
+
+    path: Path | None = None
+    mission: Trajectory | None = None
+    sections: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+    def get(self, section: str, key: str, default: Any) -> Any:
+        """The file's value, or ``default`` when the file does not set it (explicit, not silent)."""
+        values = self.sections[section] if section in self.sections else {}
+        return values[key] if key in values else default
+
+
+def _check(path: Path, section: str, key: str, kind: str, value: Any) -> Any:
+    where = f"{path}: [{section}] {key}"
+    is_num = isinstance(value, (int, float)) and not isinstance(value, bool)
+    if kind == NUM:
+        if not is_num or not math.isfinite(value):
+            raise ConfigError(f"{where} must be a finite number, got {value!r}")
+        return float(value)
+    if kind == INT:
+        if not isinstance(value, int) or isinstance(value, bool):
+            raise ConfigError(f"{where} must be an integer, got {value!r}")
+        return value
+    if kind == STR:
+        if not isinstance(value, str) or not value:
+            raise ConfigError(f"{where} must be a non-empty string, got {value!r}")
+        return value
+    if kind == BOOL:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where} must be true or false, got {value!r}")
+        return value
+    if kind == VEC3:
+        ok = isinstance(value, list) and len(value) == 3 and all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v >= 0 for v in value)
+        if not ok:
+            raise ConfigError(f"{where} must be a list of 3 finite numbers >= 0 [x, y, z], got {value!r}")
+        return tuple(float(v) for v in value)
+    if key == "origin_up_m":
+        if value == "auto":
+            return value
+        if not is_num or not math.isfinite(value):
+            raise ConfigError(f"{where} must be a number or \"auto\", got {value!r}")
+        return float(value)
+    return value
+
+
+def _mission(path: Path, table: dict[str, Any], text: str) -> Trajectory | None:
+    given = [k for k in ("name", "file", "segment") if k in table]
+    if len(given) > 1:
+        raise ConfigError(f"{path}: [mission] give one of name, file or [[mission.segment]], not {' and '.join(given)}")
+    try:
+        if "name" in table:
+            return mission_from_toml_dict({"mission": table["name"]}, path)
+        if "file" in table:
+            file = Path(table["file"])
+            return load_trajectory(file if file.is_absolute() else path.parent / file)
+        if "segment" in table:
+            data = {k: table[k] for k in ("segment", "yaw_rad") if k in table}
+            return mission_from_toml_dict(data, path, text)
+    except TrajectoryFileError as exc:
+        raise ConfigError(f"[mission] {exc}") from None
+    return None
+
+
+def load_config(path: str | Path) -> GcsConfig:
+    """Parse and validate a GCS config file; ConfigError for anything malformed."""
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read config file: {exc.strerror}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{p}: invalid TOML: {exc}") from None
+    unknown = sorted(set(data) - set(SCHEMA))
+    if unknown:
+        raise ConfigError(f"{p}: unknown section(s) {unknown}; allowed: {sorted(SCHEMA)}")
+    sections: dict[str, dict[str, Any]] = {}
+    for section, table in data.items():
+        if not isinstance(table, dict):
+            raise ConfigError(f"{p}: {section} must be a [{section}] table, got {table!r}")
+        bad = sorted(set(table) - set(SCHEMA[section]))
+        if bad:
+            raise ConfigError(f"{p}: [{section}] unknown key(s) {bad}; allowed: {sorted(SCHEMA[section])}")
+        sections[section] = {k: _check(p, section, k, SCHEMA[section][k], v) for k, v in table.items()
+                             if k not in ("segment", "name", "file", "yaw_rad") or section != "mission"}
+    mission = _mission(p, data["mission"], text) if "mission" in data else None
+    return GcsConfig(p, mission, sections)

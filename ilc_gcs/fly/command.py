@@ -1,0 +1,187 @@
+"""``ilc-gcs fly``: options, config merge, and the run from connection to report.
+
+Exit status: 0 all iterations flown; 1 the run was aborted (heartbeat lost, error bound, Ctrl-C);
+2 bad input (options, config or mission file); 3 link or vehicle refused (no heartbeat within
+the timeout, arming refused with its reason, a parameter that would not stick).
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+from ..config import ConfigError, GcsConfig, load_config
+from ..learning.laws import LAW_NAMES
+from ..learning.memory import IterationMemory
+from ..learning.quad_learner import LearnerConfig, OuterGains, QuadLearner
+from ..link import LinkError, LinkOptions, VehicleLink
+from ..missions import MISSION_NAMES, TrajectoryFileError, UnknownMissionError, get_mission, sample_on_grid
+from ..vehicles import VEHICLE_CHOICES, SettleCriterion, select_profile
+from .mission import place_mission, resolve_mission
+from .output import save_memory, table_text, write_plots, write_report
+from .runner import FlyRunner, IterationSink, SafetyOptions
+
+EXIT_OK, EXIT_ABORTED, EXIT_BAD_INPUT, EXIT_LINK = 0, 1, 2, 3
+LAW_ALIASES = {"pd": "pd_on"}
+
+
+def add_fly_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    p = subparsers.add_parser("fly", help="fly a mission again and again over MAVLink, learning each time",
+                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--connect", help="mavutil connection string (default: udpin:0.0.0.0:14550)")
+    p.add_argument("--mission", help=f"built-in mission ({', '.join(MISSION_NAMES)}) or a .toml/.csv file "
+                   "(default: takeoff)")
+    p.add_argument("--law", help=f"ILC law: spd (default), pd, or one of {', '.join(LAW_NAMES)}")
+    p.add_argument("--iterations", type=int, default=9, help="iterations to fly (default: 9)")
+    p.add_argument("--vehicle", choices=VEHICLE_CHOICES, help="vehicle profile (default: auto)")
+    p.add_argument("--config", type=Path, help="TOML file: mission, learner gains, link, safety (see ilc_gcs/config.py)")
+    p.add_argument("--json", type=Path, help="write the run report (one record per iteration) here")
+    p.add_argument("--plots", type=Path, help="write convergence.png and tracking.png in this directory")
+    p.add_argument("--tlog", type=Path, help="write a .tlog of the received MAVLink traffic")
+    p.add_argument("--memory-out", type=Path, help="save the learner's memory (.npz) after each completed iteration")
+    p.add_argument("--target-system", type=int, help="MAVLink system id of the vehicle (default: first heartbeat)")
+    p.add_argument("--heartbeat-timeout", type=float, help="seconds to wait for the vehicle's heartbeat (default: 10)")
+    p.add_argument("--origin-up-m", help='shift the mission up by this many metres, or "auto" (default: auto, '
+                   "lowest point 2 m above ground)")
+    p.add_argument("--max-error-m", type=float, help="abort an iteration beyond this position error (default: 5 m)")
+    p.add_argument("--no-land", action="store_true", help="at the end / after an abort hand over to a hold mode instead of landing")
+    p.set_defaults(func=cmd_fly)
+    return p
+
+
+def _pick(cli: Any, cfg: GcsConfig, section: str, key: str, default: Any) -> Any:
+    return cli if cli is not None else cfg.get(section, key, default)
+
+
+def _learner_config(args: argparse.Namespace, cfg: GcsConfig, max_specific_thrust_m_s2: float) -> LearnerConfig:
+    d = LearnerConfig()
+    law = _pick(args.law, cfg, "learner", "law", d.law)
+    law = LAW_ALIASES[law] if law in LAW_ALIASES else law
+    if law not in LAW_NAMES:
+        raise ValueError(f"unknown law {law!r}; choose spd, pd or one of {', '.join(LAW_NAMES)}")
+    gains = OuterGains(cfg.get("gains", "kp_xyz", d.gains.kp_xyz), cfg.get("gains", "kd_xyz", d.gains.kd_xyz))
+    q = cfg.get("learner", "qfilter_hz", d.qfilter_hz)
+    return LearnerConfig(
+        control_rate_hz=cfg.get("learner", "control_rate_hz", d.control_rate_hz), law=law,
+        schedule=cfg.get("learner", "schedule", d.schedule),
+        schedule_s_max=cfg.get("learner", "schedule_s_max", d.schedule_s_max),
+        schedule_error_threshold_m=cfg.get("learner", "schedule_error_threshold_m", d.schedule_error_threshold_m),
+        gains=gains, qfilter_hz=q if q else None, lead_samples=cfg.get("learner", "lead_samples", d.lead_samples),
+        max_specific_thrust_m_s2=max_specific_thrust_m_s2)
+
+
+def _settle(cfg: GcsConfig) -> SettleCriterion:
+    d = SettleCriterion()
+    return SettleCriterion(cfg.get("settle", "position_tol_m", d.position_tol_m),
+                           cfg.get("settle", "speed_tol_m_s", d.speed_tol_m_s),
+                           math.radians(cfg.get("settle", "tilt_deg", math.degrees(d.tilt_tol_rad))),
+                           cfg.get("settle", "hold_s", d.hold_s), cfg.get("settle", "timeout_s", d.timeout_s))
+
+
+def _origin(args: argparse.Namespace, cfg: GcsConfig) -> float | str:
+    value = _pick(args.origin_up_m, cfg, "mission", "origin_up_m", "auto")
+    if value == "auto" or isinstance(value, float):
+        return value
+    try:
+        out = float(value)
+    except ValueError:
+        raise ValueError(f'--origin-up-m must be a number or "auto", got {value!r}') from None
+    if not math.isfinite(out):
+        raise ValueError(f"--origin-up-m must be finite, got {value!r}")
+    return out
+
+
+def fly(args: argparse.Namespace, initial_memory: IterationMemory | None = None,
+        on_iteration: IterationSink | None = None) -> int:
+    """The whole command; memory sources/sinks can be injected by callers (Zenoh store wiring)."""
+    try:
+        cfg = load_config(args.config) if args.config is not None else GcsConfig()
+        base = resolve_mission(args.mission) if args.mission is not None else (cfg.mission or get_mission("takeoff"))
+        if args.iterations < 1:
+            raise ValueError(f"--iterations must be >= 1, got {args.iterations}")
+        rate = cfg.get("learner", "control_rate_hz", LearnerConfig().control_rate_hz)
+        traj = place_mission(base, _origin(args, cfg), 1.0 / rate)
+        timeout = _pick(args.heartbeat_timeout, cfg, "link", "heartbeat_timeout_s", 10.0)
+        opts = LinkOptions(connect=_pick(args.connect, cfg, "link", "connect", "udpin:0.0.0.0:14550"),
+                           target_system=_pick(args.target_system, cfg, "link", "target_system", None),
+                           heartbeat_timeout_s=timeout,
+                           loss_timeout_s=cfg.get("link", "loss_timeout_s", 1.5),
+                           tlog_path=str(args.tlog) if args.tlog else None)
+        safety = SafetyOptions(_pick(args.max_error_m, cfg, "safety", "max_position_error_m", 5.0),
+                               cfg.get("safety", "abort_hover_s", 1.0),
+                               False if args.no_land else cfg.get("safety", "land", True))
+        vehicle = _pick(args.vehicle, cfg, "link", "vehicle", "auto")
+        settle = _settle(cfg)
+        _learner_config(args, cfg, 40.0)          # validate before connecting
+    except (ConfigError, TrajectoryFileError, UnknownMissionError, ValueError) as exc:
+        print(f"ilc-gcs fly: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    return _fly_connected(args, cfg, traj, opts, safety, vehicle, settle, initial_memory, on_iteration)
+
+
+def _fly_connected(args, cfg, traj, opts, safety, vehicle, settle, initial_memory, on_iteration) -> int:
+    def status(text: str) -> None:
+        print(f"[vehicle] {text}", flush=True)
+
+    try:
+        link = VehicleLink(opts, on_statustext=status)
+    except LinkError as exc:
+        print(f"ilc-gcs fly: error: {exc}", file=sys.stderr)
+        return EXIT_LINK
+    with link:
+        try:
+            hb = link.connect()
+            print(f"connected: system {link.target_system}, autopilot {hb.autopilot}, type {hb.type}", flush=True)
+            profile = select_profile(link, vehicle, settle)
+            rate = cfg.get("learner", "control_rate_hz", LearnerConfig().control_rate_hz)
+            profile.prepare(link, rate)
+            print(f"vehicle profile {profile.name}{' (lockstep)' if profile.lockstep else ''}, hover thrust "
+                  f"{profile.thrust.hover_thrust_norm:.4f}, control rate {rate:g} Hz", flush=True)
+            lcfg = _learner_config(args, cfg, profile.thrust.max_specific_thrust_m_s2)
+            learner = QuadLearner(traj, lcfg, initial_memory)
+            sink = _with_memory_file(args.memory_out, on_iteration)
+            desired = sample_on_grid(traj, lcfg.dt_s).pos_m
+            runner = FlyRunner(link, profile, learner, traj.initial_pos_m, desired, rate, lcfg.yaw_rad, safety,
+                               sink, lambda s: print(s, flush=True), label=traj.name)
+            result = runner.run(args.iterations, prepared=True)
+        except LinkError as exc:
+            print(f"ilc-gcs fly: error: {exc}", file=sys.stderr)
+            return EXIT_LINK
+        except KeyboardInterrupt:
+            print("ilc-gcs fly: interrupted before the first iteration", file=sys.stderr)
+            return EXIT_ABORTED
+    title = f"{traj.name}, law {lcfg.law}, {profile.name}{' lockstep' if profile.lockstep else ''} over MAVLink"
+    print(table_text(result, title))
+    print(f"simulated {result.sim_time_s:.2f} s in {result.wall_time_s:.2f} s wall: speed x{result.speed_ratio:.1f}")
+    if args.memory_out is not None:
+        save_memory(learner.memory, args.memory_out)
+    if args.plots is not None:
+        for path in write_plots(result, args.plots, traj.name, title):
+            print(f"plot: {path}")
+    if args.json is not None:
+        gains = {**learner.law.gains.as_dict(), "kp_xyz": list(lcfg.gains.kp_xyz), "kd_xyz": list(lcfg.gains.kd_xyz)}
+        write_report(result, args.json, traj.name, lcfg.law, gains,
+                     {"memory_k": learner.memory.k, "control_rate_hz": rate, "origin_up_m": traj.offset_up_m,
+                      "connect": opts.connect, "hover_thrust": profile.thrust.hover_thrust_norm})
+        print(f"report: {args.json}")
+    if result.abort_reason is not None:
+        print(f"ilc-gcs fly: run aborted: {result.abort_reason}", file=sys.stderr)
+        return EXIT_ABORTED
+    return EXIT_OK
+
+
+def _with_memory_file(path: Path | None, sink: IterationSink | None) -> IterationSink | None:
+    if path is None:
+        return sink
+
+    def both(k: int, memory: IterationMemory, outcome: Any) -> None:
+        save_memory(memory, path)
+        if sink is not None:
+            sink(k, memory, outcome)
+    return both
+
+
+def cmd_fly(args: argparse.Namespace) -> int:
+    return fly(args)

@@ -1,0 +1,50 @@
+"""End-of-run output of ``ilc-gcs fly``: the per-iteration table, plots, the JSON run report, memory."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from protocol.summary import RunReport
+
+from ..learning.memory import IterationMemory
+from ..report.plots import plot_convergence, plot_tracking
+from ..report.table import format_table
+from ..report.trace import IterationTrace
+from .runner import FlyResult
+
+
+def table_text(result: FlyResult, title: str) -> str:
+    return format_table(result.summaries, title) if result.summaries else f"{title}\n(no iterations flown)"
+
+
+def write_plots(result: FlyResult, directory: Path, label: str, title: str) -> list[Path]:
+    """convergence.png (every iteration) and tracking.png (first, middle and last completed ones)."""
+    directory.mkdir(parents=True, exist_ok=True)
+    out: list[Path] = []
+    if result.summaries:
+        out.append(plot_convergence({label: result.summaries}, directory / "convergence.png", title))
+    done = result.outcomes
+    if done:
+        picks = sorted({0, len(done) // 2, len(done) - 1})
+        traces = [IterationTrace(done[j].summary.k, done[j].t_s, done[j].pos_m, done[j].pos_d_m,
+                                 done[j].angles_rad, None, label=f"k={done[j].summary.k}") for j in picks]
+        out.append(plot_tracking(traces, directory / "tracking.png", title))
+    return out
+
+
+def write_report(result: FlyResult, path: Path, mission: str, law: str, gains: dict[str, list[float]],
+                 extra: dict[str, Any]) -> None:
+    """protocol.summary.RunReport, one record per iteration flown (aborted ones flagged)."""
+    info = {"vehicle": result.vehicle, "lockstep": result.lockstep, "sim_time_s": result.sim_time_s,
+            "wall_time_s": result.wall_time_s, "speed_ratio": result.speed_ratio,
+            "abort_reason": result.abort_reason, "completed_iterations": len(result.outcomes), **extra}
+    RunReport(mission, law, gains, list(result.summaries), info).write_json(path)
+
+
+def save_memory(memory: IterationMemory, path: Path) -> None:
+    """The learner's memory as .npz (t_s, channels, u, e, de, k): a local sink for inspection and tests."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savez(path, t_s=memory.t_s, channels=np.array(memory.channels), u=memory.u, e=memory.e, de=memory.de,
+             k=np.array(memory.k))

@@ -1,0 +1,190 @@
+"""The MAVLink fly runner: a mission flown again and again on a vehicle, learning every time.
+
+Per iteration: the profile brings the vehicle to the initial state (the plant's reset, or fly
+back and settle); the learner gives one attitude+thrust target per control period from the state
+measured at t_i, the profile normalizes the thrust and the stepper streams it (lockstep or real
+time); after the last sample the learner updates its memory and a progress line is printed.
+
+Aborts (heartbeat lost > 1.5 s, position error beyond the bound, Ctrl-C, link errors) drop the
+iteration (learner.abort_iteration: the memory of completed iterations is untouched), level and
+hover the vehicle, then land it if asked; the run ends there. Whatever happens, the vehicle is
+not left armed without setpoints: the profile's stop() lands it or hands it to a hold mode.
+
+Memory can be injected: build the learner with an initial IterationMemory (warm start, resume),
+and pass ``on_iteration(k, memory, outcome)`` to receive each completed iteration (a store sink).
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+from numpy.typing import NDArray
+
+from protocol.frames import ned_to_thesis_position, thesis_to_ned_position
+from protocol.summary import IterationSummary, summarize
+from protocol.types import VehicleState
+
+from ..learning.learner import IterationOutcome, Learner
+from ..learning.memory import IterationMemory
+from ..link import LinkError, LinkLost, Stepper, VehicleLink
+from ..vehicles.base import VehicleProfile
+
+IterationSink = Callable[[int, IterationMemory, IterationOutcome], None]
+
+
+@dataclass(frozen=True)
+class SafetyOptions:
+    """Abort bound and what to do when stopping."""
+
+    max_position_error_m: float = 5.0
+    abort_hover_s: float = 1.0
+    land: bool = True
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.max_position_error_m) and self.max_position_error_m > 0):
+            raise ValueError(f"max_position_error_m must be > 0, got {self.max_position_error_m}")
+        if not self.abort_hover_s >= 0:
+            raise ValueError("abort_hover_s must be >= 0")
+
+
+class IterationAborted(RuntimeError):
+    """An iteration stopped before its last sample; the message is the reason."""
+
+
+@dataclass
+class FlyResult:
+    """What a run leaves: one summary per iteration flown (aborted ones flagged), the outcomes of
+    the completed ones, and the clock figures."""
+
+    summaries: list[IterationSummary] = field(default_factory=list)
+    outcomes: list[IterationOutcome] = field(default_factory=list)
+    abort_reason: str | None = None
+    sim_time_s: float = 0.0
+    wall_time_s: float = 0.0
+    lockstep: bool = False
+    vehicle: str = ""
+
+    @property
+    def speed_ratio(self) -> float:
+        return self.sim_time_s / self.wall_time_s if self.wall_time_s > 0 else float("nan")
+
+
+class FlyRunner:
+    """Flies ``learner`` over ``link`` with ``profile``."""
+
+    def __init__(self, link: VehicleLink, profile: VehicleProfile, learner: Learner, initial_pos_m: NDArray[np.float64],
+                 desired_pos_m: NDArray[np.float64], control_rate_hz: float, yaw_rad: float = 0.0,
+                 safety: SafetyOptions = SafetyOptions(), on_iteration: IterationSink | None = None,
+                 print_fn: Callable[[str], None] = print, label: str = "") -> None:
+        self.link, self.profile, self.learner = link, profile, learner
+        self.initial_ned_m = thesis_to_ned_position(np.asarray(initial_pos_m, dtype=float))
+        self.desired_pos_m = np.asarray(desired_pos_m, dtype=float)
+        if self.desired_pos_m.shape != (len(learner.grid_t_s), 3):
+            raise ValueError(f"desired positions must be ({len(learner.grid_t_s)}, 3), got {self.desired_pos_m.shape}")
+        self.control_rate_hz = control_rate_hz
+        self.yaw_rad = yaw_rad
+        self.safety = safety
+        self.on_iteration = on_iteration
+        self.print = print_fn
+        self.label = label
+        self.stepper: Stepper | None = None
+
+    # ----- one iteration -----
+    def _fly_iteration(self, stepper: Stepper, state: VehicleState, rec: NDArray[np.float64]) -> int:
+        """Stream the mission; fills rec (N, 6: thesis position, angles) and returns samples flown."""
+        learner, thrust = self.learner, self.profile.thrust
+        bound = self.safety.max_position_error_m
+        for i in range(len(learner.grid_t_s)):
+            pos = ned_to_thesis_position(np.array([state.north_m, state.east_m, state.down_m]))
+            rec[i, :3] = pos
+            rec[i, 3:] = (state.roll_rad, state.pitch_rad, state.yaw_rad)
+            err = float(np.max(np.abs(self.desired_pos_m[i] - pos)))
+            if not err <= bound:
+                raise IterationAborted(f"position error {err:.2f} m beyond the bound {bound:g} m at t = {i / self.control_rate_hz:.2f} s")
+            target = learner.setpoint(i, state)
+            state = stepper.step(target.roll_rad, target.pitch_rad, target.yaw_rad,
+                                 (target.roll_rate_rad_s, target.pitch_rate_rad_s, target.yaw_rate_rad_s),
+                                 thrust.normalized(target.specific_thrust_m_s2))
+        return len(learner.grid_t_s)
+
+    def _aborted_summary(self, k: int, rec: NDArray[np.float64], n: int, wall_s: float, reason: str) -> IterationSummary:
+        n = max(n, 1)
+        err = self.desired_pos_m[:n] - rec[:n, :3]
+        s = summarize(k, np.nan_to_num(err, nan=0.0), np.nan_to_num(rec[:n, 3:], nan=0.0), n / self.control_rate_hz, wall_s)
+        return IterationSummary(**{**s.to_dict(), "aborted": True, "note": reason})
+
+    def run_iteration(self, stepper: Stepper, result: FlyResult) -> None:
+        learner = self.learner
+        state = self.profile.to_initial_state(self.link, stepper, self.initial_ned_m, self.yaw_rad)
+        k = learner.begin_iteration()
+        rec = np.full((len(learner.grid_t_s), 6), np.nan)
+        wall0 = time.perf_counter()
+        try:
+            self._fly_iteration(stepper, state, rec)
+        except (IterationAborted, LinkError, KeyboardInterrupt) as exc:
+            reason = "Ctrl-C" if isinstance(exc, KeyboardInterrupt) else str(exc)
+            learner.abort_iteration(reason)
+            flown = int(np.sum(np.isfinite(rec[:, 0])))
+            summary = self._aborted_summary(k, rec, flown, time.perf_counter() - wall0, reason)
+            result.summaries.append(summary)
+            result.sim_time_s += flown / self.control_rate_hz
+            self.print(summary.progress_line(self.label))
+            raise IterationAborted(reason) from exc
+        outcome = learner.end_iteration(time.perf_counter() - wall0)
+        result.summaries.append(outcome.summary)
+        result.outcomes.append(outcome)
+        result.sim_time_s += float(learner.grid_t_s[-1]) + 1.0 / self.control_rate_hz
+        self.print(outcome.summary.progress_line(self.label))
+        if self.on_iteration is not None:
+            self.on_iteration(outcome.summary.k, learner.memory, outcome)
+
+    # ----- a run -----
+    def _stop(self, stepper: Stepper | None, hover_first: bool, link_ok: bool) -> None:
+        if not link_ok:
+            self.print("link lost: cannot command the vehicle; its own setpoint-loss failsafe takes over")
+            return
+        try:
+            if hover_first and stepper is not None and self.safety.abort_hover_s > 0:
+                self.profile.hover(self.link, stepper, self.safety.abort_hover_s)
+            self.profile.stop(self.link, stepper, self.safety.land)
+        except (LinkError, KeyboardInterrupt) as exc:
+            self.print(f"stopping the vehicle failed: {exc}")
+
+    def run(self, iterations: int, prepared: bool = False) -> FlyResult:
+        """Prepare (unless ``prepared``), start, fly ``iterations`` iterations (or until an abort), stop."""
+        if iterations < 1:
+            raise ValueError(f"iterations must be >= 1, got {iterations}")
+        link, profile = self.link, self.profile
+        if not prepared:
+            profile.prepare(link, self.control_rate_hz)
+        stepper = profile.make_stepper(link, self.control_rate_hz)
+        self.stepper = stepper
+        result = FlyResult(lockstep=profile.lockstep, vehicle=profile.name)
+        started = False
+        try:
+            profile.start(link, stepper, self.initial_ned_m, self.yaw_rad)
+            started = True
+            wall0 = time.perf_counter()
+            try:
+                for _ in range(iterations):
+                    self.run_iteration(stepper, result)
+            finally:
+                result.wall_time_s = time.perf_counter() - wall0
+        except IterationAborted as exc:
+            result.abort_reason = str(exc)
+            cause = exc.__cause__
+            self._stop(stepper, hover_first=not isinstance(cause, LinkLost), link_ok=not isinstance(cause, LinkLost))
+            return result
+        except KeyboardInterrupt:
+            result.abort_reason = "Ctrl-C"
+            self._stop(stepper, hover_first=started, link_ok=True)
+            return result
+        except LinkError:
+            if started or link.armed:
+                self._stop(stepper, hover_first=False, link_ok=True)
+            raise
+        self._stop(stepper, hover_first=False, link_ok=True)
+        return result

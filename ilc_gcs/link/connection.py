@@ -1,0 +1,311 @@
+"""One MAVLink link to one vehicle, over a pymavlink mavutil connection.
+
+Connection strings are mavutil's (``udpin:0.0.0.0:14550``, ``udpout:HOST:PORT``, ``tcp:HOST:PORT``,
+serial devices). Every wait is bounded: no heartbeat within the timeout raises
+:class:`HeartbeatTimeout`; once connected, more than ``loss_timeout_s`` (1.5 s) without the
+target's heartbeat raises :class:`LinkLost` from any receive. A refused command raises
+:class:`CommandRefused` carrying the vehicle's reason (the STATUSTEXT that accompanies the
+COMMAND_ACK). ``--tlog`` uses mavutil's own logfile (received traffic, standard tlog framing).
+"""
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass
+from typing import Any, Callable
+
+os.environ.setdefault("MAVLINK20", "1")   # MAVLink 2 framing; must precede the mavutil import
+from pymavlink import mavutil  # noqa: E402
+
+from protocol import mavlink_profile as prof  # noqa: E402
+from protocol.frames import euler_to_quaternion  # noqa: E402
+
+from .state import StateAssembler  # noqa: E402
+
+mavlink = mavutil.mavlink
+GCS_HEARTBEAT_PERIOD_S = 1.0
+REASON_WAIT_S = 0.3       # how long after a refusing ACK to wait for the STATUSTEXT reason
+
+
+class LinkError(RuntimeError):
+    """Something went wrong on the link; the message says what."""
+
+
+class HeartbeatTimeout(LinkError):
+    """No heartbeat from the target system within the timeout."""
+
+
+class LinkLost(LinkError):
+    """The target's heartbeat stopped for longer than the loss timeout."""
+
+
+class CommandRefused(LinkError):
+    """The vehicle refused (or did not acknowledge) a command; ``reason`` is what it said."""
+
+    def __init__(self, what: str, reason: str) -> None:
+        super().__init__(f"{what} refused: {reason}")
+        self.what = what
+        self.reason = reason
+
+
+@dataclass(frozen=True)
+class LinkOptions:
+    """How to reach the vehicle."""
+
+    connect: str = "udpin:0.0.0.0:14550"
+    target_system: int | None = None      # None: the first autopilot heartbeat decides
+    source_system: int = 255
+    heartbeat_timeout_s: float = 10.0
+    loss_timeout_s: float = 1.5
+    command_timeout_s: float = 1.0
+    command_retries: int = 3
+    tlog_path: str | None = None
+
+    def __post_init__(self) -> None:
+        if not self.connect:
+            raise ValueError("a connection string is needed (e.g. udpin:0.0.0.0:14550)")
+        for name in ("heartbeat_timeout_s", "loss_timeout_s", "command_timeout_s"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"link option {name} must be > 0, got {getattr(self, name)}")
+        if self.target_system is not None and not 1 <= self.target_system <= 255:
+            raise ValueError(f"target system must be 1..255, got {self.target_system}")
+
+
+def _text(value: Any) -> str:
+    if isinstance(value, (bytes, bytearray)):
+        value = value.decode("utf-8", "replace")
+    return str(value).rstrip("\x00")
+
+
+class VehicleLink:
+    """The GCS end of one link: heartbeats both ways, commands, parameters, streams, setpoints."""
+
+    def __init__(self, options: LinkOptions, on_statustext: Callable[[str], None] | None = None) -> None:
+        self.options = options
+        try:
+            self.conn = mavutil.mavlink_connection(options.connect, source_system=options.source_system,
+                                                   source_component=mavlink.MAV_COMP_ID_MISSIONPLANNER)
+        except (OSError, ValueError) as exc:
+            raise LinkError(f"cannot open {options.connect!r}: {exc}") from None
+        if options.tlog_path:
+            self.conn.setup_logfile(options.tlog_path, mode="wb")
+        self.on_statustext = on_statustext
+        self.state = StateAssembler()
+        self.target_system = options.target_system
+        self.target_component = prof.AUTOPILOT_COMPONENT_ID
+        self.heartbeat: Any = None
+        self.last_heartbeat_mono: float | None = None
+        self.statustexts: list[tuple[float, str]] = []
+        self.acks: list[Any] = []
+        self.params: dict[str, float] = {}
+        self.message_intervals: dict[int, int] = {}
+        self._next_gcs_hb = 0.0
+        self.watchdog = True
+
+    # ----- lifecycle -----
+    def close(self) -> None:
+        if self.conn.logfile is not None:
+            self.conn.logfile.close()
+            self.conn.logfile = None
+        self.conn.close()
+
+    def __enter__(self) -> "VehicleLink":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @property
+    def autopilot(self) -> int:
+        """MAV_AUTOPILOT_* of the target's heartbeat."""
+        if self.heartbeat is None:
+            raise LinkError("not connected")
+        return int(self.heartbeat.autopilot)
+
+    @property
+    def armed(self) -> bool:
+        return self.heartbeat is not None and bool(self.heartbeat.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+
+    @property
+    def custom_mode(self) -> int:
+        return -1 if self.heartbeat is None else int(self.heartbeat.custom_mode)
+
+    # ----- receiving -----
+    def send_gcs_heartbeat(self, force: bool = False) -> None:
+        now = time.monotonic()
+        if force or now >= self._next_gcs_hb:
+            self._next_gcs_hb = now + GCS_HEARTBEAT_PERIOD_S
+            try:
+                self.conn.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                                             mavlink.MAV_STATE_ACTIVE)
+            except OSError:
+                pass        # udpin before the vehicle has spoken: nowhere to send yet
+
+    def _is_target_heartbeat(self, msg: Any) -> bool:
+        if msg.get_srcComponent() != self.target_component or not self.conn.probably_vehicle_heartbeat(msg):
+            return False
+        return self.target_system is None or msg.get_srcSystem() == self.target_system
+
+    def _dispatch(self, msg: Any) -> None:
+        kind = msg.get_type()
+        src = msg.get_srcSystem()
+        if kind == "HEARTBEAT":
+            if self._is_target_heartbeat(msg):
+                if self.target_system is None:
+                    self.target_system = src
+                self.heartbeat = msg
+                self.last_heartbeat_mono = time.monotonic()
+            return
+        if src != self.target_system:
+            return
+        if self.state.feed(msg):
+            return
+        if kind == "STATUSTEXT":
+            text = _text(msg.text)
+            self.statustexts.append((time.monotonic(), text))
+            if self.on_statustext is not None:
+                self.on_statustext(text)
+        elif kind == "COMMAND_ACK":
+            self.acks.append(msg)
+        elif kind == "PARAM_VALUE":
+            self.params[_text(msg.param_id)] = float(msg.param_value)
+
+    def check_alive(self) -> None:
+        """Raise LinkLost if the target's heartbeat is older than the loss timeout."""
+        if not self.watchdog or self.last_heartbeat_mono is None:
+            return
+        age = time.monotonic() - self.last_heartbeat_mono
+        if age > self.options.loss_timeout_s:
+            raise LinkLost(f"heartbeat lost: none from system {self.target_system} for {age:.1f} s "
+                           f"(limit {self.options.loss_timeout_s:g} s)")
+
+    def poll(self, timeout_s: float) -> Any:
+        """Receive and dispatch at most one message, waiting up to timeout_s; returns it or None."""
+        self.send_gcs_heartbeat()
+        try:
+            msg = self.conn.recv_match(blocking=True, timeout=max(0.0, timeout_s))
+        except OSError as exc:
+            raise LinkError(f"link {self.options.connect}: {exc}") from None
+        if msg is not None and msg.get_type() != "BAD_DATA":
+            self._dispatch(msg)
+        else:
+            msg = None
+        self.check_alive()
+        return msg
+
+    def wait_for(self, predicate: Callable[[], bool], timeout_s: float, what: str) -> None:
+        """Poll until predicate() holds; LinkError naming ``what`` after timeout_s."""
+        deadline = time.monotonic() + timeout_s
+        while not predicate():
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise LinkError(f"timed out after {timeout_s:g} s waiting for {what}")
+            self.poll(min(left, 0.1))
+
+    def drain(self, max_messages: int = 10000) -> None:
+        """Dispatch whatever is queued, without waiting."""
+        for _ in range(max_messages):
+            if self.poll(0.0) is None:
+                return
+
+    def connect(self) -> Any:
+        """Wait for the target's heartbeat; HeartbeatTimeout after heartbeat_timeout_s."""
+        timeout = self.options.heartbeat_timeout_s
+        deadline = time.monotonic() + timeout
+        while self.heartbeat is None:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                who = "any autopilot" if self.target_system is None else f"system {self.target_system}"
+                raise HeartbeatTimeout(f"no HEARTBEAT from {who} on {self.options.connect} within {timeout:g} s "
+                                       "(is the vehicle running and sending to this address?)")
+            self.poll(min(left, 0.2))
+        self.send_gcs_heartbeat(force=True)
+        return self.heartbeat
+
+    # ----- commands -----
+    def _recent_reason(self, since: float) -> str | None:
+        texts = [t for when, t in self.statustexts if when >= since]
+        return texts[-1] if texts else None
+
+    def command(self, what: str, cmd: int, *params: float, check: bool = True) -> Any:
+        """COMMAND_LONG with retries; returns the ACK. Refusal -> CommandRefused with the reason."""
+        p = [float(v) for v in params] + [0.0] * (7 - len(params))
+        opts = self.options
+        for attempt in range(opts.command_retries):
+            sent = time.monotonic()
+            self.acks.clear()
+            self.conn.mav.command_long_send(self.target_system or 0, self.target_component, cmd, attempt, *p)
+            deadline = sent + opts.command_timeout_s
+            ack = None
+            while ack is None and time.monotonic() < deadline:
+                self.poll(min(0.05, max(0.0, deadline - time.monotonic())))
+                ack = next((a for a in self.acks if a.command == cmd), None)
+            if ack is None:
+                continue
+            if ack.result in (mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_IN_PROGRESS) or not check:
+                return ack
+            end = time.monotonic() + REASON_WAIT_S
+            while self._recent_reason(sent) is None and time.monotonic() < end:
+                self.poll(0.05)
+            result = mavlink.enums["MAV_RESULT"][ack.result].name if ack.result in mavlink.enums["MAV_RESULT"] \
+                else str(ack.result)
+            reason = self._recent_reason(sent)
+            raise CommandRefused(what, f"{reason} ({result})" if reason else result)
+        raise CommandRefused(what, f"no COMMAND_ACK after {opts.command_retries} tries")
+
+    def set_message_interval(self, msg_id: int, rate_hz: float) -> None:
+        """MAV_CMD_SET_MESSAGE_INTERVAL: rate_hz > 0 sets, 0 disables."""
+        interval = -1 if rate_hz <= 0 else int(round(1e6 / rate_hz))
+        self.command(f"SET_MESSAGE_INTERVAL({msg_id})", mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, interval)
+        self.message_intervals[msg_id] = interval
+
+    def request_message(self, msg_id: int) -> None:
+        """MAV_CMD_REQUEST_MESSAGE without waiting for the ACK (the message itself answers)."""
+        self.conn.mav.command_long_send(self.target_system or 0, self.target_component,
+                                        mavlink.MAV_CMD_REQUEST_MESSAGE, 0, msg_id, 0, 0, 0, 0, 0, 0)
+
+    # ----- parameters -----
+    def read_param(self, name: str, timeout_s: float = 1.0, retries: int = 3) -> float | None:
+        """PARAM_REQUEST_READ; the value, or None if the vehicle does not answer (unknown name)."""
+        self.params.pop(name, None)
+        for _ in range(retries):
+            self.conn.mav.param_request_read_send(self.target_system or 0, self.target_component, name.encode(), -1)
+            deadline = time.monotonic() + timeout_s
+            while name not in self.params and time.monotonic() < deadline:
+                self.poll(0.05)
+            if name in self.params:
+                return self.params[name]
+        return None
+
+    def require_param(self, name: str) -> float:
+        value = self.read_param(name)
+        if value is None:
+            raise LinkError(f"parameter {name} not answered by system {self.target_system}")
+        return value
+
+    def set_param(self, name: str, value: float, timeout_s: float = 1.0, retries: int = 3) -> float:
+        """PARAM_SET and read the echo back; LinkError unless the vehicle stored ``value``."""
+        for _ in range(retries):
+            self.params.pop(name, None)
+            self.conn.mav.param_set_send(self.target_system or 0, self.target_component, name.encode(), float(value),
+                                         mavlink.MAV_PARAM_TYPE_REAL32)
+            deadline = time.monotonic() + timeout_s
+            while name not in self.params and time.monotonic() < deadline:
+                self.poll(0.05)
+            if name in self.params:
+                got = self.params[name]
+                if abs(got - float(value)) > 1e-6 * max(1.0, abs(float(value))):
+                    raise LinkError(f"parameter {name}: set {value:g}, vehicle kept {got:g}")
+                return got
+        raise LinkError(f"parameter {name}: no PARAM_VALUE echo after {retries} tries")
+
+    # ----- setpoints -----
+    def send_attitude_target(self, roll_rad: float, pitch_rad: float, yaw_rad: float,
+                             rates_frd_rad_s: tuple[float, float, float] | None, thrust_norm: float) -> None:
+        """SET_ATTITUDE_TARGET: q (NED -> FRD, protocol.frames), FRD body rates (all three or none), thrust 0..1."""
+        q = euler_to_quaternion(roll_rad, pitch_rad, yaw_rad)
+        mask = 0 if rates_frd_rad_s is not None else prof.TYPEMASK_BODY_RATES_IGNORE
+        p, qr, r = rates_frd_rad_s if rates_frd_rad_s is not None else (0.0, 0.0, 0.0)
+        thrust = min(max(float(thrust_norm), 0.0), 1.0)
+        self.conn.mav.set_attitude_target_send(0, self.target_system or 0, self.target_component, mask, list(q),
+                                               float(p), float(qr), float(r), thrust)

@@ -1,0 +1,58 @@
+"""VehicleState from MAVLink telemetry: LOCAL_POSITION_NED (position, velocity) + ATTITUDE (angles, rates)."""
+from __future__ import annotations
+
+from typing import Any
+
+from protocol.types import VehicleState
+
+
+class StateAssembler:
+    """Keeps the newest ATTITUDE and LOCAL_POSITION_NED and pairs them by time_boot_ms.
+
+    ``t0_ms`` is the boot time at which mission time restarts (the plant's reset ACK says it;
+    other vehicles: the instant the mission starts); VehicleState.t_s is mission time.
+    """
+
+    def __init__(self) -> None:
+        self.attitude: Any = None
+        self.position: Any = None
+        self.t0_ms = 0
+
+    def feed(self, msg: Any) -> bool:
+        """Take one message; True if it was telemetry this assembler uses."""
+        kind = msg.get_type()
+        if kind == "ATTITUDE":
+            self.attitude = msg
+            return True
+        if kind == "LOCAL_POSITION_NED":
+            self.position = msg
+            return True
+        return False
+
+    def clear(self) -> None:
+        self.attitude = None
+        self.position = None
+
+    def has_both(self) -> bool:
+        return self.attitude is not None and self.position is not None
+
+    def synchronized_at(self, time_boot_ms: int) -> bool:
+        """Both messages are present and stamped exactly ``time_boot_ms`` (lockstep)."""
+        return (self.has_both() and int(self.attitude.time_boot_ms) == time_boot_ms
+                and int(self.position.time_boot_ms) == time_boot_ms)
+
+    def newest_ms(self) -> int | None:
+        """The older of the two stamps (the time both are at least as new as), or None."""
+        if not self.has_both():
+            return None
+        return min(int(self.attitude.time_boot_ms), int(self.position.time_boot_ms))
+
+    def state(self) -> VehicleState:
+        """The newest pair as a VehicleState (NED/FRD, SI); raises if one is missing."""
+        if not self.has_both():
+            raise RuntimeError("no ATTITUDE and LOCAL_POSITION_NED received yet")
+        a, p = self.attitude, self.position
+        t_s = (max(int(a.time_boot_ms), int(p.time_boot_ms)) - self.t0_ms) * 1e-3
+        return VehicleState(t_s, float(p.x), float(p.y), float(p.z), float(p.vx), float(p.vy), float(p.vz),
+                            float(a.roll), float(a.pitch), float(a.yaw),
+                            float(a.rollspeed), float(a.pitchspeed), float(a.yawspeed))

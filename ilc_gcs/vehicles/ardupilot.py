@@ -1,0 +1,87 @@
+"""ArduCopter: GUIDED_NOGPS (custom mode 20), set after "ArduPilot Ready"; real thrust via GUID_OPTIONS.
+
+Thrust reading: this profile needs SET_ATTITUDE_TARGET thrust to be *thrust* (0..1), not
+ArduCopter's default climb rate, so it sets GUID_OPTIONS bit 3 (value 8) and reads the
+parameter back before flying; it refuses to fly if the bit does not stick. Hover thrust is
+MOT_THST_HOVER (learned in flight; read before the first iteration). The mode is checked in
+the heartbeat just before arming, because a mode set during boot is silently overwritten.
+Ending a run switches to LAND (9); hold means ALT_HOLD (2).
+"""
+from __future__ import annotations
+
+import time
+
+from numpy.typing import NDArray
+
+from protocol import mavlink_profile as prof
+
+from ..link import LinkError, Stepper, VehicleLink
+from ..link.connection import mavlink
+from .base import SettleCriterion, ThrustModel
+from .hold import HoldGains, hold_at
+from .px4 import Px4Profile, arm, confirm_mode, position_ned, set_message_intervals
+
+READY_TEXT = "ArduPilot Ready"
+READY_TIMEOUT_S = 90.0
+
+
+def copter_set_mode(link: VehicleLink, mode: int) -> None:
+    link.command(f"mode {mode}", mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode)
+
+
+def ensure_thrust_is_thrust(link: VehicleLink) -> int:
+    """Set GUID_OPTIONS bit 3 and read it back; returns the value the vehicle holds."""
+    current = int(link.require_param(prof.PARAM_GUID_OPTIONS))
+    if not current & prof.GUID_OPTIONS_THRUST_AS_THRUST:
+        link.set_param(prof.PARAM_GUID_OPTIONS, current | prof.GUID_OPTIONS_THRUST_AS_THRUST)
+    value = int(link.require_param(prof.PARAM_GUID_OPTIONS))
+    if not value & prof.GUID_OPTIONS_THRUST_AS_THRUST:
+        raise LinkError(f"GUID_OPTIONS is {value}: bit 3 (thrust as thrust) did not stick; refusing to fly "
+                        "(SET_ATTITUDE_TARGET thrust would be read as a climb rate)")
+    return value
+
+
+def wait_ready(link: VehicleLink, timeout_s: float = READY_TIMEOUT_S) -> None:
+    """Until STATUSTEXT "ArduPilot Ready", or a standby/active heartbeat if we joined after boot."""
+    deadline = time.monotonic() + timeout_s
+    joined = time.monotonic()
+    while not any(READY_TEXT in t for _, t in link.statustexts):
+        hb = link.heartbeat
+        booted = hb is not None and hb.system_status in (mavlink.MAV_STATE_STANDBY, mavlink.MAV_STATE_ACTIVE)
+        if booted and time.monotonic() - joined > 2.0:
+            return
+        if time.monotonic() > deadline:
+            raise LinkError(f"no {READY_TEXT!r} within {timeout_s:g} s")
+        link.poll(0.1)
+
+
+class ArduPilotProfile(Px4Profile):
+    """An ArduCopter vehicle: same fly-back and hold as PX4, its own modes and thrust semantics."""
+
+    name = "ardupilot"
+
+    def __init__(self, settle: SettleCriterion = SettleCriterion(), hold_gains: HoldGains = HoldGains()) -> None:
+        super().__init__(settle, hold_gains)
+        self.guid_options: int | None = None
+
+    def prepare(self, link: VehicleLink, control_rate_hz: float) -> None:
+        wait_ready(link)
+        self.guid_options = ensure_thrust_is_thrust(link)
+        self.thrust = ThrustModel(link.require_param(prof.HOVER_THRUST_PARAM["ardupilot"]))
+        set_message_intervals(link, control_rate_hz)
+
+    def enter_setpoint_mode(self, link: VehicleLink, stepper: Stepper, yaw_rad: float) -> None:
+        copter_set_mode(link, prof.COPTER_MODE_GUIDED_NOGPS)
+        confirm_mode(link, {prof.COPTER_MODE_GUIDED_NOGPS}, "GUIDED_NOGPS")
+
+    def start(self, link: VehicleLink, stepper: Stepper, initial_ned_m: NDArray, yaw_rad: float) -> None:
+        self.enter_setpoint_mode(link, stepper, yaw_rad)
+        link.drain()
+        if link.custom_mode != prof.COPTER_MODE_GUIDED_NOGPS:      # overwritten at the end of boot
+            self.enter_setpoint_mode(link, stepper, yaw_rad)
+        arm(link)
+        here = position_ned(stepper.current())      # stream at once: no thrust for ~10 s disarms it
+        hold_at(stepper, self.thrust, here, yaw_rad, 0.2, self.hold_gains)
+
+    def stop(self, link: VehicleLink, stepper: Stepper | None, land: bool) -> None:
+        copter_set_mode(link, prof.COPTER_MODE_LAND if land else prof.COPTER_MODE_ALT_HOLD)

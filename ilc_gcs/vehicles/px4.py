@@ -1,0 +1,102 @@
+"""PX4: OFFBOARD (main mode 6) with setpoints streaming before the switch; hover from MPC_THR_HOVER.
+
+No reset: each iteration flies back to the initial state and settles (SettleCriterion). Ending a
+run switches to AUTO.LAND (PX4 lands and disarms itself) or AUTO.LOITER (HOLD).
+"""
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from protocol import mavlink_profile as prof
+from protocol.types import VehicleState
+
+from ..link import LinkError, RealtimeStepper, Stepper, VehicleLink
+from ..link.connection import mavlink
+from .base import SettleCriterion, ThrustModel
+from .hold import HoldGains, fly_back, hold_at
+
+PRESTREAM_S = 1.5          # PX4 wants > 1 s of setpoints at >= 2 Hz before OFFBOARD / arming
+MODE_CONFIRM_S = 3.0
+
+
+def set_message_intervals(link: VehicleLink, control_rate_hz: float) -> None:
+    """ATTITUDE and LOCAL_POSITION_NED at the control rate."""
+    for msg_id in (mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED):
+        link.set_message_interval(msg_id, control_rate_hz)
+
+
+def arm(link: VehicleLink) -> None:
+    """MAV_CMD_COMPONENT_ARM_DISARM(1); CommandRefused carries the vehicle's STATUSTEXT reason."""
+    link.command("arming", mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+
+
+def position_ned(state: VehicleState) -> NDArray[np.float64]:
+    return np.array([state.north_m, state.east_m, state.down_m])
+
+
+def px4_set_mode(link: VehicleLink, main_mode: int, sub_mode: int = 0) -> None:
+    link.command(f"mode {main_mode}.{sub_mode}", mavlink.MAV_CMD_DO_SET_MODE, prof.PX4_DO_SET_MODE_BASE,
+                 main_mode, sub_mode)
+
+
+def confirm_mode(link: VehicleLink, accept: "set[int]", name: str, stepper: Stepper | None = None,
+                 hold: "tuple[ThrustModel, NDArray[np.float64], float] | None" = None) -> None:
+    """Wait for a heartbeat showing one of the custom modes in ``accept`` (streaming holds meanwhile)."""
+    steps = int(MODE_CONFIRM_S / (stepper.dt_s if stepper is not None else 0.1))
+    for _ in range(max(1, steps)):
+        if link.custom_mode in accept:
+            return
+        if stepper is not None and hold is not None:
+            hold_at(stepper, hold[0], hold[1], hold[2], stepper.dt_s)
+        else:
+            link.poll(0.1)
+    raise LinkError(f"the vehicle did not report mode {name} (custom_mode {link.custom_mode})")
+
+
+class Px4Profile:
+    """A PX4 vehicle (or anything that behaves like one on the wire)."""
+
+    name = "px4"
+    lockstep = False
+
+    def __init__(self, settle: SettleCriterion = SettleCriterion(), hold_gains: HoldGains = HoldGains()) -> None:
+        self.settle = settle
+        self.hold_gains = hold_gains
+        self.thrust = ThrustModel(0.5)
+
+    def prepare(self, link: VehicleLink, control_rate_hz: float) -> None:
+        self.thrust = ThrustModel(link.require_param(prof.HOVER_THRUST_PARAM["px4"]))
+        set_message_intervals(link, control_rate_hz)
+
+    def make_stepper(self, link: VehicleLink, control_rate_hz: float) -> Stepper:
+        return RealtimeStepper(link, control_rate_hz)
+
+    def enter_setpoint_mode(self, link: VehicleLink, stepper: Stepper, yaw_rad: float) -> None:
+        here = position_ned(stepper.current())
+        hold_at(stepper, self.thrust, here, yaw_rad, PRESTREAM_S, self.hold_gains)
+        px4_set_mode(link, prof.PX4_MAIN_MODE_OFFBOARD)
+        confirm_mode(link, {prof.PX4_CUSTOM_MODE_OFFBOARD}, "OFFBOARD", stepper, (self.thrust, here, yaw_rad))
+
+    def start(self, link: VehicleLink, stepper: Stepper, initial_ned_m: NDArray[np.float64], yaw_rad: float) -> None:
+        here = position_ned(stepper.current())
+        hold_at(stepper, self.thrust, here, yaw_rad, PRESTREAM_S, self.hold_gains)
+        arm(link)
+        self.enter_setpoint_mode(link, stepper, yaw_rad)
+
+    def to_initial_state(self, link: VehicleLink, stepper: Stepper, initial_ned_m: NDArray[np.float64],
+                         yaw_rad: float) -> VehicleState:
+        state = fly_back(stepper, self.thrust, initial_ned_m, yaw_rad, self.settle, self.hold_gains)
+        t0 = link.state.newest_ms()
+        link.state.t0_ms = 0 if t0 is None else t0
+        return link.state.state() if t0 is not None else state
+
+    def hover(self, link: VehicleLink, stepper: Stepper, duration_s: float) -> None:
+        state = stepper.current()
+        hold_at(stepper, self.thrust, position_ned(state), state.yaw_rad, duration_s, self.hold_gains)
+
+    def stop(self, link: VehicleLink, stepper: Stepper | None, land: bool) -> None:
+        if land:
+            px4_set_mode(link, prof.PX4_MAIN_MODE_AUTO, prof.PX4_SUB_MODE_AUTO_LAND)
+        else:
+            px4_set_mode(link, prof.PX4_MAIN_MODE_AUTO, prof.PX4_SUB_MODE_AUTO_LOITER)
