@@ -33,7 +33,8 @@ QUATERNION_UNIT_TOLERANCE = 1e-3    # |1 - |q|| above this is rejected (ArduPilo
 #   param1 = initial north (m), param2 = initial east (m), param3 = initial down (m, NED, <= 0),
 #   param4 = initial yaw (rad), param5 = 1: armed and hovering at rest at that pose,
 #                               0: disarmed, rotors stopped, on the ground (param3 must be 0).
-#   param6, param7: unused (0).
+#   param6 = 1: forget the plant's own attitude memory (--learn-attitude) instead of moving it on
+#            to the next iteration; 0 otherwise. param7: unused (0).
 # Answered with COMMAND_ACK (MAV_RESULT_ACCEPTED, result_param2 = time_boot_ms at which mission
 # time restarted). time_boot_ms itself keeps counting (it is monotonic simulation time since the
 # process started); mission time t = 0 at that instant, announced also by a STATUSTEXT that starts
@@ -45,6 +46,7 @@ RESET_PARAM_EAST_M = 2
 RESET_PARAM_DOWN_M = 3
 RESET_PARAM_YAW_RAD = 4
 RESET_PARAM_HOVER = 5
+RESET_PARAM_FORGET = 6
 RESET_STATUSTEXT_PREFIX = "Iteration reset"
 
 # --- Custom modes --------------------------------------------------------------------------------

@@ -54,7 +54,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--noise-pos-m", type=float, help="position noise std (m), implies --noise")
     p.add_argument("--noise-att-rad", type=float, help="attitude noise std (rad), implies --noise")
     p.add_argument("--seed", type=int, default=0, help="seed for random disturbance and noise")
-    p.add_argument("--learn-attitude", action="store_true", help="plant-side online ILC on u2..u4 (not yet available)")
+    p.add_argument("--learn-attitude", action="store_true",
+                   help="plant-side online ILC on u2..u4 (eq. 4.78 stored input), one iteration per reset command")
+    p.add_argument("--learn-duration-s", type=float, default=30.0,
+                   help="length of the plant's attitude-memory grid (mission time, s)")
     p.add_argument("--param", type=_param, action="append", default=[], metavar="NAME=VALUE",
                    help="initial parameter value, repeatable (e.g. GUID_OPTIONS=8, PLT_FS_HOLD_S=1)")
     p.add_argument("--epoch-unix-s", type=float, help="SYSTEM_TIME epoch (default: wall clock; lockstep: fixed)")
@@ -72,7 +75,7 @@ def config_from_args(args: argparse.Namespace) -> PlantConfig:
         clock=args.clock, speed=args.speed, control_rate_hz=args.rate_hz, physics_rate_hz=args.physics_hz,
         home_lat_deg=args.home[0], home_lon_deg=args.home[1], home_alt_m=args.home[2], tlog_path=args.tlog,
         disturbance=args.disturbance, disturbance_level=args.disturbance_level, noise_pos_m=pos, noise_att_rad=att,
-        seed=args.seed, learn_attitude=args.learn_attitude, param_overrides=tuple(args.param),
+        seed=args.seed, learn_attitude=args.learn_attitude, learn_duration_s=args.learn_duration_s, param_overrides=tuple(args.param),
         epoch_unix_s=args.epoch_unix_s, max_wall_s=args.max_wall_s)
 
 
@@ -84,8 +87,6 @@ def main(argv: list[str] | None = None) -> int:
         cfg = config_from_args(args)
     except ValueError as exc:
         parser.error(str(exc))
-    if cfg.learn_attitude:
-        parser.error("--learn-attitude is not available yet (plant-side ILC pending in ilc_gcs.learning)")
     from sitl_plant.params_table import ParamError
     from sitl_plant.server import PlantServer
     try:

@@ -43,7 +43,8 @@ class PlantServices(Protocol):
     def autopilot_version(self) -> object: ...
     def home_position(self) -> object: ...
     def message_now(self, name: str) -> object: ...
-    def iteration_reset(self, north_m: float, east_m: float, down_m: float, yaw_rad: float, hover: bool) -> int: ...
+    def iteration_reset(self, north_m: float, east_m: float, down_m: float, yaw_rad: float, hover: bool,
+                        forget: bool = False) -> int: ...
 
 
 def handle_command(svc: PlantServices, link: Link, streams: StreamSchedule, cmd: int,
@@ -94,10 +95,10 @@ def handle_command(svc: PlantServices, link: Link, streams: StreamSchedule, cmd:
         reason = v.set_mode(v.pers.mode_by_name(v.pers.land_mode))
         return CommandResult(DENIED if reason else ACCEPTED, reason)
     if cmd == prof.CMD_ITERATION_RESET:
-        if not all(math.isfinite(x) for x in p[:5]) or p[4] not in (0.0, 1.0):
-            return CommandResult(DENIED, "Reset: params 1-4 must be finite, param5 0 or 1")
+        if not all(math.isfinite(x) for x in p[:5]) or p[4] not in (0.0, 1.0) or p[5] not in (0.0, 1.0):
+            return CommandResult(DENIED, "Reset: params 1-4 finite, param5 and param6 0 or 1")
         try:
-            t0_ms = svc.iteration_reset(p[0], p[1], p[2], p[3], p[4] == 1.0)
+            t0_ms = svc.iteration_reset(p[0], p[1], p[2], p[3], p[4] == 1.0, p[5] == 1.0)
         except ValueError as exc:
             return CommandResult(DENIED, f"Reset denied: {exc}")
         return CommandResult(ACCEPTED, None, t0_ms)

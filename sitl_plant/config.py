@@ -32,6 +32,7 @@ class PlantConfig:
     noise_att_rad: float = 0.0
     seed: int = 0
     learn_attitude: bool = False
+    learn_duration_s: float = 30.0
     param_overrides: tuple[tuple[str, float], ...] = field(default_factory=tuple)
     epoch_unix_s: float | None = None
     heartbeat_hz: float = 1.0
@@ -48,7 +49,7 @@ class PlantConfig:
             raise ValueError(f"--clock must be one of {CLOCKS}, got {self.clock!r}")
         if self.disturbance not in DISTURBANCES:
             raise ValueError(f"--disturbance must be one of {DISTURBANCES}, got {self.disturbance!r}")
-        for name in ("speed", "control_rate_hz", "physics_rate_hz", "heartbeat_hz"):
+        for name in ("speed", "control_rate_hz", "physics_rate_hz", "heartbeat_hz", "learn_duration_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a positive number, got {v!r}")

@@ -103,8 +103,10 @@ class PlantServer:
         self._flush_outbox()
         self._publish_due()
 
-    def iteration_reset(self, north_m: float, east_m: float, down_m: float, yaw_rad: float, hover: bool) -> int:
-        self.vehicle.iteration_reset((north_m, east_m, down_m), yaw_rad, hover)
+    def iteration_reset(self, north_m: float, east_m: float, down_m: float, yaw_rad: float, hover: bool,
+                        forget: bool = False) -> int:
+        """The reset command: see protocol.mavlink_profile.CMD_ITERATION_RESET; returns t0 in ms."""
+        self.vehicle.iteration_reset((north_m, east_m, down_m), yaw_rad, hover, forget)
         t0_ms = self.vehicle.t_us // 1000
         self.vehicle.outbox.append(StatusText(mavlink.MAV_SEVERITY_INFO,
                                               f"{prof.RESET_STATUSTEXT_PREFIX}: t=0 at boot {t0_ms} ms"))

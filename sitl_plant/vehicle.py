@@ -21,6 +21,7 @@ import numpy as np
 
 from protocol import mavlink_profile as prof
 from protocol.frames import euler_to_quaternion
+from ilc_gcs.learning.attitude_learner import AttitudeLearner
 from sitl_plant.config import DISTURBANCES, PlantConfig
 from sitl_plant.disturbances import MeasurementNoise, make_disturbance
 from sitl_plant.failsafe import STAGE_HOLD, STAGE_LAND, FailsafeEvent, SetpointFailsafe
@@ -86,6 +87,8 @@ class Vehicle:
         self.thrust_cmd_n = 0.0
         self.tracked_thrust_norm = 0.0
         self._at_rest = False
+        self.learner: AttitudeLearner | None = None
+        self.learn_iteration = 0
         self._build_plant()
         self._place((0.0, 0.0, 0.0), 0.0, hover=False)
 
@@ -129,8 +132,10 @@ class Vehicle:
         self.tracked_thrust_norm = thrust
         self.thrust_cmd_n = thrust * self.quad.max_total_thrust_n
 
-    def iteration_reset(self, pos_ned_m: tuple[float, float, float], yaw_rad: float, hover: bool) -> None:
-        """MAV_CMD_USER_1: new model from the parameters, pose, armed+hover or disarmed on ground; t = 0."""
+    def iteration_reset(self, pos_ned_m: tuple[float, float, float], yaw_rad: float, hover: bool,
+                        forget: bool = False) -> None:
+        """MAV_CMD_USER_1: new model from the parameters, pose, armed+hover or disarmed on ground; t = 0.
+        With --learn-attitude the attitude memory moves to its next iteration (``forget``: back to zero)."""
         if not all(math.isfinite(v) for v in (*pos_ned_m, yaw_rad)):
             raise ValueError("reset pose must be finite")
         if pos_ned_m[2] > 0:
@@ -138,6 +143,7 @@ class Vehicle:
         if not hover and pos_ned_m[2] < -GROUND_EPS_M:
             raise ValueError("a disarmed reset must be on the ground (down = 0)")
         self._build_plant()
+        self._next_learning_iteration(forget)
         self.mission_start_us = self.t_us
         self._place(pos_ned_m, yaw_rad, hover)
         self.armed = hover
@@ -145,6 +151,33 @@ class Vehicle:
         self.last_setpoint_us = None
         self.stream_start_us = None
         self.ground_since_us = self.t_us
+
+    def _next_learning_iteration(self, forget: bool) -> None:
+        """--learn-attitude: commit the finished run (if it covered the grid), start the next one."""
+        if not self.cfg.learn_attitude:
+            return
+        g = self.params
+        kp = (g.get("ATT_KP_ROLL"), g.get("ATT_KP_PITCH"), g.get("ATT_KP_YAW"))
+        kd = (g.get("ATT_KD_ROLL"), g.get("ATT_KD_PITCH"), g.get("ATT_KD_YAW"))
+        if self.learner is None or forget:
+            self.learner = AttitudeLearner(self.cfg.learn_duration_s, g.get(prof.PARAM_CTRL_RATE_HZ), kp, kd)
+        else:
+            self.learner.end_iteration()
+        self.learn_iteration = self.learner.begin_iteration()
+        self.outbox.append(StatusText(6, f"Attitude learning: iteration {self.learn_iteration}"))
+
+    def _learned_feedforward(self, cmd: tuple[float, ...]) -> tuple[float, float, float]:
+        """Eq. 4.78's stored input u_k(t_i) for this control sample; records this sample's error."""
+        if self.learner is None or self.mode.behaviour != prof.MODE_CLASS_SETPOINT or self.failsafe.stage:
+            return (0.0, 0.0, 0.0)
+        ctrl_us = int(round(1e6 / self.params.get(prof.PARAM_CTRL_RATE_HZ)))
+        i = (self.t_us - self.mission_start_us) // ctrl_us
+        e = self.plant.euler_rad
+        angle_err = np.array(cmd[0:3]) - e
+        angle_err[2] = (angle_err[2] + math.pi) % (2 * math.pi) - math.pi
+        rate_err = np.array(cmd[3:6]) - self.plant.euler_rates_rad_s
+        ff = self.learner.step(int(i), angle_err, rate_err)
+        return (float(ff[0]), float(ff[1]), float(ff[2]))
 
     # ----- GCS requests -----
     def _thrust_is_thrust(self) -> bool:
@@ -274,7 +307,7 @@ class Vehicle:
             cmd = self._command(dt_s)
             self.thrust_cmd_n = cmd[6]
             self.tracked_thrust_norm = cmd[6] / self.quad.max_total_thrust_n
-            self.plant.advance_raw(*cmd, (0.0, 0.0, 0.0), n_ticks)
+            self.plant.advance_raw(*cmd, self._learned_feedforward(cmd), n_ticks)
         else:
             self.thrust_cmd_n = 0.0
             if not self.on_ground:   # motors off in the air: it falls
