@@ -1,0 +1,141 @@
+"""Benchmark the lockstep plant against bare pymavlink on loopback (python scripts/bench_plant.py --help).
+
+Prints, in one run:
+1. the bare pymavlink ping-pong rate: a SET_ATTITUDE_TARGET out, an ATTITUDE back, between two
+   processes on 127.0.0.1 (exchanges/s): the ceiling for any lockstep loop in Python;
+2. the lockstep control steps/s of a minimal setpoint loop against a real sitl-plant process
+   (one SET_ATTITUDE_TARGET, wait for the ATTITUDE of the new step), and the real-time factor
+   at the control rate;
+3. the ratio of the two.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import select
+import socket
+import subprocess
+import sys
+import time
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil  # noqa: E402
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests"))
+from plant_process import PlantProcess, free_udp_port  # noqa: E402
+
+mavlink = mavutil.mavlink
+
+ECHO_SERVER = r"""
+import os, socket, sys
+os.environ["MAVLINK20"] = "1"
+from pymavlink import mavutil
+mav = mavutil.mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+s.bind(("127.0.0.1", int(sys.argv[1])))
+s.settimeout(10)
+t = 0
+while True:
+    try:
+        data, addr = s.recvfrom(2048)
+    except socket.timeout:
+        break
+    for m in mav.parse_buffer(data) or []:
+        if m.get_type() == "SET_ATTITUDE_TARGET":
+            t += 10
+            s.sendto(mavutil.mavlink.MAVLink_attitude_message(t, 0, 0, 0, 0, 0, 0).pack(mav), addr)
+"""
+
+
+class RawClient:
+    """A minimal GCS socket: pack with pymavlink, parse with mav.parse_buffer."""
+
+    def __init__(self, port: int) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.addr = ("127.0.0.1", port)
+        self.mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+
+    def send_setpoint(self, thrust: float) -> None:
+        msg = mavlink.MAVLink_set_attitude_target_message(0, 1, 1, 7, [1.0, 0.0, 0.0, 0.0], 0, 0, 0, thrust)
+        self.sock.sendto(msg.pack(self.mav), self.addr)
+
+    def wait_attitude(self, after_ms: int, timeout_s: float = 2.0) -> int:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            r, _, _ = select.select([self.sock], [], [], 0.1)
+            if not r:
+                continue
+            data = self.sock.recv(4096)
+            for m in self.mav.parse_buffer(data) or []:
+                if m.get_type() == "ATTITUDE" and m.time_boot_ms > after_ms:
+                    return int(m.time_boot_ms)
+        raise TimeoutError("no ATTITUDE")
+
+
+def ping_pong(n: int) -> float:
+    """Exchanges per second between two pymavlink processes."""
+    port = free_udp_port()
+    proc = subprocess.Popen([sys.executable, "-c", ECHO_SERVER, str(port)])
+    try:
+        time.sleep(0.5)
+        c = RawClient(port)
+        t_ms = 0
+        for _ in range(50):
+            c.send_setpoint(0.5)
+            t_ms = c.wait_attitude(t_ms)
+        t0 = time.perf_counter()
+        for _ in range(n):
+            c.send_setpoint(0.5)
+            t_ms = c.wait_attitude(t_ms)
+        return n / (time.perf_counter() - t0)
+    finally:
+        proc.terminate()
+        proc.wait(timeout=5)
+
+
+def lockstep(n: int, autopilot: str, extra: list[str]) -> float:
+    """Control steps per second of a setpoint -> ATTITUDE loop against the lockstep plant."""
+    with PlantProcess(["--autopilot", autopilot, "--clock", "lockstep", *extra]) as plant:
+        plant.command(31010, 0, 0, -10, 0, 1)
+        plant.conn.close()
+        plant.conn = None
+        c = RawClient(plant.port)
+        # the plant answers whoever talked to it: this socket joins its clients
+        c.sock.sendto(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(c.mav), c.addr)
+        t_ms = 0
+        for _ in range(50):
+            c.send_setpoint(0.523)
+            t_ms = c.wait_attitude(t_ms)
+        t0 = time.perf_counter()
+        for _ in range(n):
+            c.send_setpoint(0.523)
+            t_ms = c.wait_attitude(t_ms)
+        return n / (time.perf_counter() - t0)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run both benchmarks and print the figures."""
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("-n", type=int, default=3000, help="exchanges / control steps to time")
+    p.add_argument("--autopilot", default="px4", choices=("generic", "px4", "ardupilot"))
+    p.add_argument("--rate-hz", type=float, default=100.0, help="plant control rate (real-time factor base)")
+    p.add_argument("--minimal-streams", action="store_true",
+                   help="stream only ATTITUDE (SR_* = 0 otherwise) to see the cost of the default streams")
+    args = p.parse_args(argv)
+    extra = ["--rate-hz", str(args.rate_hz)]
+    if args.minimal_streams:
+        from protocol.mavlink_profile import STREAMED_MESSAGES  # noqa: F401
+        from sitl_plant.params_table import STREAM_PARAMS
+        extra += [x for name, msg in STREAM_PARAMS.items() if msg != "ATTITUDE" for x in ("--param", f"{name}=0")]
+        extra += ["--param", "SR_ATTITUDE=100"]
+    pp = ping_pong(args.n)
+    print(f"bare pymavlink ping-pong on loopback: {pp:8.0f} exchanges/s")
+    ls = lockstep(args.n, args.autopilot, extra)
+    print(f"lockstep plant ({args.autopilot}, {args.rate_hz:g} Hz control, 1 kHz physics): {ls:8.0f} steps/s "
+          f"= {ls / args.rate_hz:.1f}x real time (target >= 30x)")
+    print(f"ratio lockstep / ping-pong: {ls / pp:.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
