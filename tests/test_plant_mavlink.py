@@ -199,3 +199,22 @@ def test_garbage_and_nan_do_not_kill_the_plant() -> None:
         assert plant.command(prof.CMD_ITERATION_RESET, float("nan"), 0, 0, 0, 1).result == mavlink.MAV_RESULT_DENIED
         assert plant.proc is not None and plant.proc.poll() is None
         assert plant.heartbeat(3.0) is not None
+
+
+def test_tlog_records_both_directions(tmp_path) -> None:
+    path = tmp_path / "plant.tlog"
+    with PlantProcess(["--autopilot", "px4", "--tlog", str(path)]) as plant:
+        assert plant.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == mavlink.MAV_RESULT_ACCEPTED
+    from pymavlink import mavutil
+    log = mavutil.mavlink_connection(str(path))
+    kinds: dict[str, int] = {}
+    stamps = []
+    for _ in range(100000):
+        m = log.recv_match()
+        if m is None:
+            break
+        kinds[m.get_type()] = kinds.get(m.get_type(), 0) + 1
+        stamps.append(m._timestamp)
+    assert kinds.get("COMMAND_LONG") == 1 and kinds.get("COMMAND_ACK") == 1     # received and sent
+    assert kinds.get("ATTITUDE", 0) > 10 and kinds.get("HEARTBEAT", 0) >= 2
+    assert stamps == sorted(stamps) and stamps[-1] - stamps[0] < 60
