@@ -171,6 +171,8 @@ class FlyRunner:
             try:
                 for _ in range(iterations):
                     self.run_iteration(stepper, result)
+            except LinkError as exc:          # between iterations (reset, fly-back): the run ends
+                raise IterationAborted(str(exc)) from exc
             finally:
                 result.wall_time_s = time.perf_counter() - wall0
         except IterationAborted as exc:

@@ -5,11 +5,12 @@ serial devices). Every wait is bounded: no heartbeat within the timeout raises
 :class:`HeartbeatTimeout`; once connected, more than ``loss_timeout_s`` (1.5 s) without the
 target's heartbeat raises :class:`LinkLost` from any receive. A refused command raises
 :class:`CommandRefused` carrying the vehicle's reason (the STATUSTEXT that accompanies the
-COMMAND_ACK). ``--tlog`` uses mavutil's own logfile (received traffic, standard tlog framing).
+COMMAND_ACK). ``--tlog`` uses mavutil's logfile (setup_logfile), both directions, in mavutil's own record format.
 """
 from __future__ import annotations
 
 import os
+import struct
 import time
 from dataclasses import dataclass
 from typing import Any, Callable
@@ -89,6 +90,10 @@ class VehicleLink:
             raise LinkError(f"cannot open {options.connect!r}: {exc}") from None
         if options.tlog_path:
             self.conn.setup_logfile(options.tlog_path, mode="wb")
+            if isinstance(self.conn, mavutil.mavudp):
+                # mavudp.recv_msg skips the logfile that mavfile.recv_msg writes: log from the hook
+                self.conn.message_hooks.append(lambda _conn, msg: self._log(msg))
+            self.conn.mav.set_send_callback(self._log)
         self.on_statustext = on_statustext
         self.state = StateAssembler()
         self.target_system = options.target_system
@@ -101,6 +106,11 @@ class VehicleLink:
         self.message_intervals: dict[int, int] = {}
         self._next_gcs_hb = 0.0
         self.watchdog = True
+
+    def _log(self, msg: Any) -> None:
+        """One tlog record, exactly as mavfile.recv_msg writes it (Unix time in us, then the packet)."""
+        if self.conn.logfile is not None and msg.get_type() != "BAD_DATA":
+            self.conn.logfile.write(struct.pack(">Q", int(time.time() * 1.0e6) & ~3) + msg.get_msgbuf())
 
     # ----- lifecycle -----
     def close(self) -> None:
@@ -184,6 +194,8 @@ class VehicleLink:
         self.send_gcs_heartbeat()
         try:
             msg = self.conn.recv_match(blocking=True, timeout=max(0.0, timeout_s))
+        except ConnectionRefusedError:
+            msg = None                  # ICMP from a peer that went away: the watchdog decides
         except OSError as exc:
             raise LinkError(f"link {self.options.connect}: {exc}") from None
         if msg is not None and msg.get_type() != "BAD_DATA":
