@@ -68,6 +68,12 @@ class LearnerConfig:
     ``max_specific_thrust_m_s2``: the vehicle's maximum collective thrust over its mass, that is
     g / hover_thrust_norm (the vehicle profile knows it). The default is the OS4's 9.75 N / 0.52 kg.
 
+    ``thrust_headroom``: the fraction of the maximum kept free for the vehicle's attitude loop. The
+    learner never asks for more than (1 - headroom) of the maximum, and its stored u1 is clipped there
+    (anti-windup): a mixer that keeps attitude authority lowers the collective whenever the
+    differentials need room, and an outer loop that then asks for still more thrust and a faster
+    turn runs away (eq. 5.2's roll and pitch disturbance alone take 17 % of the OS4's rotor range).
+
     ``compensate_yaw``: rotate the learned (u_x, u_y) into the measured heading (quad_outer).
     """
 
@@ -81,6 +87,7 @@ class LearnerConfig:
     lead_samples: int | tuple[int, int, int, int, int] = (1, 2, 2, 2, 2)
     gravity_m_s2: float = 9.81
     max_specific_thrust_m_s2: float = 18.75
+    thrust_headroom: float = 0.0
     yaw_rad: float = 0.0
     compensate_yaw: bool = True
 
@@ -93,6 +100,13 @@ class LearnerConfig:
         if not (math.isfinite(self.max_specific_thrust_m_s2) and self.max_specific_thrust_m_s2 > self.gravity_m_s2):
             raise ValueError(f"max_specific_thrust_m_s2 must exceed g = {self.gravity_m_s2} (a vehicle that can hover),"
                              f" got {self.max_specific_thrust_m_s2}")
+        if not (0.0 <= self.thrust_headroom < 1.0):
+            raise ValueError(f"thrust_headroom must lie in [0, 1), got {self.thrust_headroom}")
+
+    @property
+    def thrust_limit_m_s2(self) -> float:
+        """The largest specific thrust the learner commands or stores."""
+        return (1.0 - self.thrust_headroom) * self.max_specific_thrust_m_s2
 
     @property
     def leads(self) -> tuple[int, ...]:
@@ -125,7 +139,7 @@ class QuadLearner:
         kp = [g * kz, kx, ky, kx, ky]
         kd = [g * dz, dx, dy, dx, dy]
         qf = QFilter(self.config.qfilter_hz, self.config.control_rate_hz) if self.config.qfilter_hz else None
-        big = self.config.max_specific_thrust_m_s2
+        big = self.config.thrust_limit_m_s2
         cfg = LawConfig(qfilter=qf, lead_samples=1,
                         u_min=(0.0, -0.95, -0.95, -1e3, -1e3), u_max=(big, 0.95, 0.95, 1e3, 1e3))
         schedule = make_schedule(self.config.schedule, self.config.schedule_s_max,
@@ -186,7 +200,7 @@ class QuadLearner:
                                    yaw_rad=state.yaw_rad, yaw_rate_rad_s=state.yawspeed_rad_s)
         else:
             att = desired_attitude(u[1], u[2], u[3], u[4], state.roll_rad, state.rollspeed_rad_s)
-        thrust = min(max(u[0], 0.0), self.config.max_specific_thrust_m_s2)
+        thrust = min(max(u[0], 0.0), self.config.thrust_limit_m_s2)
         self._ff[i] = self._law.feedforward(i)
         self._applied[i] = (thrust, att.ux_used, att.uy_used, u[3], u[4])
         self._e[i] = e

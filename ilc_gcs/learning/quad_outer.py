@@ -57,6 +57,12 @@ def desired_attitude(ux: float, uy: float, dux: float, duy: float, roll_rad: flo
     pitch_d = -math.asin(uxc)
     roll_rate_d = duyh / math.sqrt(1.0 - uy_c * uy_c)
     pitch_rate_d = -(duxh + math.tan(roll_rad) * roll_rate_rad_s * uxh) / (cphi * math.sqrt(1.0 - uxc * uxc))
+    # at a clamp, the angle is held there, so its rate must not push on past it: the attitude loop
+    # follows the rate command far more than the angle (its Kd dominates), and would keep turning
+    if abs(uyh) >= lim and roll_rate_d * uyh > 0.0:
+        roll_rate_d = 0.0
+    if abs(uxh / cphi) >= lim and pitch_rate_d * uxh < 0.0:
+        pitch_rate_d = 0.0
     c, s = math.cos(yaw_rad), math.sin(yaw_rad)
     ux_used_h = uxc * cphi
     return DesiredAttitude(roll_d, pitch_d, roll_rate_d, pitch_rate_d,
