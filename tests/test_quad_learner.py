@@ -1,0 +1,130 @@
+"""QuadLearner and the outer mapping (eqs. 4.79-4.82) on synthetic vehicle states: errors, lead, clips, yaw."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from ilc_gcs.learning.quad_learner import CHANNELS, LearnerConfig, QuadLearner
+from ilc_gcs.learning.quad_outer import desired_attitude
+from ilc_gcs.missions.thesis import get_mission
+from protocol.frames import thesis_to_ned_position
+from protocol.types import VehicleState
+
+
+def _state(t_s: float, pos_m: np.ndarray, vel_m_s: np.ndarray, yaw_rad: float = 0.0) -> VehicleState:
+    n, e, d = thesis_to_ned_position(np.asarray(pos_m, dtype=float))
+    vn, ve, vd = thesis_to_ned_position(np.asarray(vel_m_s, dtype=float))
+    return VehicleState(t_s, n, e, d, vn, ve, vd, 0.0, 0.0, yaw_rad, 0.0, 0.0, 0.0)
+
+
+def _fly_exact(learner: QuadLearner, pos_offset: dict[int, np.ndarray] | None = None) -> None:
+    """One iteration in which the 'vehicle' is exactly on the desired trajectory (plus offsets)."""
+    d = learner.desired
+    learner.begin_iteration()
+    for i, t in enumerate(learner.grid_t_s):
+        pos = d.pos_m[i] + (pos_offset or {}).get(i, 0.0)
+        learner.setpoint(i, _state(float(t), pos, d.vel_m_s[i]))
+
+
+def test_exact_tracking_gives_zero_error_in_every_channel() -> None:
+    """A vehicle on the trajectory at every sample sees no error, including the acceleration error
+    of du_x / du_y; comparing the backward-differenced measured velocity against the analytic
+    desired acceleration would leave T/2 times the jerk (the old ~9 mm floor on X-Y)."""
+    learner = QuadLearner(get_mission("xy"), LearnerConfig(qfilter_hz=None))
+    _fly_exact(learner)
+    assert np.abs(learner._e).max() < 1e-12
+    assert np.abs(learner._de).max() < 1e-9
+    before = learner.memory.u.copy()
+    learner.end_iteration(0.0)
+    # the learned update is zero: only the feedforward (hover, zeros) is stored again
+    assert np.allclose(learner.memory.u, before, atol=1e-9)
+
+
+@pytest.mark.parametrize("lead", [0, 1, 2])
+def test_learning_lead_commits_later_feedback_to_earlier_sample(lead: int) -> None:
+    """An error seen only at sample m is credited to the stored input at m - lead."""
+    m = 40
+    learner = QuadLearner(get_mission("takeoff"), LearnerConfig(qfilter_hz=None, lead_samples=lead, law="pd_on"))
+    before = learner.memory.channel("u1").copy()
+    _fly_exact(learner, {m: np.array([0.0, 0.0, -0.01])})   # 1 cm low at t_m only
+    learner.end_iteration(0.0)
+    du = learner.memory.channel("u1") - before
+    changed = np.flatnonzero(np.abs(du) > 1e-9)
+    # z error at m (position) and the velocity error stays zero: only one sample moves
+    assert changed.tolist() == [m - lead]
+    kp_z = learner.config.gains.kp_xyz[2] * learner.config.gravity_m_s2
+    assert du[m - lead] == pytest.approx(kp_z * 0.01, rel=1e-9)
+
+
+def test_thrust_and_stored_u1_are_clipped_to_the_vehicle_limit() -> None:
+    cfg = LearnerConfig(max_specific_thrust_m_s2=15.0, qfilter_hz=None)
+    learner = QuadLearner(get_mission("takeoff"), cfg)
+    learner.begin_iteration()
+    d = learner.desired
+    thrusts = []
+    for i, t in enumerate(learner.grid_t_s):
+        tgt = learner.setpoint(i, _state(float(t), d.pos_m[i] - np.array([0.0, 0.0, 5.0]), np.zeros(3)))
+        thrusts.append(tgt.specific_thrust_m_s2)
+    assert max(thrusts) == pytest.approx(15.0)
+    learner.end_iteration(0.0)
+    assert learner.memory.channel("u1").max() == pytest.approx(15.0)
+
+
+def test_abort_leaves_memory_untouched() -> None:
+    learner = QuadLearner(get_mission("xy"))
+    _fly_exact(learner, {10: np.array([0.02, 0.0, 0.0])})
+    learner.end_iteration(0.0)
+    snapshot = learner.memory.copy()
+    learner.begin_iteration()
+    d = learner.desired
+    for i in range(30):
+        learner.setpoint(i, _state(i * 0.01, d.pos_m[i] + 0.5, d.vel_m_s[i]))
+    learner.abort_iteration("test")
+    assert np.array_equal(learner.memory.u, snapshot.u) and learner.memory.k == snapshot.k
+
+
+def test_incomplete_iteration_cannot_be_ended() -> None:
+    learner = QuadLearner(get_mission("takeoff"))
+    learner.begin_iteration()
+    learner.setpoint(0, _state(0.0, np.zeros(3), np.zeros(3)))
+    with pytest.raises(RuntimeError, match="incomplete"):
+        learner.end_iteration(0.0)
+
+
+@pytest.mark.parametrize("kwargs", [{"lead_samples": -1}, {"lead_samples": (1, 2)},
+                                    {"max_specific_thrust_m_s2": 9.0}, {"thrust_headroom": 1.0}])
+def test_bad_config_is_rejected(kwargs: dict) -> None:
+    with pytest.raises(ValueError):
+        LearnerConfig(**kwargs)
+
+
+def test_yaw_zero_is_eqs_4_81_4_82() -> None:
+    a = desired_attitude(0.2, -0.1, 0.05, 0.03, 0.0, 0.0)
+    assert a.roll_rad == pytest.approx(math.asin(-0.1))
+    assert a.pitch_rad == pytest.approx(-math.asin(0.2))
+    assert a.roll_rate_rad_s == pytest.approx(0.03 / math.sqrt(1 - 0.01))
+    assert a.pitch_rate_rad_s == pytest.approx(-0.05 / math.sqrt(1 - 0.04))
+
+
+def test_yawed_vehicle_gets_the_north_push_from_roll() -> None:
+    """Facing east (yaw 90 deg), north is the vehicle's left: a north acceleration needs negative roll
+    (positive roll pushes to the body right) and no pitch."""
+    a = desired_attitude(0.1, 0.0, 0.0, 0.0, 0.0, 0.0, yaw_rad=math.pi / 2)
+    assert a.roll_rad == pytest.approx(-math.asin(0.1))
+    assert abs(a.pitch_rad) < 1e-12
+    assert (a.ux_used, a.uy_used) == pytest.approx((0.1, 0.0))
+
+
+def test_rate_does_not_push_past_the_tilt_clamp() -> None:
+    clamped = desired_attitude(0.0, 2.0, 0.0, 0.5, 0.0, 0.0)
+    assert clamped.roll_rad == pytest.approx(math.asin(0.95))
+    assert clamped.roll_rate_rad_s == 0.0
+    back = desired_attitude(0.0, 2.0, 0.0, -0.5, 0.0, 0.0)       # turning back inside is allowed
+    assert back.roll_rate_rad_s < 0.0
+    assert desired_attitude(-2.0, 0.0, -0.5, 0.0, 0.0, 0.0).pitch_rate_rad_s == 0.0
+
+
+def test_channels_are_the_thesis_five() -> None:
+    assert CHANNELS == ("u1", "ux", "uy", "dux", "duy")
