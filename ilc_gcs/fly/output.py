@@ -46,5 +46,8 @@ def write_report(result: FlyResult, path: Path, mission: str, law: str, gains: d
 def save_memory(memory: IterationMemory, path: Path) -> None:
     """The learner's memory as .npz (t_s, channels, u, e, de, k): a local sink for inspection and tests."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    np.savez(path, t_s=memory.t_s, channels=np.array(memory.channels), u=memory.u, e=memory.e, de=memory.de,
-             k=np.array(memory.k))
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as f:
+        np.savez(f, t_s=memory.t_s, channels=np.array(memory.channels), u=memory.u, e=memory.e, de=memory.de,
+                 k=np.array(memory.k))
+    tmp.replace(path)               # atomic: readers never see half a file

@@ -137,9 +137,9 @@ class FlyRunner:
         result.summaries.append(outcome.summary)
         result.outcomes.append(outcome)
         result.sim_time_s += float(learner.grid_t_s[-1]) + 1.0 / self.control_rate_hz
-        self.print(outcome.summary.progress_line(self.label))
-        if self.on_iteration is not None:
+        if self.on_iteration is not None:           # stored first: a printed line means a kept iteration
             self.on_iteration(outcome.summary.k, learner.memory, outcome)
+        self.print(outcome.summary.progress_line(self.label))
 
     # ----- a run -----
     def _stop(self, stepper: Stepper | None, hover_first: bool, link_ok: bool) -> None:

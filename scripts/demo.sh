@@ -1,0 +1,34 @@
+#!/usr/bin/env bash
+# mavilc demo: the plant and the ground station as two processes over MAVLink (UDP loopback),
+# take-off learned for 9 iterations with SPD, in lockstep. Prints the table, the speed
+# (simulated time / wall time) and where the plots and the report are.
+#
+#   scripts/demo.sh [extra ilc-gcs fly options, e.g. --mission xy]
+#
+# Environment: PORT (default 14550), OUT (default out/demo), VENV (default .venv).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PORT="${PORT:-14550}"
+OUT="${OUT:-out/demo}"
+VENV="${VENV:-.venv}"
+
+if [ ! -x "$VENV/bin/python" ]; then
+    echo "demo: creating $VENV and installing mavilc"
+    python3 -m venv "$VENV"
+    "$VENV/bin/python" -m pip install --quiet --upgrade pip
+fi
+if ! "$VENV/bin/python" -c "import ilc_gcs, sitl_plant, protocol" 2>/dev/null; then
+    "$VENV/bin/python" -m pip install --quiet -e .
+fi
+PY="$VENV/bin/python"
+mkdir -p "$OUT"
+
+"$PY" -m sitl_plant --out "udpout:127.0.0.1:$PORT" --clock lockstep --disturbance repetitive \
+    --max-wall-s 600 >"$OUT/plant.log" 2>&1 &
+PLANT_PID=$!
+cleanup() { kill "$PLANT_PID" 2>/dev/null || true; wait "$PLANT_PID" 2>/dev/null || true; }
+trap cleanup EXIT INT TERM
+
+"$PY" -m ilc_gcs.cli fly --connect "udpin:127.0.0.1:$PORT" --mission takeoff --law spd --iterations 9 \
+    --json "$OUT/report.json" --plots "$OUT" "$@"
+echo "demo: plots in $OUT/ (convergence.png, tracking.png), report $OUT/report.json, plant log $OUT/plant.log"
