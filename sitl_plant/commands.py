@@ -47,12 +47,17 @@ class PlantServices(Protocol):
                         forget: bool = False) -> int: ...
 
 
+def _as_int(x: float) -> int:
+    """A float command parameter as an integer; NaN (MAVSDK's "unused") and inf read as 0."""
+    return int(round(x)) if math.isfinite(x) else 0
+
+
 def handle_command(svc: PlantServices, link: Link, streams: StreamSchedule, cmd: int,
                    p: tuple[float, float, float, float, float, float, float]) -> CommandResult:
     """Execute one command; never raises for bad input."""
     v = svc.vehicle
     if cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
-        force = int(round(p[1])) == FORCE_MAGIC
+        force = _as_int(p[1]) == FORCE_MAGIC
         if p[0] == 1.0:
             reason = v.arm(force)
         elif p[0] == 0.0:
@@ -61,7 +66,7 @@ def handle_command(svc: PlantServices, link: Link, streams: StreamSchedule, cmd:
             return CommandResult(DENIED, f"ARM_DISARM param1 must be 0 or 1, got {p[0]:g}")
         return CommandResult(DENIED if reason else ACCEPTED, reason)
     if cmd == mavlink.MAV_CMD_DO_SET_MODE:
-        mode = v.pers.decode_do_set_mode(p[0], p[1], p[2])
+        mode = v.pers.decode_do_set_mode(_as_int(p[0]), _as_int(p[1]), _as_int(p[2]))
         if mode is None:
             return CommandResult(DENIED, f"Mode ({p[0]:g}, {p[1]:g}, {p[2]:g}) not supported by {v.pers.key}")
         reason = v.set_mode(mode)

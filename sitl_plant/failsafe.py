@@ -51,8 +51,8 @@ class SetpointFailsafe:
         age_s = (t_us - self.last_setpoint_us) * 1e-6
         if self.stage < STAGE_LAND and age_s >= land_s:
             self.stage = STAGE_LAND
-            return FailsafeEvent(STAGE_LAND, f"Failsafe: no setpoint for {land_s:.1f} s, landing")
+            return FailsafeEvent(STAGE_LAND, f"Failsafe: no setpoint {land_s:.1f} s, landing")
         if self.stage == STAGE_NONE and age_s >= hold_s:
             self.stage = STAGE_HOLD
-            return FailsafeEvent(STAGE_HOLD, f"Failsafe: no setpoint for {hold_s:.2f} s, level and hold altitude")
+            return FailsafeEvent(STAGE_HOLD, f"Failsafe: no setpoint {hold_s:.2f} s, level and hold")
         return None

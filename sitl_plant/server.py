@@ -16,6 +16,7 @@ from protocol import mavlink_profile as prof
 from sitl_plant.clock import RealtimeClock
 from sitl_plant.commands import handle_command
 from sitl_plant.config import PlantConfig
+from sitl_plant.ftp import nak_payload
 from sitl_plant.link import Link, Links, mavlink
 from sitl_plant.params_table import STREAM_PARAMS, ParamError, ParamTable, build_specs
 from sitl_plant.personality import personality
@@ -231,6 +232,13 @@ class PlantServer:
             if msg.target_system == 0:  # type: ignore[attr-defined]
                 link.send(mavlink.MAVLink_ping_message(msg.time_usec, msg.seq, msg.get_srcSystem(),  # type: ignore[attr-defined]
                                                        msg.get_srcComponent()))  # type: ignore[attr-defined]
+            return
+        if kind == "FILE_TRANSFER_PROTOCOL":
+            if msg.target_system in (0, self.cfg.sysid):  # type: ignore[attr-defined]
+                reply = nak_payload(bytes(msg.payload))  # type: ignore[attr-defined]
+                if reply is not None:
+                    link.send(mavlink.MAVLink_file_transfer_protocol_message(0, msg.get_srcSystem(),  # type: ignore[attr-defined]
+                                                                             msg.get_srcComponent(), reply))  # type: ignore[attr-defined]
             return
         if kind == "MISSION_REQUEST_LIST":
             if self._for_us(msg):

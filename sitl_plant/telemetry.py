@@ -102,10 +102,11 @@ def actuator_output_status(c: TelemetryContext) -> object:
 
 
 def sys_status(c: TelemetryContext) -> object:
-    """SYS_STATUS (1): sensors present/enabled/healthy (prearm ok), battery."""
+    """SYS_STATUS (1): sensors present/enabled/healthy (prearm ok), battery. Like ArduPilot, bits of
+    absent subsystems (e.g. geofence) read healthy, so GCSs do not report a breach."""
     v = c.v
     return mavlink.MAVLink_sys_status_message(
-        _SENSORS, _SENSORS, _SENSORS, 200, int(v.battery_voltage_v() * 1000), int(v.battery_current_a() * 100),
+        _SENSORS, _SENSORS, _SENSORS | mavlink.MAV_SYS_STATUS_GEOFENCE, 200, int(v.battery_voltage_v() * 1000), int(v.battery_current_a() * 100),
         v.battery_remaining_pct(), 0, 0, 0, 0, 0, 0)
 
 
