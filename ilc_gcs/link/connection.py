@@ -10,6 +10,7 @@ COMMAND_ACK). ``--tlog`` uses mavutil's logfile (setup_logfile), both directions
 from __future__ import annotations
 
 import os
+import select
 import struct
 import time
 from dataclasses import dataclass
@@ -88,11 +89,11 @@ class VehicleLink:
                                                    source_component=mavlink.MAV_COMP_ID_MISSIONPLANNER)
         except (OSError, ValueError) as exc:
             raise LinkError(f"cannot open {options.connect!r}: {exc}") from None
+        self._udp = isinstance(self.conn, mavutil.mavudp)
+        self._pending: list[Any] = []
         if options.tlog_path:
+            # mavfile.recv_msg writes this logfile, mavudp's does not: UDP receive logs in _recv_udp
             self.conn.setup_logfile(options.tlog_path, mode="wb")
-            if isinstance(self.conn, mavutil.mavudp):
-                # mavudp.recv_msg skips the logfile that mavfile.recv_msg writes: log from the hook
-                self.conn.message_hooks.append(lambda _conn, msg: self._log(msg))
             self.conn.mav.set_send_callback(self._log)
         self.on_statustext = on_statustext
         self.state = StateAssembler()
@@ -189,11 +190,36 @@ class VehicleLink:
             raise LinkLost(f"heartbeat lost: none from system {self.target_system} for {age:.1f} s "
                            f"(limit {self.options.loss_timeout_s:g} s)")
 
+    def _recv_udp(self, timeout_s: float) -> Any:
+        """Datagram links: one datagram holds whole packets; parse it in one go (mavudp.recv keeps
+        the peer bookkeeping). Skips mavutil's per-message recv_match loop, which lockstep feels."""
+        if not self._pending:
+            ready, _, _ = select.select([self.conn.port], [], [], timeout_s)
+            if not ready:
+                return None
+            data = self.conn.recv()
+            if not data:
+                return None
+            try:
+                msgs = self.conn.mav.parse_buffer(data)
+            except mavlink.MAVError:
+                msgs = None
+            self._pending.extend(m for m in (msgs or []) if m.get_type() != "BAD_DATA")
+            if not self._pending:
+                return None
+        msg = self._pending.pop(0)
+        if self.conn.logfile is not None:
+            self._log(msg)
+        return msg
+
     def poll(self, timeout_s: float) -> Any:
         """Receive and dispatch at most one message, waiting up to timeout_s; returns it or None."""
         self.send_gcs_heartbeat()
         try:
-            msg = self.conn.recv_match(blocking=True, timeout=max(0.0, timeout_s))
+            if self._udp:
+                msg = self._recv_udp(max(0.0, timeout_s))
+            else:
+                msg = self.conn.recv_match(blocking=True, timeout=max(0.0, timeout_s))
         except ConnectionRefusedError:
             msg = None                  # ICMP from a peer that went away: the watchdog decides
         except OSError as exc:
