@@ -83,7 +83,7 @@ class LearnerConfig:
     schedule_s_max: float = 3.0
     schedule_error_threshold_m: float = 2e-3
     gains: OuterGains = field(default_factory=OuterGains)
-    qfilter_hz: float | None = 5.0
+    qfilter_hz: float | None = 10.0
     lead_samples: int | tuple[int, int, int, int, int] = (1, 2, 2, 2, 2)
     gravity_m_s2: float = 9.81
     max_specific_thrust_m_s2: float = 18.75
