@@ -64,18 +64,16 @@ def test_failsafe_hold_after_0_5_s_land_and_disarm_after_5_s() -> None:
     with PlantProcess(["--autopilot", "generic", "--speed", "5"]) as plant:
         assert reset(plant, 0, 0, -3, 0, True).result == mavlink.MAV_RESULT_ACCEPTED
         assert plant.command(mavlink.MAV_CMD_DO_SET_MODE, 1, prof.COPTER_MODE_GUIDED_NOGPS).result == 0
+        plant.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET, 10000)
         roll_d = math.radians(10)
+        thrust = HOVER / math.cos(roll_d)
         end = time.monotonic() + 0.8              # 4 s simulated
         while time.monotonic() < end:
-            plant.send_attitude(roll_d, 0, 0, HOVER / math.cos(roll_d))
+            plant.send_attitude(roll_d, 0, 0, thrust)
             time.sleep(0.01)
-        t_last_ms = 0
-        for _ in range(100000):                   # the newest simulation time we know of
-            m = plant.conn.recv_match(blocking=False)
-            if m is None:
-                break
-            if m.get_type() == "ATTITUDE":
-                t_last_ms = m.time_boot_ms
+        last_thrust = thrust + 0.001              # the last setpoint is marked: its echo dates it
+        plant.send_attitude(roll_d, 0, 0, last_thrust)
+        t_last_ms = None
         t_hold = t_land = t_disarm = None
         last_att = last_pos = None
         z_hold = roll_at_hold = None
@@ -86,7 +84,9 @@ def test_failsafe_hold_after_0_5_s_land_and_disarm_after_5_s() -> None:
             if m is None:
                 continue
             kind = m.get_type()
-            if kind == "ATTITUDE":
+            if kind == "ATTITUDE_TARGET" and t_last_ms is None and abs(m.thrust - last_thrust) < 1e-5:
+                t_last_ms = m.time_boot_ms            # end of the control period that received it
+            elif kind == "ATTITUDE":
                 last_att = m
             elif kind == "LOCAL_POSITION_NED":
                 last_pos = m
@@ -100,9 +100,9 @@ def test_failsafe_hold_after_0_5_s_land_and_disarm_after_5_s() -> None:
                     roll_before_land = last_att.roll
                 elif "Landed, disarmed" in m.text:
                     t_disarm = last_att.time_boot_ms
-        assert t_hold is not None and t_land is not None and t_disarm is not None
-        assert abs((t_hold - t_last_ms) / 1000 - 0.5) < 0.15
-        assert abs((t_land - t_last_ms) / 1000 - 5.0) < 0.15
+        assert t_last_ms is not None and t_hold is not None and t_land is not None and t_disarm is not None
+        assert abs((t_hold - t_last_ms) / 1000 - 0.5) < 0.025
+        assert abs((t_land - t_last_ms) / 1000 - 5.0) < 0.025
         assert abs(roll_at_hold) > math.radians(7)             # was still tracking 10 deg
         assert abs(roll_before_land) < math.radians(2)         # levelled in the hold stage
         assert max(abs(z - z_hold) for z in z_in_hold) < 0.3   # altitude held
