@@ -47,8 +47,8 @@ class SettleCriterion:
     after ``timeout_s``.
     """
 
-    position_tol_m: float = 0.05
-    speed_tol_m_s: float = 0.05
+    position_tol_m: float = 0.01
+    speed_tol_m_s: float = 0.02
     tilt_tol_rad: float = math.radians(2.0)
     hold_s: float = 1.0
     timeout_s: float = 60.0
