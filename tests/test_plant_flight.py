@@ -179,6 +179,7 @@ def _lockstep_run(seed: int) -> list[tuple[int, bytes]]:
     args = ["--autopilot", "px4", "--clock", "lockstep", "--disturbance", "random", "--noise", "--seed", str(seed)]
     with PlantProcess(args) as plant:
         reset(plant, 0, 0, -5, 0, True)
+        assert plant.statustext(prof.RESET_STATUSTEXT_PREFIX) is not None   # follows the ACK
         plant.drain()
         t_ms = 0
         out: list[tuple[int, bytes]] = []
