@@ -16,6 +16,7 @@ from .runner import FlyResult
 
 
 def table_text(result: FlyResult, title: str) -> str:
+    """The run's Table 5-1 style table, with a title."""
     return format_table(result.summaries, title) if result.summaries else f"{title}\n(no iterations flown)"
 
 

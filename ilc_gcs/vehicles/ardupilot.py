@@ -26,6 +26,7 @@ READY_TIMEOUT_S = 90.0
 
 
 def copter_set_mode(link: VehicleLink, mode: int) -> None:
+    """Ask for an ArduCopter mode by number (MAV_CMD_DO_SET_MODE with p1 = 1, p2 = mode)."""
     link.command(f"mode {mode}", mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode)
 
 

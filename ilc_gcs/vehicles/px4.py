@@ -32,10 +32,12 @@ def arm(link: VehicleLink) -> None:
 
 
 def position_ned(state: VehicleState) -> NDArray[np.float64]:
+    """The reported position as an NED array (m)."""
     return np.array([state.north_m, state.east_m, state.down_m])
 
 
 def px4_set_mode(link: VehicleLink, main_mode: int, sub_mode: int = 0) -> None:
+    """Ask for a PX4 mode: MAV_CMD_DO_SET_MODE with p1 = 129 (custom), p2 = main mode, p3 = sub mode."""
     link.command(f"mode {main_mode}.{sub_mode}", mavlink.MAV_CMD_DO_SET_MODE, prof.PX4_DO_SET_MODE_BASE,
                  main_mode, sub_mode)
 
