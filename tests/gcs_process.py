@@ -22,8 +22,11 @@ def start_plant(port: int, args: list[str], max_wall_s: float = 120.0) -> subpro
     return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
 
 
-def gcs_command(port: int, args: list[str]) -> list[str]:
-    return [sys.executable, "-u", "-m", "ilc_gcs.cli", "fly", "--connect", f"udpin:127.0.0.1:{port}", *args]
+def gcs_command(port: int, args: list[str], memory: bool = False) -> list[str]:
+    """``ilc-gcs fly`` on the port; without ``memory`` it keeps no Zenoh memory (--no-memory), so tests
+    that are not about memory never write to the user's default store."""
+    return [sys.executable, "-u", "-m", "ilc_gcs.cli", "fly", "--connect", f"udpin:127.0.0.1:{port}",
+            *([] if memory else ["--no-memory"]), *args]
 
 
 def stop(proc: subprocess.Popen[Any] | None) -> None:

@@ -1,12 +1,15 @@
 """``ilc-gcs fly``: options, config merge, and the run from connection to report.
 
 Exit status: 0 all iterations flown; 1 the run was aborted (heartbeat lost, error bound, Ctrl-C);
-2 bad input (options, config or mission file); 3 link or vehicle refused (no heartbeat within
-the timeout, arming refused with its reason, a parameter that would not stick).
+2 bad input (options, config or mission file; a stored memory that is refused: corrupt, unknown
+version, unfit for the mission, or no store answering; nothing is armed then); 3 link or vehicle
+refused (no heartbeat within the timeout, arming refused with its reason, a parameter that would
+not stick). Iteration memory in Zenoh (store modes, --resume, --warm-start-from): memory_link.py.
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import sys
 from pathlib import Path
@@ -15,10 +18,11 @@ from typing import Any
 from ..config import ConfigError, GcsConfig, load_config
 from ..learning.laws import LAW_NAMES
 from ..learning.memory import IterationMemory
-from ..learning.quad_learner import LearnerConfig, OuterGains, QuadLearner
+from ..learning.quad_learner import CHANNELS, LearnerConfig, OuterGains, QuadLearner
 from ..link import LinkError, LinkOptions, VehicleLink
 from ..missions import MISSION_NAMES, TrajectoryFileError, UnknownMissionError, get_mission, sample_on_grid
 from ..vehicles import VEHICLE_CHOICES, SettleCriterion, select_profile
+from .memory_link import FlyMemory, MemorySetupError, add_memory_arguments, record_context
 from .mission import place_mission, resolve_mission
 from .output import save_memory, table_text, write_plots, write_report
 from .runner import FlyRunner, IterationSink, SafetyOptions
@@ -47,6 +51,7 @@ def add_fly_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentP
                    "lowest point 2 m above ground)")
     p.add_argument("--max-error-m", type=float, help="abort an iteration beyond this position error (default: 5 m)")
     p.add_argument("--no-land", action="store_true", help="at the end / after an abort hand over to a hold mode instead of landing")
+    add_memory_arguments(p)
     p.set_defaults(func=cmd_fly)
     return p
 
@@ -118,10 +123,16 @@ def fly(args: argparse.Namespace, initial_memory: IterationMemory | None = None,
     except (ConfigError, TrajectoryFileError, UnknownMissionError, ValueError) as exc:
         print(f"ilc-gcs fly: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    return _fly_connected(args, cfg, traj, opts, safety, vehicle, settle, initial_memory, on_iteration)
+    try:
+        memory = FlyMemory.open(args)
+    except MemorySetupError as exc:
+        print(f"ilc-gcs fly: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    with memory if memory is not None else contextlib.nullcontext():
+        return _fly_connected(args, cfg, traj, opts, safety, vehicle, settle, memory, initial_memory, on_iteration)
 
 
-def _fly_connected(args, cfg, traj, opts, safety, vehicle, settle, initial_memory, on_iteration) -> int:
+def _fly_connected(args, cfg, traj, opts, safety, vehicle, settle, memory, initial_memory, on_iteration) -> int:
     def status(text: str) -> None:
         print(f"[vehicle] {text}", flush=True)
 
@@ -134,13 +145,21 @@ def _fly_connected(args, cfg, traj, opts, safety, vehicle, settle, initial_memor
         try:
             hb = link.connect()
             print(f"connected: system {link.target_system}, autopilot {hb.autopilot}, type {hb.type}", flush=True)
-            profile = select_profile(link, vehicle, settle)
             rate = cfg.get("learner", "control_rate_hz", LearnerConfig().control_rate_hz)
+            if memory is not None:          # before the vehicle is touched: a refused memory arms nothing
+                grid = sample_on_grid(traj, 1.0 / rate).t_s
+                initial_memory = memory.initial_memory(link.target_system, traj.name, grid, CHANNELS,
+                                                       _learner_config(args, cfg, 40.0).law) or initial_memory
+            profile = select_profile(link, vehicle, settle)
             profile.prepare(link, rate)
             print(f"vehicle profile {profile.name}{' (lockstep)' if profile.lockstep else ''}, hover thrust "
                   f"{profile.thrust.hover_thrust_norm:.4f}, control rate {rate:g} Hz", flush=True)
             lcfg = _learner_config(args, cfg, profile.thrust.max_specific_thrust_m_s2)
             learner = QuadLearner(traj, lcfg, initial_memory)
+            if memory is not None:
+                on_iteration = memory.sink(record_context(memory.vehicle_id, memory.mission, learner, lcfg, profile,
+                                                          traj, link.target_system, hb, args.mission or traj.name),
+                                           on_iteration)
             sink = _with_memory_file(args.memory_out, on_iteration)
             desired = sample_on_grid(traj, lcfg.dt_s).pos_m
             runner = FlyRunner(link, profile, learner, traj.initial_pos_m, desired, rate, lcfg.yaw_rad, safety,
@@ -149,6 +168,9 @@ def _fly_connected(args, cfg, traj, opts, safety, vehicle, settle, initial_memor
         except LinkError as exc:
             print(f"ilc-gcs fly: error: {exc}", file=sys.stderr)
             return EXIT_LINK
+        except MemorySetupError as exc:
+            print(f"ilc-gcs fly: error: {exc}", file=sys.stderr)
+            return EXIT_BAD_INPUT
         except KeyboardInterrupt:
             print("ilc-gcs fly: interrupted before the first iteration", file=sys.stderr)
             return EXIT_ABORTED
