@@ -38,11 +38,19 @@ def test_attitude_learning_rejects_the_repetitive_disturbance():
     assert learner.memory.k == 6
 
 
-def test_incomplete_iteration_is_dropped():
+def test_a_short_run_updates_only_the_samples_it_reached():
     learner = AttitudeLearner(1.0, 100.0, kp=(5.0, 5.0, 500.0), kd=(7.5, 7.5, 750.0))
     learner.begin_iteration()
     for i in range(50):
         learner.step(i, np.ones(3), np.zeros(3))
-    before = learner.memory.u.copy()
+    assert learner.end_iteration()
+    u = learner.memory.u
+    assert learner.memory.k == 1
+    assert np.allclose(u[:50], [5.0, 5.0, 500.0]) and np.all(u[50:] == 0.0)
+
+
+def test_a_run_that_recorded_nothing_is_dropped():
+    learner = AttitudeLearner(1.0, 100.0, kp=(5.0, 5.0, 500.0), kd=(7.5, 7.5, 750.0))
+    learner.begin_iteration()
     assert not learner.end_iteration()
-    assert learner.memory.k == 0 and np.array_equal(learner.memory.u, before)
+    assert learner.memory.k == 0

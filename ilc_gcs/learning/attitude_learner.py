@@ -3,8 +3,9 @@
 The plant's inner loop applies ``u_k(t) + Kp e(t) + Kd de(t)`` continuously (at its physics
 rate); this class keeps u_k on the control grid. At each control sample t_i the plant measures
 the attitude error and the stored table is updated to ``u_k(t_i) + Kp e(t_i) + Kd de(t_i)``,
-the online PD ILC of eq. 4.78 as the listing samples it (ERRATA item 9). The memory resets
-with the iteration counter when asked (``reset_memory``).
+the online PD ILC of eq. 4.78 as the listing samples it (ERRATA item 9). The grid may be longer
+than a run: what a run does not reach keeps its stored value. The memory resets when asked
+(``reset_memory``).
 """
 from __future__ import annotations
 
@@ -70,12 +71,16 @@ class AttitudeLearner:
         return ff
 
     def end_iteration(self) -> bool:
-        """Commit the run if it covered the whole grid; otherwise drop it. Returns True if committed."""
+        """Commit the run. Samples the run did not reach (it ended before the grid did) keep their
+        stored value. A run that recorded nothing is dropped. Returns True if committed."""
         if not self._active:
             return False
         self._active = False
-        if self._last < self.n_samples - 1:
+        if self._last < 0:
             self._law.abort_iteration()
             return False
+        zero = np.zeros(3)
+        for i in range(self._last + 1, self.n_samples):
+            self._law.record(i, zero, zero, self._law.feedforward(i).copy())
         self._law.end_iteration()
         return True
