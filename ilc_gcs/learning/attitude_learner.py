@@ -6,6 +6,11 @@ the attitude error and the stored table is updated to ``u_k(t_i) + Kp e(t_i) + K
 the online PD ILC of eq. 4.78 as the listing samples it (ERRATA item 9). The grid may be longer
 than a run: what a run does not reach keeps its stored value. The memory resets when asked
 (``reset_memory``).
+
+A zero-phase Q-filter (10 Hz by default) smooths the stored table after each run. Without it the
+plant's learner and the ground station's learner, which both see the roll/pitch disturbance,
+drive each other up over the iterations (take-off: error 1e-4 m at k = 3, 14 m at k = 12); with
+it the split stays at 2e-5 to 3e-5 m to k = 15 and yaw learns as in the thesis.
 """
 from __future__ import annotations
 
@@ -16,6 +21,7 @@ from numpy.typing import NDArray
 
 from .laws import PDILC, LawConfig, gains_for_law
 from .memory import IterationMemory
+from .qfilter import QFilter
 
 ATTITUDE_CHANNELS = ("u2", "u3", "u4")
 
@@ -24,12 +30,14 @@ class AttitudeLearner:
     """Online PD ILC on (u2, u3, u4) over a fixed control grid."""
 
     def __init__(self, duration_s: float, control_rate_hz: float, kp: tuple[float, float, float],
-                 kd: tuple[float, float, float], u_limit: tuple[float, float, float] = (50.0, 50.0, 1e5)) -> None:
+                 kd: tuple[float, float, float], u_limit: tuple[float, float, float] = (50.0, 50.0, 1e5),
+                 qfilter_hz: float | None = 10.0) -> None:
         if not (math.isfinite(duration_s) and duration_s > 0):
             raise ValueError(f"duration_s must be > 0, got {duration_s}")
         n = int(math.floor(duration_s * control_rate_hz + 1e-9)) + 1
         self._t = np.arange(n) / control_rate_hz
         self._kp, self._kd, self._lim = tuple(kp), tuple(kd), tuple(u_limit)
+        self._qfilter = QFilter(qfilter_hz, control_rate_hz) if qfilter_hz else None
         self.reset_memory()
 
     def reset_memory(self) -> None:
@@ -37,7 +45,7 @@ class AttitudeLearner:
         memory = IterationMemory.zeros(self._t, ATTITUDE_CHANNELS)
         lim = np.asarray(self._lim)
         self._law = PDILC(gains_for_law("pd_on", self._kp, self._kd), memory,
-                          LawConfig(u_min=tuple(-lim), u_max=tuple(lim)))
+                          LawConfig(qfilter=self._qfilter, u_min=tuple(-lim), u_max=tuple(lim)))
         self._active = False
         self._last = -1
 

@@ -7,7 +7,7 @@ plant advances one control period (its own 1 kHz attitude loop and mixer inside)
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -17,6 +17,7 @@ from sitl_plant.disturbances import make_disturbance
 from sitl_plant.inner_loop import AttitudeControlledPlant, AttitudeGains, AttitudeSetpoint
 from sitl_plant.params import QuadParams
 
+from ..learning.attitude_learner import AttitudeLearner
 from ..learning.learner import IterationOutcome, Learner
 
 
@@ -37,6 +38,7 @@ class PlantSetup:
     disturbance_level: float = 1.0
     seed: int = 0
     hover_thrust_norm: float | None = None
+    learn_attitude: bool = False            # the plant's own online ILC on u2..u4, as sitl-plant --learn-attitude
 
     def __post_init__(self) -> None:
         h = self.hover_thrust_norm
@@ -74,11 +76,27 @@ class InProcessRunner:
         self.plant = AttitudeControlledPlant(
             s.params, s.attitude_gains, physics_rate_hz=s.physics_rate_hz,
             disturbance=make_disturbance(s.disturbance, s.disturbance_level, s.seed))
+        g = s.attitude_gains
+        self.attitude_learner = (AttitudeLearner(float(learner.grid_t_s[-1]), control_rate_hz, g.kp, g.kd)
+                                 if s.learn_attitude else None)
+
+    def _with_learned_attitude(self, i: int, sp: AttitudeSetpoint) -> AttitudeSetpoint:
+        """The plant-side learner's feedforward for sample i (what sitl-plant --learn-attitude does)."""
+        if self.attitude_learner is None:
+            return sp
+        e = self.plant.euler_rad
+        angle_err = np.array([sp.roll_rad, sp.pitch_rad, sp.yaw_rad]) - e
+        angle_err[2] = (angle_err[2] + np.pi) % (2 * np.pi) - np.pi
+        rate_err = np.array([sp.droll_rad_s, sp.dpitch_rad_s, sp.dyaw_rad_s]) - self.plant.euler_rates_rad_s
+        ff = self.attitude_learner.step(i, angle_err, rate_err)
+        return replace(sp, stored_u=(float(ff[0]), float(ff[1]), float(ff[2])))
 
     def run_iteration(self) -> InProcessIteration:
         plant, learner = self.plant, self.learner
         plant.reset(pos_ned_m=self.initial_ned_m)
         learner.begin_iteration()
+        if self.attitude_learner is not None:
+            self.attitude_learner.begin_iteration()
         n = len(learner.grid_t_s)
         rotors = np.zeros((n, 4))
         mass = self.setup.thrust_per_specific_thrust_kg
@@ -87,8 +105,11 @@ class InProcessRunner:
             state = plant.vehicle_state()
             rotors[i] = plant.rotor_omega_rad_s
             target = learner.setpoint(i, state)
-            plant.advance(AttitudeSetpoint.from_thrust_target(target, mass), self.ticks_per_control)
+            sp = self._with_learned_attitude(i, AttitudeSetpoint.from_thrust_target(target, mass))
+            plant.advance(sp, self.ticks_per_control)
         outcome = learner.end_iteration(time.perf_counter() - wall0)
+        if self.attitude_learner is not None:
+            self.attitude_learner.end_iteration()
         return InProcessIteration(outcome, rotors)
 
     def run(self, iterations: int) -> list[InProcessIteration]:
