@@ -5,6 +5,7 @@ import argparse
 import sys
 
 from sitl_plant.config import AUTOPILOTS, CLOCKS, DEFAULT_OUTS, DISTURBANCES, PlantConfig
+from sitl_plant.zenoh_link import ZenohOptions
 
 DEFAULT_NOISE_POS_M, DEFAULT_NOISE_ATT_RAD = 0.005, 0.001
 
@@ -62,6 +63,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="initial parameter value, repeatable (e.g. GUID_OPTIONS=8, PLT_FS_HOLD_S=1)")
     p.add_argument("--epoch-unix-s", type=float, help="SYSTEM_TIME epoch (default: wall clock; lockstep: fixed)")
     p.add_argument("--max-wall-s", type=float, help="exit after this many wall seconds (for scripts)")
+    z = p.add_argument_group("Zenoh telemetry (off unless an endpoint or config is given)")
+    z.add_argument("--zenoh-connect", action="append", default=[], metavar="ENDPOINT",
+                   help="connect to a Zenoh router or peer, e.g. tcp/127.0.0.1:7447 (repeatable)")
+    z.add_argument("--zenoh-listen", action="append", default=[], metavar="ENDPOINT",
+                   help="listen for Zenoh peers, e.g. tcp/127.0.0.1:7448 (repeatable)")
+    z.add_argument("--zenoh-config", metavar="FILE.json5", help="a Zenoh session config file")
+    z.add_argument("--vehicle-id", help="vehicle name in the telemetry key (default: sys<sysid>)")
+    z.add_argument("--telemetry-hz", type=float, default=20.0, help="state telemetry rate on Zenoh")
     return p
 
 
@@ -76,7 +85,9 @@ def config_from_args(args: argparse.Namespace) -> PlantConfig:
         home_lat_deg=args.home[0], home_lon_deg=args.home[1], home_alt_m=args.home[2], tlog_path=args.tlog,
         disturbance=args.disturbance, disturbance_level=args.disturbance_level, noise_pos_m=pos, noise_att_rad=att,
         seed=args.seed, learn_attitude=args.learn_attitude, learn_duration_s=args.learn_duration_s, param_overrides=tuple(args.param),
-        epoch_unix_s=args.epoch_unix_s, max_wall_s=args.max_wall_s)
+        epoch_unix_s=args.epoch_unix_s, max_wall_s=args.max_wall_s,
+        zenoh=ZenohOptions(tuple(args.zenoh_connect), tuple(args.zenoh_listen), args.zenoh_config, args.vehicle_id,
+                           args.telemetry_hz))
 
 
 def main(argv: list[str] | None = None) -> int:

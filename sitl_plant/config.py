@@ -4,6 +4,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from sitl_plant.zenoh_link import ZenohOptions
+
 AUTOPILOTS = ("generic", "px4", "ardupilot")
 CLOCKS = ("realtime", "lockstep")
 DISTURBANCES = ("none", "repetitive", "random")
@@ -37,6 +39,7 @@ class PlantConfig:
     epoch_unix_s: float | None = None
     heartbeat_hz: float = 1.0
     max_wall_s: float | None = None
+    zenoh: ZenohOptions = field(default_factory=ZenohOptions)
 
     def __post_init__(self) -> None:
         if not self.outs:

@@ -24,6 +24,7 @@ from sitl_plant.setpoints import SetpointError, decode_set_attitude_target
 from sitl_plant.streams import StreamSchedule
 from sitl_plant.telemetry import BUILDERS, TelemetryContext, home_position
 from sitl_plant.vehicle import StatusText, Vehicle
+from sitl_plant.zenoh_link import PlantTelemetry
 
 CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
                 | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT)
@@ -53,6 +54,7 @@ class PlantServer:
         else:
             epoch_us = int(time.time() * 1e6)
         self.ctx = TelemetryContext(self.vehicle, cfg.home_lat_deg, cfg.home_lon_deg, cfg.home_alt_m, epoch_us)
+        self.telemetry = PlantTelemetry(cfg.zenoh, cfg.sysid) if cfg.zenoh.enabled else None
         self.running = True
         self._last_reject_us = -REJECT_TEXT_MIN_US
         self._next_hb_wall = time.monotonic()
@@ -103,6 +105,8 @@ class PlantServer:
         self.vehicle.step(ticks)
         self._flush_outbox()
         self._publish_due()
+        if self.telemetry is not None:
+            self.telemetry.offer(self.vehicle)
 
     def iteration_reset(self, north_m: float, east_m: float, down_m: float, yaw_rad: float, hover: bool,
                         forget: bool = False) -> int:
@@ -293,3 +297,5 @@ class PlantServer:
                     self._receive_all(lockstep)
         finally:
             self.links.close()
+            if self.telemetry is not None:
+                self.telemetry.close()

@@ -1,0 +1,39 @@
+"""The plant publishes its state on Zenoh: a real plant, a router and ``ilc-gcs watch`` as three
+processes, each knowing only the router's endpoint."""
+from __future__ import annotations
+
+import sys
+
+from plant_process import PlantProcess
+from protocol import mavlink_profile as prof
+from test_zenoh_session import Proc, start_router
+from ilc_gcs.zenoh_session import free_tcp_endpoint
+
+
+def test_plant_telemetry_reaches_watch_through_a_router() -> None:
+    ep = free_tcp_endpoint()
+    router = start_router(ep)
+    watch = None
+    try:
+        plant_args = ["--autopilot", "px4", "--speed", "2", "--zenoh-connect", ep, "--vehicle-id", "os4a",
+                      "--telemetry-hz", "20"]
+        with PlantProcess(plant_args) as plant:
+            ack = plant.command(prof.CMD_ITERATION_RESET, 3.0, 4.0, -5.0, 0.0, 1.0)
+            assert ack.result == 0
+            watch = Proc([sys.executable, "-m", "ilc_gcs.memory_cli", "watch", "--no-summaries", "--count", "10",
+                          "--duration", "20", "--vehicle", "os4a", "--zenoh-listen", "none", "--zenoh-connect", ep],
+                         "watch")
+            assert watch.p.wait(timeout=30) == 0, watch.err_lines
+        lines = [line for line in watch.lines if line.startswith("telemetry os4a")]
+        assert len(lines) == 10, watch.lines
+        times = [float(line.split()[3]) for line in lines]
+        assert times == sorted(times) and times[-1] > times[0]
+        # hovering where the reset put it: N 3, E 4, D -5 (within the hover's small drift)
+        words = lines[-1].split()
+        ned = [float(v) for v in words[words.index("ned") + 1: words.index("ned") + 4]]
+        assert abs(ned[0] - 3.0) < 0.05 and abs(ned[1] - 4.0) < 0.05 and abs(ned[2] + 5.0) < 0.05, lines[-1]
+        assert "thrust_norm=0.523" in lines[-1]                  # the tracked setpoint: hover thrust
+    finally:
+        if watch is not None:
+            watch.kill()
+        router.kill()
