@@ -1,6 +1,7 @@
 """ilc-gcs: the ground station that learns a mission over MAVLink.
 
     ilc-gcs fly --connect udpin:0.0.0.0:14550 --mission takeoff --law spd --iterations 9
+    ilc-gcs fly ... --vehicle-id q1 --resume   (continue from the memory kept in Zenoh)
     ilc-gcs memory ls            (iteration memory kept by the Zenoh store)
     ilc-gcs watch                (live telemetry and iteration summaries from Zenoh)
 """
@@ -13,6 +14,7 @@ from ilc_gcs.fly.command import add_fly_parser
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``ilc-gcs`` parser: fly, memory ls|show|export|plot, watch."""
     parser = argparse.ArgumentParser(prog="ilc-gcs", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -24,6 +26,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``ilc-gcs``; returns the exit status."""
     args = build_parser().parse_args(argv)
     return int(args.func(args))
 

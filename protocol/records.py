@@ -42,9 +42,14 @@ _PREFIX = struct.Struct("<4sHHII")
 _DIGEST_LEN = 32
 _F8 = np.dtype("<f8")
 
-# Units of the thesis' virtual inputs (eq. 4.77: u1..u4 are sums of Omega^2; eq. 4.79: ux, uy are
-# dimensionless direction components, dux, duy their time derivatives).
-KNOWN_UNITS = {"t_s": "s", "u1": "rad^2/s^2", "u2": "rad^2/s^2", "u3": "rad^2/s^2", "u4": "rad^2/s^2",
+# Default units, used only when a producer gives none (decoding always uses the units in the record).
+# ux, uy (eq. 4.79) are dimensionless direction components, dux, duy their time derivatives.
+# u1..u4 default to the thesis model's units: u1 a sum of Omega^2 (eq. 4.77, ERRATA item 6), u2, u3
+# in N and u4 in rad^2/s^2 (torque = (l u2, l u3, d u4), ERRATA item 5; ilc_gcs.learning.attitude).
+# A producer whose channel means something else must say so: the ground station's u1 is specific
+# thrust (m/s^2, hover = g, the thesis's (b/m) u1) and its records carry explicit units for every
+# channel (ilc_gcs.fly.memory_sync.CHANNEL_UNITS).
+KNOWN_UNITS = {"t_s": "s", "u1": "rad^2/s^2", "u2": "N", "u3": "N", "u4": "rad^2/s^2",
                "ux": "1", "uy": "1", "dux": "1/s", "duy": "1/s"}
 _SUFFIX_UNITS = (("_rad_s", "rad/s"), ("_m_s2", "m/s^2"), ("_m_s", "m/s"), ("_deg", "deg"), ("_rad", "rad"),
                  ("_nm", "N m"), ("_n", "N"), ("_m", "m"), ("_s", "s"))
@@ -133,7 +138,8 @@ class IterationRecord:
     ``inputs`` are the learned feed-forward inputs (eq. 4.79 virtual inputs u1, ux, uy, dux, duy,
     u2..u4, or the attitude law's eq. 4.78 inputs) and ``errors`` the tracking errors, each a float64
     array on the grid ``t_s``. ``units`` maps every array name to its unit; names in ``KNOWN_UNITS``
-    or with a unit suffix are filled in automatically.
+    or with a unit suffix are filled in automatically when not given (the ground station gives all
+    of them: its u1 is m/s^2, not the thesis default).
     """
 
     vehicle_id: str

@@ -32,6 +32,7 @@ LAW_ALIASES = {"pd": "pd_on"}
 
 
 def add_fly_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Register ``fly`` (MAVLink, learner, safety and iteration-memory options) on ``ilc-gcs``."""
     p = subparsers.add_parser("fly", help="fly a mission again and again over MAVLink, learning each time",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--connect", help="mavutil connection string (default: udpin:0.0.0.0:14550)")
@@ -206,4 +207,5 @@ def _with_memory_file(path: Path | None, sink: IterationSink | None) -> Iteratio
 
 
 def cmd_fly(args: argparse.Namespace) -> int:
+    """``ilc-gcs fly`` handler: the exit status of :func:`fly`."""
     return fly(args)
