@@ -7,10 +7,18 @@ The store runs as its own ``mavilc-store`` process on loopback (``--embedded``: 
     store   MemoryClient.put_record: put iter/<k> + latest, until the store serves it back (on disk)
     query   get of iter/<k>: request to payload received, not decoded
     resume  MemoryClient.latest(): fetch and fully validate/decode the last record
+
+``--gcs N``: also time N real ``ilc-gcs fly --resume`` starts against a lockstep plant (take-off
+learned for 2 iterations first, embedded store): the GCS's own figure for fetching, checking and
+restoring the latest record, and the wall time from launching the process to its resume line and
+to the first resumed iteration's progress line.
 """
 from __future__ import annotations
 
 import argparse
+import os
+import re
+import socket
 import statistics
 import subprocess
 import sys
@@ -44,10 +52,67 @@ def ms(values: list[float]) -> str:
     return f"{1e3 * statistics.median(values):8.3f} ms  (p90 {1e3 * float(np.percentile(values, 90)):.3f})"
 
 
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _timed_lines(cmd: list[str], needles: tuple[str, ...], timeout_s: float = 120.0) -> tuple[list[float], str]:
+    """Launch cmd; wall seconds until each needle first appears on stdout, and all of stdout."""
+    t0 = time.perf_counter()
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    assert proc.stdout is not None
+    found: dict[str, float] = {}
+    out = []
+    for line in proc.stdout:
+        out.append(line)
+        for n in needles:
+            if n in line and n not in found:
+                found[n] = time.perf_counter() - t0
+        if time.perf_counter() - t0 > timeout_s:
+            proc.kill()
+            break
+    proc.wait(timeout=30)
+    if len(found) != len(needles) or proc.returncode != 0:
+        raise RuntimeError(f"{cmd[3:6]} failed ({proc.returncode}):\n{''.join(out[-10:])}")
+    return [found[n] for n in needles], "".join(out)
+
+
+def gcs_resume(reps: int) -> None:
+    """Median of ``reps`` real ``ilc-gcs fly --resume`` starts (plant in lockstep, embedded store)."""
+    root = Path(tempfile.mkdtemp(prefix="mavilc-bench-gcs-"))
+    port = _free_udp_port()
+    plant = subprocess.Popen([sys.executable, "-m", "sitl_plant", "--out", f"udpout:127.0.0.1:{port}", "--clock",
+                              "lockstep", "--disturbance", "repetitive", "--max-wall-s", "600"],
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    fly = [sys.executable, "-u", "-m", "ilc_gcs.cli", "fly", "--connect", f"udpin:127.0.0.1:{port}", "--mission",
+           "circle", "--vehicle-id", "bench", "--store-root", str(root), "--heartbeat-timeout", "30", "--no-land"]
+    inner, to_line, to_iter = [], [], []
+    try:
+        _timed_lines([*fly, "--iterations", "2"], ("circle iter   2",))
+        for _ in range(reps):
+            (t_line, t_iter), out = _timed_lines([*fly, "--resume", "--iterations", "1"],
+                                                 ("memory: resuming", "circle iter "))
+            inner.append(float(re.search(r"restored in ([0-9.]+) ms", out).group(1)) / 1e3)  # type: ignore[union-attr]
+            to_line.append(t_line)
+            to_iter.append(t_iter)
+    finally:
+        plant.terminate()
+        plant.wait(timeout=10)
+    print(f"ilc-gcs fly --resume (circle, 2001 samples; {reps} starts, median; store holds 2+{reps} iterations)")
+    print(f"  fetch+check+restore in the GCS {ms(inner)}")
+    print(f"  launch -> resume line          {ms(to_line)}   (Python start, Zenoh, store load, MAVLink heartbeat)")
+    print(f"  launch -> first resumed iter   {ms(to_iter)}   (+ plant reset, arming, 20 s simulated in lockstep)")
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--reps", type=int, default=50, help="repetitions per measurement (default 50)")
     p.add_argument("--embedded", action="store_true", help="run the store in this process instead")
+    p.add_argument("--gcs", type=int, default=0, metavar="N",
+                   help="also time N real 'ilc-gcs fly --resume' starts against a lockstep plant")
     args = p.parse_args()
     root = Path(tempfile.mkdtemp(prefix="mavilc-bench-"))
     ep = free_tcp_endpoint()
@@ -101,6 +166,8 @@ def main() -> int:
     print(f"  store   {ms(stored)}   (put iter+latest, fsync'ed, served back)")
     print(f"  query   {ms(query)}")
     print(f"  resume  {ms(resume)}   (fetch latest + validate + decode)")
+    if args.gcs > 0:
+        gcs_resume(args.gcs)
     return 0
 
 

@@ -213,6 +213,7 @@ class FlyMemory:
 
     def _resume(self, t_s: NDArray[np.float64], channels: tuple[str, ...], law: str) -> IterationMemory | None:
         v, m = self.vehicle_id, self.mission
+        t0 = time.perf_counter()
         record = self._latest(v, m, "resume")
         for why in self._refused(mission_prefix(v, m)):
             print(f"memory: warning: the store refused {why}", flush=True)
@@ -224,9 +225,10 @@ class FlyMemory:
             print(f"memory: no memory for {v}/{m} yet: starting at iteration 1", flush=True)
             return None
         memory = memory_from_record(record, channels, t_s)
+        ms = 1e3 * (time.perf_counter() - t0)
         note = "" if record.law == law else f" (it was learned with law {record.law})"
-        print(f"memory: resuming {v}/{m} after iteration {record.k}{note}: next is iteration {record.k + 1}",
-              flush=True)
+        print(f"memory: resuming {v}/{m} after iteration {record.k}{note}: next is iteration {record.k + 1} "
+              f"(record fetched, checked and restored in {ms:.1f} ms)", flush=True)
         return memory
 
     def _warm(self, t_s: NDArray[np.float64], channels: tuple[str, ...]) -> IterationMemory:
