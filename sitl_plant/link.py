@@ -22,6 +22,31 @@ mavlink = mavutil.mavlink
 MAVError = mavlink.MAVError
 
 
+MAX_DATAGRAM_BYTES = 1200      # below a typical 1500-byte MTU with headroom
+
+
+class _Collector:
+    """Stands in for a connection's file while a batch is packed."""
+
+    def __init__(self) -> None:
+        self.parts: list[bytes] = []
+
+    def write(self, buf: bytes | bytearray) -> None:
+        self.parts.append(bytes(buf))
+
+    def chunks(self, limit: int) -> list[bytes]:
+        out: list[bytes] = []
+        cur = b""
+        for p in self.parts:
+            if cur and len(cur) + len(p) > limit:
+                out.append(cur)
+                cur = b""
+            cur += p
+        if cur:
+            out.append(cur)
+        return out
+
+
 class Link:
     """One endpoint."""
 
@@ -48,6 +73,28 @@ class Link:
             self.mav.send(msg)
         except OSError:
             pass
+
+    def send_batch(self, msgs: list[object]) -> None:
+        """Send several messages; on UDP, packed into as few datagrams as fit ``MAX_DATAGRAM_BYTES``
+        (a datagram of whole MAVLink packets, as every MAVLink parser reads them). One sendto per
+        lockstep step instead of one per message."""
+        if not self._datagrams or len(msgs) < 2:
+            for m in msgs:
+                self.send(m)
+            return
+        real = self.mav.file
+        parts = _Collector()
+        self.mav.file = parts
+        try:
+            for m in msgs:
+                self.mav.send(m)
+        finally:
+            self.mav.file = real
+        for chunk in parts.chunks(MAX_DATAGRAM_BYTES):
+            try:
+                real.write(chunk)
+            except OSError:
+                pass
 
     def receive(self) -> list[object]:
         """All complete messages currently readable (non-blocking); bad bytes are skipped."""

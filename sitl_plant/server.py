@@ -93,11 +93,13 @@ class PlantServer:
         t = self.vehicle.t_us
         built: dict[str, object] = {}
         for lk in self.links.links:
+            batch = []
             for name in self.streams[id(lk)].due(t):
                 msg = built.get(name) if name in built else None
                 if msg is None:
                     msg = built[name] = BUILDERS[name](self.ctx)
-                lk.send(msg)
+                batch.append(msg)
+            lk.send_batch(batch)
 
     def step(self) -> None:
         """One control period, then announcements and the telemetry due."""
