@@ -235,3 +235,32 @@ def test_through_a_router_the_records_land_in_the_separate_store(tmp_path: Path)
     assert watched == gcs_lines and len(watched) == 2             # the same lines, through the router
     meta = json.loads(json.dumps(recs["latest"].mission_params))
     assert meta["name"] == "takeoff" and meta["n_samples"] == 501
+
+
+def test_store_lost_mid_run_ends_the_run_safely_without_a_false_progress_line(tmp_path: Path) -> None:
+    ep = free_tcp_endpoint()
+    store = start_store(tmp_path / "store", listen=ep)
+    port = free_udp_port()
+    plant = start_plant(port, PLANT)
+    gcs = Proc(gcs_command(port, ["--mission", "circle", "--vehicle-id", "q5", "--iterations", "6", "--no-store",
+                                  "--zenoh-connect", ep, "--memory-timeout", "2", "--heartbeat-timeout", "30"],
+                           memory=True), "gcs")
+    try:
+        gcs.wait_line("circle iter   1", timeout_s=120)
+        store.kill(signal.SIGKILL)                                 # during iteration 2
+        deadline = time.monotonic() + 60
+        while gcs.p.poll() is None:
+            assert time.monotonic() < deadline, "ground station did not end the run"
+            time.sleep(0.1)
+        time.sleep(0.2)                                            # let the pump threads drain the pipes
+    finally:
+        gcs.kill()
+        stop(plant)
+        store.kill()
+    err = "\n".join(gcs.err_lines)
+    print(err)
+    assert gcs.p.returncode == 1, (gcs.lines, err)
+    assert "run aborted: iteration 2 could not be stored" in err and "no memory store" in err
+    assert not any("circle iter   2" in line for line in gcs.lines)   # no line for an iteration not kept
+    assert any("Landed, disarmed" in line for line in gcs.lines)       # the vehicle was brought down
+    assert sorted(stored_records(tmp_path / "store", "q5", "circle")) == ["iter/1", "latest"]
