@@ -247,7 +247,8 @@ class FlyMemory:
         has_latest = (v, m) in self.client.missions(v)
         if not ks and not has_latest:
             return
-        print(f"memory: {v}/{m} holds iterations {ks} of an earlier run; this fresh run replaces them "
+        held = f"iterations {ks[0]}..{ks[-1]}" if ks else "a latest record"
+        print(f"memory: {v}/{m} holds {held} of an earlier run; this fresh run replaces them "
               f"(use --resume to continue instead)", flush=True)
         for key in [latest_key(v, m), summary_key(v, m), *(iteration_key(v, m, k) for k in ks)]:
             self.opened.session.delete(key)
