@@ -30,5 +30,6 @@ cleanup() { kill "$PLANT_PID" 2>/dev/null || true; wait "$PLANT_PID" 2>/dev/null
 trap cleanup EXIT INT TERM
 
 "$PY" -m ilc_gcs.cli fly --connect "udpin:127.0.0.1:$PORT" --mission takeoff --law spd --iterations 9 \
+    --store-root "$OUT/store" --fresh \
     --json "$OUT/report.json" --plots "$OUT" "$@"
 echo "demo: plots in $OUT/ (convergence.png, tracking.png), report $OUT/report.json, plant log $OUT/plant.log"

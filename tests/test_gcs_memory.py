@@ -268,16 +268,21 @@ def test_store_lost_mid_run_ends_the_run_safely_without_a_false_progress_line(tm
 
 def test_fresh_run_replaces_the_old_memory_of_that_vehicle_and_mission_only(tmp_path: Path) -> None:
     root = tmp_path / "store"
-    _store_with_memory(root, "q1", "takeoff", 501)
+    before = _store_with_memory(root, "q1", "takeoff", 501)
     other = _store_with_memory(root, "q7", "takeoff", 501)      # another vehicle: untouched
     port = free_udp_port()
     plant = start_plant(port, PLANT)
     try:
-        proc = fly(port, ["--mission", "takeoff", "--vehicle-id", "q1", "--store-root", str(root), "--iterations", "1"])
+        base = ["--mission", "takeoff", "--vehicle-id", "q1", "--store-root", str(root), "--iterations", "1"]
+        refused = fly(port, base)                                 # no --resume, no --fresh: nothing is lost
+        assert refused.returncode == 2, refused.stdout + refused.stderr
+        assert "holds iterations 1..2 of an earlier run: pass --resume" in refused.stderr
+        assert {k: v for k, v in stored_files(root).items() if "/q1/" in k} == before
+        proc = fly(port, [*base, "--fresh"])
     finally:
         stop(plant)
     assert proc.returncode == 0, proc.stdout + proc.stderr
-    assert "q1/takeoff holds iterations 1..2 of an earlier run; this fresh run replaces them" in proc.stdout
+    assert "q1/takeoff holds iterations 1..2 of an earlier run; --fresh: this run replaces them" in proc.stdout
     recs = stored_records(root, "q1", "takeoff")
     assert sorted(recs) == ["iter/1", "latest"] and recs["latest"].k == 1
     assert recs["iter/1"].schedule["history_m"] == [recs["iter/1"].summary.max_position_error_m]  # the new run's

@@ -47,3 +47,22 @@ def test_error_does_not_grow_over_30_iterations(tmp_path: Path) -> None:
     e = _fly(tmp_path, "xy", 30, 1.0)
     assert max(e[4:]) < 1e-3, e
     assert e[-1] < 3 * min(e[4:]) + 1e-4, e
+
+
+def test_a_second_run_on_the_same_plant_arms_after_the_first_landed(tmp_path: Path) -> None:
+    """The first run ends in LAND (disarmed on the ground); LAND refuses arming, so the ground
+    station must leave it before arming again."""
+    from gcs_process import gcs_command, start_plant, stop
+    from plant_process import free_udp_port
+    import subprocess
+
+    port = free_udp_port()
+    plant = start_plant(port, ["--autopilot", "px4", "--clock", "lockstep"])
+    try:
+        for run in range(2):
+            proc = subprocess.run(gcs_command(port, ["--mission", "takeoff", "--iterations", "1"]),
+                                  capture_output=True, text=True, timeout=120)
+            assert proc.returncode == 0, (run, proc.stdout[-1500:], proc.stderr[-1500:])
+            assert "Landed, disarmed" in proc.stdout
+    finally:
+        stop(plant)

@@ -14,8 +14,9 @@ where learning starts:
   is corrupt, of an unknown version, or does not fit the mission is refused (``MemorySetupError``).
 * ``--warm-start-from V/M``: the learned inputs u of V/M's latest record only (k, e, de and the
   schedule start fresh); missing or unfit memory is refused.
-* neither: a fresh run. Records an earlier run left for VEHICLE/MISSION are deleted first (with a
-  note) so the store never mixes two runs.
+* neither: a fresh run. If VEHICLE/MISSION already holds records of an earlier run, the run is
+  refused (nothing learned is thrown away by accident) unless ``--fresh`` says to discard them;
+  they are then deleted first (with a note) so the store never mixes two runs.
 
 After each completed iteration the sink puts the record and waits for the store to serve it
 back (so a printed progress line means a durable record), then publishes the summary. If the
@@ -78,6 +79,8 @@ def add_memory_arguments(parser: argparse.ArgumentParser) -> None:
                        help="continue the mission after its last stored iteration (none stored: start at 1)")
     start.add_argument("--warm-start-from", type=_vehicle_mission, metavar="VEHICLE/MISSION",
                        help="start from the learned inputs of another vehicle's (or mission's) latest record")
+    g.add_argument("--fresh", action="store_true",
+                   help="start over at iteration 1 even if VEHICLE/MISSION has memory: its old records are deleted")
     where = g.add_mutually_exclusive_group()
     where.add_argument("--store-root", type=Path, metavar="DIR",
                        help=f"directory of the embedded store (default {DEFAULT_ROOT})")
@@ -183,6 +186,8 @@ class FlyMemory:
         try:
             self.client.wait_for_store(latest_key(v, m))
             if self.args.resume:
+                if self.args.fresh:
+                    raise MemorySetupError("--resume and --fresh contradict each other")
                 return self._resume(t_s, channels, law)
             memory = self._warm(t_s, channels) if self.args.warm_start_from is not None else None
             self._replace_existing()
@@ -248,8 +253,10 @@ class FlyMemory:
         if not ks and not has_latest:
             return
         held = f"iterations {ks[0]}..{ks[-1]}" if ks else "a latest record"
-        print(f"memory: {v}/{m} holds {held} of an earlier run; this fresh run replaces them "
-              f"(use --resume to continue instead)", flush=True)
+        if not self.args.fresh:
+            raise MemorySetupError(f"{v}/{m} holds {held} of an earlier run: pass --resume to continue it, "
+                                   f"--fresh to discard it, or another --vehicle-id")
+        print(f"memory: {v}/{m} holds {held} of an earlier run; --fresh: this run replaces them", flush=True)
         for key in [latest_key(v, m), summary_key(v, m), *(iteration_key(v, m, k) for k in ks)]:
             self.opened.session.delete(key)
         deadline = time.monotonic() + self.timeout_s

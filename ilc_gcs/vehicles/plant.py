@@ -103,7 +103,17 @@ class PlantProfile:
             state = stepper.step(0.0, 0.0, yaw_rad, None, thrust)
         return state
 
+    def _leave_land(self, link: VehicleLink) -> None:
+        """A plant that landed at the end of an earlier run is still in LAND, where arming is
+        refused (as on ArduCopter): switch to the hold mode first."""
+        if self.personality == "px4":
+            if link.custom_mode == prof.PX4_CUSTOM_MODE_LAND:
+                px4_set_mode(link, prof.PX4_MAIN_MODE_AUTO, prof.PX4_SUB_MODE_AUTO_LOITER)
+        elif link.custom_mode == prof.COPTER_MODE_LAND:
+            copter_set_mode(link, prof.COPTER_MODE_ALT_HOLD)
+
     def start(self, link: VehicleLink, stepper: Stepper, initial_ned_m: NDArray[np.float64], yaw_rad: float) -> None:
+        self._leave_land(link)
         arm(link)
         self.to_initial_state(link, stepper, initial_ned_m, yaw_rad)
         if self.personality == "px4":
