@@ -49,6 +49,12 @@ RESET_PARAM_HOVER = 5
 RESET_PARAM_FORGET = 6
 RESET_STATUSTEXT_PREFIX = "Iteration reset"
 
+# COMMAND_LONG with command = MAV_CMD_USER_2 (31011), simulation only: the ground station aborted
+# the iteration in progress; the plant drops what its own attitude learning (--learn-attitude)
+# recorded in it, so that the next reset does not commit a run the ground station threw away.
+# No parameters. Answered with COMMAND_ACK (ACCEPTED, also when the plant is not learning).
+CMD_DISCARD_ITERATION = 31011        # MAV_CMD_USER_2
+
 # --- Custom modes --------------------------------------------------------------------------------
 # Behaviour classes a mode maps to inside the plant.
 MODE_CLASS_SETPOINT = "setpoint"    # tracks SET_ATTITUDE_TARGET (PX4 OFFBOARD, ArduCopter GUIDED_NOGPS)

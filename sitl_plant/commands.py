@@ -3,7 +3,8 @@
 Supported: COMPONENT_ARM_DISARM (400), DO_SET_MODE (176), SET_MESSAGE_INTERVAL (511),
 GET_MESSAGE_INTERVAL (510), REQUEST_MESSAGE (512: AUTOPILOT_VERSION, HOME_POSITION, any streamed
 message, PARAM-free), REQUEST_AUTOPILOT_CAPABILITIES (520), GET_HOME_POSITION (410),
-NAV_LAND (21), and the iteration reset (protocol.mavlink_profile.CMD_ITERATION_RESET).
+NAV_LAND (21), the iteration reset (protocol.mavlink_profile.CMD_ITERATION_RESET) and the discard of an
+aborted iteration (CMD_DISCARD_ITERATION).
 Anything else: MAV_RESULT_UNSUPPORTED.
 """
 from __future__ import annotations
@@ -107,4 +108,7 @@ def handle_command(svc: PlantServices, link: Link, streams: StreamSchedule, cmd:
         except ValueError as exc:
             return CommandResult(DENIED, f"Reset denied: {exc}")
         return CommandResult(ACCEPTED, None, t0_ms)
+    if cmd == prof.CMD_DISCARD_ITERATION:
+        v.discard_learning_iteration()
+        return CommandResult(ACCEPTED, None)
     return CommandResult(UNSUPPORTED, None)

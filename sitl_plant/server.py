@@ -257,7 +257,8 @@ class PlantServer:
             for msg in lk.receive():
                 try:
                     self.handle(lk, msg, lockstep)
-                except (ValueError, TypeError, AttributeError, UnicodeDecodeError, OverflowError) as exc:
+                except (ValueError, TypeError, AttributeError, UnicodeDecodeError, OverflowError, RuntimeError) as exc:
+                    # a bad message (or a bug it exposes) is reported; the autopilot keeps flying
                     self.statustext(mavlink.MAV_SEVERITY_ERROR, f"Bad {msg.get_type()}: {type(exc).__name__}")  # type: ignore[attr-defined]
 
     # ----- loop -----

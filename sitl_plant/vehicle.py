@@ -153,7 +153,7 @@ class Vehicle:
         self.ground_since_us = self.t_us
 
     def _next_learning_iteration(self, forget: bool) -> None:
-        """--learn-attitude: commit the finished run (if it covered the grid), start the next one."""
+        """--learn-attitude: commit the finished run (the samples it recorded), start the next one."""
         if not self.cfg.learn_attitude:
             return
         g = self.params
@@ -166,17 +166,21 @@ class Vehicle:
         self.learn_iteration = self.learner.begin_iteration()
         self.outbox.append(StatusText(6, f"Attitude learning: iteration {self.learn_iteration}"))
 
+    def discard_learning_iteration(self) -> None:
+        """MAV_CMD_USER_2: the ground station aborted this iteration; drop what the attitude
+        learning recorded in it (the next reset starts a new one without committing)."""
+        if self.learner is not None:
+            self.learner.discard_iteration()
+            self.outbox.append(StatusText(6, f"Attitude learning: iteration {self.learn_iteration} discarded"))
+
     def _learned_feedforward(self, cmd: tuple[float, ...]) -> tuple[float, float, float]:
         """Eq. 4.78's stored input u_k(t_i) for this control sample; records this sample's error."""
         if self.learner is None or self.mode.behaviour != prof.MODE_CLASS_SETPOINT or self.failsafe.stage:
             return (0.0, 0.0, 0.0)
         ctrl_us = int(round(1e6 / self.params.get(prof.PARAM_CTRL_RATE_HZ)))
         i = (self.t_us - self.mission_start_us) // ctrl_us
-        e = self.plant.euler_rad
-        angle_err = np.array(cmd[0:3]) - e
-        angle_err[2] = (angle_err[2] + math.pi) % (2 * math.pi) - math.pi
-        rate_err = np.array(cmd[3:6]) - self.plant.euler_rates_rad_s
-        ff = self.learner.step(int(i), angle_err, rate_err)
+        ff = self.learner.step_tracking(int(i), np.array(cmd[0:3]), np.array(cmd[3:6]), self.plant.euler_rad,
+                                        self.plant.euler_rates_rad_s)
         return (float(ff[0]), float(ff[1]), float(ff[2]))
 
     # ----- GCS requests -----

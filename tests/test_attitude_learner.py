@@ -39,7 +39,7 @@ def test_attitude_learning_rejects_the_repetitive_disturbance():
 
 
 def test_a_short_run_updates_only_the_samples_it_reached():
-    learner = AttitudeLearner(1.0, 100.0, kp=(5.0, 5.0, 500.0), kd=(7.5, 7.5, 750.0))
+    learner = AttitudeLearner(1.0, 100.0, kp=(5.0, 5.0, 500.0), kd=(7.5, 7.5, 750.0), qfilter_hz=None)
     learner.begin_iteration()
     for i in range(50):
         learner.step(i, np.ones(3), np.zeros(3))
@@ -54,3 +54,34 @@ def test_a_run_that_recorded_nothing_is_dropped():
     learner.begin_iteration()
     assert not learner.end_iteration()
     assert learner.memory.k == 0
+
+
+def test_a_gap_in_the_run_keeps_the_stored_values_there():
+    # e.g. a failsafe hold in the middle: the plant records nothing for a while, then resumes
+    learner = AttitudeLearner(1.0, 100.0, kp=(5.0, 5.0, 500.0), kd=(7.5, 7.5, 750.0), qfilter_hz=None)
+    learner.begin_iteration()
+    for i in list(range(0, 20)) + list(range(60, 101)):
+        learner.step(i, np.ones(3), np.zeros(3))
+    assert learner.end_iteration()
+    u = learner.memory.u
+    assert np.allclose(u[:20], [5.0, 5.0, 500.0]) and np.all(u[20:60] == 0.0) and np.allclose(u[60:], [5.0, 5.0, 500.0])
+
+
+def test_a_discarded_iteration_leaves_the_memory_untouched():
+    learner = AttitudeLearner(1.0, 100.0, kp=(5.0, 5.0, 500.0), kd=(7.5, 7.5, 750.0))
+    learner.begin_iteration()
+    for i in range(101):
+        learner.step(i, np.ones(3), np.zeros(3))
+    learner.discard_iteration()
+    assert not learner.end_iteration()
+    assert learner.memory.k == 0 and np.all(learner.memory.u == 0.0)
+
+
+def test_step_tracking_wraps_the_yaw_error():
+    learner = AttitudeLearner(1.0, 100.0, kp=(5.0, 5.0, 500.0), kd=(7.5, 7.5, 750.0), qfilter_hz=None)
+    learner.begin_iteration()
+    learner.step_tracking(0, np.array([0.0, 0.0, 3.1]), np.zeros(3), np.array([0.0, 0.0, -3.1]), np.zeros(3))
+    for i in range(1, 101):
+        learner.step(i, np.zeros(3), np.zeros(3))
+    learner.end_iteration()
+    assert abs(learner.memory.u[0, 2] - 500.0 * (6.2 - 2 * np.pi)) < 1e-9     # -0.083 rad, not +6.2

@@ -35,3 +35,26 @@ def test_attitude_learning_over_reset_iterations() -> None:
     assert abs(learned[0] - plain[0]) < 1e-6 + 0.01 * plain[0]  # iteration 1: nothing stored yet
     assert learned[-1] < 0.3 * learned[0]
     assert any("iteration 4" in t for t in texts)
+
+
+def test_a_discarded_iteration_is_not_committed_at_the_next_reset() -> None:
+    """MAV_CMD_USER_2 (CMD_DISCARD_ITERATION): the ground station aborted the run; the next reset
+    starts the same attitude-learning iteration again instead of committing the aborted one."""
+    args = ["--autopilot", "generic", "--clock", "lockstep", "--learn-attitude", "--learn-duration-s", "1"]
+    with PlantProcess(args) as plant:
+        plant.command(176, 1, prof.COPTER_MODE_GUIDED_NOGPS)
+        t_ms = 0
+        announced = []
+        for discard in (False, True, False):
+            ack = reset(plant, 0, 0, -10, 0, True)
+            assert ack.result == 0
+            for _ in range(50):
+                t_ms, got = lockstep_step(plant, 0.05, 0.0, 0.0, HOVER, t_ms)
+                announced += [m.text for m in got if m.get_type() == "STATUSTEXT" and "Attitude learning" in m.text]
+            if discard:
+                assert plant.command(prof.CMD_DISCARD_ITERATION).result == 0
+        t_ms, got = lockstep_step(plant, 0.0, 0.0, 0.0, HOVER, t_ms)
+        announced += [m.text for m in got if m.get_type() == "STATUSTEXT" and "Attitude learning" in m.text]
+    starts = [t for t in announced if t.startswith("Attitude learning: iteration") and "discarded" not in t]
+    assert starts[:3] == ["Attitude learning: iteration 1", "Attitude learning: iteration 2",
+                          "Attitude learning: iteration 2"], announced

@@ -47,7 +47,7 @@ class AttitudeLearner:
         self._law = PDILC(gains_for_law("pd_on", self._kp, self._kd), memory,
                           LawConfig(qfilter=self._qfilter, u_min=tuple(-lim), u_max=tuple(lim)))
         self._active = False
-        self._last = -1
+        self._seen = np.zeros(len(self._t), dtype=bool)
 
     @property
     def memory(self) -> IterationMemory:
@@ -63,7 +63,7 @@ class AttitudeLearner:
             self._law.abort_iteration()
         self._law.begin_iteration()
         self._active = True
-        self._last = -1
+        self._seen[:] = False
         return self._law.k_next
 
     def step(self, i: int, angle_err_rad: NDArray[np.float64], rate_err_rad_s: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -75,20 +75,36 @@ class AttitudeLearner:
             return self._law.feedforward(self.n_samples - 1).copy()
         ff = self._law.feedforward(i).copy()
         self._law.input(i, np.asarray(angle_err_rad, dtype=float), np.asarray(rate_err_rad_s, dtype=float))
-        self._last = i
+        self._seen[i] = True
         return ff
 
+    def step_tracking(self, i: int, angles_d_rad: NDArray[np.float64], rates_d_rad_s: NDArray[np.float64],
+                      angles_rad: NDArray[np.float64], rates_rad_s: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``step`` from desired and measured (roll, pitch, yaw) and their Euler rates; the yaw
+        error is wrapped to [-pi, pi) (eq. 4.78's errors, as the plant's inner loop sees them)."""
+        angle_err = np.asarray(angles_d_rad, dtype=float) - np.asarray(angles_rad, dtype=float)
+        angle_err[2] = (angle_err[2] + math.pi) % (2 * math.pi) - math.pi
+        rate_err = np.asarray(rates_d_rad_s, dtype=float) - np.asarray(rates_rad_s, dtype=float)
+        return self.step(i, angle_err, rate_err)
+
+    def discard_iteration(self) -> None:
+        """Drop the iteration in progress (the ground station aborted it): the memory is untouched."""
+        if self._active:
+            self._law.abort_iteration()
+            self._active = False
+
     def end_iteration(self) -> bool:
-        """Commit the run. Samples the run did not reach (it ended before the grid did) keep their
-        stored value. A run that recorded nothing is dropped. Returns True if committed."""
+        """Commit the run. Samples the run did not record (it ended before the grid did, or it left
+        the setpoint mode for a while, e.g. a failsafe hold) keep their stored value. A run that
+        recorded nothing is dropped. Returns True if committed."""
         if not self._active:
             return False
         self._active = False
-        if self._last < 0:
+        if not self._seen.any():
             self._law.abort_iteration()
             return False
         zero = np.zeros(3)
-        for i in range(self._last + 1, self.n_samples):
-            self._law.record(i, zero, zero, self._law.feedforward(i).copy())
+        for i in np.flatnonzero(~self._seen):
+            self._law.record(int(i), zero, zero, self._law.feedforward(int(i)).copy())
         self._law.end_iteration()
         return True

@@ -84,11 +84,9 @@ class InProcessRunner:
         """The plant-side learner's feedforward for sample i (what sitl-plant --learn-attitude does)."""
         if self.attitude_learner is None:
             return sp
-        e = self.plant.euler_rad
-        angle_err = np.array([sp.roll_rad, sp.pitch_rad, sp.yaw_rad]) - e
-        angle_err[2] = (angle_err[2] + np.pi) % (2 * np.pi) - np.pi
-        rate_err = np.array([sp.droll_rad_s, sp.dpitch_rad_s, sp.dyaw_rad_s]) - self.plant.euler_rates_rad_s
-        ff = self.attitude_learner.step(i, angle_err, rate_err)
+        ff = self.attitude_learner.step_tracking(
+            i, np.array([sp.roll_rad, sp.pitch_rad, sp.yaw_rad]), np.array([sp.droll_rad_s, sp.dpitch_rad_s, sp.dyaw_rad_s]),
+            self.plant.euler_rad, self.plant.euler_rates_rad_s)
         return replace(sp, stored_u=(float(ff[0]), float(ff[1]), float(ff[2])))
 
     def run_iteration(self) -> InProcessIteration:
