@@ -128,3 +128,30 @@ def test_rate_does_not_push_past_the_tilt_clamp() -> None:
 
 def test_channels_are_the_thesis_five() -> None:
     assert CHANNELS == ("u1", "ux", "uy", "dux", "duy")
+
+
+def test_mission_yaw_is_commanded_with_its_rate():
+    """A trajectory with a heading (e.g. a CSV yaw_rad column) is flown with that heading (eq. 4.83
+    generalised), and the yaw rate goes out as a body rate."""
+    from dataclasses import replace as _replace
+
+    from ilc_gcs.missions.thesis import get_mission
+    from protocol.types import VehicleState as _VS
+
+    base = get_mission("takeoff")
+
+    class Yawing:
+        name, duration_s = "yawing", base.duration_s
+        initial_pos_m = base.initial_pos_m
+
+        def sample(self, t):
+            s = base.sample(t)
+            return _replace(s, yaw_rad=0.2 * np.asarray(t, dtype=float))      # 0.2 rad/s
+
+    learner = QuadLearner(Yawing(), LearnerConfig())
+    assert learner.initial_yaw_rad == 0.0
+    learner.begin_iteration()
+    st = _VS(1.0, 0, 0, 0, 0, 0, 0, 0, 0, 0.2, 0, 0, 0.2)
+    target = learner.setpoint(100, st)
+    assert abs(target.yaw_rad - 0.2) < 1e-12
+    assert abs(target.yaw_rate_rad_s - 0.2) < 1e-6

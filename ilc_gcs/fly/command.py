@@ -163,7 +163,7 @@ def _fly_connected(args, cfg, traj, opts, safety, vehicle, settle, memory, initi
                                            on_iteration)
             sink = _with_memory_file(args.memory_out, on_iteration)
             desired = sample_on_grid(traj, lcfg.dt_s).pos_m
-            runner = FlyRunner(link, profile, learner, traj.initial_pos_m, desired, rate, lcfg.yaw_rad, safety,
+            runner = FlyRunner(link, profile, learner, traj.initial_pos_m, desired, rate, learner.initial_yaw_rad, safety,
                                sink, lambda s: print(s, flush=True), label=traj.name)
             result = runner.run(args.iterations, prepared=True)
         except LinkError as exc:

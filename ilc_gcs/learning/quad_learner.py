@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from protocol.frames import body_rates_from_euler_rates, ned_to_thesis_position
+from protocol.frames import body_rates_from_euler_rates, euler_rates_from_body_rates, ned_to_thesis_position
 from protocol.summary import summarize
 from protocol.types import AttitudeThrustTarget, VehicleState
 
@@ -88,7 +88,7 @@ class LearnerConfig:
     gravity_m_s2: float = 9.81
     max_specific_thrust_m_s2: float = 18.75
     thrust_headroom: float = 0.0
-    yaw_rad: float = 0.0
+    yaw_rad: float = 0.0                  # heading offset added to the mission's own yaw (rad)
     compensate_yaw: bool = True
 
     def __post_init__(self) -> None:
@@ -153,6 +153,8 @@ class QuadLearner:
         self._e = np.zeros((n, len(CHANNELS)))
         self._de = np.zeros((n, len(CHANNELS)))
         self._active = False
+        yaw_d = np.unwrap(self._des.yaw_rad)
+        self._yaw_rate = np.gradient(yaw_d, self.config.dt_s) if n > 1 else np.zeros(n)
 
     @property
     def grid_t_s(self) -> NDArray[np.float64]:
@@ -184,6 +186,9 @@ class QuadLearner:
         if not self._active:
             raise RuntimeError("begin_iteration() must be called before setpoint()")
         pos = ned_to_thesis_position(np.array([state.north_m, state.east_m, state.down_m]))
+        # eqs. 4.81/4.82 take Euler-angle rates; ATTITUDE reports FRD body rates
+        droll, _, dyaw = euler_rates_from_body_rates(state.roll_rad, state.pitch_rad, state.rollspeed_rad_s,
+                                                     state.pitchspeed_rad_s, state.yawspeed_rad_s)
         vel = ned_to_thesis_position(np.array([state.vn_m_s, state.ve_m_s, state.vd_m_s]))
         d = self._des
         e_pos = d.pos_m[i] - pos
@@ -196,10 +201,10 @@ class QuadLearner:
         de = np.array([e_vel[2], e_vel[0], e_vel[1], e_acc[0], e_acc[1]])
         u = self._law.propose(i, e, de)
         if self.config.compensate_yaw:
-            att = desired_attitude(u[1], u[2], u[3], u[4], state.roll_rad, state.rollspeed_rad_s,
-                                   yaw_rad=state.yaw_rad, yaw_rate_rad_s=state.yawspeed_rad_s)
+            att = desired_attitude(u[1], u[2], u[3], u[4], state.roll_rad, droll,
+                                   yaw_rad=state.yaw_rad, yaw_rate_rad_s=dyaw)
         else:
-            att = desired_attitude(u[1], u[2], u[3], u[4], state.roll_rad, state.rollspeed_rad_s)
+            att = desired_attitude(u[1], u[2], u[3], u[4], state.roll_rad, droll)
         thrust = min(max(u[0], 0.0), self.config.thrust_limit_m_s2)
         self._ff[i] = self._law.feedforward(i)
         self._applied[i] = (thrust, att.ux_used, att.uy_used, u[3], u[4])
@@ -207,10 +212,15 @@ class QuadLearner:
         self._de[i] = de
         self._pos[i] = pos
         self._ang[i] = (state.roll_rad, state.pitch_rad, state.yaw_rad)
-        yaw = self.config.yaw_rad
+        yaw = self.config.yaw_rad + float(d.yaw_rad[i])          # eq. 4.83: the mission's yaw (0 in chapter 5)
         p, q, r = body_rates_from_euler_rates(att.roll_rad, att.pitch_rad, att.roll_rate_rad_s,
-                                              att.pitch_rate_rad_s, 0.0)
+                                              att.pitch_rate_rad_s, float(self._yaw_rate[i]))
         return AttitudeThrustTarget(att.roll_rad, att.pitch_rad, yaw, p, q, r, thrust)
+
+    @property
+    def initial_yaw_rad(self) -> float:
+        """The heading the vehicle should start each iteration at."""
+        return self.config.yaw_rad + float(self._des.yaw_rad[0])
 
     def _commit_table(self) -> None:
         """Hand the law the table to store: feedforward at t_n plus the feedback applied at t_{n+L}."""
