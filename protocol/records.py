@@ -117,18 +117,39 @@ def _summary_to_json(s: IterationSummary) -> dict[str, Any]:
     return out
 
 
+_NON_FINITE = {"nan": math.nan, "inf": math.inf, "-inf": -math.inf}
+_SUMMARY_FLOATS = tuple(f.name for f in fields(IterationSummary) if f.name not in ("k", "aborted", "note"))
+
+
+def _summary_float(name: str, v: Any) -> float:
+    if isinstance(v, str) and v in _NON_FINITE:
+        return _NON_FINITE[v]
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise RecordSchemaError(f"summary field {name!r} must be a number (or \"nan\", \"inf\", \"-inf\"), "
+                                f"got {type(v).__name__} {v!r:.40}")
+    return float(v)
+
+
 def _summary_from_json(d: Any) -> IterationSummary:
+    """Check every field's type (k int, the Table 5-1 maxima numbers, aborted bool, note str)."""
     if not isinstance(d, dict):
         raise RecordSchemaError(f"summary must be an object, got {type(d).__name__}")
     names = {f.name for f in fields(IterationSummary)}
-    unknown = sorted(set(d) - names)
+    unknown = sorted(str(k) for k in set(d) - names)
     if unknown:
         raise RecordSchemaError(f"summary has unknown field(s): {', '.join(unknown)}")
-    vals = {k: (float(v) if v in ("nan", "inf", "-inf") else v) for k, v in d.items()}
-    try:
-        return IterationSummary(**vals)
-    except TypeError as exc:
-        raise RecordSchemaError(f"summary is incomplete: {exc}") from exc
+    missing = [f.name for f in fields(IterationSummary) if f.name not in d]
+    if missing:
+        raise RecordSchemaError(f"summary lacks field(s): {', '.join(missing)}")
+    k = d["k"]
+    if isinstance(k, bool) or not isinstance(k, int) or k < 0:
+        raise RecordSchemaError(f"summary field 'k' must be an int >= 0, got {type(k).__name__} {k!r:.40}")
+    aborted, note = d["aborted"], d["note"]
+    if not isinstance(aborted, bool):
+        raise RecordSchemaError(f"summary field 'aborted' must be a bool, got {type(aborted).__name__}")
+    if not isinstance(note, str):
+        raise RecordSchemaError(f"summary field 'note' must be a string, got {type(note).__name__}")
+    return IterationSummary(k, *(_summary_float(n, d[n]) for n in _SUMMARY_FLOATS), aborted=aborted, note=note)
 
 
 @dataclass(frozen=True, eq=False)
@@ -288,19 +309,23 @@ def decode_record(payload: bytes | bytearray | memoryview) -> IterationRecord:
             f"record has schema version {version}; this build reads {sorted(KNOWN_RECORD_VERSIONS)}")
     try:
         header = json.loads(body[_PREFIX.size:_PREFIX.size + head_len])
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
         raise RecordSchemaError(f"record header is not JSON: {exc}") from exc
     if not isinstance(header, dict) or header.get("kind") != "mavilc.iteration_record":
         raise RecordSchemaError("record header is not a mavilc.iteration_record")
     data = memoryview(body)[_PREFIX.size + head_len:]
     n = _field(header, "n_samples", int)
+    if isinstance(n, bool) or n < 1:
+        raise RecordSchemaError(f"record header field 'n_samples' must be an int >= 1, got {n!r}")
     groups: dict[str, dict[str, NDArray[np.float64]]] = {"grid": {}, "inputs": {}, "errors": {}}
     units: dict[str, str] = {}
     offset = 0
     for entry in _field(header, "arrays", list):
         if not isinstance(entry, dict) or entry.get("dtype") != "<f8" or entry.get("group") not in groups:
             raise RecordSchemaError(f"bad array table entry {entry!r}")
-        name, length = entry.get("name"), entry.get("length")
+        name, length, unit = entry.get("name"), entry.get("length"), entry.get("unit")
+        if not isinstance(name, str) or not isinstance(unit, str):
+            raise RecordSchemaError(f"array table entry needs a string name and unit, got {entry!r:.120}")
         if entry.get("offset") != offset or length != n:
             raise RecordSchemaError(f"array {name!r}: length {length} / offset {entry.get('offset')} "
                                     f"do not match the grid of {n} samples at offset {offset}")
@@ -308,7 +333,7 @@ def decode_record(payload: bytes | bytearray | memoryview) -> IterationRecord:
         if end > len(data):
             raise RecordSchemaError(f"array {name!r} runs past the data section")
         groups[entry["group"]][name] = np.frombuffer(data[offset:end], dtype=_F8).copy()
-        units[name] = str(entry.get("unit"))
+        units[name] = unit
         offset = end
     if offset != len(data):
         raise RecordSchemaError(f"{len(data) - offset} unexplained bytes in the data section")
@@ -331,32 +356,56 @@ def decode_record(payload: bytes | bytearray | memoryview) -> IterationRecord:
         raise RecordSchemaError(f"record content invalid: {exc}") from exc
 
 
+def _canonical(body: Any, what: str) -> str:
+    try:
+        return json.dumps(body, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    except (TypeError, ValueError, RecursionError) as exc:
+        raise RecordSchemaError(f"{what} must be JSON data with finite numbers: {exc}") from exc
+
+
+def _reject_constant(name: str) -> Any:
+    raise RecordSchemaError(f"non-finite number {name} (JSON allows only finite numbers)")
+
+
 def encode_json_payload(schema: str, body: dict[str, Any], units: dict[str, str], version: int = 1) -> bytes:
     """A versioned JSON envelope with a CRC32 over the canonical JSON of ``body``."""
-    canon = json.dumps(body, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    canon = _canonical(body, f"{schema} body")
     env = {"schema": schema, "version": version, "units": units, "body": body,
            "crc32": zlib.crc32(canon.encode()) & 0xFFFFFFFF}
-    return json.dumps(env, sort_keys=True, separators=(",", ":"), allow_nan=False).encode()
+    return _canonical(env, f"{schema} envelope").encode()
 
 
 def decode_json_payload(payload: bytes | bytearray | memoryview, schema: str,
                         known_versions: frozenset[int] = frozenset({1})) -> tuple[int, dict[str, Any]]:
-    """Check an envelope's schema name, version and CRC32; return (version, body)."""
+    """Check an envelope's schema name, version and CRC32; return (version, body).
+
+    Any malformed payload (not JSON, NaN/Infinity tokens, wrong field types, a non-object body)
+    raises a ``RecordError`` subclass naming the problem, never another exception.
+    """
     try:
-        env = json.loads(bytes(payload))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        env = json.loads(bytes(payload), parse_constant=_reject_constant)
+    except RecordSchemaError as exc:
+        raise RecordSchemaError(f"{schema} payload holds a {exc}") from exc
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
         raise RecordCorruptError(f"{schema} payload is not JSON: {exc}") from exc
-    if not isinstance(env, dict) or not {"schema", "version", "body", "crc32"} <= set(env):
-        raise RecordSchemaError(f"{schema} payload lacks the schema/version/body/crc32 envelope")
+    if not isinstance(env, dict):
+        raise RecordSchemaError(f"{schema} payload must be a JSON object, got {type(env).__name__}")
+    missing = [name for name in ("schema", "version", "body", "crc32") if name not in env]
+    if missing:
+        raise RecordSchemaError(f"{schema} payload lacks envelope field(s): {', '.join(missing)}")
     if env["schema"] != schema:
-        raise RecordSchemaError(f"expected a {schema} payload, got {env['schema']!r}")
-    canon = json.dumps(env["body"], sort_keys=True, separators=(",", ":"), allow_nan=False)
+        raise RecordSchemaError(f"expected a {schema} payload, got {env['schema']!r:.60}")
+    for name in ("version", "crc32"):
+        if isinstance(env[name], bool) or not isinstance(env[name], int):
+            raise RecordSchemaError(f"{schema} envelope field {name!r} must be an integer, "
+                                    f"got {type(env[name]).__name__}")
+    canon = _canonical(env["body"], f"{schema} body")
     if zlib.crc32(canon.encode()) & 0xFFFFFFFF != env["crc32"]:
         raise RecordCorruptError(f"{schema} payload corrupt: CRC32 mismatch")
     if env["version"] not in known_versions:
         raise RecordVersionError(f"{schema} payload has version {env['version']}; known {sorted(known_versions)}")
     if not isinstance(env["body"], dict):
-        raise RecordSchemaError(f"{schema} body must be an object")
+        raise RecordSchemaError(f"{schema} body must be an object, got {type(env['body']).__name__}")
     return int(env["version"]), env["body"]
 
 
@@ -373,9 +422,17 @@ def encode_summary(vehicle_id: str, mission: str, summary: IterationSummary) -> 
 
 
 def decode_summary(payload: bytes | bytearray | memoryview) -> tuple[str, str, IterationSummary]:
-    """Decode and check a summary envelope (schema, version, CRC32); raises RecordError."""
+    """Decode and check a summary envelope (schema, version, CRC32, field types); raises RecordError."""
     _, body = decode_json_payload(payload, SUMMARY_SCHEMA)
+    missing = [name for name in ("vehicle_id", "mission", "summary") if name not in body]
+    if missing:
+        raise RecordSchemaError(f"summary payload lacks field(s): {', '.join(missing)}")
+    unknown = sorted(str(k) for k in set(body) - {"vehicle_id", "mission", "summary"})
+    if unknown:
+        raise RecordSchemaError(f"summary payload has unknown field(s): {', '.join(unknown)}")
     try:
-        return str(body["vehicle_id"]), str(body["mission"]), _summary_from_json(body["summary"])
-    except KeyError as exc:
-        raise RecordSchemaError(f"summary payload lacks {exc}") from exc
+        vehicle = validate_chunk(body["vehicle_id"], "vehicle id")
+        mission = validate_chunk(body["mission"], "mission name")
+    except ValueError as exc:
+        raise RecordSchemaError(f"summary payload: {exc}") from exc
+    return vehicle, mission, _summary_from_json(body["summary"])

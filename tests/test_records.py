@@ -5,6 +5,7 @@ import hashlib
 import json
 import math
 import struct
+import zlib
 
 import numpy as np
 import pytest
@@ -210,3 +211,131 @@ def test_any_record_error_is_a_value_error() -> None:
     digest = hashlib.sha256(b"").digest()
     with pytest.raises(RecordError):
         decode_record(struct.pack("<4sHHII", b"MVIL", 1, 0, 0, 0) + digest)
+
+
+def _env(schema: str, body, **over) -> bytes:  # type: ignore[no-untyped-def]
+    """An envelope with a correct CRC32 over whatever ``body`` is (so only the content is wrong)."""
+    canon = json.dumps(body, sort_keys=True, separators=(",", ":"))
+    env = {"schema": schema, "version": 1, "units": {}, "body": body, "crc32": zlib.crc32(canon.encode()), **over}
+    return json.dumps(env).encode()
+
+
+_SUMMARY = json.loads(encode_summary("quad1", "square", IterationSummary(3, 0.1, 0.2, 0.3, 1, 2, 3, 10, 0.2)))["body"]
+_TELE = json.loads(encode_telemetry(TelemetrySample("quad1", 7, 1.25, (1, 2, -3), (0.1, 0, 0), (0.01, -0.02, 1.5),
+                                                    (200, 201, 202, 203), {"roll_rad": 0.01})))["body"]
+
+
+def _with(base: dict, path: str, value) -> dict:  # type: ignore[no-untyped-def]
+    out = json.loads(json.dumps(base))
+    *parents, last = path.split(".")
+    d = out
+    for p in parents:
+        d = d[p]
+    if value is _DROP:
+        del d[last]
+    else:
+        d[last] = value
+    return out
+
+
+_DROP = object()
+S, T = "mavilc.iteration_summary", "mavilc.telemetry.state"
+MALFORMED = [
+    # (name, payload, decoder, error class, words the message must contain)
+    ("not json", b"not json", "summary", RecordCorruptError, "not JSON"),
+    ("deep nesting", b"[" * 100_000 + b"]" * 100_000, "telemetry", RecordCorruptError, "not JSON"),
+    ("array envelope", b"[1, 2]", "summary", RecordSchemaError, "JSON object, got list"),
+    ("no crc", json.dumps({"schema": S, "version": 1, "body": {}}).encode(), "summary", RecordSchemaError, "crc32"),
+    ("NaN token in body", _env(S, _SUMMARY).replace(b'"e_x_m": 0.1', b'"e_x_m": NaN'), "summary",
+     RecordSchemaError, "non-finite number NaN"),
+    ("Infinity in telemetry", _env(T, _TELE).replace(b'"t_s": 1.25', b'"t_s": Infinity'), "telemetry",
+     RecordSchemaError, "non-finite number Infinity"),
+    ("version is a list", _env(S, _SUMMARY, version=[1]), "summary", RecordSchemaError, "'version' must be an integer"),
+    ("crc is a string", _env(S, _SUMMARY, crc32="0"), "summary", RecordSchemaError, "'crc32' must be an integer"),
+    ("body is a list", _env(S, [1, 2]), "summary", RecordSchemaError, "body must be an object, got list"),
+    ("summary k is a string", _env(S, _with(_SUMMARY, "summary.k", "x")), "summary", RecordSchemaError,
+     "'k' must be an int"),
+    ("summary k is a bool", _env(S, _with(_SUMMARY, "summary.k", True)), "summary", RecordSchemaError, "'k'"),
+    ("summary e_x_m is a list", _env(S, _with(_SUMMARY, "summary.e_x_m", [1])), "summary", RecordSchemaError,
+     "'e_x_m' must be a number"),
+    ("summary e_z_m is a bogus string", _env(S, _with(_SUMMARY, "summary.e_z_m", "nanx")), "summary",
+     RecordSchemaError, "'e_z_m' must be a number"),
+    ("summary aborted is a string", _env(S, _with(_SUMMARY, "summary.aborted", "no")), "summary",
+     RecordSchemaError, "'aborted' must be a bool"),
+    ("summary note is a number", _env(S, _with(_SUMMARY, "summary.note", 3)), "summary", RecordSchemaError,
+     "'note' must be a string"),
+    ("summary lacks psi_deg", _env(S, _with(_SUMMARY, "summary.psi_deg", _DROP)), "summary", RecordSchemaError,
+     "lacks field(s): psi_deg"),
+    ("summary is a list", _env(S, _with(_SUMMARY, "summary", [])), "summary", RecordSchemaError,
+     "summary must be an object"),
+    ("summary lacks mission", _env(S, _with(_SUMMARY, "mission", _DROP)), "summary", RecordSchemaError,
+     "lacks field(s): mission"),
+    ("summary vehicle is a number", _env(S, _with(_SUMMARY, "vehicle_id", 5)), "summary", RecordSchemaError,
+     "invalid vehicle id"),
+    ("setpoint is a list", _env(T, _with(_TELE, "setpoint", [1.0])), "telemetry", RecordSchemaError,
+     "setpoint must be an object"),
+    ("setpoint is a number", _env(T, _with(_TELE, "setpoint", 3)), "telemetry", RecordSchemaError,
+     "setpoint must be an object"),
+    ("setpoint value is a string", _env(T, _with(_TELE, "setpoint.roll_rad", "0.1")), "telemetry",
+     RecordSchemaError, "setpoint 'roll_rad' must be a number"),
+    ("setpoint name without unit", _env(T, _with(_TELE, "setpoint.gain", 1.0)), "telemetry", RecordSchemaError,
+     "'gain' has no known unit"),
+    ("position is a digit string", _env(T, _with(_TELE, "position_ned_m", "123")), "telemetry", RecordSchemaError,
+     "position_ned_m must be a list"),
+    ("position has a string", _env(T, _with(_TELE, "position_ned_m", [1, "2", 3])), "telemetry",
+     RecordSchemaError, "position_ned_m must be a number"),
+    ("t_s is a string", _env(T, _with(_TELE, "t_s", "1.0")), "telemetry", RecordSchemaError, "t_s must be a number"),
+    ("seq is a float", _env(T, _with(_TELE, "seq", 1.5)), "telemetry", RecordSchemaError, "seq must be an int"),
+    ("seq is negative", _env(T, _with(_TELE, "seq", -1)), "telemetry", RecordSchemaError, "seq must be an int"),
+    ("rotor omega has 3", _env(T, _with(_TELE, "rotor_omega_rad_s", [1, 2, 3])), "telemetry", RecordSchemaError,
+     "4 values"),
+    ("telemetry lacks setpoint", _env(T, _with(_TELE, "setpoint", _DROP)), "telemetry", RecordSchemaError,
+     "lacks field(s): setpoint"),
+    ("telemetry unknown field", _env(T, _with(_TELE, "extra", 1)), "telemetry", RecordSchemaError,
+     "unknown field(s): extra"),
+    ("telemetry vehicle is a list", _env(T, _with(_TELE, "vehicle_id", ["q"])), "telemetry", RecordSchemaError,
+     "invalid vehicle id"),
+    ("summary sent as telemetry", _env(S, _SUMMARY), "telemetry", RecordSchemaError, "expected a mavilc.telemetry"),
+]
+
+
+@pytest.mark.parametrize("name,payload,decoder,exc,words", MALFORMED, ids=[m[0] for m in MALFORMED])
+def test_malformed_json_payloads_raise_only_record_errors_naming_the_problem(
+        name: str, payload: bytes, decoder: str, exc: type, words: str) -> None:
+    decode = decode_summary if decoder == "summary" else decode_telemetry
+    with pytest.raises(RecordError) as info:
+        decode(payload)
+    assert type(info.value) is exc, (name, repr(info.value))
+    assert words in str(info.value), (name, str(info.value))
+
+
+def test_valid_bodies_of_the_malformed_table_decode() -> None:
+    """The table's mutations are the only thing wrong: the untouched bodies decode."""
+    v, m, s = decode_summary(_env(S, _SUMMARY))
+    assert (v, m, s.k, s.e_x_m) == ("quad1", "square", 3, 0.1)
+    t = decode_telemetry(_env(T, _TELE))
+    assert t.seq == 7 and t.setpoint == {"roll_rad": 0.01}
+
+
+def test_record_header_with_bad_array_table_types_is_a_schema_error() -> None:
+    header, arrays = _header(make_record(k=2))
+    for entry_key, value in (("name", ["t_s"]), ("unit", None)):
+        h = json.loads(json.dumps(header))
+        h["arrays"][1][entry_key] = value
+        with pytest.raises(RecordSchemaError, match="string name and unit"):
+            decode_record(_frame(h, arrays, 1))
+    h = json.loads(json.dumps(header))
+    h["summary"]["e_x_m"] = "x"
+    with pytest.raises(RecordSchemaError, match="'e_x_m' must be a number"):
+        decode_record(_frame(h, arrays, 1))
+
+
+def test_setpoint_units_accept_thrust_norm_as_dimensionless() -> None:
+    s = TelemetrySample("quad1", 0, 0.0, (0, 0, -1), (0, 0, 0), (0, 0, 0), (1, 2, 3, 4),
+                        {"roll_rad": 0.1, "thrust_norm": 0.55, "specific_thrust_m_s2": 9.81})
+    units = json.loads(encode_telemetry(s))["units"]
+    assert units["setpoint.thrust_norm"] == "1" and units["setpoint.roll_rad"] == "rad"
+    assert units["setpoint.specific_thrust_m_s2"] == "m/s^2" and units["t_s"] == "s"
+    assert decode_telemetry(encode_telemetry(s)).setpoint["thrust_norm"] == 0.55
+    with pytest.raises(RecordSchemaError, match="'thrust' has no known unit"):
+        TelemetrySample("quad1", 0, 0.0, (0, 0, -1), (0, 0, 0), (0, 0, 0), (1, 2, 3, 4), {"thrust": 0.5})
