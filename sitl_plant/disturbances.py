@@ -137,6 +137,12 @@ class RandomBoundedDisturbance:
 DISTURBANCE_KINDS = ("none", "repetitive", "random")
 
 
+def iteration_seed(seed: int, iteration: int) -> int:
+    """One seed per (run seed, iteration): a non-repetitive disturbance changes from iteration to
+    iteration but the whole run repeats for the same run seed."""
+    return int(np.random.SeedSequence([int(seed), int(iteration)]).generate_state(1)[0])
+
+
 def make_disturbance(kind: str, level: float = 1.0, seed: int = 0) -> Disturbance:
     """Factory for command lines: 'none', 'repetitive' (eq. 5.2) or 'random' (bounded, seeded)."""
     if kind == "none":

@@ -23,7 +23,7 @@ from protocol import mavlink_profile as prof
 from protocol.frames import euler_to_quaternion
 from ilc_gcs.learning.attitude_learner import AttitudeLearner
 from sitl_plant.config import DISTURBANCES, PlantConfig
-from sitl_plant.disturbances import MeasurementNoise, make_disturbance
+from sitl_plant.disturbances import MeasurementNoise, iteration_seed, make_disturbance
 from sitl_plant.failsafe import STAGE_HOLD, STAGE_LAND, FailsafeEvent, SetpointFailsafe
 from sitl_plant.inner_loop import AttitudeControlledPlant, AttitudeGains
 from sitl_plant.params import OS4, QuadParams
@@ -89,6 +89,7 @@ class Vehicle:
         self._at_rest = False
         self.learner: AttitudeLearner | None = None
         self.learn_iteration = 0
+        self.resets = 0          # iteration resets so far: seeds the random disturbance and noise
         self._build_plant()
         self._place((0.0, 0.0, 0.0), 0.0, hover=False)
 
@@ -111,9 +112,12 @@ class Vehicle:
         assert set(GAIN_PARAMS) == {"ATT_KP_ROLL", "ATT_KP_PITCH", "ATT_KP_YAW", "ATT_KD_ROLL", "ATT_KD_PITCH",
                                     "ATT_KD_YAW"}
         kind = DISTURBANCES[int(g.get("DIST_MODE"))]
+        # random disturbance and noise differ between iterations (that is what makes them non-repetitive)
+        # yet repeat from run to run: the seed is (--seed, number of resets so far)
+        seed = iteration_seed(self.cfg.seed, self.resets)
         self.plant = AttitudeControlledPlant(self.quad, gains, self.cfg.physics_rate_hz,
-                                             make_disturbance(kind, g.get("DIST_LEVEL"), self.cfg.seed))
-        noise = MeasurementNoise(g.get("NOISE_POS_M"), g.get("NOISE_ATT_RAD"), self.cfg.seed)
+                                             make_disturbance(kind, g.get("DIST_LEVEL"), seed))
+        noise = MeasurementNoise(g.get("NOISE_POS_M"), g.get("NOISE_ATT_RAD"), seed)
         self._noise = noise.generator() if noise.position_std_m > 0 or noise.attitude_std_rad > 0 else None
         self._reported: Reported | None = None
         self.params.set(prof.PARAM_MAX_THRUST_N, self.quad.max_total_thrust_n, force=True)
@@ -142,6 +146,7 @@ class Vehicle:
             raise ValueError("reset down must be <= 0 (NED z = 0 is the ground)")
         if not hover and pos_ned_m[2] < -GROUND_EPS_M:
             raise ValueError("a disarmed reset must be on the ground (down = 0)")
+        self.resets += 1
         self._build_plant()
         self._next_learning_iteration(forget)
         self.mission_start_us = self.t_us

@@ -63,3 +63,20 @@ def test_unknown_heavier_vehicle_still_converges(mission: str) -> None:
     d1_end = 0.5 * 0.1 * (10.0 + 20.0 * np.sin(2 * np.pi * learner.grid_t_s[-1]))
     expected = (g + d1_end) * 0.624 / (0.523 * QuadParams().max_total_thrust_n / g)
     assert learner.memory.channel("u1")[-1] == pytest.approx(expected, rel=0.02)
+
+
+def test_random_disturbance_differs_between_iterations_and_repeats_between_runs():
+    from ilc_gcs.learning.quad_learner import LearnerConfig as _LC, QuadLearner as _QL
+    from ilc_gcs.missions.thesis import get_mission as _gm
+    from ilc_gcs.runner.inprocess import InProcessRunner as _IR, PlantSetup as _PS
+
+    def errors(seed):
+        traj = _gm("takeoff")
+        r = _IR(_QL(traj, _LC(law="pd_on", qfilter_hz=None)), traj.initial_pos_m,
+                _PS(disturbance="random", seed=seed))
+        return [it.outcome.summary.psi_deg for it in r.run(2)]
+
+    a, b, c = errors(1), errors(1), errors(2)
+    assert a == b                      # the same run seed repeats exactly
+    assert a[0] != a[1]                # but the disturbance is not the same in every iteration
+    assert a != c

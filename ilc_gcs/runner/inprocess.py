@@ -13,7 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from protocol.frames import thesis_to_ned_position
-from sitl_plant.disturbances import make_disturbance
+from sitl_plant.disturbances import iteration_seed, make_disturbance
 from sitl_plant.inner_loop import AttitudeControlledPlant, AttitudeGains, AttitudeSetpoint
 from sitl_plant.params import QuadParams
 
@@ -76,6 +76,7 @@ class InProcessRunner:
         self.plant = AttitudeControlledPlant(
             s.params, s.attitude_gains, physics_rate_hz=s.physics_rate_hz,
             disturbance=make_disturbance(s.disturbance, s.disturbance_level, s.seed))
+        self.iterations_flown = 0
         g = s.attitude_gains
         self.attitude_learner = (AttitudeLearner(float(learner.grid_t_s[-1]), control_rate_hz, g.kp, g.kd)
                                  if s.learn_attitude else None)
@@ -91,6 +92,11 @@ class InProcessRunner:
 
     def run_iteration(self) -> InProcessIteration:
         plant, learner = self.plant, self.learner
+        s = self.setup
+        self.iterations_flown += 1
+        if s.disturbance == "random":       # a new realization every iteration, as sitl-plant does per reset
+            plant.disturbance = make_disturbance("random", s.disturbance_level,
+                                                 iteration_seed(s.seed, self.iterations_flown))
         plant.reset(pos_ned_m=self.initial_ned_m)
         learner.begin_iteration()
         if self.attitude_learner is not None:
