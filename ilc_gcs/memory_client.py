@@ -5,7 +5,9 @@ that completed, i.e. ``summary.aborted`` is False), and by default waits until t
 those exact bytes back, so once it returns the record is on disk. ``latest`` therefore always names
 the last completed iteration. Every record fetched is fully validated (checksum, version, lengths,
 finite values, key matches content); a bad one raises a ``RecordError`` naming the key, it is
-never returned.
+never returned. When the store refused the stored file of a key (``mavilc-store`` answers with an
+error reply, see ``ilc_gcs.store.service``), ``latest`` / ``get`` raise the ``RecordError``
+subclass of the store's reason instead of reporting "no memory".
 """
 from __future__ import annotations
 
@@ -14,13 +16,15 @@ from typing import Callable
 
 import zenoh
 
+from ilc_gcs.store.disk import REFUSED_ENCODING, Rejected
 from protocol.records import (
-    JSON_ENCODING, RECORD_ENCODING, IterationRecord, RecordError, decode_record, encode_record, encode_summary,
+    JSON_ENCODING, RECORD_ENCODING, IterationRecord, RecordCorruptError, RecordError, RecordSchemaError,
+    RecordTruncatedError, RecordVersionError, decode_record, encode_record, encode_summary,
 )
 from protocol.summary import IterationSummary
 from protocol.zenoh_keys import (
-    InvalidKeyError, iteration_key, iterations_selector, latest_key, missions_selector, parse_memory_key,
-    summary_key,
+    InvalidKeyError, iteration_key, iterations_selector, latest_key, mission_prefix, missions_selector,
+    parse_memory_key, summary_key,
 )
 
 DEFAULT_TIMEOUT_S = 2.0
@@ -42,8 +46,21 @@ class RecordNotFoundError(MemoryClientError, LookupError):
     """The store answered but holds no record at that key."""
 
 
+_REFUSAL_ERRORS: dict[str, type[RecordError]] = {
+    cls.__name__: cls for cls in (RecordTruncatedError, RecordCorruptError, RecordVersionError, RecordSchemaError)}
+
+
 def _rewrap(exc: RecordError, key: str) -> RecordError:
     return type(exc)(f"{key}: {exc}")
+
+
+def refusal_error(refused: Rejected) -> RecordError:
+    """The ``RecordError`` subclass for a store's refusal of a stored file (I/O errors: corrupt)."""
+    if refused.kind in _REFUSAL_ERRORS:
+        cls = _REFUSAL_ERRORS[refused.kind]
+    else:            # a plain RecordError (key does not match content) is schema; OSError etc. corrupt
+        cls = RecordSchemaError if refused.kind == "RecordError" else RecordCorruptError
+    return cls(f"{refused.key}: the store refused its file: {refused.reason}")
 
 
 class MemoryClient:
@@ -71,22 +88,43 @@ class MemoryClient:
                        self.timeout_s if timeout_s is None else timeout_s)
 
     def _query(self, key: str, timeout_s: float | None, parameters: str | None = None) -> list[zenoh.Sample]:
+        return self._query_all(key, timeout_s, parameters)[0]
+
+    def _query_all(self, key: str, timeout_s: float | None,
+                   parameters: str | None = None) -> tuple[list[zenoh.Sample], list[Rejected]]:
+        """Samples and store refusals answering ``key``; any other error reply raises ``MemoryClientError``."""
         t = self.timeout_s if timeout_s is None else timeout_s
-        samples = []
+        samples, refused = [], []
         with self.session.declare_querier(key, timeout=t) as querier:
             self._wait(lambda: querier.matching_status.matching, f"answers queries on {key}", t)
             for reply in querier.get(parameters=parameters):
-                if reply.ok is None:
-                    raise MemoryClientError(f"store replied with an error to {key}: "
-                                            f"{reply.err.payload.to_bytes().decode(errors='replace')}")
-                samples.append(reply.ok)
-        return samples
+                if reply.ok is not None:
+                    samples.append(reply.ok)
+                    continue
+                body = reply.err.payload.to_bytes()
+                if str(reply.err.encoding) == REFUSED_ENCODING:
+                    try:
+                        refused.append(Rejected.from_error_payload(body))
+                        continue
+                    except ValueError:
+                        pass
+                raise MemoryClientError(f"store replied with an error to {key}: {body.decode(errors='replace')}")
+        return samples, refused
 
     def _fetch_one(self, key: str, timeout_s: float | None) -> IterationRecord | None:
-        samples = [s for s in self._query(key, timeout_s) if str(s.key_expr) == key]
+        found, refused = self._query_all(key, timeout_s)
+        samples = [s for s in found if str(s.key_expr) == key]
         if not samples:
+            for r in refused:
+                if r.key == key:
+                    raise refusal_error(r)
             return None
         return self._decode(key, samples[-1].payload.to_bytes())
+
+    def refused(self, vehicle: str, mission: str, timeout_s: float | None = None) -> list[Rejected]:
+        """Stored files of a mission (both loops) the store refused at start-up, with the reasons."""
+        _, refused = self._query_all(f"{mission_prefix(vehicle, mission)}/**", timeout_s, "keys_only=true")
+        return sorted(refused, key=lambda r: r.key)
 
     @staticmethod
     def _decode(key: str, payload: bytes) -> IterationRecord:
@@ -141,7 +179,11 @@ class MemoryClient:
 
     def latest(self, vehicle: str, mission: str, loop: str = "position",
                timeout_s: float | None = None) -> IterationRecord | None:
-        """The last completed iteration's record, or None if the mission has no memory yet."""
+        """The last completed iteration's record, or None if the mission has no memory yet.
+
+        A stored ``latest`` file the store refused raises its ``RecordError`` subclass (with the key and
+        the store's reason): that is not "no memory".
+        """
         return self._fetch_one(latest_key(vehicle, mission, loop), timeout_s)
 
     def get(self, vehicle: str, mission: str, k: int, loop: str = "position",

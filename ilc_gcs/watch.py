@@ -29,7 +29,8 @@ def watch(session: zenoh.Session, vehicle: str | None = None, duration_s: float 
     """Print lines until ``duration_s`` elapses or ``count`` lines were printed; return the count.
 
     ``max_rate_hz`` > 0 thins telemetry lines per vehicle (summaries always print). Invalid
-    payloads print a warning on ``err`` and watching goes on.
+    payloads (the decoders raise only ``RecordError`` subclasses for any malformed payload) print
+    one warning line on ``err`` naming the key and the problem, and watching goes on.
     """
     if duration_s is None and count is None:
         duration_s = float("inf")
@@ -58,7 +59,7 @@ def watch(session: zenoh.Session, vehicle: str | None = None, duration_s: float 
             try:
                 line = format_sample(sample)
             except RecordError as exc:
-                print(f"warning: ignoring bad payload on {key}: {exc}", file=err, flush=True)
+                print(f"warning: ignoring bad payload on {key} ({type(exc).__name__}): {exc}", file=err, flush=True)
                 continue
             last_line_t[key] = now
             print(line, file=out, flush=True)

@@ -30,13 +30,24 @@ class Proc:
         self.p = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO,
                                   env={**os.environ, "PYTHONUNBUFFERED": "1"})
         self.err_lines: list[str] = []
-        threading.Thread(target=self._pump, args=(self.p.stdout, self.lines), daemon=True).start()
-        threading.Thread(target=self._pump, args=(self.p.stderr, self.err_lines), daemon=True).start()
+        self._pumps = [threading.Thread(target=self._pump, args=(stream, sink), daemon=True)
+                       for stream, sink in ((self.p.stdout, self.lines), (self.p.stderr, self.err_lines))]
+        for t in self._pumps:
+            t.start()
 
     @staticmethod
     def _pump(stream, sink: list[str]) -> None:  # type: ignore[no-untyped-def]
         for line in stream:
             sink.append(line.rstrip("\n"))
+
+    def wait_done(self, timeout_s: float = 20.0) -> int:
+        """Wait for the process to exit and for every line it printed to be collected; return its code."""
+        rc = self.p.wait(timeout=timeout_s)
+        for t in self._pumps:            # the pipes close at exit, so the pumps end at EOF
+            t.join(timeout=timeout_s)
+            if t.is_alive():
+                raise AssertionError(f"{self.name}: output not drained {timeout_s} s after exit")
+        return rc
 
     def wait_line(self, needle: str, timeout_s: float = 15.0) -> str:
         deadline = time.monotonic() + timeout_s
@@ -45,7 +56,9 @@ class Proc:
                 if needle in line:
                     return line
             if self.p.poll() is not None:
-                time.sleep(0.1)
+                self.wait_done()
+                if any(needle in line for line in self.lines):
+                    return next(line for line in self.lines if needle in line)
                 break
             time.sleep(0.02)
         raise AssertionError(f"{self.name} never printed {needle!r}; rc={self.p.poll()} "

@@ -7,20 +7,24 @@ sees either the previous file or the complete new one, never a partial one.
 """
 from __future__ import annotations
 
+import json
 import logging
 import os
 import threading
+from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
 
 import zenoh
 
-from protocol.records import RecordError, decode_record, decode_summary
+from protocol.records import RecordError, RecordSchemaError, decode_record, decode_summary
 from protocol.zenoh_keys import ROOT, InvalidKeyError, MemoryKey, parse_memory_key
 
 log = logging.getLogger("mavilc.store")
 TMP_SUFFIX = ".tmp"
+REJECTED_MAXLEN = 256          # how many refusals the store remembers (newest first out of the deque's end)
+REFUSED_ENCODING = "application/json;mavilc.store.refused"   # Zenoh encoding of a refusal error reply
 
 
 def validate_payload(key: str, payload: bytes) -> MemoryKey:
@@ -29,12 +33,12 @@ def validate_payload(key: str, payload: bytes) -> MemoryKey:
     if mk.kind == "summary":
         vehicle, mission, _ = decode_summary(payload)
         if (vehicle, mission) != (mk.vehicle, mk.mission):
-            raise RecordError(f"summary for {vehicle}/{mission} put on key {key}")
+            raise RecordSchemaError(f"summary for {vehicle}/{mission} put on key {key}")
         return mk
     rec = decode_record(payload)
     if (rec.vehicle_id, rec.mission, rec.loop) != (mk.vehicle, mk.mission, mk.loop) or (
             mk.kind == "iteration" and rec.k != mk.k):
-        raise RecordError(f"record of {rec.vehicle_id}/{rec.mission} {rec.loop} k={rec.k} put on key {key}")
+        raise RecordSchemaError(f"record of {rec.vehicle_id}/{rec.mission} {rec.loop} k={rec.k} put on key {key}")
     return mk
 
 
@@ -48,21 +52,54 @@ def _fsync_dir(path: Path) -> None:
 
 @dataclass(frozen=True)
 class Rejected:
-    """A payload or file the store refused, and why (kept for the operator and the tests)."""
+    """A payload or file the store refused, and why (kept for the operator and the tests).
+
+    ``kind`` is the name of the exception that refused it (``RecordCorruptError``, ``OSError`` ...).
+    """
 
     key: str
     reason: str
+    kind: str = "RecordError"
+
+    def error_payload(self) -> bytes:
+        """The body of the error reply to a query for this key (encoding ``REFUSED_ENCODING``)."""
+        return json.dumps({"error": "refused", "key": self.key, "kind": self.kind, "reason": self.reason},
+                          sort_keys=True).encode()
+
+    @classmethod
+    def from_error_payload(cls, payload: bytes) -> "Rejected":
+        """Parse ``error_payload()``; raise ``ValueError`` if it is not one."""
+        try:
+            d = json.loads(payload)
+        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise ValueError(f"not a store refusal: {exc}") from exc
+        if not isinstance(d, dict) or d.get("error") != "refused" or not all(
+                isinstance(d.get(name), str) for name in ("key", "kind", "reason")):
+            raise ValueError(f"not a store refusal: {payload[:120]!r}")
+        return cls(d["key"], d["reason"], d["kind"])
 
 
 class DiskStore:
-    """Thread-safe durable key -> bytes map under ``root``, indexed in memory."""
+    """Thread-safe durable key -> bytes map under ``root``, indexed in memory.
 
-    def __init__(self, root: Path | str) -> None:
+    ``rejected`` holds the last ``REJECTED_MAXLEN`` refusals (files at load, payloads at put),
+    oldest first. ``refused(selector)`` lists the stored files that ``load`` refused and that no
+    later put or delete replaced: queries for those keys get an error reply, not silence.
+    """
+
+    def __init__(self, root: Path | str, rejected_maxlen: int = REJECTED_MAXLEN) -> None:
         self.root = Path(root)
         self.root.mkdir(parents=True, exist_ok=True)
         self._lock = threading.Lock()
         self._keys: set[str] = set()
-        self.rejected: list[Rejected] = []
+        self._refused: dict[str, Rejected] = {}      # bounded by the files on disk
+        self.rejected: deque[Rejected] = deque(maxlen=rejected_maxlen)
+
+    def reject(self, key: str, exc: BaseException, prefix: str = "") -> Rejected:
+        """Remember a refusal (the last ``rejected.maxlen`` are kept); return it."""
+        r = Rejected(key, f"{prefix}{exc}", type(exc).__name__)
+        self.rejected.append(r)
+        return r
 
     def _path(self, key: str) -> Path:
         parse_memory_key(key)            # only validated chunks ever become path components
@@ -71,6 +108,7 @@ class DiskStore:
     def load(self) -> int:
         """Index every valid file; remove stale temp files; skip (with a warning) invalid ones."""
         keys: set[str] = set()
+        refused: dict[str, Rejected] = {}
         top = self.root / ROOT
         for dirpath, dirnames, filenames in os.walk(top):
             dirnames[:] = [d for d in dirnames if not d.startswith(".")]
@@ -83,15 +121,31 @@ class DiskStore:
                     continue
                 key = path.relative_to(self.root).as_posix()
                 try:
-                    validate_payload(key, path.read_bytes())
-                except (InvalidKeyError, RecordError, OSError) as exc:
+                    parse_memory_key(key)
+                except InvalidKeyError as exc:          # not a key: nothing can ask for it
                     log.warning("skipping %s: %s", path, exc)
-                    self.rejected.append(Rejected(key, str(exc)))
+                    self.reject(key, exc)
+                    continue
+                try:
+                    validate_payload(key, path.read_bytes())
+                except (RecordError, OSError) as exc:
+                    log.warning("skipping %s: %s (queries for %s get an error reply)", path, exc, key)
+                    refused[key] = self.reject(key, exc, "I/O error: " if isinstance(exc, OSError) else "")
                     continue
                 keys.add(key)
         with self._lock:
             self._keys = keys
+            self._refused = refused
         return len(keys)
+
+    def refused(self, selector: str | None = None) -> list[Rejected]:
+        """Files ``load`` refused (still on disk, not replaced since) whose key intersects ``selector``."""
+        with self._lock:
+            items = sorted(self._refused.items())
+        if selector is None:
+            return [r for _, r in items]
+        ke = zenoh.KeyExpr(selector)
+        return [r for k, r in items if ke.intersects(k)]
 
     def put(self, key: str, payload: bytes) -> None:
         """Durably write ``payload`` under ``key`` (temp file, fsync, rename, fsync directory)."""
@@ -118,11 +172,13 @@ class DiskStore:
             _fsync_dir(new_dir.parent)
         with self._lock:
             self._keys.add(key)
+            self._refused.pop(key, None)
 
     def delete(self, key: str) -> bool:
         path = self._path(key)
         with self._lock:
             self._keys.discard(key)
+            self._refused.pop(key, None)
         if not path.exists():
             return False
         path.unlink()

@@ -6,16 +6,22 @@ with the stored value of every matching key, so ``mavilc/q1/ilc/square/latest``,
 backend can take its place. Unlike a plain storage it checks each payload (checksum, version, key
 matches content) before it writes it, so a bad record is refused at the door, and it honours the
 ``keys_only=true`` selector parameter (empty payloads) so listing a mission stays cheap.
+
+A stored file that fails the checks at start-up is not served; a query whose key expression
+matches its key gets an error reply instead (``query.reply_err``, encoding ``REFUSED_ENCODING``,
+body ``{"error": "refused", "key", "kind", "reason"}``), so a client of an external store learns
+why ``latest`` is missing. A later valid put (or a delete) on that key clears the refusal.
 """
 from __future__ import annotations
 
 import logging
 import threading
+from collections import deque
 from pathlib import Path
 
 import zenoh
 
-from ilc_gcs.store.disk import DiskStore, Rejected, validate_payload
+from ilc_gcs.store.disk import REFUSED_ENCODING, DiskStore, Rejected, validate_payload
 from protocol.records import JSON_ENCODING, RECORD_ENCODING, RecordError
 from protocol.zenoh_keys import STORE_KEY_EXPR, InvalidKeyError
 
@@ -40,7 +46,8 @@ class MemoryStore:
         self.stored_count = 0
 
     @property
-    def rejected(self) -> list[Rejected]:
+    def rejected(self) -> deque[Rejected]:
+        """The last refusals (files at start-up, payloads put), oldest first; each has ``.key`` and ``.reason``."""
         return self.disk.rejected
 
     def start(self) -> "MemoryStore":
@@ -76,15 +83,17 @@ class MemoryStore:
                 self.stored_count += 1
         except (InvalidKeyError, RecordError) as exc:
             log.warning("refused put on %s: %s", key, exc)
-            self.disk.rejected.append(Rejected(key, str(exc)))
+            self.disk.reject(key, exc)
         except OSError as exc:
             log.error("could not store %s: %s", key, exc)
-            self.disk.rejected.append(Rejected(key, f"I/O error: {exc}"))
+            self.disk.reject(key, exc, "I/O error: ")
 
     def _on_query(self, query: zenoh.Query) -> None:
         with query:
             keys_only = query.parameters.get("keys_only") == "true"
             try:
+                for refused in self.disk.refused(str(query.key_expr)):
+                    query.reply_err(refused.error_payload(), encoding=REFUSED_ENCODING)
                 if keys_only:
                     for key in self.disk.keys(str(query.key_expr)):
                         query.reply(key, b"", encoding=encoding_for(key))
