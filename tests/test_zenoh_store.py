@@ -7,9 +7,11 @@ from dataclasses import replace
 from pathlib import Path
 
 import pytest
+import zenoh
 
 from ilc_gcs.memory_client import MemoryClient, MemoryUnavailableError, RecordNotFoundError
 from ilc_gcs.store import DiskStore, MemoryStore
+from ilc_gcs.store.disk import REJECTED_MAXLEN
 from ilc_gcs.zenoh_session import open_session
 from protocol.records import (
     RECORD_ENCODING, RecordCorruptError, RecordError, RecordTruncatedError, RecordVersionError, _frame, _header,
@@ -149,6 +151,41 @@ def test_load_skips_truncated_file_and_removes_unfinished_temp(tmp_path: Path, c
     assert any("unfinished write" in r.message for r in caplog.records)
     assert not (it_dir / ".3.999.1.tmp").exists()
     assert [r.key for r in fresh.rejected] == [iteration_key("quad1", "square", 1)]
+    refused = fresh.refused("mavilc/quad1/ilc/square/**")
+    assert [(r.key, r.kind) for r in refused] == [(iteration_key("quad1", "square", 1), "RecordTruncatedError")]
+    assert fresh.refused("mavilc/quad1/ilc/square/latest") == []
+    fresh.put(iteration_key("quad1", "square", 1), full)      # a valid write replaces the refused file
+    assert fresh.refused() == [] and fresh.read(iteration_key("quad1", "square", 1)) == full
+
+
+def test_load_refusal_is_cleared_by_a_delete_and_files_off_the_key_space_are_not_refusals(tmp_path: Path) -> None:
+    disk = DiskStore(tmp_path)
+    disk.put(latest_key("quad1", "square"), encode_record(make_record(k=2)))
+    (tmp_path / latest_key("quad1", "square")).write_bytes(b"MVIL junk")
+    (tmp_path / "mavilc/quad1/ilc/square/notes.txt").write_bytes(b"hello")
+    fresh = DiskStore(tmp_path)
+    assert fresh.load() == 0
+    assert sorted(r.key for r in fresh.rejected) == [latest_key("quad1", "square"), "mavilc/quad1/ilc/square/notes.txt"]
+    assert [r.key for r in fresh.refused()] == [latest_key("quad1", "square")]   # notes.txt is no key: no one asks
+    assert fresh.delete(latest_key("quad1", "square"))
+    assert fresh.refused() == [] and not (tmp_path / latest_key("quad1", "square")).exists()
+
+
+def test_rejected_log_is_bounded_and_keeps_the_newest(linked, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
+    store_s, client_s = linked
+    n_bad = REJECTED_MAXLEN + 40
+    with MemoryStore(store_s, tmp_path) as store:
+        c = MemoryClient(client_s, timeout_s=10.0)
+        c.put_record(make_record(k=0))
+        for i in range(n_bad):
+            client_s.put(iteration_key("quad1", "square", 1000 + i), b"MVIL" + bytes([i % 256]),
+                         congestion_control=zenoh.CongestionControl.BLOCK)
+        c.put_record(make_record(k=1))         # confirmed after the bad puts: they were all handled
+        assert len(store.rejected) == REJECTED_MAXLEN == store.rejected.maxlen
+        keys = [r.key for r in store.rejected]  # what ilc_gcs.fly.memory_link reads: .key and .reason
+        assert keys == [iteration_key("quad1", "square", 1000 + i) for i in range(n_bad - REJECTED_MAXLEN, n_bad)]
+        assert all("truncated" in r.reason for r in store.rejected)
+        assert c.list("quad1", "square") == [0, 1]
 
 
 def test_disk_writes_leave_no_temp_files_and_replace_atomically(tmp_path: Path) -> None:
