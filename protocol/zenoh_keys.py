@@ -7,9 +7,13 @@ so a key maps one-to-one to a safe relative file path.
     mavilc/<vehicle>/telemetry/<stream>                 plant state (JSON), stream "state"
     mavilc/<vehicle>/ilc/<mission>/iter/<k>             outer (position) loop IterationRecord
     mavilc/<vehicle>/ilc/<mission>/latest               last completed outer-loop record
-    mavilc/<vehicle>/ilc/<mission>/attitude/iter/<k>    inner (attitude) loop record, put by the plant
-    mavilc/<vehicle>/ilc/<mission>/attitude/latest      last completed attitude record
+    mavilc/<vehicle>/ilc/<mission>/attitude/iter/<k>    inner (attitude) loop record (reserved, see below)
+    mavilc/<vehicle>/ilc/<mission>/attitude/latest      last completed attitude record (reserved)
     mavilc/<vehicle>/ilc/<mission>/summary              IterationSummary of the last iteration (JSON)
+
+The ``attitude/...`` keys (``loop="attitude"``) are reserved for the plant's attitude memory
+(eq. 4.78, ``sitl-plant --learn-attitude``): they are defined, parsed and stored like the others,
+but not yet published by sitl-plant, which keeps its attitude memory in process.
 
 No stored key is a prefix of another stored key, so a storage may keep one file per key.
 """

@@ -74,3 +74,26 @@ def test_watch_prints_lines_and_warns_on_bad_payloads() -> None:
     lines = out.getvalue().splitlines()
     assert lines == [s.progress_line("summary quad3/square")] * 2
     assert "ignoring bad payload on mavilc/quad3/telemetry/state" in err.getvalue()
+
+
+def test_plant_setpoint_names_are_published_with_their_units() -> None:
+    """The names sitl_plant.zenoh_link.PlantTelemetry offers, thrust_norm included, pass validation."""
+    import json
+    plant_setpoint = {"roll_rad": 0.01, "pitch_rad": -0.02, "yaw_rad": 0.3, "thrust_norm": 0.55}
+    with open_session() as a:
+        raw: list[bytes] = []
+        sub = a.session.declare_subscriber(telemetry_key("quad4"), lambda s: raw.append(s.payload.to_bytes()))
+        with TelemetryPublisher(a.session, "quad4", rate_hz=50.0) as pub:
+            deadline = time.monotonic() + 5
+            while not raw and time.monotonic() < deadline:
+                pub.offer(0.5, (0, 0, -1), (0, 0, 0), (0, 0, 0), (1, 1, 1, 1), plant_setpoint)
+                time.sleep(0.01)
+            pub.offer(0.6, (0, 0, -1), (0, 0, 0), (0, 0, 0), (1, 1, 1, 1), {"thrust": 0.5})   # no unit: dropped
+            while pub.errors == 0 and time.monotonic() < deadline:
+                time.sleep(0.01)
+        sub.undeclare()
+    assert raw and pub.errors == 1 and "'thrust' has no known unit" in pub.last_error
+    sample = decode_telemetry(raw[0])
+    assert sample.setpoint == plant_setpoint
+    units = json.loads(raw[0])["units"]
+    assert units["setpoint.thrust_norm"] == "1" and units["setpoint.yaw_rad"] == "rad" and units["t_s"] == "s"
