@@ -5,10 +5,11 @@ back and settle); the learner gives one attitude+thrust target per control perio
 measured at t_i, the profile normalizes the thrust and the stepper streams it (lockstep or real
 time); after the last sample the learner updates its memory and a progress line is printed.
 
-Aborts (heartbeat lost > 1.5 s, position error beyond the bound, Ctrl-C, link errors) drop the
-iteration (learner.abort_iteration: the memory of completed iterations is untouched), level and
-hover the vehicle, then land it if asked; the run ends there. Whatever happens, the vehicle is
-not left armed without setpoints: the profile's stop() lands it or hands it to a hold mode.
+Aborts (heartbeat lost > 1.5 s, position error beyond the bound, Ctrl-C, link errors, non-finite
+telemetry, an iteration sink that cannot save: OSError) drop the iteration (learner.abort_iteration:
+the memory of completed iterations is untouched), level and hover the vehicle, then land it if
+asked; the run ends there. Whatever happens, the vehicle is not left armed without setpoints: any
+other exception also stops it (profile.stop(): land, or hand over to a hold mode) before it propagates.
 
 Memory can be injected: build the learner with an initial IterationMemory (warm start, resume),
 and pass ``on_iteration(k, memory, outcome)`` to receive each completed iteration (a store sink).
@@ -133,12 +134,18 @@ class FlyRunner:
             result.sim_time_s += flown / self.control_rate_hz
             self.print(summary.progress_line(self.label))
             raise IterationAborted(reason) from exc
+        except BaseException as exc:
+            learner.abort_iteration(f"{type(exc).__name__}: {exc}")
+            raise
         outcome = learner.end_iteration(time.perf_counter() - wall0)
         result.summaries.append(outcome.summary)
         result.outcomes.append(outcome)
         result.sim_time_s += float(learner.grid_t_s[-1]) + 1.0 / self.control_rate_hz
         if self.on_iteration is not None:           # stored first: a printed line means a kept iteration
-            self.on_iteration(outcome.summary.k, learner.memory, outcome)
+            try:
+                self.on_iteration(outcome.summary.k, learner.memory, outcome)
+            except OSError as exc:
+                raise IterationAborted(f"iteration {outcome.summary.k} could not be saved: {exc}") from exc
         self.print(outcome.summary.progress_line(self.label))
 
     # ----- a run -----
@@ -146,11 +153,15 @@ class FlyRunner:
         if not link_ok:
             self.print("link lost: cannot command the vehicle; its own setpoint-loss failsafe takes over")
             return
-        try:
-            if hover_first and stepper is not None and self.safety.abort_hover_s > 0:
+        # best effort, step by step: a failing hover must not keep the vehicle from its stop mode
+        if hover_first and stepper is not None and self.safety.abort_hover_s > 0:
+            try:
                 self.profile.hover(self.link, stepper, self.safety.abort_hover_s)
+            except (Exception, KeyboardInterrupt) as exc:
+                self.print(f"hovering before the stop failed: {exc}")
+        try:
             self.profile.stop(self.link, stepper, self.safety.land)
-        except (LinkError, KeyboardInterrupt) as exc:
+        except (Exception, KeyboardInterrupt) as exc:
             self.print(f"stopping the vehicle failed: {exc}")
 
     def run(self, iterations: int, prepared: bool = False) -> FlyResult:
@@ -177,6 +188,7 @@ class FlyRunner:
                 result.wall_time_s = time.perf_counter() - wall0
         except IterationAborted as exc:
             result.abort_reason = str(exc)
+            self.print(f"run aborted: {exc}; stopping the vehicle")
             cause = exc.__cause__
             self._stop(stepper, hover_first=not isinstance(cause, LinkLost), link_ok=not isinstance(cause, LinkLost))
             return result
@@ -187,6 +199,11 @@ class FlyRunner:
         except LinkError:
             if started or link.armed:
                 self._stop(stepper, hover_first=False, link_ok=True)
+            raise
+        except BaseException as exc:        # anything else (a bug, a failing learner): stop, then propagate
+            self.print(f"unexpected {type(exc).__name__}: {exc}; stopping the vehicle")
+            if started or link.armed:
+                self._stop(stepper, hover_first=started, link_ok=True)
             raise
         self._stop(stepper, hover_first=False, link_ok=True)
         return result

@@ -5,10 +5,12 @@ from ilc_gcs.link.connection import (
     LinkError,
     LinkLost,
     LinkOptions,
+    StatusLog,
+    TelemetryError,
     VehicleLink,
 )
 from ilc_gcs.link.state import StateAssembler
 from ilc_gcs.link.stepping import LockstepStepper, RealtimeStepper, Stepper
 
 __all__ = ["CommandRefused", "HeartbeatTimeout", "LinkError", "LinkLost", "LinkOptions", "LockstepStepper",
-           "RealtimeStepper", "StateAssembler", "Stepper", "VehicleLink"]
+           "RealtimeStepper", "StateAssembler", "StatusLog", "Stepper", "TelemetryError", "VehicleLink"]

@@ -12,9 +12,11 @@ from __future__ import annotations
 import os
 import select
 import struct
+import sys
 import time
+from collections import deque
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any, Callable, Iterator, overload
 
 os.environ.setdefault("MAVLINK20", "1")   # MAVLink 2 framing; must precede the mavutil import
 from pymavlink import mavutil  # noqa: E402
@@ -22,32 +24,62 @@ from pymavlink import mavutil  # noqa: E402
 from protocol import mavlink_profile as prof  # noqa: E402
 from protocol.frames import euler_to_quaternion  # noqa: E402
 
+from .errors import CommandRefused, HeartbeatTimeout, LinkError, LinkLost, TelemetryError  # noqa: E402
 from .state import StateAssembler  # noqa: E402
 
 mavlink = mavutil.mavlink
 GCS_HEARTBEAT_PERIOD_S = 1.0
 REASON_WAIT_S = 0.3       # how long after a refusing ACK to wait for the STATUSTEXT reason
+STATUSTEXT_KEEP = 256     # STATUSTEXTs kept (a long run must not grow without bound)
+ACK_KEEP = 64             # COMMAND_ACKs kept between two commands (REQUEST_MESSAGE answers add up)
+
+__all__ = ["ACK_KEEP", "CommandRefused", "HeartbeatTimeout", "LinkError", "LinkLost", "LinkOptions", "STATUSTEXT_KEEP",
+           "StatusLog", "TelemetryError", "VehicleLink", "mavlink"]
 
 
-class LinkError(RuntimeError):
-    """Something went wrong on the link; the message says what."""
+class StatusLog:
+    """The newest ``maxlen`` STATUSTEXTs as (monotonic time, text), numbered by arrival.
 
+    ``len()`` counts every text that ever arrived and indices are arrival numbers, so
+    ``mark = len(log)`` ... ``log[mark:]`` is what came since the mark even after the oldest
+    entries were dropped; iterating gives the kept ones, oldest first. Older entries than the
+    kept window are gone: a slice simply starts at the oldest kept, an index raises IndexError.
+    """
 
-class HeartbeatTimeout(LinkError):
-    """No heartbeat from the target system within the timeout."""
+    def __init__(self, maxlen: int) -> None:
+        self._items: deque[tuple[float, str]] = deque(maxlen=maxlen)
+        self._count = 0
 
+    def append(self, item: tuple[float, str]) -> None:
+        self._items.append(item)
+        self._count += 1
 
-class LinkLost(LinkError):
-    """The target's heartbeat stopped for longer than the loss timeout."""
+    @property
+    def first_kept(self) -> int:
+        """Arrival number of the oldest kept entry."""
+        return self._count - len(self._items)
 
+    def __len__(self) -> int:
+        return self._count
 
-class CommandRefused(LinkError):
-    """The vehicle refused (or did not acknowledge) a command; ``reason`` is what it said."""
+    def __iter__(self) -> Iterator[tuple[float, str]]:
+        return iter(self._items)
 
-    def __init__(self, what: str, reason: str) -> None:
-        super().__init__(f"{what} refused: {reason}")
-        self.what = what
-        self.reason = reason
+    @overload
+    def __getitem__(self, index: int) -> tuple[float, str]: ...
+
+    @overload
+    def __getitem__(self, index: slice) -> list[tuple[float, str]]: ...
+
+    def __getitem__(self, index: int | slice) -> tuple[float, str] | list[tuple[float, str]]:
+        lo = self.first_kept
+        if isinstance(index, slice):
+            start, stop, step = index.indices(self._count)
+            return [self._items[i - lo] for i in range(start, stop, step) if i >= lo]
+        i = index + self._count if index < 0 else index
+        if not lo <= i < self._count:
+            raise IndexError(f"status text {index} is not kept (kept: {lo}..{self._count - 1})")
+        return self._items[i - lo]
 
 
 @dataclass(frozen=True)
@@ -82,8 +114,10 @@ def _text(value: Any) -> str:
 class VehicleLink:
     """The GCS end of one link: heartbeats both ways, commands, parameters, streams, setpoints."""
 
-    def __init__(self, options: LinkOptions, on_statustext: Callable[[str], None] | None = None) -> None:
+    def __init__(self, options: LinkOptions, on_statustext: Callable[[str], None] | None = None,
+                 on_warning: Callable[[str], None] | None = None) -> None:
         self.options = options
+        self.on_warning = on_warning
         try:
             self.conn = mavutil.mavlink_connection(options.connect, source_system=options.source_system,
                                                    source_component=mavlink.MAV_COMP_ID_MISSIONPLANNER)
@@ -101,8 +135,8 @@ class VehicleLink:
         self.target_component = prof.AUTOPILOT_COMPONENT_ID
         self.heartbeat: Any = None
         self.last_heartbeat_mono: float | None = None
-        self.statustexts: list[tuple[float, str]] = []
-        self.acks: list[Any] = []
+        self.statustexts = StatusLog(STATUSTEXT_KEEP)
+        self.acks: deque[Any] = deque(maxlen=ACK_KEEP)
         self.params: dict[str, float] = {}
         self.message_intervals: dict[int, int] = {}
         self._next_gcs_hb = 0.0
@@ -112,6 +146,13 @@ class VehicleLink:
         """One tlog record, exactly as mavfile.recv_msg writes it (Unix time in us, then the packet)."""
         if self.conn.logfile is not None and msg.get_type() != "BAD_DATA":
             self.conn.logfile.write(struct.pack(">Q", int(time.time() * 1.0e6) & ~3) + msg.get_msgbuf())
+
+    def warn(self, text: str) -> None:
+        """A ground-station warning (on_warning, or ``[gcs] warning: ...`` on stderr)."""
+        if self.on_warning is not None:
+            self.on_warning(text)
+        else:
+            print(f"[gcs] warning: {text}", file=sys.stderr, flush=True)
 
     # ----- lifecycle -----
     def close(self) -> None:

@@ -1,16 +1,29 @@
 """VehicleState from MAVLink telemetry: LOCAL_POSITION_NED (position, velocity) + ATTITUDE (angles, rates)."""
 from __future__ import annotations
 
+import math
 from typing import Any
 
 from protocol.types import VehicleState
+
+from .errors import TelemetryError
+
+POSITION_FIELDS = ("x", "y", "z", "vx", "vy", "vz")
+ATTITUDE_FIELDS = ("roll", "pitch", "yaw", "rollspeed", "pitchspeed", "yawspeed")
+
+
+def _non_finite(msg: Any, fields: tuple[str, ...]) -> list[str]:
+    return [f"{f}={getattr(msg, f)!r}" for f in fields if not math.isfinite(float(getattr(msg, f)))]
 
 
 class StateAssembler:
     """Keeps the newest ATTITUDE and LOCAL_POSITION_NED and pairs them by time_boot_ms.
 
     ``t0_ms`` is the boot time at which mission time restarts (the plant's reset ACK says it;
-    other vehicles: the instant the mission starts); VehicleState.t_s is mission time.
+    other vehicles: the instant the mission starts); VehicleState.t_s is mission time, at the
+    OLDER of the two stamps (the time the whole state is at least as new as);
+    :meth:`position_lag_ms` says how much older the position is than the attitude.
+    A pair with a NaN or infinite field raises :class:`TelemetryError` naming it.
     """
 
     def __init__(self) -> None:
@@ -47,12 +60,24 @@ class StateAssembler:
             return None
         return min(int(self.attitude.time_boot_ms), int(self.position.time_boot_ms))
 
+    def position_lag_ms(self) -> int:
+        """ATTITUDE stamp minus LOCAL_POSITION_NED stamp (ms): > 0 when the position is older."""
+        if not self.has_both():
+            raise RuntimeError("no ATTITUDE and LOCAL_POSITION_NED received yet")
+        return int(self.attitude.time_boot_ms) - int(self.position.time_boot_ms)
+
     def state(self) -> VehicleState:
-        """The newest pair as a VehicleState (NED/FRD, SI); raises if one is missing."""
+        """The newest pair as a VehicleState (NED/FRD, SI) at the older stamp; RuntimeError if one is
+        missing, TelemetryError if a field is NaN or infinite."""
         if not self.has_both():
             raise RuntimeError("no ATTITUDE and LOCAL_POSITION_NED received yet")
         a, p = self.attitude, self.position
-        t_s = (max(int(a.time_boot_ms), int(p.time_boot_ms)) - self.t0_ms) * 1e-3
+        bad = [f"LOCAL_POSITION_NED.{b}" for b in _non_finite(p, POSITION_FIELDS)]
+        bad += [f"ATTITUDE.{b}" for b in _non_finite(a, ATTITUDE_FIELDS)]
+        if bad:
+            raise TelemetryError(f"non-finite telemetry at boot time {min(int(a.time_boot_ms), int(p.time_boot_ms))} ms: "
+                                 + ", ".join(bad))
+        t_s = (min(int(a.time_boot_ms), int(p.time_boot_ms)) - self.t0_ms) * 1e-3
         return VehicleState(t_s, float(p.x), float(p.y), float(p.z), float(p.vx), float(p.vy), float(p.vz),
                             float(a.roll), float(a.pitch), float(a.yaw),
                             float(a.rollspeed), float(a.pitchspeed), float(a.yawspeed))

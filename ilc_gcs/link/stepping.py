@@ -4,9 +4,12 @@ A stepper sends one SET_ATTITUDE_TARGET per control period and hands back the st
 next period. Lockstep: the plant advances exactly one period per setpoint and answers with
 ATTITUDE and LOCAL_POSITION_NED stamped with the new time; the stepper waits for that pair
 before returning, so the learner always sees the state its setpoint produced (no transport
-delay). If the pair stalls (a UDP datagram lost), it asks for both with REQUEST_MESSAGE; if the
-plant has not advanced, the setpoint was lost and is sent again. Real time: paced by the
-monotonic clock at the control rate; the newest telemetry is the state.
+delay). If the pair stalls (a UDP datagram lost), it first asks for both with REQUEST_MESSAGE
+(the plant answers with its current stamp) and decides on the answer: stamped ``before``, the
+setpoint was lost and is sent again; stamped ``before + dt``, the plant did step and only its
+telemetry was lost (sending again would step it twice). Real time: paced by the monotonic clock
+at the control rate; the newest telemetry is the state (a position older than one control
+period than the attitude is warned about once).
 """
 from __future__ import annotations
 
@@ -90,18 +93,28 @@ class LockstepStepper:
         self.expected_ms = before + self.dt_ms
         start = time.monotonic()
         stall_at = start + STALL_S
-        while not link.state.synchronized_at(self.expected_ms):
+        probing = False
+        st = link.state
+        while not st.synchronized_at(self.expected_ms):
             now = time.monotonic()
             if now - start > LOCKSTEP_STEP_TIMEOUT_S:
                 link.check_alive()
                 raise LinkError(f"lockstep: the plant did not answer the setpoint for {self.expected_ms} ms")
-            if now > stall_at:
-                if link.state.synchronized_at(before):          # the plant did not step: setpoint lost
-                    link.send_attitude_target(roll_rad, pitch_rad, yaw_rad, rates_frd_rad_s, thrust_norm)
+            stamps = [int(m.time_boot_ms) for m in (st.attitude, st.position) if m is not None]
+            if probing and any(t > self.expected_ms for t in stamps):
+                raise LinkError(f"lockstep: the plant is at {max(stamps)} ms, past the {self.expected_ms} ms "
+                                "this setpoint was for (stepped twice)")
+            if probing and before in stamps:        # the answer: the plant did not step, the setpoint was lost
+                link.send_attitude_target(roll_rad, pitch_rad, yaw_rad, rates_frd_rad_s, thrust_norm)
+                probing = False
+                stall_at = now + STALL_S
+            elif now > stall_at:                    # ask where the plant is before sending anything again
+                st.clear()
                 _request_state(link)
+                probing = True
                 stall_at = now + STALL_S
             link.poll(0.05)
-        return link.state.state()
+        return st.state()
 
 
 class RealtimeStepper:
@@ -112,11 +125,19 @@ class RealtimeStepper:
         self.dt_s = 1.0 / control_rate_hz
         self.state_timeout_s = state_timeout_s
         self._next = time.monotonic()
+        self.position_lag_warned = False
 
     def current(self) -> VehicleState:
+        """The newest pair, at the older stamp; warns once if the position lags by more than a period."""
         link = self.link
         link.wait_for(link.state.has_both, self.state_timeout_s, "ATTITUDE and LOCAL_POSITION_NED telemetry")
-        return link.state.state()
+        state = link.state.state()
+        lag_ms = link.state.position_lag_ms()
+        if not self.position_lag_warned and lag_ms > self.dt_s * 1e3:
+            self.position_lag_warned = True
+            link.warn(f"LOCAL_POSITION_NED is {lag_ms} ms older than ATTITUDE (control period "
+                      f"{self.dt_s * 1e3:g} ms): states are taken at the older stamp; raise the position rate")
+        return state
 
     def restart_clock(self) -> None:
         self._next = time.monotonic()
