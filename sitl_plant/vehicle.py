@@ -273,9 +273,12 @@ class Vehicle:
             self.mode = self.pers.mode_by_name(self.pers.land_mode)
 
     # ----- stepping -----
-    def _vertical_thrust_n(self, vz_cmd_down_m_s: float, roll: float, pitch: float) -> float:
+    def _vertical_thrust_n(self, vz_cmd_down_m_s: float) -> float:
+        """Collective thrust for a climb-rate command, boosted by the actual tilt (as ArduPilot's
+        angle boost does): levelling from a bank keeps the lift until the vehicle is level."""
         vz = float(self.plant.vel_ned_m_s[2])
         a_down = K_VZ_1_S * (vz_cmd_down_m_s - vz)
+        roll, pitch, _ = self.plant.euler_rad
         tilt = max(0.5, math.cos(roll) * math.cos(pitch))
         thrust = self.quad.mass_kg * (self.quad.gravity_m_s2 - a_down) / tilt
         return min(max(thrust, 0.0), self.quad.max_total_thrust_n)
@@ -298,7 +301,7 @@ class Vehicle:
                                                  sp.thrust_norm, sp.climb_rate_m_s, sp.type_mask, True)
                 sp = self.setpoint
             if sp.climb_rate_m_s is not None:
-                thrust_n = self._vertical_thrust_n(-sp.climb_rate_m_s, sp.roll_rad, sp.pitch_rad)
+                thrust_n = self._vertical_thrust_n(-sp.climb_rate_m_s)
                 self.hold_z_m = float(self.plant.pos_ned_m[2])
             else:
                 thrust_n = sp.thrust_norm * self.quad.max_total_thrust_n
@@ -307,7 +310,7 @@ class Vehicle:
             vz_cmd = self.params.get("LAND_SPEED")
         else:
             vz_cmd = self._hold_vz_cmd()
-        return (0.0, 0.0, self.hold_yaw_rad, 0.0, 0.0, 0.0, self._vertical_thrust_n(vz_cmd, 0.0, 0.0))
+        return (0.0, 0.0, self.hold_yaw_rad, 0.0, 0.0, 0.0, self._vertical_thrust_n(vz_cmd))
 
     def step(self, n_ticks: int) -> None:
         """Advance simulation by n_ticks physics ticks (one control period normally)."""

@@ -63,13 +63,13 @@ def test_roll_10deg_is_reached_and_vehicle_accelerates_east() -> None:
 def test_failsafe_hold_after_0_5_s_land_and_disarm_after_5_s() -> None:
     # x3, not faster: a 0.5 s (sim) gap in the test's own setpoint stream, i.e. a 170 ms stall of
     # this process on a loaded machine, must not start the failsafe before the marked last setpoint
-    with PlantProcess(["--autopilot", "generic", "--speed", "3"]) as plant:
+    with PlantProcess(["--autopilot", "generic", "--speed", "5"]) as plant:
         assert reset(plant, 0, 0, -3, 0, True).result == mavlink.MAV_RESULT_ACCEPTED
         assert plant.command(mavlink.MAV_CMD_DO_SET_MODE, 1, prof.COPTER_MODE_GUIDED_NOGPS).result == 0
         plant.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET, 10000)
         roll_d = math.radians(10)
         thrust = HOVER / math.cos(roll_d)
-        end = time.monotonic() + 1.3              # about 4 s simulated
+        end = time.monotonic() + 0.8              # 4 s simulated
         while time.monotonic() < end:
             plant.send_attitude(roll_d, 0, 0, thrust)
             time.sleep(0.01)
