@@ -1,6 +1,8 @@
 """ilc-gcs bad input and faults: no heartbeat, arming refused, malformed files, link lost mid-iteration."""
 from __future__ import annotations
 
+import os
+import select
 import subprocess
 import time
 from pathlib import Path
@@ -8,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gcs_process import GcsRun, gcs_command, read_report, start_plant, stop, wait_for_line
+from gcs_process import GcsRun, gcs_command, read_report, start_plant, stop
 from plant_process import free_udp_port
 
 pytestmark = pytest.mark.timeout(120)
@@ -87,19 +89,76 @@ def test_malformed_config_file_is_a_clear_error(tmp_path: Path) -> None:
     assert proc.returncode == 2 and "[learner] unknown key(s) ['speed']" in proc.stderr
 
 
+class _Lines:
+    """A process's stdout read unbuffered (os.read), so no line hides in a reader's buffer between waits."""
+
+    def __init__(self, proc: subprocess.Popen[str]) -> None:
+        assert proc.stdout is not None
+        self.proc, self.fd = proc, proc.stdout.fileno()
+        self.buf, self.seen = b"", []
+
+    def wait_for(self, needle: str, timeout_s: float) -> str:
+        """The next line containing needle; TimeoutError after timeout_s."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            while b"\n" in self.buf:
+                raw, self.buf = self.buf.split(b"\n", 1)
+                line = raw.decode("utf-8", "replace")
+                self.seen.append(line)
+                if needle in line:
+                    return line
+            left = deadline - time.monotonic()
+            if left <= 0 or self.proc.poll() is not None and not select.select([self.fd], [], [], 0)[0]:
+                raise TimeoutError(f"no line with {needle!r} within {timeout_s} s; got {self.seen[-5:]}")
+            if select.select([self.fd], [], [], min(left, 0.2))[0]:
+                chunk = os.read(self.fd, 65536)
+                if not chunk and self.proc.poll() is not None:
+                    raise TimeoutError(f"no line with {needle!r}: the process ended; got {self.seen[-5:]}")
+                self.buf += chunk
+
+
+def _reset_t0_ms(line: str) -> int:
+    """t0 of a ``[vehicle] Iteration reset: t=0 at boot N ms`` line."""
+    return int(line.split("boot ")[1].split(" ms")[0])
+
+
+def _wait_for_plant_time_after(side_port: int, t0_ms: int, timeout_s: float) -> int:
+    """As a second GCS on the plant's side link: wait for an ATTITUDE stamped after t0_ms (the plant
+    has stepped past the reset: lockstep time moves only with the GCS's setpoints). Returns the stamp."""
+    from plant_process import mavlink, mavutil
+    conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{side_port}", source_system=250)
+    try:
+        deadline = time.monotonic() + timeout_s
+        next_hb = 0.0
+        while time.monotonic() < deadline:
+            if time.monotonic() >= next_hb:
+                conn.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+                next_hb = time.monotonic() + 0.5
+            m = conn.recv_match(type="ATTITUDE", blocking=True, timeout=0.1)
+            if m is not None and int(m.time_boot_ms) > t0_ms:
+                return int(m.time_boot_ms)
+        raise TimeoutError(f"the plant did not step past boot time {t0_ms} ms within {timeout_s} s")
+    finally:
+        conn.close()
+
+
 def test_link_lost_mid_iteration_aborts_and_keeps_the_memory(tmp_path: Path) -> None:
-    port = free_udp_port()
+    port, side = free_udp_port(), free_udp_port()
     report, memory = tmp_path / "run.json", tmp_path / "memory.npz"
-    plant = start_plant(port, ["--autopilot", "px4", "--clock", "lockstep", "--disturbance", "repetitive"])
+    plant = start_plant(port, ["--autopilot", "px4", "--clock", "lockstep", "--disturbance", "repetitive",
+                               "--out", f"udpin:127.0.0.1:{side}"])
     gcs = None
     try:
         gcs = subprocess.Popen(gcs_command(port, ["--mission", "circle", "--iterations", "6", "--json", str(report),
                                                   "--memory-out", str(memory)]),
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        wait_for_line(gcs, "iter   2", timeout_s=90)
+        lines = _Lines(gcs)
+        lines.wait_for("iter   2", timeout_s=90)
         snapshot = np.load(memory)
         u_after_2, k_after_2 = snapshot["u"].copy(), int(snapshot["k"])
-        time.sleep(0.1)                   # iteration 3 (20 s of simulated time) is under way
+        # iteration 3 is under way once its reset is announced and the plant has stepped past it
+        t0_ms = _reset_t0_ms(lines.wait_for("Iteration reset: t=0 at boot", timeout_s=30))
+        _wait_for_plant_time_after(side, t0_ms, timeout_s=10)
         plant.kill()
         plant.wait(timeout=5)
         t_kill = time.monotonic()
