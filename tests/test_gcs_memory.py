@@ -169,12 +169,12 @@ def test_bad_memory_is_refused_and_nothing_is_armed(tmp_path: Path, case: str) -
     elif case == "no-store":                                      # --no-store, and no store anywhere
         args = ["--mission", "takeoff", "--vehicle-id", "q1", "--no-store", "--resume", "--memory-timeout", "1"]
         key, needle = "no memory store answers queries on mavilc/q1/ilc/takeoff/latest", "start mavilc-store"
-    else:                  # a mavilc-store process skips the corrupt latest: it serves iter/1, iter/2 only
+    else:                  # a mavilc-store process refuses the corrupt latest and says why when asked
         _corrupt(root / key)
         ep = free_tcp_endpoint()
         store = start_store(root, listen=ep)
         args = ["--mission", "takeoff", "--vehicle-id", "q1", "--no-store", "--resume", "--zenoh-connect", ep]
-        needle = "has iteration records [1, 2] but no valid"
+        needle = "the store refused its file: record corrupt: SHA-256 checksum mismatch"
     tlog = tmp_path / "plant.tlog"
     port = free_udp_port()
     plant = start_plant(port, [*PLANT, "--tlog", str(tlog)])
