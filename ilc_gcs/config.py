@@ -15,12 +15,12 @@ keys, wrong types and bad values are errors that name the file, section and key:
     schedule_s_max = 3.0
     schedule_error_threshold_m = 0.002
     control_rate_hz = 100.0
-    qfilter_hz = 5.0          # 0 disables the Q-filter
-    lead_samples = 1
+    qfilter_hz = 10.0         # 0 disables the Q-filter
+    lead_samples = [1, 2, 2, 2, 2]   # per channel (u1, ux, uy, dux, duy), or one integer
 
-    [gains]                   # outer-loop gains on (x, y, z), sampled-link defaults (quad_learner.py)
-    kp_xyz = [0.4, 0.4, 12.0]
-    kd_xyz = [0.6, 0.6, 3.0]
+    [gains]                   # outer-loop gains on (x, y, z), sampled-link defaults (docs/gcs_gains.md)
+    kp_xyz = [2.0, 2.0, 12.0]
+    kd_xyz = [2.0, 2.0, 3.0]
 
     [link]
     connect = "udpin:0.0.0.0:14550"
@@ -57,10 +57,11 @@ class ConfigError(ValueError):
 
 
 NUM, INT, STR, BOOL, VEC3 = "number", "integer", "string", "boolean", "list of 3 numbers"
+LEADS = "integer or list of 5 integers"
 SCHEMA: dict[str, dict[str, str]] = {
     "mission": {"name": STR, "file": STR, "origin_up_m": "number or \"auto\"", "segment": "segments", "yaw_rad": NUM},
     "learner": {"law": STR, "schedule": STR, "schedule_s_max": NUM, "schedule_error_threshold_m": NUM,
-                "control_rate_hz": NUM, "qfilter_hz": NUM, "lead_samples": INT},
+                "control_rate_hz": NUM, "qfilter_hz": NUM, "lead_samples": LEADS},
     "gains": {"kp_xyz": VEC3, "kd_xyz": VEC3},
     "link": {"connect": STR, "vehicle": STR, "target_system": INT, "heartbeat_timeout_s": NUM, "loss_timeout_s": NUM},
     "safety": {"max_position_error_m": NUM, "land": BOOL, "abort_hover_s": NUM},
@@ -77,7 +78,10 @@ class GcsConfig:
     sections: dict[str, dict[str, Any]] = field(default_factory=dict)
 
     def get(self, section: str, key: str, default: Any) -> Any:
-        """The file's value, or ``default`` when the file does not set it (explicit, not silent)."""
+        """The file's value, or ``default`` when the file does not set it. Asking for a key the
+        schema does not know is a programming error, not a silent default."""
+        if section not in SCHEMA or key not in SCHEMA[section]:
+            raise KeyError(f"config key [{section}] {key} is not in ilc_gcs.config.SCHEMA")
         values = self.sections[section] if section in self.sections else {}
         return values[key] if key in values else default
 
@@ -93,6 +97,12 @@ def _check(path: Path, section: str, key: str, kind: str, value: Any) -> Any:
         if not isinstance(value, int) or isinstance(value, bool):
             raise ConfigError(f"{where} must be an integer, got {value!r}")
         return value
+    if kind == LEADS:
+        items = value if isinstance(value, list) else [value]
+        ok = len(items) in (1, 5) and all(isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in items)
+        if not ok:
+            raise ConfigError(f"{where} must be an integer >= 0 or a list of 5 (u1, ux, uy, dux, duy), got {value!r}")
+        return tuple(items) if isinstance(value, list) else value
     if kind == STR:
         if not isinstance(value, str) or not value:
             raise ConfigError(f"{where} must be a non-empty string, got {value!r}")

@@ -274,3 +274,16 @@ def test_make_law_keeps_an_explicit_config_schedule_for_spd() -> None:
     sched = BoundedSchedule(s_max=2.0)
     law = make_law("spd", [1.0], [1.0], mem, config=LawConfig(schedule=sched))
     assert law.config.schedule == sched
+
+
+def test_lead_samples_per_channel_and_bad_leads_are_named() -> None:
+    mem = IterationMemory.zeros(np.linspace(0, 1, 11), ("a", "b"))
+    mem.e[:, 0] = np.arange(11.0)
+    mem.e[:, 1] = np.arange(11.0)
+    law = PDILC(gains_for_law("p_off", [1.0, 1.0], [0.0, 0.0]), mem, LawConfig(lead_samples=(1, 3)))
+    law.begin_iteration()
+    assert law.feedforward(2).tolist() == [3.0, 5.0]          # e_k(t+1) on a, e_k(t+3) on b
+    assert law.feedforward(10).tolist() == [10.0, 10.0]       # held at the end of the grid
+    for bad in (-1, 11, (1,), (1, 2, 3)):
+        with pytest.raises(ValueError, match="lead_samples must be"):
+            PDILC(gains_for_law("p_off", [1.0, 1.0], [0.0, 0.0]), mem, LawConfig(lead_samples=bad))

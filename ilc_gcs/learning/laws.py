@@ -80,7 +80,7 @@ class LawConfig:
     qfilter: QFilter | None = None
     u_min: tuple[float, ...] | None = None
     u_max: tuple[float, ...] | None = None
-    lead_samples: int = 0
+    lead_samples: int | tuple[int, ...] = 0     # one for all channels, or one per channel
 
 
 class PDILC:
@@ -108,6 +108,12 @@ class PDILC:
             bound = getattr(self.config, name)
             if bound is not None and len(bound) != m:
                 raise ValueError(f"{name} has {len(bound)} entries, expected {m}")
+        lead = self.config.lead_samples
+        leads = (lead,) * m if isinstance(lead, int) else tuple(lead)
+        if len(leads) != m or any(int(v) != v or v < 0 or v >= memory.n_samples for v in leads):
+            raise ValueError(f"lead_samples must be one integer or {m} integers in [0, {memory.n_samples - 1}],"
+                             f" got {lead!r}")
+        self._leads = np.asarray(leads, dtype=int)
         self._applied: NDArray[np.float64] | None = None
         self._e: NDArray[np.float64] | None = None
         self._de: NDArray[np.float64] | None = None
@@ -130,9 +136,10 @@ class PDILC:
         self._applied = np.full((n, m), np.nan)
         self._e = np.zeros((n, m))
         self._de = np.zeros((n, m))
-        lead = self.config.lead_samples
-        e_prev = np.vstack([mem.e[lead:], np.repeat(mem.e[-1:], lead, axis=0)]) if lead else mem.e
-        de_prev = np.vstack([mem.de[lead:], np.repeat(mem.de[-1:], lead, axis=0)]) if lead else mem.de
+        rows = np.arange(n)[:, None]
+        idx = np.minimum(rows + self._leads[None, :], n - 1)      # e_k(t + L), held at the end
+        cols = np.arange(m)[None, :]
+        e_prev, de_prev = mem.e[idx, cols], mem.de[idx, cols]
         self._offline_ff = mem.u + e_prev * self._kp_off + de_prev * self._kd_off
         return self._factor
 

@@ -140,7 +140,7 @@ class QuadLearner:
         kd = [g * dz, dx, dy, dx, dy]
         qf = QFilter(self.config.qfilter_hz, self.config.control_rate_hz) if self.config.qfilter_hz else None
         big = self.config.thrust_limit_m_s2
-        cfg = LawConfig(qfilter=qf, lead_samples=1,
+        cfg = LawConfig(qfilter=qf, lead_samples=self.config.leads,
                         u_min=(0.0, -0.95, -0.95, -1e3, -1e3), u_max=(big, 0.95, 0.95, 1e3, 1e3))
         schedule = make_schedule(self.config.schedule, self.config.schedule_s_max,
                                  self.config.schedule_error_threshold_m) if self.config.law.startswith("spd") else None
