@@ -16,7 +16,7 @@ import sys
 import time
 from collections import deque
 from dataclasses import dataclass
-from typing import Any, Callable, Iterator, overload
+from typing import Any, Callable
 
 os.environ.setdefault("MAVLINK20", "1")   # MAVLink 2 framing; must precede the mavutil import
 from pymavlink import mavutil  # noqa: E402
@@ -26,6 +26,7 @@ from protocol.frames import euler_to_quaternion  # noqa: E402
 
 from .errors import CommandRefused, HeartbeatTimeout, LinkError, LinkLost, TelemetryError  # noqa: E402
 from .state import StateAssembler  # noqa: E402
+from .statuslog import StatusLog  # noqa: E402
 
 mavlink = mavutil.mavlink
 GCS_HEARTBEAT_PERIOD_S = 1.0
@@ -35,51 +36,6 @@ ACK_KEEP = 64             # COMMAND_ACKs kept between two commands (REQUEST_MESS
 
 __all__ = ["ACK_KEEP", "CommandRefused", "HeartbeatTimeout", "LinkError", "LinkLost", "LinkOptions", "STATUSTEXT_KEEP",
            "StatusLog", "TelemetryError", "VehicleLink", "mavlink"]
-
-
-class StatusLog:
-    """The newest ``maxlen`` STATUSTEXTs as (monotonic time, text), numbered by arrival.
-
-    ``len()`` counts every text that ever arrived and indices are arrival numbers, so
-    ``mark = len(log)`` ... ``log[mark:]`` is what came since the mark even after the oldest
-    entries were dropped; iterating gives the kept ones, oldest first. Older entries than the
-    kept window are gone: a slice simply starts at the oldest kept, an index raises IndexError.
-    """
-
-    def __init__(self, maxlen: int) -> None:
-        self._items: deque[tuple[float, str]] = deque(maxlen=maxlen)
-        self._count = 0
-
-    def append(self, item: tuple[float, str]) -> None:
-        self._items.append(item)
-        self._count += 1
-
-    @property
-    def first_kept(self) -> int:
-        """Arrival number of the oldest kept entry."""
-        return self._count - len(self._items)
-
-    def __len__(self) -> int:
-        return self._count
-
-    def __iter__(self) -> Iterator[tuple[float, str]]:
-        return iter(self._items)
-
-    @overload
-    def __getitem__(self, index: int) -> tuple[float, str]: ...
-
-    @overload
-    def __getitem__(self, index: slice) -> list[tuple[float, str]]: ...
-
-    def __getitem__(self, index: int | slice) -> tuple[float, str] | list[tuple[float, str]]:
-        lo = self.first_kept
-        if isinstance(index, slice):
-            start, stop, step = index.indices(self._count)
-            return [self._items[i - lo] for i in range(start, stop, step) if i >= lo]
-        i = index + self._count if index < 0 else index
-        if not lo <= i < self._count:
-            raise IndexError(f"status text {index} is not kept (kept: {lo}..{self._count - 1})")
-        return self._items[i - lo]
 
 
 @dataclass(frozen=True)
