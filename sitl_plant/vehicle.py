@@ -269,6 +269,7 @@ class Vehicle:
         self.outbox.append(StatusText(sev, ev.text))
         if ev.stage == STAGE_HOLD:
             self._capture_hold()
+            self.discard_learning_iteration()     # setpoints stopped: this iteration is broken
         elif ev.stage == STAGE_LAND:
             self.mode = self.pers.mode_by_name(self.pers.land_mode)
 

@@ -26,37 +26,31 @@ def test_no_heartbeat_is_a_clear_timeout_error() -> None:
     assert elapsed < 15.0
 
 
-def _set_land_mode(port: int) -> None:
-    """As a second GCS on the plant's other link: switch to LAND, in which the plant refuses to arm."""
+def _wait_battery_empty(port: int) -> None:
+    """As a second GCS on the plant's other link: wait until BATTERY_STATUS says 5 % or less, below
+    which the plant refuses to arm (a 1 mAh battery drains in about 35 s of simulated time)."""
     from plant_process import GCS_SYSID, mavlink, mavutil
-    from protocol import mavlink_profile as prof
     conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=GCS_SYSID - 1)
     try:
         deadline = time.monotonic() + 30
         while time.monotonic() < deadline:
             conn.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-            if conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.3) is not None:
-                break
-        for _ in range(10):
-            conn.mav.command_long_send(1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, prof.PX4_DO_SET_MODE_BASE,
-                                       prof.PX4_MAIN_MODE_AUTO, prof.PX4_SUB_MODE_AUTO_LAND, 0, 0, 0, 0)
-            ack = conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=1.0)
-            if ack is not None and ack.command == mavlink.MAV_CMD_DO_SET_MODE:
-                assert ack.result == mavlink.MAV_RESULT_ACCEPTED
+            m = conn.recv_match(type="BATTERY_STATUS", blocking=True, timeout=0.5)
+            if m is not None and 0 <= m.battery_remaining <= 5:
                 return
-        raise TimeoutError("plant did not acknowledge LAND")
+        raise TimeoutError("the plant's battery did not drain")
     finally:
         conn.close()
 
 
 def test_arming_refusal_reason_is_shown() -> None:
     side = free_udp_port()
-    with GcsRun(["--autopilot", "px4", "--out", f"udpin:127.0.0.1:{side}"], ["--mission", "takeoff"],
-                timeout_s=60) as run:
-        _set_land_mode(side)
+    plant = ["--autopilot", "px4", "--speed", "20", "--param", "BATT_CAPACITY=1", "--out", f"udpin:127.0.0.1:{side}"]
+    with GcsRun(plant, ["--mission", "takeoff"], timeout_s=60) as run:
+        _wait_battery_empty(side)
         rc, out, err = run.run()
     assert rc == 3, (out, err)
-    assert "arming refused" in err and "Arming denied: LAND mode" in err
+    assert "arming refused" in err and "Arming denied: battery empty" in err
     assert "iter" not in out                        # nothing was flown
 
 

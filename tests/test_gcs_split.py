@@ -53,3 +53,14 @@ def test_split_architecture_matches_in_process(tmp_path: Path) -> None:
     assert np.all(np.abs(psi_remote - psi_local) < MATCH_PSI_DEG)
     assert psi_remote[4] < 0.6 * psi_remote[0]          # the plant learned yaw
     assert e_remote[2] < 1e-2 and e_remote[4] < 1e-3    # and the split still converges
+
+
+def test_an_aborted_iteration_is_discarded_by_the_plant_too(tmp_path: Path) -> None:
+    """The ground station drops an aborted iteration; it tells the plant (MAV_CMD_USER_2) to drop
+    its attitude-learning record of it as well, so neither side learns from a broken run."""
+    plant = ["--autopilot", "px4", "--clock", "lockstep", "--learn-attitude", "--learn-duration-s", "5"]
+    args = ["--mission", "takeoff", "--iterations", "2", "--max-error-m", "0.005"]   # iteration 1 breaks it
+    with GcsRun(plant, args) as run:
+        rc, out, err = run.run()
+    assert rc == 1, (out[-1500:], err[-1500:])
+    assert "Attitude learning: iteration 1 discarded" in out, out[-3000:]

@@ -178,17 +178,22 @@ def _fly_connected(args, cfg, traj, opts, safety, vehicle, settle, memory, initi
     title = f"{traj.name}, law {lcfg.law}, {profile.name}{' lockstep' if profile.lockstep else ''} over MAVLink"
     print(table_text(result, title))
     print(f"simulated {result.sim_time_s:.2f} s in {result.wall_time_s:.2f} s wall: speed x{result.speed_ratio:.1f}")
-    if args.memory_out is not None:
-        save_memory(learner.memory, args.memory_out)
-    if args.plots is not None:
-        for path in write_plots(result, args.plots, traj.name, title):
-            print(f"plot: {path}")
-    if args.json is not None:
-        gains = {**learner.law.gains.as_dict(), "kp_xyz": list(lcfg.gains.kp_xyz), "kd_xyz": list(lcfg.gains.kd_xyz)}
-        write_report(result, args.json, traj.name, lcfg.law, gains,
-                     {"memory_k": learner.memory.k, "control_rate_hz": rate, "origin_up_m": traj.offset_up_m,
-                      "connect": opts.connect, "hover_thrust": profile.thrust.hover_thrust_norm})
-        print(f"report: {args.json}")
+    try:
+        if args.memory_out is not None:
+            save_memory(learner.memory, args.memory_out)
+        if args.plots is not None:
+            for path in write_plots(result, args.plots, traj.name, title):
+                print(f"plot: {path}")
+        if args.json is not None:
+            gains = {**learner.law.gains.as_dict(), "kp_xyz": list(lcfg.gains.kp_xyz),
+                     "kd_xyz": list(lcfg.gains.kd_xyz)}
+            write_report(result, args.json, traj.name, lcfg.law, gains,
+                         {"memory_k": learner.memory.k, "control_rate_hz": rate, "origin_up_m": traj.offset_up_m,
+                          "connect": opts.connect, "hover_thrust": profile.thrust.hover_thrust_norm})
+            print(f"report: {args.json}")
+    except OSError as exc:                  # the vehicle is down already; say what could not be written
+        print(f"ilc-gcs fly: error: cannot write {exc.filename}: {exc.strerror}", file=sys.stderr)
+        return EXIT_ABORTED if result.abort_reason is not None else EXIT_BAD_INPUT
     if result.abort_reason is not None:
         print(f"ilc-gcs fly: run aborted: {result.abort_reason}", file=sys.stderr)
         return EXIT_ABORTED

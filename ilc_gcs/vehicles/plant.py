@@ -141,6 +141,9 @@ class PlantProfile:
         return link.state.state()
 
     def hover(self, link: VehicleLink, stepper: Stepper, duration_s: float) -> None:
+        """After an abort: tell the plant to drop what its own attitude learning recorded in the
+        aborted iteration (MAV_CMD_USER_2), then level and hover."""
+        link.command("discard iteration", prof.CMD_DISCARD_ITERATION)
         self._level(stepper, stepper.current().yaw_rad, duration_s)
 
     def stop(self, link: VehicleLink, stepper: Stepper | None, land: bool) -> None:
