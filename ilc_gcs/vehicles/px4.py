@@ -11,9 +11,10 @@ from numpy.typing import NDArray
 from protocol import mavlink_profile as prof
 from protocol.types import VehicleState
 
-from ..link import LinkError, RealtimeStepper, Stepper, VehicleLink
+from ..link import LinkError, Stepper, VehicleLink
 from ..link.connection import mavlink
 from .base import SettleCriterion, ThrustModel
+from .clocked import VehicleClockStepper
 from .hold import HoldGains, fly_back, hold_at
 
 PRESTREAM_S = 1.5          # PX4 wants > 1 s of setpoints at >= 2 Hz before OFFBOARD / arming
@@ -72,7 +73,8 @@ class Px4Profile:
         set_message_intervals(link, control_rate_hz)
 
     def make_stepper(self, link: VehicleLink, control_rate_hz: float) -> Stepper:
-        return RealtimeStepper(link, control_rate_hz)
+        """Real time, sample n = the vehicle's state stamped anchor + n T (clocked.py)."""
+        return VehicleClockStepper(link, control_rate_hz)
 
     def enter_setpoint_mode(self, link: VehicleLink, stepper: Stepper, yaw_rad: float) -> None:
         here = position_ned(stepper.current())
@@ -89,6 +91,10 @@ class Px4Profile:
     def to_initial_state(self, link: VehicleLink, stepper: Stepper, initial_ned_m: NDArray[np.float64],
                          yaw_rad: float) -> VehicleState:
         state = fly_back(stepper, self.thrust, initial_ned_m, yaw_rad, self.settle, self.hold_gains)
+        if isinstance(stepper, VehicleClockStepper):        # mission time 0 = the stamp of this state
+            stepper.anchor(state)
+            link.state.t0_ms = stepper.sample_stamp_ms
+            return stepper.current()
         t0 = link.state.newest_ms()
         link.state.t0_ms = 0 if t0 is None else t0
         return link.state.state() if t0 is not None else state

@@ -1,0 +1,152 @@
+"""Real-time stepping clocked by the vehicle's own time (time_boot_ms), not by the ground station's loop count.
+
+Why: pacing setpoints by the GCS's monotonic clock and taking "the newest telemetry" pairs grid
+sample i with whatever state is newest when the GCS wakes. When the GCS's wake-up sits near the
+vehicle's tick, scheduling jitter of a millisecond pairs sample i with the state at t_(i+1) now and
+then; a stall of more than five periods made the old stepper re-anchor and lose samples for good.
+Either way the error e = p_d(t_i) - p(t_(i+1)) is off by v * T (37 mm at the take-off's 3.7 m/s),
+the PD feedback answers that phantom error with a thrust spike, and the learner stores the spike:
+the error grew from iteration to iteration (measured: docs/gcs_gains.md, "Real-time vehicles").
+
+Here sample n of a run is the vehicle's state stamped anchor + n T: after each setpoint the stepper
+waits for the ATTITUDE and LOCAL_POSITION_NED nearest that stamp (within T/2; each type on its own,
+so vehicles that stamp them differently still pair), keeping a short history so that a GCS that
+fell behind catches up on the states it missed instead of skipping them. The setpoint then goes
+out right after the vehicle's tick, a whole period before the next one. If the stamp has not
+arrived one grace period after the wall-clock pace (a vehicle streaming slower than the control
+rate, lost datagrams), the newest telemetry is used and counted (``late_steps``, warned once).
+"""
+from __future__ import annotations
+
+import time
+from collections import deque
+from typing import Any
+
+from protocol.types import VehicleState
+
+from ..link import VehicleLink
+from ..link.state import StateAssembler
+
+HISTORY = 128           # messages kept per type (1.28 s at 100 Hz)
+DRAIN_MAX = 400
+
+
+class VehicleClockStepper:
+    """Setpoints at the control rate; sample n is the vehicle's state at anchor + n T (vehicle time)."""
+
+    def __init__(self, link: VehicleLink, control_rate_hz: float, grace_periods: float = 1.0,
+                 state_timeout_s: float = 1.0) -> None:
+        self.link = link
+        self.dt_s = 1.0 / control_rate_hz
+        self.dt_ms = 1000.0 / control_rate_hz
+        self.grace_s = grace_periods * self.dt_s
+        self.state_timeout_s = state_timeout_s
+        self._att: deque[tuple[int, float, Any]] = deque(maxlen=HISTORY)     # (stamp ms, arrival, msg)
+        self._pos: deque[tuple[int, float, Any]] = deque(maxlen=HISTORY)
+        self._anchor_ms: float | None = None
+        self._n = 0
+        self._next = time.monotonic()
+        self.late_steps = 0
+        self.steps = 0
+        self._late_warned = False
+
+    # ----- receiving -----
+    def _record(self, msg: Any) -> None:
+        kind = msg.get_type()
+        if kind == "ATTITUDE":
+            self._att.append((int(msg.time_boot_ms), time.monotonic(), msg))
+        elif kind == "LOCAL_POSITION_NED":
+            self._pos.append((int(msg.time_boot_ms), time.monotonic(), msg))
+
+    def _poll(self, timeout_s: float) -> None:
+        msg = self.link.poll(timeout_s)
+        if msg is not None:
+            self._record(msg)
+
+    def _drain(self) -> None:
+        for _ in range(DRAIN_MAX):
+            msg = self.link.poll(0.0)
+            if msg is None:
+                return
+            self._record(msg)
+
+    @staticmethod
+    def _nearest(history: deque[tuple[int, float, Any]], target_ms: float, tol_ms: float) -> tuple[int, float, Any] | None:
+        best = None
+        for item in history:
+            d = abs(item[0] - target_ms)
+            if d <= tol_ms and (best is None or d < abs(best[0] - target_ms)):
+                best = item
+        return best
+
+    def _state(self, att: Any, pos: Any) -> VehicleState:
+        sa = StateAssembler()
+        sa.attitude, sa.position, sa.t0_ms = att, pos, self.link.state.t0_ms
+        return sa.state()
+
+    # ----- the Stepper protocol -----
+    def current(self) -> VehicleState:
+        """The state at the current sample's stamp if it is known, else the newest pair."""
+        if self._anchor_ms is not None:
+            target = self._anchor_ms + self._n * self.dt_ms
+            a, p = self._nearest(self._att, target, self.dt_ms / 2), self._nearest(self._pos, target, self.dt_ms / 2)
+            if a is not None and p is not None:
+                return self._state(a[2], p[2])
+        return self.current_newest()
+
+    def anchor(self, state: VehicleState | None = None) -> VehicleState:
+        """Make the newest pair (or ``state``'s stamp) sample 0 of the vehicle-time grid; returns that state."""
+        link = self.link
+        if state is None:
+            self._drain()
+            state = self.current()
+        self._anchor_ms = float(round(state.t_s * 1e3) + link.state.t0_ms)
+        self._n = 0
+        self._next = time.monotonic()
+        return state
+
+    @property
+    def sample_stamp_ms(self) -> int:
+        """The vehicle stamp (time_boot_ms) of the current sample."""
+        if self._anchor_ms is None:
+            raise RuntimeError("the stepper has no vehicle-time anchor yet")
+        return int(round(self._anchor_ms + self._n * self.dt_ms))
+
+    def step(self, roll_rad: float, pitch_rad: float, yaw_rad: float,
+             rates_frd_rad_s: tuple[float, float, float] | None, thrust_norm: float) -> VehicleState:
+        link = self.link
+        if self._anchor_ms is None:
+            self.anchor()
+        assert self._anchor_ms is not None
+        link.send_attitude_target(roll_rad, pitch_rad, yaw_rad, rates_frd_rad_s, thrust_norm)
+        self.steps += 1
+        self._n += 1
+        target = self._anchor_ms + self._n * self.dt_ms
+        tol = self.dt_ms / 2
+        self._next += self.dt_s
+        now = time.monotonic()
+        if self._next < now - 5 * self.dt_s:
+            self._next = now
+        deadline = self._next + self.grace_s
+        while True:
+            self._drain()
+            a, p = self._nearest(self._att, target, tol), self._nearest(self._pos, target, tol)
+            if a is not None and p is not None:
+                self._next = max(a[1], p[1])            # phase-locked to the vehicle's tick
+                return self._state(a[2], p[2])
+            left = deadline - time.monotonic()
+            if left <= 0:
+                break
+            self._poll(min(left, self.dt_s))
+        self.late_steps += 1
+        if not self._late_warned:
+            self._late_warned = True
+            link.warn(f"no telemetry stamped {target:.0f} ms within {self.grace_s * 1e3:.0f} ms of its period "
+                      "(vehicle streaming below the control rate, or datagrams lost): using the newest")
+        return self.current_newest()
+
+    def current_newest(self) -> VehicleState:
+        """The newest ATTITUDE + LOCAL_POSITION_NED pair (link.state), whatever its stamp."""
+        link = self.link
+        link.wait_for(link.state.has_both, self.state_timeout_s, "ATTITUDE and LOCAL_POSITION_NED telemetry")
+        return link.state.state()
