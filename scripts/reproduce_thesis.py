@@ -13,15 +13,14 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 
 from ilc_gcs.benchmarks.mimo import mimo_report
 from ilc_gcs.learning.schedules import make_schedule
 from ilc_gcs.missions.thesis import MISSION_NAMES, get_mission
 from ilc_gcs.report.plots import plot_convergence, plot_rotors, plot_tracking
-from ilc_gcs.report.table import ReferenceRow, format_comparison, format_markdown, ratios
+from ilc_gcs.report.table import ReferenceRow, format_comparison, ratios
 from ilc_gcs.report.trace import IterationTrace
-from sitl_plant.thesis_model import STANDARD_GAINS, StiffnessBudgetError, ThesisExactConfig, ThesisExactRunner
+from sitl_plant.thesis_model import StiffnessBudgetError, ThesisExactConfig, ThesisExactRunner
 from sitl_plant.thesis_reference import COLUMNS, GAIN_SETS, SUSPECT_GAIN_SET, TABLE_5_1, TABLE_ITERATIONS
 
 

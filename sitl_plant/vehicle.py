@@ -21,15 +21,15 @@ import numpy as np
 
 from protocol import mavlink_profile as prof
 from protocol.frames import euler_to_quaternion
-from ilc_gcs.learning.attitude_learner import AttitudeLearner
 from sitl_plant.config import DISTURBANCES, PlantConfig
 from sitl_plant.disturbances import MeasurementNoise, iteration_seed, make_disturbance
 from sitl_plant.failsafe import STAGE_HOLD, STAGE_LAND, FailsafeEvent, SetpointFailsafe
 from sitl_plant.inner_loop import AttitudeControlledPlant, AttitudeGains
 from sitl_plant.params import OS4, QuadParams
+from sitl_plant.attitude_learning import PlantAttitudeLearning
 from sitl_plant.params_table import GAIN_PARAMS, ParamTable
 from sitl_plant.personality import Personality
-from sitl_plant.physics import make_state, simulate_rotor_commands
+from sitl_plant.physics import simulate_rotor_commands
 from sitl_plant.setpoints import AttitudeSetpoint, ThrustSemantics
 
 K_ALT_1_S = 1.5           # altitude error -> vertical speed command
@@ -87,8 +87,7 @@ class Vehicle:
         self.thrust_cmd_n = 0.0
         self.tracked_thrust_norm = 0.0
         self._at_rest = False
-        self.learner: AttitudeLearner | None = None
-        self.learn_iteration = 0
+        self.learning = PlantAttitudeLearning(cfg.learn_duration_s, params) if cfg.learn_attitude else None
         self.resets = 0          # iteration resets so far: seeds the random disturbance and noise
         self._build_plant()
         self._place((0.0, 0.0, 0.0), 0.0, hover=False)
@@ -148,7 +147,8 @@ class Vehicle:
             raise ValueError("a disarmed reset must be on the ground (down = 0)")
         self.resets += 1
         self._build_plant()
-        self._next_learning_iteration(forget)
+        if self.learning is not None:
+            self.outbox.append(StatusText(6, self.learning.next_iteration(forget)))
         self.mission_start_us = self.t_us
         self._place(pos_ned_m, yaw_rad, hover)
         self.armed = hover
@@ -157,36 +157,20 @@ class Vehicle:
         self.stream_start_us = None
         self.ground_since_us = self.t_us
 
-    def _next_learning_iteration(self, forget: bool) -> None:
-        """--learn-attitude: commit the finished run (the samples it recorded), start the next one."""
-        if not self.cfg.learn_attitude:
-            return
-        g = self.params
-        kp = (g.get("ATT_KP_ROLL"), g.get("ATT_KP_PITCH"), g.get("ATT_KP_YAW"))
-        kd = (g.get("ATT_KD_ROLL"), g.get("ATT_KD_PITCH"), g.get("ATT_KD_YAW"))
-        if self.learner is None or forget:
-            self.learner = AttitudeLearner(self.cfg.learn_duration_s, g.get(prof.PARAM_CTRL_RATE_HZ), kp, kd)
-        else:
-            self.learner.end_iteration()
-        self.learn_iteration = self.learner.begin_iteration()
-        self.outbox.append(StatusText(6, f"Attitude learning: iteration {self.learn_iteration}"))
-
     def discard_learning_iteration(self) -> None:
-        """MAV_CMD_USER_2: the ground station aborted this iteration; drop what the attitude
-        learning recorded in it (the next reset starts a new one without committing)."""
-        if self.learner is not None:
-            self.learner.discard_iteration()
-            self.outbox.append(StatusText(6, f"Attitude learning: iteration {self.learn_iteration} discarded"))
+        """MAV_CMD_USER_2 or a setpoint-loss failsafe: drop what the attitude learning recorded in
+        this iteration (the next reset starts it again without committing)."""
+        text = self.learning.discard() if self.learning is not None else None
+        if text:
+            self.outbox.append(StatusText(6, text))
 
     def _learned_feedforward(self, cmd: tuple[float, ...]) -> tuple[float, float, float]:
-        """Eq. 4.78's stored input u_k(t_i) for this control sample; records this sample's error."""
-        if self.learner is None or self.mode.behaviour != prof.MODE_CLASS_SETPOINT or self.failsafe.stage:
+        """The attitude learning's stored input for this control sample (setpoint mode only)."""
+        if self.learning is None or self.mode.behaviour != prof.MODE_CLASS_SETPOINT or self.failsafe.stage:
             return (0.0, 0.0, 0.0)
         ctrl_us = int(round(1e6 / self.params.get(prof.PARAM_CTRL_RATE_HZ)))
         i = (self.t_us - self.mission_start_us) // ctrl_us
-        ff = self.learner.step_tracking(int(i), np.array(cmd[0:3]), np.array(cmd[3:6]), self.plant.euler_rad,
-                                        self.plant.euler_rates_rad_s)
-        return (float(ff[0]), float(ff[1]), float(ff[2]))
+        return self.learning.feedforward(int(i), cmd, self.plant.euler_rad, self.plant.euler_rates_rad_s)
 
     # ----- GCS requests -----
     def _thrust_is_thrust(self) -> bool:

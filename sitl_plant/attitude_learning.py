@@ -1,0 +1,50 @@
+"""The plant's own attitude learning (``--learn-attitude``): one AttitudeLearner iteration per
+iteration reset, the eq. 4.78 laws' stored input fed to the 1 kHz loop at each control sample."""
+from __future__ import annotations
+
+import numpy as np
+
+from ilc_gcs.learning.attitude_learner import AttitudeLearner
+from protocol import mavlink_profile as prof
+from sitl_plant.params_table import ParamTable
+
+
+class PlantAttitudeLearning:
+    """Owns the plant's attitude memory; the vehicle tells it about resets, aborts and samples."""
+
+    def __init__(self, duration_s: float, params: ParamTable) -> None:
+        self.duration_s = duration_s
+        self.params = params
+        self.learner: AttitudeLearner | None = None
+        self.iteration = 0
+
+    def _gains(self) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+        g = self.params
+        return ((g.get("ATT_KP_ROLL"), g.get("ATT_KP_PITCH"), g.get("ATT_KP_YAW")),
+                (g.get("ATT_KD_ROLL"), g.get("ATT_KD_PITCH"), g.get("ATT_KD_YAW")))
+
+    def next_iteration(self, forget: bool) -> str:
+        """At a reset: commit the finished run (the samples it recorded), start the next one.
+        ``forget``: start over from an empty memory. Returns the announcement."""
+        if self.learner is None or forget:
+            kp, kd = self._gains()
+            self.learner = AttitudeLearner(self.duration_s, self.params.get(prof.PARAM_CTRL_RATE_HZ), kp, kd)
+        else:
+            self.learner.end_iteration()
+        self.iteration = self.learner.begin_iteration()
+        return f"Attitude learning: iteration {self.iteration}"
+
+    def discard(self) -> str | None:
+        """The iteration was aborted: drop what it recorded. Returns the announcement, if any."""
+        if self.learner is None:
+            return None
+        self.learner.discard_iteration()
+        return f"Attitude learning: iteration {self.iteration} discarded"
+
+    def feedforward(self, sample: int, cmd: tuple[float, ...], euler_rad: np.ndarray,
+                    euler_rates_rad_s: np.ndarray) -> tuple[float, float, float]:
+        """Eq. 4.78's stored input u_k(t_i) for control sample i; records this sample's error."""
+        if self.learner is None:
+            return (0.0, 0.0, 0.0)
+        ff = self.learner.step_tracking(sample, np.array(cmd[0:3]), np.array(cmd[3:6]), euler_rad, euler_rates_rad_s)
+        return (float(ff[0]), float(ff[1]), float(ff[2]))
