@@ -104,3 +104,20 @@ def test_records_that_do_not_fit_are_refused_with_the_reason() -> None:
     object.__setattr__(bad_schedule, "schedule", {"factor": "3", "last_max_error_m": None, "history_m": []})
     with pytest.raises(MemoryMismatchError, match="schedule factor must be a finite number"):
         memory_from_record(bad_schedule, CHANNELS, t)
+
+
+def test_resume_is_refused_on_another_trajectory_with_the_same_grid() -> None:
+    from ilc_gcs.fly.memory_sync import check_same_trajectory, trajectory_digest
+    from ilc_gcs.missions.base import time_grid
+
+    t = time_grid(5.0, 0.01)
+    takeoff, landing = get_mission("takeoff"), get_mission("landing")       # both 5 s: the same grid
+    assert trajectory_digest(takeoff, t) == trajectory_digest(get_mission("takeoff"), t)
+    assert trajectory_digest(takeoff, t) != trajectory_digest(landing, t)
+    learner, _, flown = _flown(1)
+    ctx = RecordContext("q1", "takeoff", "spd", {"kp_on": [1.0] * 5}, {"name": "bounded"},
+                        {"trajectory_sha256": trajectory_digest(takeoff, learner.grid_t_s)}, {})
+    record = ctx.record(learner.memory, flown.outcome.summary)
+    check_same_trajectory(record, trajectory_digest(takeoff, learner.grid_t_s))        # same path: fine
+    with pytest.raises(MemoryMismatchError, match="learned on another trajectory"):
+        check_same_trajectory(record, trajectory_digest(landing, learner.grid_t_s))

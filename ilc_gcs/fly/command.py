@@ -23,6 +23,7 @@ from ..link import LinkError, LinkOptions, VehicleLink
 from ..missions import MISSION_NAMES, TrajectoryFileError, UnknownMissionError, get_mission, sample_on_grid
 from ..vehicles import VEHICLE_CHOICES, SettleCriterion, select_profile
 from .memory_link import FlyMemory, MemorySetupError, add_memory_arguments, record_context
+from .memory_sync import trajectory_digest
 from .mission import place_mission, resolve_mission
 from .output import save_memory, table_text, write_plots, write_report
 from .runner import FlyRunner, IterationSink, SafetyOptions
@@ -150,7 +151,8 @@ def _fly_connected(args, cfg, traj, opts, safety, vehicle, settle, memory, initi
             if memory is not None:          # before the vehicle is touched: a refused memory arms nothing
                 grid = sample_on_grid(traj, 1.0 / rate).t_s
                 initial_memory = memory.initial_memory(link.target_system, traj.name, grid, CHANNELS,
-                                                       _learner_config(args, cfg, 40.0).law) or initial_memory
+                                                       _learner_config(args, cfg, 40.0).law,
+                                                       trajectory_digest(traj, grid)) or initial_memory
             profile = select_profile(link, vehicle, settle)
             profile.prepare(link, rate)
             print(f"vehicle profile {profile.name}{' (lockstep)' if profile.lockstep else ''}, hover thrust "

@@ -45,7 +45,8 @@ from ..memory_client import MemoryClient, MemoryClientError
 from ..store import MemoryStore
 from ..store.cli import DEFAULT_ROOT
 from ..zenoh_session import OpenedSession, ZenohConfigError, add_zenoh_arguments, open_session, options_from_args
-from .memory_sync import MemoryMismatchError, RecordContext, memory_from_record, warm_memory_from_record
+from .memory_sync import (MemoryMismatchError, RecordContext, check_same_trajectory, memory_from_record,
+                          trajectory_digest, warm_memory_from_record)
 from .runner import IterationAborted, IterationSink
 
 DEFAULT_TIMEOUT_S = 10.0
@@ -111,7 +112,7 @@ def record_context(vehicle_id: str, mission: str, learner: Any, lcfg: Any, profi
     mission_params = {
         "name": traj.name, "source": source, "duration_s": float(traj.duration_s),
         "origin_up_m": float(traj.offset_up_m), "initial_pos_m": [float(v) for v in traj.initial_pos_m],
-        "n_samples": int(len(t)), "dt_s": float(t[1] - t[0]),
+        "n_samples": int(len(t)), "dt_s": float(t[1] - t[0]), "trajectory_sha256": trajectory_digest(traj, t),
         "learner": {"control_rate_hz": lcfg.control_rate_hz, "qfilter_hz": lcfg.qfilter_hz,
                     "lead_samples": list(lcfg.leads), "thrust_headroom": lcfg.thrust_headroom,
                     "compensate_yaw": lcfg.compensate_yaw, "gravity_m_s2": lcfg.gravity_m_s2, "yaw_rad": lcfg.yaw_rad},
@@ -178,7 +179,7 @@ class FlyMemory:
 
     # ----- before flying -----
     def initial_memory(self, system_id: int, mission: str, t_s: NDArray[np.float64],
-                       channels: tuple[str, ...], law: str) -> IterationMemory | None:
+                       channels: tuple[str, ...], law: str, trajectory_sha256: str | None = None) -> IterationMemory | None:
         """Resume / warm start / fresh, as the options say; raise ``MemorySetupError`` to refuse."""
         self.vehicle_id = self.args.vehicle_id or f"sys{int(system_id)}"
         self.mission = mission_key_name(mission)
@@ -188,7 +189,7 @@ class FlyMemory:
             if self.args.resume:
                 if self.args.fresh:
                     raise MemorySetupError("--resume and --fresh contradict each other")
-                return self._resume(t_s, channels, law)
+                return self._resume(t_s, channels, law, trajectory_sha256)
             memory = self._warm(t_s, channels) if self.args.warm_start_from is not None else None
             self._replace_existing()
             if memory is None:
@@ -216,7 +217,8 @@ class FlyMemory:
             raise MemorySetupError(f"refusing to {what}: the store refused {bad[0]}")
         return record
 
-    def _resume(self, t_s: NDArray[np.float64], channels: tuple[str, ...], law: str) -> IterationMemory | None:
+    def _resume(self, t_s: NDArray[np.float64], channels: tuple[str, ...], law: str,
+                trajectory_sha256: str | None) -> IterationMemory | None:
         v, m = self.vehicle_id, self.mission
         t0 = time.perf_counter()
         record = self._latest(v, m, "resume")
@@ -229,6 +231,8 @@ class FlyMemory:
                                        f"{latest_key(v, m)}")
             print(f"memory: no memory for {v}/{m} yet: starting at iteration 1", flush=True)
             return None
+        if trajectory_sha256 is not None:
+            check_same_trajectory(record, trajectory_sha256)
         memory = memory_from_record(record, channels, t_s)
         ms = 1e3 * (time.perf_counter() - t0)
         note = "" if record.law == law else f" (it was learned with law {record.law})"

@@ -15,6 +15,8 @@ A record of the position loop holds, on the memory's grid ``t_s``:
 """
 from __future__ import annotations
 
+import hashlib
+
 import math
 import time
 from dataclasses import dataclass
@@ -124,6 +126,25 @@ def _optional_float(schedule: dict[str, Any], name: str, where: str) -> float | 
     if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
         raise MemoryMismatchError(f"{where}: schedule {name} must be a finite number or null, got {v!r}")
     return float(v)
+
+
+def trajectory_digest(trajectory: Any, t_s: NDArray[np.float64]) -> str:
+    """SHA-256 of the desired position, velocity and acceleration on the grid (rounded to 1e-9):
+    two missions with the same grid but another path get different digests."""
+    s = trajectory.sample(np.asarray(t_s, dtype=float))
+    data = np.round(np.hstack([s.pos_m, s.vel_m_s, s.acc_m_s2, s.yaw_rad[:, None]]), 9) + 0.0   # no -0.0
+    return hashlib.sha256(np.ascontiguousarray(data, dtype="<f8").tobytes()).hexdigest()
+
+
+def check_same_trajectory(record: IterationRecord, digest: str) -> None:
+    """Resume only on the path the memory was learned on (``MemoryMismatchError`` otherwise)."""
+    mp = record.mission_params
+    stored = mp["trajectory_sha256"] if "trajectory_sha256" in mp else None
+    if stored is not None and stored != digest:
+        raise MemoryMismatchError(
+            f"{record.vehicle_id}/{record.mission} k={record.k} was learned on another trajectory "
+            f"(sha256 {str(stored)[:12]}..., this mission {digest[:12]}...): resume it with the same mission, "
+            f"or warm-start from it")
 
 
 def memory_from_record(record: IterationRecord, channels: tuple[str, ...],
