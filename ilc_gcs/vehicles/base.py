@@ -44,14 +44,17 @@ class SettleCriterion:
 
     Settled: within ``position_tol_m`` of the initial position, speed below ``speed_tol_m_s``
     and roll and pitch below ``tilt_tol_rad``, continuously for ``hold_s``; give up (error)
-    after ``timeout_s``.
+    after ``timeout_s``. Defaults: 3 mm, 1 cm/s, 2 deg, for 0.5 s, within 30 s. The position
+    tolerance is a floor under every iteration's max error (the error at t = 0 cannot be learned
+    away), so it sits below the learning target; a vehicle whose position estimate is noisier
+    than that needs a looser [settle] in the config, and its floor rises with it.
     """
 
-    position_tol_m: float = 0.01
-    speed_tol_m_s: float = 0.02
+    position_tol_m: float = 0.003
+    speed_tol_m_s: float = 0.01
     tilt_tol_rad: float = math.radians(2.0)
-    hold_s: float = 1.0
-    timeout_s: float = 60.0
+    hold_s: float = 0.5
+    timeout_s: float = 30.0
 
     def holds(self, state: VehicleState, target_ned_m: NDArray[np.float64]) -> bool:
         pos = np.array([state.north_m, state.east_m, state.down_m])

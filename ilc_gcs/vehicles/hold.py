@@ -1,11 +1,17 @@
 """Position hold for vehicles without a reset: fly back to the initial state and settle, or hover.
 
-A PID on NED position, turned into level-relative attitude and specific thrust:
-a = Kp (p_target - p) - Kd v + Ki integral(p_target - p) (the integral absorbs a hover-thrust or
-mass mismatch, clamped); pitch = -atan(a_fwd / g), roll = atan(a_right / g) (positive
-roll pushes east, nose-up pitch pushes south at yaw 0, protocol/frames.py); specific thrust
-(g - a_down) / (cos roll cos pitch). Gentle gains, because attitude loops of unknown vehicles
-(and the thesis's own, in the plant) are slow; tilt and vertical acceleration are clamped.
+A cascade on NED position, per axis, turned into level-relative attitude and specific thrust:
+v_cmd = sign(e) min(Kp |e|, v_max, sqrt(2 a_brake |e|)) (e = p_target - p; the square root brakes
+in time, no overshoot), a = Kv (v_cmd - v) + Ki integral(e), the integral running only within
+``integral_zone_m`` of the target and below ``integral_speed_m_s`` (it absorbs a hover-thrust or
+mass mismatch without winding up on the approach), clamped. Near the target this is a = Kv Kp e - Kv v: the
+defaults put the x-y poles at -1, -1, -1 (1/s) and the z poles at -2.3 +- 2.3j and -0.37, so the
+vehicle stops without the slow overshoot of the old PD-I (24 s to settle a 2 m climb, 25 s after a 10 m
+take-off; now a few seconds). Horizontal gains stay gentle because attitude loops of unknown
+vehicles (and the thesis's own, in the plant) are slow; z acts through thrust directly.
+pitch = -atan(a_fwd / g), roll = atan(a_right / g) (positive roll pushes east, nose-up pitch
+pushes south at yaw 0, protocol/frames.py); specific thrust (g - a_down) / (cos roll cos pitch).
+Tilt and vertical acceleration are clamped.
 """
 from __future__ import annotations
 
@@ -24,12 +30,20 @@ from .base import SettleCriterion, ThrustModel
 
 @dataclass(frozen=True)
 class HoldGains:
-    """PD gains of the fly-back / hover controller, per axis (1/s^2, 1/s), and its limits."""
+    """Gains of the fly-back / hover cascade, horizontal (xy) and vertical (z), and its limits."""
 
-    kp_1_s2: float = 0.6
-    kd_1_s: float = 1.4
-    ki_1_s3: float = 0.25
-    max_integral_m_s: float = 2.0
+    kp_xy_1_s: float = 1.0            # position error -> velocity command
+    kv_xy_1_s: float = 3.0            # velocity error -> acceleration
+    kp_z_1_s: float = 2.5
+    kv_z_1_s: float = 5.0
+    ki_xy_1_s3: float = 1.0           # integral of position error -> acceleration (inside the zone)
+    ki_z_1_s3: float = 4.0
+    integral_zone_m: float = 0.3
+    integral_speed_m_s: float = 0.03  # ... and only while slower than this (no wind-up on the approach)
+    brake_accel_m_s2: float = 1.5     # v_cmd <= sqrt(2 a_brake |e|): stop without overshoot
+    max_integral_m_s: float = 1.0
+    max_speed_xy_m_s: float = 2.0
+    max_speed_z_m_s: float = 2.5
     max_tilt_rad: float = math.radians(15.0)
     max_vertical_accel_m_s2: float = 3.0
 
@@ -38,15 +52,21 @@ def hold_command(state: VehicleState, target_ned_m: NDArray[np.float64], yaw_rad
                  gravity_m_s2: float = 9.81, integral: NDArray[np.float64] | None = None,
                  dt_s: float = 0.0) -> tuple[float, float, float]:
     """(roll, pitch, specific thrust) that pull the vehicle toward target_ned_m and stop it there.
-    ``integral`` (NED, m s) is updated in place by dt_s of position error, if given."""
+    ``integral`` (NED, m s) is updated in place by dt_s of position error (inside the zone), if given."""
     pos = np.array([state.north_m, state.east_m, state.down_m])
     vel = np.array([state.vn_m_s, state.ve_m_s, state.vd_m_s])
     err = np.asarray(target_ned_m) - pos
-    a = gains.kp_1_s2 * err - gains.kd_1_s * vel
+    kp = np.array([gains.kp_xy_1_s, gains.kp_xy_1_s, gains.kp_z_1_s])
+    kv = np.array([gains.kv_xy_1_s, gains.kv_xy_1_s, gains.kv_z_1_s])
+    ki = np.array([gains.ki_xy_1_s3, gains.ki_xy_1_s3, gains.ki_z_1_s3])
+    vmax = np.array([gains.max_speed_xy_m_s, gains.max_speed_xy_m_s, gains.max_speed_z_m_s])
+    speed = np.minimum(np.minimum(kp * np.abs(err), vmax), np.sqrt(2.0 * gains.brake_accel_m_s2 * np.abs(err)))
+    a = kv * (np.sign(err) * speed - vel)
     if integral is not None:
-        integral += err * dt_s
+        near = (np.abs(err) <= gains.integral_zone_m) & (np.abs(vel) <= gains.integral_speed_m_s)
+        integral += np.where(near, err * dt_s, 0.0)
         np.clip(integral, -gains.max_integral_m_s, gains.max_integral_m_s, out=integral)
-        a = a + gains.ki_1_s3 * integral
+        a = a + ki * integral
     c, s = math.cos(yaw_rad), math.sin(yaw_rad)
     a_fwd, a_right = c * a[0] + s * a[1], -s * a[0] + c * a[1]
     lim = gains.max_tilt_rad
