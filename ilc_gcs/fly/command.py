@@ -12,6 +12,7 @@ import argparse
 import contextlib
 import math
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -24,7 +25,7 @@ from ..missions import MISSION_NAMES, TrajectoryFileError, UnknownMissionError, 
 from ..vehicles import VEHICLE_CHOICES, SettleCriterion, select_profile
 from .memory_link import FlyMemory, MemorySetupError, add_memory_arguments, record_context
 from .memory_sync import trajectory_digest
-from .mission import place_mission, resolve_mission
+from .mission import ShiftedTrajectory, place_mission, resolve_mission
 from .output import save_memory, table_text, write_plots, write_report
 from .runner import FlyRunner, IterationSink, SafetyOptions
 
@@ -130,11 +131,27 @@ def fly(args: argparse.Namespace, initial_memory: IterationMemory | None = None,
     except MemorySetupError as exc:
         print(f"ilc-gcs fly: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    plan = FlyPlan(cfg, traj, opts, safety, vehicle, settle)
     with memory if memory is not None else contextlib.nullcontext():
-        return _fly_connected(args, cfg, traj, opts, safety, vehicle, settle, memory, initial_memory, on_iteration)
+        return _fly_connected(args, plan, memory, initial_memory, on_iteration)
 
 
-def _fly_connected(args, cfg, traj, opts, safety, vehicle, settle, memory, initial_memory, on_iteration) -> int:
+@dataclass(frozen=True)
+class FlyPlan:
+    """Everything decided before connecting: config, placed mission, link, safety, profile choice."""
+
+    cfg: GcsConfig
+    traj: ShiftedTrajectory
+    opts: LinkOptions
+    safety: SafetyOptions
+    vehicle: str
+    settle: SettleCriterion
+
+
+def _fly_connected(args: argparse.Namespace, plan: FlyPlan, memory: FlyMemory | None,
+                   initial_memory: IterationMemory | None, on_iteration: IterationSink | None) -> int:
+    cfg, traj, opts, safety, vehicle, settle = plan.cfg, plan.traj, plan.opts, plan.safety, plan.vehicle, plan.settle
+
     def status(text: str) -> None:
         print(f"[vehicle] {text}", flush=True)
 
