@@ -23,6 +23,7 @@ from .px4 import Px4Profile, arm, confirm_mode, position_ned, set_message_interv
 
 READY_TEXT = "ArduPilot Ready"
 READY_TIMEOUT_S = 90.0
+READY_GRACE_S = 2.0
 
 
 def copter_set_mode(link: VehicleLink, mode: int) -> None:
@@ -42,18 +43,23 @@ def ensure_thrust_is_thrust(link: VehicleLink) -> int:
     return value
 
 
-def wait_ready(link: VehicleLink, timeout_s: float = READY_TIMEOUT_S) -> None:
-    """Until STATUSTEXT "ArduPilot Ready", or a standby/active heartbeat if we joined after boot."""
+def wait_ready(link: VehicleLink, timeout_s: float = READY_TIMEOUT_S, joined_grace_s: float = READY_GRACE_S) -> bool:
+    """Until STATUSTEXT "ArduPilot Ready" (True), or, if we joined after boot and the text never
+    comes, a standby/active heartbeat for ``joined_grace_s`` (False, and a warning says so)."""
     deadline = time.monotonic() + timeout_s
     joined = time.monotonic()
     while not any(READY_TEXT in t for _, t in link.statustexts):
         hb = link.heartbeat
         booted = hb is not None and hb.system_status in (mavlink.MAV_STATE_STANDBY, mavlink.MAV_STATE_ACTIVE)
-        if booted and time.monotonic() - joined > 2.0:
-            return
+        if booted and time.monotonic() - joined > joined_grace_s:
+            link.warn(f"no {READY_TEXT!r} STATUSTEXT within {joined_grace_s:g} s, but the heartbeat says "
+                      "standby/active: taking the vehicle as booted (joined after its boot?); the mode is "
+                      "checked in the heartbeat again before arming")
+            return False
         if time.monotonic() > deadline:
             raise LinkError(f"no {READY_TEXT!r} within {timeout_s:g} s")
         link.poll(0.1)
+    return True
 
 
 class ArduPilotProfile(Px4Profile):
@@ -64,9 +70,10 @@ class ArduPilotProfile(Px4Profile):
     def __init__(self, settle: SettleCriterion = SettleCriterion(), hold_gains: HoldGains = HoldGains()) -> None:
         super().__init__(settle, hold_gains)
         self.guid_options: int | None = None
+        self.ready_text_seen: bool | None = None
 
     def prepare(self, link: VehicleLink, control_rate_hz: float) -> None:
-        wait_ready(link)
+        self.ready_text_seen = wait_ready(link)
         self.guid_options = ensure_thrust_is_thrust(link)
         self.thrust = ThrustModel(link.require_param(prof.HOVER_THRUST_PARAM["ardupilot"]))
         set_message_intervals(link, control_rate_hz)

@@ -67,8 +67,13 @@ class VehicleClockStepper:
         for _ in range(DRAIN_MAX):
             msg = self.link.poll(0.0)
             if msg is None:
-                return
+                break
             self._record(msg)
+        # messages received by others' polls (commands, parameter reads) still reached link.state
+        st = self.link.state
+        for history, msg in ((self._att, st.attitude), (self._pos, st.position)):
+            if msg is not None and (not history or int(msg.time_boot_ms) > history[-1][0]):
+                history.append((int(msg.time_boot_ms), time.monotonic(), msg))
 
     @staticmethod
     def _nearest(history: deque[tuple[int, float, Any]], target_ms: float, tol_ms: float) -> tuple[int, float, Any] | None:

@@ -45,15 +45,19 @@ def px4_set_mode(link: VehicleLink, main_mode: int, sub_mode: int = 0) -> None:
 
 def confirm_mode(link: VehicleLink, accept: "set[int]", name: str, stepper: Stepper | None = None,
                  hold: "tuple[ThrustModel, NDArray[np.float64], float] | None" = None) -> None:
-    """Wait for a heartbeat showing one of the custom modes in ``accept`` (streaming holds meanwhile)."""
-    steps = int(MODE_CONFIRM_S / (stepper.dt_s if stepper is not None else 0.1))
-    for _ in range(max(1, steps)):
+    """Wait up to MODE_CONFIRM_S for a heartbeat showing one of the custom modes in ``accept``
+    (streaming holds meanwhile, if a stepper and hold target are given)."""
+    if stepper is None or hold is None:
+        try:
+            link.wait_for(lambda: link.custom_mode in accept, MODE_CONFIRM_S, f"mode {name} in the heartbeat")
+        except LinkError:
+            raise LinkError(f"the vehicle did not report mode {name} within {MODE_CONFIRM_S:g} s "
+                            f"(custom_mode {link.custom_mode})") from None
+        return
+    for _ in range(max(1, int(MODE_CONFIRM_S / stepper.dt_s))):
         if link.custom_mode in accept:
             return
-        if stepper is not None and hold is not None:
-            hold_at(stepper, hold[0], hold[1], hold[2], stepper.dt_s)
-        else:
-            link.poll(0.1)
+        hold_at(stepper, hold[0], hold[1], hold[2], stepper.dt_s)
     raise LinkError(f"the vehicle did not report mode {name} (custom_mode {link.custom_mode})")
 
 
