@@ -1,0 +1,117 @@
+"""The PX4 and ArduPilot vehicle profiles against sitl-plant in real time (no reset command, no lockstep).
+
+Two real processes over UDP loopback; the GCS's tlog (both directions) is the witness for what
+went over the wire. A 2 s hop (1 m up) keeps the file short. Disturbance off.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from gcs_process import GcsRun, max_errors, read_report
+from protocol import mavlink_profile as prof
+
+pytestmark = pytest.mark.timeout(150)
+ARMED = 128                       # MAV_MODE_FLAG_SAFETY_ARMED
+HOP_TOML = 'name = "hop"\n[[segment]]\nduration_s = 2.0\nfrom = [0.0, 0.0, 0.0]\nto = [0.0, 0.0, 1.0]\n'
+START_DOWN_M, TOP_DOWN_M = -2.0, -3.0          # the hop placed 2 m above the ground (origin "auto")
+SETTLE_TOL_M = 0.003                            # SettleCriterion's default position tolerance
+
+
+def _messages(tlog: Path) -> list[Any]:
+    from pymavlink import mavutil
+    log = mavutil.mavlink_connection(str(tlog))
+    out = []
+    for _ in range(5_000_000):
+        m = log.recv_match()
+        if m is None:
+            break
+        out.append(m)
+    log.close()
+    return out
+
+
+def _fly(tmp_path: Path, autopilot: str, iterations: int) -> tuple[dict, str, str, list[Any]]:
+    mission = tmp_path / "hop.toml"
+    mission.write_text(HOP_TOML)
+    report, tlog = tmp_path / "run.json", tmp_path / "gcs.tlog"
+    args = ["--vehicle", autopilot, "--mission", str(mission), "--iterations", str(iterations),
+            "--json", str(report), "--tlog", str(tlog)]
+    with GcsRun(["--autopilot", autopilot, "--disturbance", "none"], args, timeout_s=130.0) as run:
+        rc, out, err = run.run()
+    assert rc == 0, f"ilc-gcs failed ({rc}):\n{out}\n{err}"
+    return read_report(report), out, err, _messages(tlog)
+
+
+def _vehicle_heartbeats(msgs: list[Any]) -> list[Any]:
+    return [m for m in msgs if m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 1]
+
+
+def _returns_to_start(msgs: list[Any]) -> int:
+    """How often LOCAL_POSITION_NED went from the top of the hop back to rest within the settle
+    tolerance of the start (one per fly-back)."""
+    count, at_top = 0, False
+    for m in msgs:
+        if m.get_type() != "LOCAL_POSITION_NED":
+            continue
+        if m.z < TOP_DOWN_M + 0.05:
+            at_top = True
+        elif at_top and abs(m.z - START_DOWN_M) <= SETTLE_TOL_M and abs(m.vz) <= 0.01:
+            count, at_top = count + 1, False
+    return count
+
+
+def test_px4_profile_streams_arms_offboard_settles_and_learns(tmp_path: Path) -> None:
+    report, out, _, msgs = _fly(tmp_path, "px4", 4)
+    assert report["vehicle"] == "px4" and report["lockstep"] is False
+    assert "vehicle profile px4" in out
+
+    # setpoints were streaming (>= 2 Hz for over a second) before the arming command
+    arm_t = next(m._timestamp for m in msgs if m.get_type() == "COMMAND_LONG"
+                 and m.command == 400 and m.param1 == 1.0)
+    before = [m._timestamp for m in msgs if m.get_type() == "SET_ATTITUDE_TARGET" and m._timestamp < arm_t]
+    assert before and arm_t - before[0] > 1.0
+    assert len([t for t in before if t > arm_t - 1.0]) >= 50           # 100 Hz, not a trickle
+    # OFFBOARD entered, armed, and reported by the vehicle's own heartbeat
+    hbs = _vehicle_heartbeats(msgs)
+    offboard = [m for m in hbs if m.custom_mode == prof.PX4_CUSTOM_MODE_OFFBOARD and m.base_mode & ARMED]
+    assert offboard and offboard[0]._timestamp > arm_t
+    assert not any(m.custom_mode == prof.PX4_CUSTOM_MODE_OFFBOARD for m in hbs if m._timestamp < arm_t)
+
+    # between iterations the vehicle flew back down and settled at the start (3 fly-backs for 4 runs)
+    assert _returns_to_start(msgs) >= 3
+
+    e = max_errors(report)
+    assert len(e) == 4 and not any(it["aborted"] for it in report["iterations"])
+    assert e[0] > 3e-3                                  # iteration 1 is feedback only
+    assert e[2] < 0.5 * e[0]                            # learning, not just the settle
+    assert e[3] <= max(1.5 * e[2], SETTLE_TOL_M + 5e-4)  # and no growth (floor: the settled start)
+
+
+def test_ardupilot_profile_thrust_option_guided_nogps_hover_and_flies(tmp_path: Path) -> None:
+    report, out, err, msgs = _fly(tmp_path, "ardupilot", 2)
+    assert report["vehicle"] == "ardupilot"
+
+    # GUID_OPTIONS bit 3 set by the GCS, and read back from the vehicle with the bit set
+    sets = [m for m in msgs if m.get_type() == "PARAM_SET" and m.param_id == prof.PARAM_GUID_OPTIONS]
+    assert sets and int(sets[0].param_value) & prof.GUID_OPTIONS_THRUST_AS_THRUST
+    echoes = [m for m in msgs if m.get_type() == "PARAM_VALUE" and m.param_id == prof.PARAM_GUID_OPTIONS
+              and m._timestamp >= sets[0]._timestamp]
+    assert echoes and all(int(m.param_value) & prof.GUID_OPTIONS_THRUST_AS_THRUST for m in echoes)
+    # MOT_THST_HOVER asked for and answered; the GCS uses the answer
+    hover_name = prof.HOVER_THRUST_PARAM["ardupilot"]
+    assert any(m.get_type() == "PARAM_REQUEST_READ" and m.param_id == hover_name for m in msgs)
+    hover = [m.param_value for m in msgs if m.get_type() == "PARAM_VALUE" and m.param_id == hover_name]
+    assert hover and f"hover thrust {hover[-1]:.4f}" in out
+    # GUIDED_NOGPS (custom mode 20) entered and armed, in the vehicle's heartbeat
+    hbs = _vehicle_heartbeats(msgs)
+    assert any(m.custom_mode == prof.COPTER_MODE_GUIDED_NOGPS and m.base_mode & ARMED for m in hbs)
+    # "ArduPilot Ready": waited for if the vehicle sends it, else tolerated with a warning
+    ready = any(m.get_type() == "STATUSTEXT" and "ArduPilot Ready" in m.text for m in msgs)
+    assert ("no 'ArduPilot Ready' STATUSTEXT" in err) != ready
+
+    e = max_errors(report)
+    assert len(e) == 2 and not any(it["aborted"] for it in report["iterations"])
+    assert e[1] < e[0]
