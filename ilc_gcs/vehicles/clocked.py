@@ -139,6 +139,8 @@ class VehicleClockStepper:
             if a is not None and p is not None:
                 self._next = max(a[1], p[1])            # phase-locked to the vehicle's tick
                 return self._state(a[2], p[2])
+            if self._att and self._pos and min(self._att[-1][0], self._pos[-1][0]) > target + tol:
+                break                                   # that stamp will not come: it was missed
             left = deadline - time.monotonic()
             if left <= 0:
                 break
@@ -147,7 +149,8 @@ class VehicleClockStepper:
         if not self._late_warned:
             self._late_warned = True
             link.warn(f"no telemetry stamped {target:.0f} ms within {self.grace_s * 1e3:.0f} ms of its period "
-                      "(vehicle streaming below the control rate, or datagrams lost): using the newest")
+                      "(a command polled meanwhile, a vehicle streaming below the control rate, or datagrams "
+                      "lost): using the newest")
         return self.current_newest()
 
     def current_newest(self) -> VehicleState:
