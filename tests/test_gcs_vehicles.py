@@ -115,3 +115,18 @@ def test_ardupilot_profile_thrust_option_guided_nogps_hover_and_flies(tmp_path: 
     e = max_errors(report)
     assert len(e) == 2 and not any(it["aborted"] for it in report["iterations"])
     assert e[1] < e[0]
+
+
+def test_plant_profile_in_real_time_learns_as_in_lockstep(tmp_path: Path) -> None:
+    """Our plant in real time (not lockstep): the reset command, then the vehicle-clocked stepper
+    pairs sample n with the plant's state at t0 + n T, so learning is as clean as in lockstep."""
+    mission = tmp_path / "hop.toml"
+    mission.write_text(HOP_TOML)
+    report = tmp_path / "run.json"
+    with GcsRun(["--autopilot", "px4"], ["--mission", str(mission), "--vehicle", "plant", "--iterations", "3",
+                                        "--json", str(report)], timeout_s=90) as run:
+        rc, out, err = run.run()
+    assert rc == 0, (out[-2000:], err[-2000:])
+    e = max_errors(read_report(report))
+    assert read_report(report)["lockstep"] is False
+    assert e[1] < 0.1 * e[0] and e[2] < e[1], e

@@ -19,10 +19,11 @@ from numpy.typing import NDArray
 from protocol import mavlink_profile as prof
 from protocol.types import VehicleState
 
-from ..link import LinkError, LockstepStepper, RealtimeStepper, Stepper, VehicleLink
+from ..link import LinkError, LockstepStepper, Stepper, VehicleLink
 from ..link.connection import mavlink
 from .ardupilot import copter_set_mode, ensure_thrust_is_thrust
 from .base import ThrustModel
+from .clocked import VehicleClockStepper
 from .px4 import PRESTREAM_S, arm, confirm_mode, px4_set_mode, set_message_intervals
 
 PERSONALITY_BY_AUTOPILOT = {mavlink.MAV_AUTOPILOT_PX4: "px4", mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA: "ardupilot",
@@ -89,7 +90,7 @@ class PlantProfile:
     def make_stepper(self, link: VehicleLink, control_rate_hz: float) -> Stepper:
         if self._lockstep:
             return LockstepStepper(link, control_rate_hz)
-        return RealtimeStepper(link, control_rate_hz)
+        return VehicleClockStepper(link, control_rate_hz)
 
     def _reset(self, link: VehicleLink, ned_m: NDArray[np.float64], yaw_rad: float, hover: bool) -> int:
         ack = link.command("iteration reset", prof.CMD_ITERATION_RESET, float(ned_m[0]), float(ned_m[1]),
@@ -136,8 +137,9 @@ class PlantProfile:
             return stepper.sync(t0_ms)
         link.state.clear()
         link.wait_for(lambda: (link.state.newest_ms() or -1) >= t0_ms, 2.0, "telemetry after the reset")
-        if isinstance(stepper, RealtimeStepper):
-            stepper.restart_clock()
+        if isinstance(stepper, VehicleClockStepper):    # sample n = the plant's state at t0 + n T
+            stepper.anchor(link.state.state())
+            return stepper.current()
         return link.state.state()
 
     def hover(self, link: VehicleLink, stepper: Stepper, duration_s: float) -> None:
