@@ -8,11 +8,11 @@ clocks so that GCSs see an idle vehicle.
 """
 from __future__ import annotations
 
-import select
 import signal
 import time
 
 from protocol import mavlink_profile as prof
+from protocol.lockstep import LOCKSTEP_SPIN_S, wait_readable
 from sitl_plant.clock import RealtimeClock
 from sitl_plant.commands import handle_command
 from sitl_plant.config import PlantConfig
@@ -295,7 +295,7 @@ class PlantServer:
                             clock.slip_to(self.vehicle.t_us)
                             break
                     wait = min(hb_wait, clock.wall_until(self.vehicle.t_us + ctrl_us))
-                readable, _, _ = select.select(fds, [], [], max(0.0, min(wait, 0.5)))
+                readable = wait_readable(fds, max(0.0, min(wait, 0.5)), LOCKSTEP_SPIN_S if lockstep else 0.0)
                 if readable:
                     self._receive_all(lockstep)
         finally:

@@ -10,7 +10,6 @@ COMMAND_ACK). ``--tlog`` uses mavutil's logfile (setup_logfile), both directions
 from __future__ import annotations
 
 import os
-import select
 import struct
 import sys
 import time
@@ -23,6 +22,7 @@ from pymavlink import mavutil  # noqa: E402
 
 from protocol import mavlink_profile as prof  # noqa: E402
 from protocol.frames import euler_to_quaternion  # noqa: E402
+from protocol.lockstep import wait_readable  # noqa: E402
 
 from .errors import CommandRefused, HeartbeatTimeout, LinkError, LinkLost, TelemetryError  # noqa: E402
 from .state import StateAssembler  # noqa: E402
@@ -81,6 +81,7 @@ class VehicleLink:
             raise LinkError(f"cannot open {options.connect!r}: {exc}") from None
         self._udp = isinstance(self.conn, mavutil.mavudp)
         self._pending: list[Any] = []
+        self.spin_s = 0.0       # busy-poll this long before blocking (lockstep sets it: protocol.lockstep)
         if options.tlog_path:
             # mavfile.recv_msg writes this logfile, mavudp's does not: UDP receive logs in _recv_udp
             self.conn.setup_logfile(options.tlog_path, mode="wb")
@@ -191,7 +192,7 @@ class VehicleLink:
         """Datagram links: one datagram holds whole packets; parse it in one go (mavudp.recv keeps
         the peer bookkeeping). Skips mavutil's per-message recv_match loop, which lockstep feels."""
         if not self._pending:
-            ready, _, _ = select.select([self.conn.port], [], [], timeout_s)
+            ready = wait_readable([self.conn.port], timeout_s, self.spin_s)
             if not ready:
                 return None
             data = self.conn.recv()
