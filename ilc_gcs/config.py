@@ -35,11 +35,11 @@ keys, wrong types and bad values are errors that name the file, section and key:
     abort_hover_s = 1.0
 
     [settle]                  # vehicles without a reset: when they are back at the initial state
-    position_tol_m = 0.01
-    speed_tol_m_s = 0.02
+    position_tol_m = 0.003
+    speed_tol_m_s = 0.01
     tilt_deg = 2.0
-    hold_s = 1.0
-    timeout_s = 60.0
+    hold_s = 0.5
+    timeout_s = 30.0
 """
 from __future__ import annotations
 

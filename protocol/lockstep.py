@@ -4,7 +4,7 @@ In lockstep the two processes hand the turn back and forth about every 0.1 ms; b
 ``select`` at every turn costs a scheduler wake-up each time, which on a quiet (idle, power-saving)
 machine is most of the round trip. So each side first polls for up to ``spin_s`` (default 1 ms,
 far below one control period) before it blocks, as simulators' lockstep loops do. Measured on the
-2-core development machine: the lockstep demo went from 18-21x to 46-50x real time.
+2-core development machine: the lockstep demo went from 18-21x to 33-40x real time.
 """
 from __future__ import annotations
 
