@@ -184,11 +184,11 @@ class FlyMemory:
         self.vehicle_id = self.args.vehicle_id or f"sys{int(system_id)}"
         self.mission = mission_key_name(mission)
         v, m = self.vehicle_id, self.mission
+        if self.args.resume and self.args.fresh:
+            raise MemorySetupError("--resume and --fresh contradict each other")
         try:
             self.client.wait_for_store(latest_key(v, m))
             if self.args.resume:
-                if self.args.fresh:
-                    raise MemorySetupError("--resume and --fresh contradict each other")
                 return self._resume(t_s, channels, law, trajectory_sha256)
             memory = self._warm(t_s, channels) if self.args.warm_start_from is not None else None
             self._replace_existing()
