@@ -120,7 +120,11 @@ class LockstepStepper:
 
 
 class RealtimeStepper:
-    """Setpoints at the control rate of wall time; the newest telemetry is the state."""
+    """Setpoints at the control rate of wall time; the newest telemetry is the state.
+
+    Kept for vehicles whose telemetry stamps cannot be trusted; the vehicle profiles fly real time
+    with :class:`ilc_gcs.vehicles.clocked.VehicleClockStepper`, which pairs sample n with the
+    vehicle's state stamped t0 + n T (newest-telemetry pairing is sometimes one sample off)."""
 
     def __init__(self, link: VehicleLink, control_rate_hz: float, state_timeout_s: float = 1.0) -> None:
         self.link = link
