@@ -7,13 +7,13 @@ so a key maps one-to-one to a safe relative file path.
     mavilc/<vehicle>/telemetry/<stream>                 plant state (JSON), stream "state"
     mavilc/<vehicle>/ilc/<mission>/iter/<k>             outer (position) loop IterationRecord
     mavilc/<vehicle>/ilc/<mission>/latest               last completed outer-loop record
-    mavilc/<vehicle>/ilc/<mission>/attitude/iter/<k>    inner (attitude) loop record (reserved, see below)
-    mavilc/<vehicle>/ilc/<mission>/attitude/latest      last completed attitude record (reserved)
+    mavilc/<vehicle>/ilc/<mission>/attitude/iter/<k>    inner (attitude) loop record (see below)
+    mavilc/<vehicle>/ilc/<mission>/attitude/latest      last completed attitude record
     mavilc/<vehicle>/ilc/<mission>/summary              IterationSummary of the last iteration (JSON)
 
-The ``attitude/...`` keys (``loop="attitude"``) are reserved for the plant's attitude memory
-(eq. 4.78, ``sitl-plant --learn-attitude``): they are defined, parsed and stored like the others,
-but not yet published by sitl-plant, which keeps its attitude memory in process.
+The ``attitude/...`` keys (``loop="attitude"``) hold the plant's attitude memory (eq. 4.78): with
+``--learn-attitude`` and Zenoh enabled, ``sitl-plant`` puts one after each reset that commits an
+iteration; ``<mission>`` is its ``--learn-mission``. They are parsed and stored like the others.
 
 No stored key is a prefix of another stored key, so a storage may keep one file per key.
 """

@@ -71,6 +71,9 @@ def build_parser() -> argparse.ArgumentParser:
     z.add_argument("--zenoh-config", metavar="FILE.json5", help="a Zenoh session config file")
     z.add_argument("--vehicle-id", help="vehicle name in the telemetry key (default: sys<sysid>)")
     z.add_argument("--telemetry-hz", type=float, default=20.0, help="state telemetry rate on Zenoh")
+    z.add_argument("--learn-mission", default="mission",
+                   help="with --learn-attitude: mission name of the attitude-memory keys "
+                        "(mavilc/<vehicle>/ilc/<mission>/attitude/iter/<k>); use the ground station's mission name")
     return p
 
 
@@ -87,7 +90,7 @@ def config_from_args(args: argparse.Namespace) -> PlantConfig:
         seed=args.seed, learn_attitude=args.learn_attitude, learn_duration_s=args.learn_duration_s, param_overrides=tuple(args.param),
         epoch_unix_s=args.epoch_unix_s, max_wall_s=args.max_wall_s,
         zenoh=ZenohOptions(tuple(args.zenoh_connect), tuple(args.zenoh_listen), args.zenoh_config, args.vehicle_id,
-                           args.telemetry_hz))
+                           args.telemetry_hz, args.learn_mission))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ilc_gcs.learning.attitude_learner import AttitudeLearner
+from ilc_gcs.learning.memory import IterationMemory
 from protocol import mavlink_profile as prof
 from sitl_plant.params_table import ParamTable
 
@@ -17,6 +18,7 @@ class PlantAttitudeLearning:
         self.params = params
         self.learner: AttitudeLearner | None = None
         self.iteration = 0
+        self.committed: IterationMemory | None = None    # the memory after the last committed run
 
     def _gains(self) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
         g = self.params
@@ -29,10 +31,20 @@ class PlantAttitudeLearning:
         if self.learner is None or forget:
             kp, kd = self._gains()
             self.learner = AttitudeLearner(self.duration_s, self.params.get(prof.PARAM_CTRL_RATE_HZ), kp, kd)
-        else:
-            self.learner.end_iteration()
+        elif self.learner.end_iteration():
+            self.committed = self.learner.memory.copy()
         self.iteration = self.learner.begin_iteration()
         return f"Attitude learning: iteration {self.iteration}"
+
+    def gains(self) -> dict[str, list[float]]:
+        """The eq. 4.78 gains the memory was learned with, as a record stores them."""
+        kp, kd = self._gains()
+        return {"kp_on": list(kp), "kd_on": list(kd)}
+
+    def take_committed(self) -> IterationMemory | None:
+        """The memory of the run committed at the last reset, once (for the Zenoh record)."""
+        memory, self.committed = self.committed, None
+        return memory
 
     def discard(self) -> str | None:
         """The iteration was aborted: drop what it recorded. Returns the announcement, if any."""

@@ -114,6 +114,10 @@ class PlantServer:
                         forget: bool = False) -> int:
         """The reset command: see protocol.mavlink_profile.CMD_ITERATION_RESET; returns t0 in ms."""
         self.vehicle.iteration_reset((north_m, east_m, down_m), yaw_rad, hover, forget)
+        learning = self.vehicle.learning
+        committed = learning.take_committed() if learning is not None else None
+        if committed is not None and self.telemetry is not None:
+            self.telemetry.put_attitude_memory(committed, learning.gains())
         t0_ms = self.vehicle.t_us // 1000
         self.vehicle.outbox.append(StatusText(mavlink.MAV_SEVERITY_INFO,
                                               f"{prof.RESET_STATUSTEXT_PREFIX}: t=0 at boot {t0_ms} ms"))

@@ -37,3 +37,40 @@ def test_plant_telemetry_reaches_watch_through_a_router() -> None:
         if watch is not None:
             watch.kill()
         router.kill()
+
+
+def test_plant_puts_its_attitude_memory_after_each_committed_iteration(tmp_path) -> None:
+    """--learn-attitude with Zenoh: each reset commits the finished run and puts it as an
+    ``attitude`` iteration record, which a separate store keeps (issue 5: 'so does the plant')."""
+    import numpy as np
+
+    from ilc_gcs.memory_client import MemoryClient
+    from ilc_gcs.zenoh_session import open_session
+    from test_plant_flight import HOVER, lockstep_step, reset
+    from test_zenoh_session import client_options, start_store
+
+    ep = free_tcp_endpoint()
+    router = start_router(ep)
+    store = start_store(tmp_path / "store", connect=ep)
+    try:
+        args = ["--autopilot", "generic", "--clock", "lockstep", "--learn-attitude", "--learn-duration-s", "0.5",
+                "--disturbance", "repetitive", "--zenoh-connect", ep, "--vehicle-id", "os4b", "--learn-mission", "hop"]
+        with PlantProcess(args) as plant:
+            plant.command(176, 1, prof.COPTER_MODE_GUIDED_NOGPS)
+            t_ms = 0
+            for _ in range(3):                        # resets 2 and 3 commit iterations 1 and 2
+                assert reset(plant, 0, 0, -10, 0, True).result == 0
+                for _ in range(51):
+                    t_ms, _ = lockstep_step(plant, 0.0, 0.0, 0.0, HOVER, t_ms)
+            with open_session(client_options(ep)) as s:
+                client = MemoryClient(s.session, timeout_s=10.0)
+                latest = client.latest("os4b", "hop", loop="attitude")
+                first = client.get("os4b", "hop", 1, loop="attitude")
+    finally:
+        store.kill()
+        router.kill()
+    assert latest is not None and latest.k == 2 and latest.loop == "attitude"
+    assert sorted(latest.inputs) == ["u2", "u3", "u4"] and latest.units["u2"] == "N"
+    assert len(latest.t_s) == 51
+    # the repetitive roll disturbance was being learned: the stored roll input grew from run 1 to 2
+    assert np.max(np.abs(latest.inputs["u2"])) > np.max(np.abs(first.inputs["u2"])) > 0
