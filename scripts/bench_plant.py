@@ -24,6 +24,8 @@ from pymavlink import mavutil  # noqa: E402
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests"))
 from plant_process import PlantProcess, free_udp_port  # noqa: E402
 
+from protocol import mavlink_profile as prof  # noqa: E402
+
 mavlink = mavutil.mavlink
 
 ECHO_SERVER = r"""
@@ -78,39 +80,35 @@ def ping_pong(n: int) -> float:
     proc = subprocess.Popen([sys.executable, "-c", ECHO_SERVER, str(port)])
     try:
         time.sleep(0.5)
-        c = RawClient(port)
-        t_ms = 0
-        for _ in range(50):
-            c.send_setpoint(0.5)
-            t_ms = c.wait_attitude(t_ms)
-        t0 = time.perf_counter()
-        for _ in range(n):
-            c.send_setpoint(0.5)
-            t_ms = c.wait_attitude(t_ms)
-        return n / (time.perf_counter() - t0)
+        return _exchanges_per_s(RawClient(port), n, 0.5)
     finally:
         proc.terminate()
         proc.wait(timeout=5)
 
 
+def _exchanges_per_s(c: "RawClient", n: int, thrust: float, warmup: int = 50) -> float:
+    """Setpoint -> ATTITUDE round trips per second, after ``warmup`` untimed ones."""
+    t_ms = 0
+    for _ in range(warmup):
+        c.send_setpoint(thrust)
+        t_ms = c.wait_attitude(t_ms)
+    t0 = time.perf_counter()
+    for _ in range(n):
+        c.send_setpoint(thrust)
+        t_ms = c.wait_attitude(t_ms)
+    return n / (time.perf_counter() - t0)
+
+
 def lockstep(n: int, autopilot: str, extra: list[str]) -> float:
     """Control steps per second of a setpoint -> ATTITUDE loop against the lockstep plant."""
     with PlantProcess(["--autopilot", autopilot, "--clock", "lockstep", *extra]) as plant:
-        plant.command(31010, 0, 0, -10, 0, 1)
+        plant.command(prof.CMD_ITERATION_RESET, 0, 0, -10, 0, 1)
         plant.conn.close()
         plant.conn = None
         c = RawClient(plant.port)
         # the plant answers whoever talked to it: this socket joins its clients
         c.sock.sendto(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(c.mav), c.addr)
-        t_ms = 0
-        for _ in range(50):
-            c.send_setpoint(0.523)
-            t_ms = c.wait_attitude(t_ms)
-        t0 = time.perf_counter()
-        for _ in range(n):
-            c.send_setpoint(0.523)
-            t_ms = c.wait_attitude(t_ms)
-        return n / (time.perf_counter() - t0)
+        return _exchanges_per_s(c, n, 0.523)
 
 
 def main(argv: list[str] | None = None) -> int:
