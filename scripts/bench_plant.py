@@ -122,7 +122,6 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     extra = ["--rate-hz", str(args.rate_hz)]
     if args.minimal_streams:
-        from protocol.mavlink_profile import STREAMED_MESSAGES  # noqa: F401
         from sitl_plant.params_table import STREAM_PARAMS
         extra += [x for name, msg in STREAM_PARAMS.items() if msg != "ATTITUDE" for x in ("--param", f"{name}=0")]
         extra += ["--param", "SR_ATTITUDE=100"]
