@@ -10,14 +10,18 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 PORT="${PORT:-14550}"
 OUT="${OUT:-out/demo}"
-VENV="${VENV:-.venv}"
+VENV="$(realpath -m "${VENV:-.venv}")"
 
 if [ ! -x "$VENV/bin/python" ]; then
     echo "demo: creating $VENV and installing mavilc"
     python3 -m venv "$VENV"
     "$VENV/bin/python" -m pip install --quiet --upgrade pip
 fi
-if ! "$VENV/bin/python" -c "import ilc_gcs, sitl_plant, protocol" 2>/dev/null; then
+# Is mavilc installed in the venv? Ask from outside the repository: from its root, the current
+# directory is on sys.path and "import ilc_gcs" succeeds without any install (then numpy fails).
+if ! (cd / && "$VENV/bin/python" -c "import importlib.metadata as m; m.distribution('mavilc')
+import ilc_gcs, sitl_plant, protocol, numpy, numba, pymavlink, zenoh") 2>/dev/null; then
+    echo "demo: installing mavilc into $VENV (pip install -e .)"
     "$VENV/bin/python" -m pip install --quiet -e .
 fi
 PY="$VENV/bin/python"

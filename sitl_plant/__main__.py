@@ -108,6 +108,8 @@ def main(argv: list[str] | None = None) -> int:
     except (ParamError, ValueError) as exc:
         print(f"sitl-plant: {exc}", file=sys.stderr)
         return 2
+    print(f"sitl-plant: numba kernels ready in {server.warmup_s:.1f} s (compiled, or loaded from the cache)",
+          file=sys.stderr, flush=True)
     print(f"sitl-plant: {cfg.autopilot} sysid {cfg.sysid}, {cfg.clock}"
           f"{'' if cfg.clock == 'lockstep' else f' x{cfg.speed:g}'}, links: {', '.join(cfg.outs)}", flush=True)
     server.run()

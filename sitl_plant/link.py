@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import struct
+import threading
 import time
 from typing import BinaryIO
 
@@ -61,6 +62,7 @@ class Link:
         if tlog is not None:
             self.mav.set_send_callback(self._log_sent)
         self.fd = self.conn.fd if self.conn.fd is not None else self.conn.port.fileno()
+        self._send_lock = threading.Lock()   # the heartbeat thread sends too: one packet sequence
         self._datagrams = isinstance(self.conn, mavutil.mavudp)
 
     def _log_sent(self, msg: object) -> None:
@@ -69,10 +71,11 @@ class Link:
 
     def send(self, msg: object) -> None:
         """Pack with this link's sequence number and write; socket errors are dropped (UDP)."""
-        try:
-            self.mav.send(msg)
-        except OSError:
-            pass
+        with self._send_lock:
+            try:
+                self.mav.send(msg)
+            except OSError:
+                pass
 
     def send_batch(self, msgs: list[object]) -> None:
         """Send several messages; on UDP, packed into as few datagrams as fit ``MAX_DATAGRAM_BYTES``
@@ -82,19 +85,20 @@ class Link:
             for m in msgs:
                 self.send(m)
             return
-        real = self.mav.file
-        parts = _Collector()
-        self.mav.file = parts
-        try:
-            for m in msgs:
-                self.mav.send(m)
-        finally:
-            self.mav.file = real
-        for chunk in parts.chunks(MAX_DATAGRAM_BYTES):
+        with self._send_lock:
+            real = self.mav.file
+            parts = _Collector()
+            self.mav.file = parts
             try:
-                real.write(chunk)
-            except OSError:
-                pass
+                for m in msgs:
+                    self.mav.send(m)
+            finally:
+                self.mav.file = real
+            for chunk in parts.chunks(MAX_DATAGRAM_BYTES):
+                try:
+                    real.write(chunk)
+                except OSError:
+                    pass
 
     def receive(self) -> list[object]:
         """All complete messages currently readable (non-blocking); bad bytes are skipped."""

@@ -4,11 +4,13 @@ Realtime: control periods are stepped as the RealtimeClock says, telemetry goes 
 Lockstep: each SET_ATTITUDE_TARGET addressed to us (valid or not: an invalid one keeps the
 previous setpoint) advances one control period (1/PLT_CTRL_HZ s); the telemetry due is sent
 right after, before the next message is read. Heartbeats go out at 1 Hz of wall time in both
-clocks so that GCSs see an idle vehicle.
+clocks, from their own thread, so that GCSs see a live vehicle however busy the loop is. Every
+numba kernel is compiled before the first heartbeat (sitl_plant/warmup.py).
 """
 from __future__ import annotations
 
 import signal
+import threading
 import time
 
 from protocol import mavlink_profile as prof
@@ -18,12 +20,14 @@ from sitl_plant.commands import handle_command
 from sitl_plant.config import PlantConfig
 from sitl_plant.ftp import nak_payload
 from sitl_plant.link import Link, Links, mavlink
+from sitl_plant.offboard import ModeRefusal
 from sitl_plant.params_table import STREAM_PARAMS, ParamError, ParamTable, build_specs
 from sitl_plant.personality import personality
 from sitl_plant.setpoints import SetpointError, decode_set_attitude_target
 from sitl_plant.streams import StreamSchedule
 from sitl_plant.telemetry import BUILDERS, TelemetryContext, home_position
 from sitl_plant.vehicle import StatusText, Vehicle
+from sitl_plant.warmup import warm_up
 from sitl_plant.zenoh_link import PlantTelemetry
 
 CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
@@ -38,11 +42,10 @@ class PlantServer:
     def __init__(self, cfg: PlantConfig) -> None:
         self.cfg = cfg
         self.pers = personality(cfg.autopilot)
-        defaults = dict(prof.DEFAULT_STREAM_RATES_HZ) if self.pers.streams_on_by_default else {}
-        from sitl_plant.params import OS4
-        self.params = ParamTable(build_specs(cfg, OS4, defaults))
-        for name, value in cfg.param_overrides:
-            self.params.set(name, value)
+        self.params = self._make_params()
+        # compile every kernel now, before any link opens: a first reset that compiles for
+        # tens of seconds would look like a dead vehicle (sitl_plant/warmup.py)
+        self.warmup_s = warm_up(cfg, self.pers, self._make_params)
         self.vehicle = Vehicle(cfg, self.pers, self.params)
         self.links = Links(cfg.outs, cfg.sysid, prof.AUTOPILOT_COMPONENT_ID, cfg.tlog_path)
         rates = {msg: self.params.get(p) for p, msg in STREAM_PARAMS.items()}
@@ -57,7 +60,15 @@ class PlantServer:
         self.telemetry = PlantTelemetry(cfg.zenoh, cfg.sysid) if cfg.zenoh.enabled else None
         self.running = True
         self._last_reject_us = -REJECT_TEXT_MIN_US
-        self._next_hb_wall = time.monotonic()
+
+    def _make_params(self) -> ParamTable:
+        """The parameter table at boot: defaults of this personality, then the --param overrides."""
+        from sitl_plant.params import OS4
+        defaults = dict(prof.DEFAULT_STREAM_RATES_HZ) if self.pers.streams_on_by_default else {}
+        params = ParamTable(build_specs(self.cfg, OS4, defaults))
+        for name, value in self.cfg.param_overrides:
+            params.set(name, value)
+        return params
 
     # ----- outgoing -----
     def statustext(self, severity: int, text: str) -> None:
@@ -198,13 +209,13 @@ class PlantServer:
                 return
             mode = self.pers.mode_by_custom(msg.custom_mode)  # type: ignore[attr-defined]
             if mode is None or not msg.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:  # type: ignore[attr-defined]
-                reason: str | None = f"Mode {msg.custom_mode} not supported by {self.pers.key}"  # type: ignore[attr-defined]
+                refusal: ModeRefusal | None = ModeRefusal(f"Mode {msg.custom_mode} not supported by {self.pers.key}")  # type: ignore[attr-defined]
             else:
-                reason = self.vehicle.set_mode(mode)
+                refusal = self.vehicle.set_mode(mode)
             link.send(mavlink.MAVLink_command_ack_message(mavlink.MAVLINK_MSG_ID_SET_MODE,
-                                                          mavlink.MAV_RESULT_DENIED if reason else mavlink.MAV_RESULT_ACCEPTED))
-            if reason:
-                self.statustext(mavlink.MAV_SEVERITY_WARNING, reason)
+                                                          mavlink.MAV_RESULT_ACCEPTED if refusal is None else refusal.result))
+            if refusal is not None:
+                self.statustext(mavlink.MAV_SEVERITY_WARNING, refusal.reason)
             return
         if kind == "PARAM_REQUEST_LIST":
             if self._for_us(msg):
@@ -266,12 +277,14 @@ class PlantServer:
                     self.statustext(mavlink.MAV_SEVERITY_ERROR, f"Bad {msg.get_type()}: {type(exc).__name__}")  # type: ignore[attr-defined]
 
     # ----- loop -----
-    def _heartbeat_due(self) -> float:
-        now = time.monotonic()
-        if now >= self._next_hb_wall:
+    def _heartbeats(self, stop: threading.Event) -> None:
+        """HEARTBEAT at heartbeat_hz of wall time, on its own thread: whatever the main loop is
+        doing (a long reset, a burst of commands, a machine busy elsewhere), GCSs keep seeing a
+        live vehicle, in lockstep as in real time."""
+        period_s = 1.0 / self.cfg.heartbeat_hz
+        while not stop.is_set():
             self.heartbeat()
-            self._next_hb_wall = max(self._next_hb_wall + 1.0 / self.cfg.heartbeat_hz, now)
-        return self._next_hb_wall - now
+            stop.wait(period_s)
 
     def run(self) -> None:
         """Serve until SIGINT/SIGTERM (or --max-wall-s)."""
@@ -283,11 +296,13 @@ class PlantServer:
         fds = self.links.fds()
         lockstep = self.cfg.clock == "lockstep"
         clock = None if lockstep else RealtimeClock(self.cfg.speed)
+        stop_heartbeats = threading.Event()
+        heartbeats = threading.Thread(target=self._heartbeats, args=(stop_heartbeats,), name="heartbeat", daemon=True)
+        heartbeats.start()
         try:
             while self.running and (deadline is None or time.monotonic() < deadline):
-                hb_wait = self._heartbeat_due()
                 if lockstep:
-                    wait = hb_wait
+                    wait = 0.5
                 else:
                     assert clock is not None
                     ctrl_us = int(round(1e6 / self.params.get(prof.PARAM_CTRL_RATE_HZ)))
@@ -298,11 +313,13 @@ class PlantServer:
                         if n >= 50:
                             clock.slip_to(self.vehicle.t_us)
                             break
-                    wait = min(hb_wait, clock.wall_until(self.vehicle.t_us + ctrl_us))
+                    wait = clock.wall_until(self.vehicle.t_us + ctrl_us)
                 readable = wait_readable(fds, max(0.0, min(wait, 0.5)), LOCKSTEP_SPIN_S if lockstep else 0.0)
                 if readable:
                     self._receive_all(lockstep)
         finally:
+            stop_heartbeats.set()
+            heartbeats.join(timeout=2.0)
             self.links.close()
             if self.telemetry is not None:
                 self.telemetry.close()
