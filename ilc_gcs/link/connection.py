@@ -98,6 +98,8 @@ class VehicleLink:
         self.message_intervals: dict[int, int] = {}
         self._next_gcs_hb = 0.0
         self.watchdog = True
+        self._busy_until = 0.0      # a command is waiting for its ACK until then (check_alive)
+        self._busy_ended = 0.0
 
     def _log(self, msg: Any) -> None:
         """One tlog record, exactly as mavfile.recv_msg writes it (Unix time in us, then the packet)."""
@@ -180,10 +182,15 @@ class VehicleLink:
             self.params[_text(msg.param_id)] = float(msg.param_value)
 
     def check_alive(self) -> None:
-        """Raise LinkLost if the target's heartbeat is older than the loss timeout."""
-        if not self.watchdog or self.last_heartbeat_mono is None:
+        """Raise LinkLost if the target's heartbeat is older than the loss timeout.
+
+        While a command waits for its COMMAND_ACK (its bounded timeout and retries), a vehicle that
+        is busy with it (a reset, arming, a calibration) is not declared lost: the command's own
+        deadline decides, then the heartbeat rule applies again."""
+        now = time.monotonic()
+        if not self.watchdog or self.last_heartbeat_mono is None or now < self._busy_until:
             return
-        age = time.monotonic() - self.last_heartbeat_mono
+        age = now - max(self.last_heartbeat_mono, self._busy_ended)
         if age > self.options.loss_timeout_s:
             raise LinkLost(f"heartbeat lost: none from system {self.target_system} for {age:.1f} s "
                            f"(limit {self.options.loss_timeout_s:g} s)")
@@ -263,15 +270,27 @@ class VehicleLink:
         texts = [t for when, t in self.statustexts if when >= since]
         return texts[-1] if texts else None
 
-    def command(self, what: str, cmd: int, *params: float, check: bool = True) -> Any:
-        """COMMAND_LONG with retries; returns the ACK. Refusal -> CommandRefused with the reason."""
+    def command(self, what: str, cmd: int, *params: float, check: bool = True, timeout_s: float | None = None) -> Any:
+        """COMMAND_LONG with retries, each waiting ``timeout_s`` (default: the link's command timeout)
+        for the ACK; returns the ACK. Refusal -> CommandRefused with the reason. While it waits,
+        missing heartbeats do not count as a lost link (check_alive)."""
         p = [float(v) for v in params] + [0.0] * (7 - len(params))
+        opts = self.options
+        wait_s = opts.command_timeout_s if timeout_s is None else timeout_s
+        self._busy_until = time.monotonic() + wait_s * opts.command_retries
+        try:
+            return self._command(what, cmd, p, check, wait_s)
+        finally:
+            self._busy_until = 0.0
+            self._busy_ended = time.monotonic()
+
+    def _command(self, what: str, cmd: int, p: list[float], check: bool, wait_s: float) -> Any:
         opts = self.options
         for attempt in range(opts.command_retries):
             sent = time.monotonic()
             self.acks.clear()
             self.conn.mav.command_long_send(self.target_system or 0, self.target_component, cmd, attempt, *p)
-            deadline = sent + opts.command_timeout_s
+            deadline = sent + wait_s
             ack = None
             while ack is None and time.monotonic() < deadline:
                 self.poll(min(0.05, max(0.0, deadline - time.monotonic())))

@@ -36,6 +36,7 @@ LOCKSTEP_QUIET_STREAMS_HZ: dict[str, float] = {
     "ATTITUDE_TARGET": 1.0, "SYS_STATUS": 1.0, "EXTENDED_SYS_STATE": 1.0, "BATTERY_STATUS": 1.0, "SYSTEM_TIME": 1.0,
 }
 LAND_MAX_SIM_S = 120.0
+RESET_ACK_TIMEOUT_S = 5.0     # per try: a reset rebuilds the model (and commits the plant's attitude memory)
 
 
 def is_plant(link: VehicleLink) -> bool:
@@ -94,7 +95,7 @@ class PlantProfile:
 
     def _reset(self, link: VehicleLink, ned_m: NDArray[np.float64], yaw_rad: float, hover: bool) -> int:
         ack = link.command("iteration reset", prof.CMD_ITERATION_RESET, float(ned_m[0]), float(ned_m[1]),
-                           float(ned_m[2]), yaw_rad, 1.0 if hover else 0.0)
+                           float(ned_m[2]), yaw_rad, 1.0 if hover else 0.0, timeout_s=RESET_ACK_TIMEOUT_S)
         return int(ack.result_param2)
 
     def _level(self, stepper: Stepper, yaw_rad: float, duration_s: float) -> VehicleState:

@@ -19,6 +19,7 @@ from .hold import HoldGains, fly_back, hold_at
 
 PRESTREAM_S = 1.5          # PX4 wants > 1 s of setpoints at >= 2 Hz before OFFBOARD / arming
 MODE_CONFIRM_S = 3.0
+ARM_ACK_TIMEOUT_S = 3.0    # per try: a real autopilot runs its arming checks before it ACKs
 
 
 def set_message_intervals(link: VehicleLink, control_rate_hz: float) -> None:
@@ -29,7 +30,7 @@ def set_message_intervals(link: VehicleLink, control_rate_hz: float) -> None:
 
 def arm(link: VehicleLink) -> None:
     """MAV_CMD_COMPONENT_ARM_DISARM(1); CommandRefused carries the vehicle's STATUSTEXT reason."""
-    link.command("arming", mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    link.command("arming", mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, timeout_s=ARM_ACK_TIMEOUT_S)
 
 
 def position_ned(state: VehicleState) -> NDArray[np.float64]:
