@@ -138,7 +138,8 @@ PARAM_FS_HOLD_S = "PLT_FS_HOLD_S"             # setpoint loss -> level and hold 
 PARAM_FS_LAND_S = "PLT_FS_LAND_S"             # setpoint loss -> land and disarm (default 5 s)
 PARAM_CTRL_RATE_HZ = "PLT_CTRL_HZ"            # lockstep: one setpoint advances 1/PLT_CTRL_HZ s
 PARAM_MAX_THRUST_N = "PLT_MAX_THRUST"         # thrust = 1.0 means this many newtons (read-only)
-PARAM_OFB_STREAM_S = "PLT_OFB_STRM_S"         # px4: setpoint stream age needed before OFFBOARD
+PARAM_OFB_STREAM_S = "PLT_OFB_STRM_S"         # px4, optional: setpoint stream age needed before OFFBOARD (0 = off)
+PARAM_OFB_LOSS_S = "COM_OF_LOSS_T"            # px4: offboard signal lost after (s); OFFBOARD needs a newer setpoint
 
 # --- Streams ---------------------------------------------------------------------------------------
 # Default rates (Hz) of the px4 and generic personalities: PX4's onboard (API, 14540) link.

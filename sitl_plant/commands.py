@@ -70,8 +70,8 @@ def handle_command(svc: PlantServices, link: Link, streams: StreamSchedule, cmd:
         mode = v.pers.decode_do_set_mode(_as_int(p[0]), _as_int(p[1]), _as_int(p[2]))
         if mode is None:
             return CommandResult(DENIED, f"Mode ({p[0]:g}, {p[1]:g}, {p[2]:g}) not supported by {v.pers.key}")
-        reason = v.set_mode(mode)
-        return CommandResult(DENIED if reason else ACCEPTED, reason)
+        refusal = v.set_mode(mode)
+        return CommandResult(ACCEPTED) if refusal is None else CommandResult(refusal.result, refusal.reason)
     if cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
         if not (math.isfinite(p[0]) and math.isfinite(p[1])):
             return CommandResult(DENIED, "SET_MESSAGE_INTERVAL: non-finite parameters")
@@ -98,8 +98,8 @@ def handle_command(svc: PlantServices, link: Link, streams: StreamSchedule, cmd:
     if cmd == mavlink.MAV_CMD_GET_HOME_POSITION:
         return CommandResult(ACCEPTED, followups=(svc.home_position(),))
     if cmd == mavlink.MAV_CMD_NAV_LAND:
-        reason = v.set_mode(v.pers.mode_by_name(v.pers.land_mode))
-        return CommandResult(DENIED if reason else ACCEPTED, reason)
+        refusal = v.set_mode(v.pers.mode_by_name(v.pers.land_mode))
+        return CommandResult(ACCEPTED) if refusal is None else CommandResult(refusal.result, refusal.reason)
     if cmd == prof.CMD_ITERATION_RESET:
         if not all(math.isfinite(x) for x in p[:5]) or p[4] not in (0.0, 1.0) or p[5] not in (0.0, 1.0):
             return CommandResult(DENIED, "Reset: params 1-4 finite, param5 and param6 0 or 1")

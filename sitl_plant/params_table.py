@@ -91,7 +91,8 @@ def build_specs(cfg: PlantConfig, quad: QuadParams, stream_defaults_hz: dict[str
         ParamSpec(prof.PARAM_FS_LAND_S, 5.0, 0.1, 3600.0, "live", "setpoint loss: land and disarm after (s)"),
         ParamSpec(prof.PARAM_CTRL_RATE_HZ, cfg.control_rate_hz, 1.0, cfg.physics_rate_hz, "live",
                   "control period: one lockstep setpoint advances 1/PLT_CTRL_HZ s"),
-        ParamSpec(prof.PARAM_OFB_STREAM_S, 1.0, 0.0, 60.0, "live", "px4: setpoint stream needed before OFFBOARD (s)"),
+        ParamSpec(prof.PARAM_OFB_STREAM_S, 0.0, 0.0, 60.0, "live",
+                  "px4: setpoint stream needed before OFFBOARD (s); 0 = PX4's rule (COM_OF_LOSS_T)"),
         ParamSpec(prof.PARAM_MAX_THRUST_N, quad.max_total_thrust_n, 0.0, 1e6, "readonly", "thrust 1.0 in newtons"),
         ParamSpec("LAND_SPEED", 0.5, 0.05, 5.0, "live", "LAND descent speed (m/s)"),
         ParamSpec("DISARM_DELAY", 10.0, 0.0, 127.0, "live", "auto-disarm on the ground after (s); 0 = never"),
@@ -99,6 +100,9 @@ def build_specs(cfg: PlantConfig, quad: QuadParams, stream_defaults_hz: dict[str
     ]
     hover = prof.HOVER_THRUST_PARAM[cfg.autopilot]
     specs.append(ParamSpec(hover, quad.hover_thrust_fraction, 0.0, 1.0, "readonly", "normalized hover thrust"))
+    if cfg.autopilot == "px4":
+        specs.append(ParamSpec(prof.PARAM_OFB_LOSS_S, 1.0, 0.0, 60.0, "live",
+                               "offboard signal lost after (s): OFFBOARD needs a setpoint newer than this"))
     if cfg.autopilot == "ardupilot":
         specs += [
             ParamSpec(prof.PARAM_GUID_OPTIONS, 0.0, 0.0, 65535.0, "live", "bit 3 (8): thrust is thrust, not climb rate"),

@@ -24,6 +24,7 @@ from protocol.frames import euler_to_quaternion
 from sitl_plant.config import DISTURBANCES, PlantConfig
 from sitl_plant.disturbances import MeasurementNoise, iteration_seed, make_disturbance
 from sitl_plant.failsafe import STAGE_HOLD, STAGE_LAND, FailsafeEvent, SetpointFailsafe
+from sitl_plant.offboard import ModeRefusal, SetpointSignal, offboard_refusal, offboard_signal_present
 from sitl_plant.inner_loop import AttitudeControlledPlant, AttitudeGains
 from sitl_plant.params import OS4, QuadParams
 from sitl_plant.attitude_learning import PlantAttitudeLearning
@@ -203,13 +204,15 @@ class Vehicle:
         if ev is not None:
             self._announce_failsafe(ev)
 
-    def set_mode(self, mode: prof.ModeSpec) -> str | None:
-        """Switch mode; returns a refusal reason or None."""
+    def setpoint_signal(self) -> SetpointSignal:
+        return SetpointSignal(self.t_us, self.last_setpoint_us, self.setpoint_stream_s())
+
+    def set_mode(self, mode: prof.ModeSpec) -> ModeRefusal | None:
+        """Switch mode; returns the refusal or None."""
         if mode.behaviour == prof.MODE_CLASS_SETPOINT and self.pers.requires_setpoint_stream_for_setpoint_mode:
-            need = self.params.get(prof.PARAM_OFB_STREAM_S)
-            have = self.setpoint_stream_s()
-            if have < need or self.last_setpoint_us is None:
-                return f"{mode.name} denied: no setpoint stream ({have:.1f}/{need:.1f} s)"
+            refusal = offboard_refusal(mode.name, self.armed, self.setpoint_signal(), self.params)
+            if refusal is not None:
+                return refusal
         if mode.behaviour == prof.MODE_CLASS_HOLD:
             self._capture_hold()
         self.mode = mode
@@ -224,7 +227,7 @@ class Vehicle:
             if self.mode.behaviour == prof.MODE_CLASS_LAND:
                 return f"Arming denied: {self.mode.name} mode"
             if self.mode.behaviour == prof.MODE_CLASS_SETPOINT and self.pers.requires_setpoint_stream_for_setpoint_mode \
-                    and self.setpoint_stream_s() <= 0.0:
+                    and not offboard_signal_present(self.setpoint_signal(), self.params):
                 return "Arming denied: no offboard setpoint stream"
             if self.battery_remaining_pct() <= 5:
                 return "Arming denied: battery empty"

@@ -119,3 +119,19 @@ class PlantProcess:
     def param(self, name: str, timeout_s: float = 2.0) -> Any:
         self.conn.mav.param_request_read_send(self.sysid, 1, name.encode(), -1)
         return self.recv("PARAM_VALUE", timeout_s, lambda m: m.param_id == name)
+
+
+def lockstep_step(plant: "PlantProcess", roll: float, pitch: float, yaw: float, thrust: float,
+                  prev_ms: int, **kw: Any) -> tuple[int, list[Any]]:
+    """Send one setpoint; collect everything up to the ATTITUDE of the new step (10 ms later)."""
+    plant.send_attitude(roll, pitch, yaw, thrust, **kw)
+    got: list[Any] = []
+    deadline = time.monotonic() + 3.0
+    while time.monotonic() < deadline:
+        m = plant.conn.recv_match(blocking=True, timeout=0.5)
+        if m is None:
+            continue
+        got.append(m)
+        if m.get_type() == "ATTITUDE" and m.time_boot_ms > prev_ms:
+            return m.time_boot_ms, got
+    raise TimeoutError("lockstep: no ATTITUDE after a setpoint")

@@ -8,28 +8,12 @@ from typing import Any
 
 import pytest
 
-from plant_process import PlantProcess, mavlink
+from plant_process import PlantProcess, lockstep_step, mavlink
 from protocol import mavlink_profile as prof
 from protocol.frames import euler_to_quaternion
 
 pytestmark = pytest.mark.timeout(120)
 HOVER = 0.52 * 9.81 / (4 * 3.13e-5 * 279.0 ** 2)     # OS4 hover thrust fraction (params.py)
-
-
-def lockstep_step(plant: PlantProcess, roll: float, pitch: float, yaw: float, thrust: float,
-                  prev_ms: int, **kw: Any) -> tuple[int, list[Any]]:
-    """Send one setpoint; collect everything up to the ATTITUDE of the new step (10 ms later)."""
-    plant.send_attitude(roll, pitch, yaw, thrust, **kw)
-    got: list[Any] = []
-    deadline = time.monotonic() + 3.0
-    while time.monotonic() < deadline:
-        m = plant.conn.recv_match(blocking=True, timeout=0.5)
-        if m is None:
-            continue
-        got.append(m)
-        if m.get_type() == "ATTITUDE" and m.time_boot_ms > prev_ms:
-            return m.time_boot_ms, got
-    raise TimeoutError("lockstep: no ATTITUDE after a setpoint")
 
 
 def reset(plant: PlantProcess, n: float, e: float, d: float, yaw: float, hover: bool) -> Any:
@@ -61,48 +45,47 @@ def test_roll_10deg_is_reached_and_vehicle_accelerates_east() -> None:
 
 
 def test_failsafe_hold_after_0_5_s_land_and_disarm_after_5_s() -> None:
-    # x3, not faster: a 0.5 s (sim) gap in the test's own setpoint stream, i.e. a 170 ms stall of
-    # this process on a loaded machine, must not start the failsafe before the marked last setpoint
-    with PlantProcess(["--autopilot", "generic", "--speed", "5"]) as plant:
+    # Paced in simulation time, so machine load cannot move it: lockstep, where every setpoint
+    # addressed to the plant advances one control period. After the marked last valid setpoint,
+    # invalid ones (NaN quaternion: rejected, the previous setpoint kept) keep the clock going
+    # without feeding the failsafe, exactly as a stream that stopped.
+    with PlantProcess(["--autopilot", "generic", "--clock", "lockstep"]) as plant:
         assert reset(plant, 0, 0, -3, 0, True).result == mavlink.MAV_RESULT_ACCEPTED
         assert plant.command(mavlink.MAV_CMD_DO_SET_MODE, 1, prof.COPTER_MODE_GUIDED_NOGPS).result == 0
         plant.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAVLINK_MSG_ID_ATTITUDE_TARGET, 10000)
         roll_d = math.radians(10)
         thrust = HOVER / math.cos(roll_d)
-        end = time.monotonic() + 0.8              # 4 s simulated
-        while time.monotonic() < end:
-            plant.send_attitude(roll_d, 0, 0, thrust)
-            time.sleep(0.01)
-        last_thrust = thrust + 0.001              # the last setpoint is marked: its echo dates it
-        plant.send_attitude(roll_d, 0, 0, last_thrust)
-        t_last_ms = None
+        t_ms = 0
+        for _ in range(400):                      # 4 s simulated of valid setpoints
+            t_ms, _ = lockstep_step(plant, roll_d, 0, 0, thrust, t_ms)
+        t_last_ms, _ = lockstep_step(plant, roll_d, 0, 0, thrust, t_ms)   # the last valid setpoint's period
+        t_ms = t_last_ms
         t_hold = t_land = t_disarm = None
         last_att = last_pos = None
-        z_hold = roll_at_hold = None
+        z_hold = roll_at_hold = roll_before_land = None
         z_in_hold: list[float] = []
-        deadline = time.monotonic() + 12.0
-        while t_disarm is None and time.monotonic() < deadline:
-            m = plant.conn.recv_match(blocking=True, timeout=0.5)
-            if m is None:
-                continue
-            kind = m.get_type()
-            if kind == "ATTITUDE_TARGET" and t_last_ms is None and abs(m.thrust - last_thrust) < 1e-5:
-                t_last_ms = m.time_boot_ms            # end of the control period that received it
-            elif kind == "ATTITUDE":
-                last_att = m
-            elif kind == "LOCAL_POSITION_NED":
-                last_pos = m
-                if t_hold is not None and t_land is None:
-                    z_in_hold.append(m.z)
-            elif kind == "STATUSTEXT" and last_att is not None:
-                if "level and hold" in m.text:
-                    t_hold, z_hold, roll_at_hold = last_att.time_boot_ms, last_pos.z, last_att.roll
-                elif "landing" in m.text:
-                    t_land = last_att.time_boot_ms
-                    roll_before_land = last_att.roll
-                elif "Landed, disarmed" in m.text:
-                    t_disarm = last_att.time_boot_ms
-        assert t_last_ms is not None and t_hold is not None and t_land is not None and t_disarm is not None
+        nan_q = [math.nan, 0.0, 0.0, 0.0]
+        for _ in range(1500):                     # at most 15 s simulated
+            t_ms, got = lockstep_step(plant, 0, 0, 0, thrust, t_ms, q=nan_q)
+            for m in got:
+                kind = m.get_type()
+                if kind == "ATTITUDE":
+                    last_att = m
+                elif kind == "LOCAL_POSITION_NED":
+                    last_pos = m
+                    if t_hold is not None and t_land is None:
+                        z_in_hold.append(m.z)
+                elif kind == "STATUSTEXT" and last_att is not None:
+                    if "level and hold" in m.text:
+                        t_hold, z_hold, roll_at_hold = last_att.time_boot_ms, last_pos.z, last_att.roll
+                    elif "landing" in m.text:
+                        t_land = last_att.time_boot_ms
+                        roll_before_land = last_att.roll
+                    elif "Landed, disarmed" in m.text:
+                        t_disarm = last_att.time_boot_ms
+            if t_disarm is not None:
+                break
+        assert t_hold is not None and t_land is not None and t_disarm is not None
         assert abs((t_hold - t_last_ms) / 1000 - 0.5) < 0.025
         assert abs((t_land - t_last_ms) / 1000 - 5.0) < 0.025
         assert abs(roll_at_hold) > math.radians(7)             # was still tracking 10 deg

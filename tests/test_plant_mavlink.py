@@ -2,12 +2,14 @@
 modes per personality, parameters, message intervals, robustness against bad input."""
 from __future__ import annotations
 
+import math
 import socket
 import time
+from typing import Any
 
 import pytest
 
-from plant_process import PlantProcess, mavlink
+from plant_process import PlantProcess, lockstep_step, mavlink
 from protocol import mavlink_profile as prof
 
 pytestmark = pytest.mark.timeout(90)
@@ -70,19 +72,54 @@ def test_arming_ack_and_refusal_reason() -> None:
         assert plant.heartbeat(3.0, lambda m: not m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED) is not None
 
 
-def test_px4_offboard_needs_a_setpoint_stream_then_hold() -> None:
-    with PlantProcess(["--autopilot", "px4"]) as plant:
-        ack = plant.command(mavlink.MAV_CMD_DO_SET_MODE, prof.PX4_DO_SET_MODE_BASE, prof.PX4_MAIN_MODE_OFFBOARD)
-        assert ack.result == mavlink.MAV_RESULT_DENIED
-        assert plant.statustext("no setpoint stream") is not None
-        _stream_mode(plant, 1.3)
-        ack = plant.command(mavlink.MAV_CMD_DO_SET_MODE, prof.PX4_DO_SET_MODE_BASE, prof.PX4_MAIN_MODE_OFFBOARD)
-        assert ack.result == mavlink.MAV_RESULT_ACCEPTED
+def _set_offboard(plant: PlantProcess) -> Any:
+    return plant.command(mavlink.MAV_CMD_DO_SET_MODE, prof.PX4_DO_SET_MODE_BASE, prof.PX4_MAIN_MODE_OFFBOARD)
+
+
+def _set_hold(plant: PlantProcess) -> Any:
+    return plant.command(mavlink.MAV_CMD_DO_SET_MODE, prof.PX4_DO_SET_MODE_BASE, prof.PX4_MAIN_MODE_AUTO,
+                         prof.PX4_SUB_MODE_AUTO_LOITER)
+
+
+def test_px4_offboard_rule_is_px4s_a_setpoint_within_com_of_loss_t() -> None:
+    # lockstep: the setpoint's age is simulation time, advanced by setpoints (NaN ones are
+    # rejected but still step the clock), so no wall-clock pacing is involved
+    nan_q = [math.nan, 0.0, 0.0, 0.0]
+    with PlantProcess(["--autopilot", "px4", "--clock", "lockstep"]) as plant:
+        assert plant.param(prof.PARAM_OFB_LOSS_S).param_value == 1.0
+        assert plant.param(prof.PARAM_OFB_STREAM_S).param_value == 0.0
+        assert _set_offboard(plant).result == mavlink.MAV_RESULT_ACCEPTED      # disarmed: any mode
+        assert _set_hold(plant).result == mavlink.MAV_RESULT_ACCEPTED
+        assert plant.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == mavlink.MAV_RESULT_ACCEPTED
+        ack = _set_offboard(plant)                                             # armed, never a setpoint
+        assert ack.result == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+        assert plant.statustext("Switching to Offboard is currently not available") is not None
+        t_ms, _ = lockstep_step(plant, 0.0, 0.0, 0.0, 0.0, 0)                  # one setpoint, then at once:
+        assert _set_offboard(plant).result == mavlink.MAV_RESULT_ACCEPTED
         hb = plant.heartbeat(3.0, lambda m: m.custom_mode == prof.PX4_CUSTOM_MODE_OFFBOARD)
         assert mavlink_mode(hb) == "OFFBOARD"
-        ack = plant.command(mavlink.MAV_CMD_DO_SET_MODE, prof.PX4_DO_SET_MODE_BASE, prof.PX4_MAIN_MODE_AUTO,
-                            prof.PX4_SUB_MODE_AUTO_LOITER)
-        assert ack.result == mavlink.MAV_RESULT_ACCEPTED
+        assert _set_hold(plant).result == mavlink.MAV_RESULT_ACCEPTED
+        for _ in range(90):                                                    # 0.9 s: still present
+            t_ms, _ = lockstep_step(plant, 0.0, 0.0, 0.0, 0.0, t_ms, q=nan_q)
+        assert _set_offboard(plant).result == mavlink.MAV_RESULT_ACCEPTED
+        assert _set_hold(plant).result == mavlink.MAV_RESULT_ACCEPTED
+        for _ in range(20):                                                    # 1.1 s: the signal is lost
+            t_ms, _ = lockstep_step(plant, 0.0, 0.0, 0.0, 0.0, t_ms, q=nan_q)
+        assert _set_offboard(plant).result == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+
+
+def test_px4_optional_stream_rule_then_hold() -> None:
+    with PlantProcess(["--autopilot", "px4", "--clock", "lockstep", "--param", f"{prof.PARAM_OFB_STREAM_S}=1"]) as plant:
+        t_ms, _ = lockstep_step(plant, 0.0, 0.0, 0.0, 0.0, 0)
+        ack = _set_offboard(plant)
+        assert ack.result == mavlink.MAV_RESULT_DENIED
+        assert plant.statustext("no setpoint stream") is not None
+        for _ in range(110):
+            t_ms, _ = lockstep_step(plant, 0.0, 0.0, 0.0, 0.0, t_ms)
+        assert _set_offboard(plant).result == mavlink.MAV_RESULT_ACCEPTED
+        hb = plant.heartbeat(3.0, lambda m: m.custom_mode == prof.PX4_CUSTOM_MODE_OFFBOARD)
+        assert mavlink_mode(hb) == "OFFBOARD"
+        assert _set_hold(plant).result == mavlink.MAV_RESULT_ACCEPTED
         hb = plant.heartbeat(3.0, lambda m: m.custom_mode == prof.PX4_CUSTOM_MODE_HOLD)
         assert mavlink_mode(hb) == "LOITER"   # pymavlink's name for PX4 AUTO.LOITER (QGC: "Hold")
         ack = plant.command(mavlink.MAV_CMD_DO_SET_MODE, prof.PX4_DO_SET_MODE_BASE, 2)   # ALTCTL: not emulated
