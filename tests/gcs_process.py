@@ -16,10 +16,11 @@ from typing import Any
 from plant_process import free_udp_port
 
 
-def start_plant(port: int, args: list[str], max_wall_s: float = 120.0) -> subprocess.Popen[bytes]:
+def start_plant(port: int, args: list[str], max_wall_s: float = 120.0,
+                env: dict[str, str] | None = None) -> subprocess.Popen[bytes]:
     cmd = [sys.executable, "-m", "sitl_plant", "--out", f"udpout:127.0.0.1:{port}", "--max-wall-s", str(max_wall_s),
            *args]
-    return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env)
 
 
 def gcs_command(port: int, args: list[str], memory: bool = False) -> list[str]:
