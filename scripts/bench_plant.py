@@ -6,17 +6,23 @@ Prints, in one run:
 2. the lockstep control steps/s of a minimal setpoint loop against a real sitl-plant process
    (one SET_ATTITUDE_TARGET, wait for the ATTITUDE of the new step), and the real-time factor
    at the control rate;
-3. the ratio of the two.
+3. the ratio of the two;
+4. the end-to-end lockstep speed of ``ilc-gcs fly`` (the demo's take-off, SPD, eq. 5.2) against a
+   sitl-plant process, as simulated time / wall time and as steps/s beside the ping-pong floor;
+5. items 1 and 4 again with one CPU hog (``python -c 'while 1: pass'``) running, as on a busy machine.
 """
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
+import re
 import select
 import socket
 import subprocess
 import sys
 import time
+from typing import Iterator
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
@@ -111,12 +117,47 @@ def lockstep(n: int, autopilot: str, extra: list[str]) -> float:
         return _exchanges_per_s(c, n, 0.523)
 
 
+FLY_SPEED = re.compile(r"simulated ([0-9.]+) s in ([0-9.]+) s wall")
+
+
+def fly_speed(iterations: int) -> float:
+    """Simulated / wall time of ``ilc-gcs fly`` (take-off, SPD) against a lockstep plant process."""
+    port = free_udp_port()
+    plant = subprocess.Popen([sys.executable, "-m", "sitl_plant", "--out", f"udpout:127.0.0.1:{port}",
+                              "--clock", "lockstep", "--disturbance", "repetitive", "--max-wall-s", "600"],
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        out = subprocess.run([sys.executable, "-m", "ilc_gcs.cli", "fly", "--connect", f"udpin:127.0.0.1:{port}",
+                              "--mission", "takeoff", "--law", "spd", "--iterations", str(iterations), "--no-memory"],
+                             capture_output=True, text=True, timeout=600)
+    finally:
+        plant.terminate()
+        plant.wait(timeout=10)
+    m = FLY_SPEED.search(out.stdout)
+    if out.returncode != 0 or m is None:
+        raise RuntimeError(f"ilc-gcs fly failed ({out.returncode}): {out.stderr[-500:]}")
+    return float(m.group(1)) / float(m.group(2))
+
+
+@contextlib.contextmanager
+def cpu_hog(on: bool) -> Iterator[None]:
+    """One CPU-bound process for the duration (a build, a second test run: a busy machine)."""
+    hog = subprocess.Popen([sys.executable, "-c", "while 1: pass"]) if on else None
+    try:
+        yield
+    finally:
+        if hog is not None:
+            hog.kill()
+            hog.wait(timeout=5)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run both benchmarks and print the figures."""
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("-n", type=int, default=3000, help="exchanges / control steps to time")
     p.add_argument("--autopilot", default="px4", choices=("generic", "px4", "ardupilot"))
     p.add_argument("--rate-hz", type=float, default=100.0, help="plant control rate (real-time factor base)")
+    p.add_argument("--fly-iterations", type=int, default=3, help="take-off iterations of the end-to-end run")
     p.add_argument("--minimal-streams", action="store_true",
                    help="stream only ATTITUDE (SR_* = 0 otherwise) to see the cost of the default streams")
     args = p.parse_args(argv)
@@ -131,6 +172,14 @@ def main(argv: list[str] | None = None) -> int:
     print(f"lockstep plant ({args.autopilot}, {args.rate_hz:g} Hz control, 1 kHz physics): {ls:8.0f} steps/s "
           f"= {ls / args.rate_hz:.1f}x real time (target >= 30x)")
     print(f"ratio lockstep / ping-pong: {ls / pp:.2f}")
+    for hog in (False, True):
+        label = "one CPU hog" if hog else "quiet"
+        with cpu_hog(hog):
+            floor = ping_pong(args.n) if hog else pp
+            x = fly_speed(args.fly_iterations)
+        print(f"ilc-gcs fly lockstep, {label}: x{x:.1f} real time = {x * args.rate_hz:6.0f} steps/s; "
+              f"ping-pong floor {floor:6.0f}/s; ratio {x * args.rate_hz / floor:.2f} "
+              f"(targets: >= 0.60 quiet, >= x20 with the hog)")
     return 0
 
 

@@ -14,7 +14,7 @@ import threading
 import time
 
 from protocol import mavlink_profile as prof
-from protocol.lockstep import LOCKSTEP_SPIN_S, wait_readable
+from protocol.lockstep import wait_readable
 from sitl_plant.clock import RealtimeClock
 from sitl_plant.commands import handle_command
 from sitl_plant.config import PlantConfig
@@ -314,7 +314,7 @@ class PlantServer:
                             clock.slip_to(self.vehicle.t_us)
                             break
                     wait = clock.wall_until(self.vehicle.t_us + ctrl_us)
-                readable = wait_readable(fds, max(0.0, min(wait, 0.5)), LOCKSTEP_SPIN_S if lockstep else 0.0)
+                readable = wait_readable(fds, min(wait, 0.5))
                 if readable:
                     self._receive_all(lockstep)
         finally:

@@ -81,7 +81,6 @@ class VehicleLink:
             raise LinkError(f"cannot open {options.connect!r}: {exc}") from None
         self._udp = isinstance(self.conn, mavutil.mavudp)
         self._pending: list[Any] = []
-        self.spin_s = 0.0       # busy-poll this long before blocking (lockstep sets it: protocol.lockstep)
         if options.tlog_path:
             # mavfile.recv_msg writes this logfile, mavudp's does not: UDP receive logs in _recv_udp
             self.conn.setup_logfile(options.tlog_path, mode="wb")
@@ -199,7 +198,7 @@ class VehicleLink:
         """Datagram links: one datagram holds whole packets; parse it in one go (mavudp.recv keeps
         the peer bookkeeping). Skips mavutil's per-message recv_match loop, which lockstep feels."""
         if not self._pending:
-            ready = wait_readable([self.conn.port], timeout_s, self.spin_s)
+            ready = wait_readable([self.conn.port], timeout_s)
             if not ready:
                 return None
             data = self.conn.recv()

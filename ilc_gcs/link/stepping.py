@@ -16,7 +16,6 @@ from __future__ import annotations
 import time
 from typing import Protocol
 
-from protocol.lockstep import LOCKSTEP_SPIN_S
 from protocol.types import VehicleState
 
 from .connection import LinkError, VehicleLink, mavlink
@@ -49,7 +48,6 @@ class LockstepStepper:
         if abs(dt_ms - round(dt_ms)) > 1e-9:
             raise ValueError(f"lockstep needs a control period of whole milliseconds, got {dt_ms} ms")
         self.link = link
-        link.spin_s = LOCKSTEP_SPIN_S           # the plant answers within ~0.1 ms: don't sleep on it
         self.dt_ms = int(round(dt_ms))
         self.dt_s = self.dt_ms * 1e-3
         self.expected_ms: int | None = None
