@@ -47,7 +47,7 @@ def euler_to_quaternion(roll_rad: float, pitch_rad: float, yaw_rad: float) -> tu
 
 def quaternion_to_euler(q_wxyz: tuple[float, float, float, float] | NDArray[np.float64]) -> tuple[float, float, float]:
     """Quaternion (w, x, y, z), NED to FRD -> ZYX Euler (roll, pitch, yaw) in rad."""
-    w, x, y, z = (float(v) for v in q_wxyz)
+    w, x, y, z = q_wxyz.tolist() if isinstance(q_wxyz, np.ndarray) else q_wxyz   # per step: no generator
     roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
     sinp = max(-1.0, min(1.0, 2 * (w * y - z * x)))
     pitch = math.asin(sinp)
@@ -57,7 +57,8 @@ def quaternion_to_euler(q_wxyz: tuple[float, float, float, float] | NDArray[np.f
 
 def quaternion_norm_error(q_wxyz: tuple[float, float, float, float] | NDArray[np.float64]) -> float:
     """|1 - ||q|||, the unit-length check ArduPilot and the plant apply (tolerance 1e-3)."""
-    return abs(1.0 - math.sqrt(sum(float(v) * float(v) for v in q_wxyz)))
+    w, x, y, z = q_wxyz.tolist() if isinstance(q_wxyz, np.ndarray) else q_wxyz
+    return abs(1.0 - math.sqrt(w * w + x * x + y * y + z * z))
 
 
 def body_rates_from_euler_rates(

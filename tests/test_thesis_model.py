@@ -23,24 +23,27 @@ def table_runs():
 
 
 @pytest.mark.parametrize("gains", REPRODUCIBLE, ids=lambda g: "-".join(f"{v:g}" for v in g))
-def test_table_5_1_iteration_1_within_10_percent(table_runs, gains):
+def test_table_5_1_iteration_1_within_7_4_percent(table_runs, gains):
+    # README: iteration 1 is within 7.4 % of the table in every column (measured: 7.35 %)
     s = table_runs[gains][0]
     for col, ref in zip(COLUMNS, TABLE_5_1[gains][1]):
-        assert getattr(s, col) == pytest.approx(ref, rel=0.10), col
+        assert getattr(s, col) == pytest.approx(ref, rel=0.074), col
 
 
 @pytest.mark.parametrize("gains", REPRODUCIBLE, ids=lambda g: "-".join(f"{v:g}" for v in g))
 def test_table_5_1_later_iterations(table_runs, gains):
+    # README: iterations 3-9 at 0.71-1.13 of the table for e_x, e_y, phi, theta; psi within 0.1 %;
+    # e_z within 1.83 (measured 0.90-1.83)
     for k in (3, 5, 9):
         s = table_runs[gains][k - 1]
         for col, ref in zip(COLUMNS, TABLE_5_1[gains][k]):
             ratio = getattr(s, col) / ref
             if col == "psi_deg":
-                assert ratio == pytest.approx(1.0, abs=0.02), (k, col)
+                assert ratio == pytest.approx(1.0, abs=0.001), (k, col)
             elif col == "e_z_m":
-                assert 0.5 <= ratio <= 2.0, (k, col, ratio)
+                assert 0.90 <= ratio <= 1.83, (k, col, ratio)
             else:
-                assert 1 / 1.5 <= ratio <= 1.5, (k, col, ratio)
+                assert 0.71 <= ratio <= 1.13, (k, col, ratio)
 
 
 def test_pd_reaches_1cm_at_iteration_7_and_spd_at_3():
@@ -48,8 +51,8 @@ def test_pd_reaches_1cm_at_iteration_7_and_spd_at_3():
     spd = [s.max_position_error_m for s in _fly(schedule="k")]
     first_pd = next(k for k, e in enumerate(pd, 1) if e < 0.01)
     first_spd = next(k for k, e in enumerate(spd, 1) if e < 0.01)
-    assert abs(first_pd - 7) <= 1
-    assert abs(first_spd - 3) <= 1
+    assert first_pd == 7
+    assert first_spd == 3
     assert spd[-1] < pd[-1] / 10
 
 
