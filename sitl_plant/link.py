@@ -1,8 +1,10 @@
 """MAVLink 2 endpoints: one pymavlink mavutil connection per ``--out`` string, plus optional tlog.
 
-``udpout:HOST:PORT`` sends there and answers replies that come back to its socket (PX4 SITL's
-default toward a GCS on 14550 and an API on 14540); ``udpin:HOST:PORT`` listens and answers
-every peer that has talked to it; any other mavutil string (tcp:, tcpin:, serial) works too.
+``udpout:HOST:PORT`` sends there and listens only to replies from there (PX4 SITL's default
+toward a GCS on 14550 and an API on 14540); ``udpin:HOST:PORT`` listens, binds to the first
+ground station that heartbeats to it and then answers only that one (protocol.peer_binding,
+docs/links.md: other senders are dropped unparsed, counted and reported once each); any other
+mavutil string (tcp:, tcpin:, serial) works too.
 Receiving bypasses mavutil's per-message bookkeeping: raw bytes -> ``mav.parse_buffer``.
 The tlog is the standard format (8-byte big-endian Unix time in us, then the raw packet), both
 directions, readable by mavlogdump.py.
@@ -12,17 +14,26 @@ from __future__ import annotations
 import os
 import struct
 import time
-from typing import BinaryIO
+from functools import partial
+from typing import Any, BinaryIO, Callable
 
 os.environ.setdefault("MAVLINK20", "1")   # must precede the mavutil import: MAVLink 2 framing
 
 from pymavlink import mavutil  # noqa: E402
+
+from protocol.peer_binding import PeerBinding, PeerWriter, recv_datagram, resolve_address  # noqa: E402
 
 mavlink = mavutil.mavlink
 MAVError = mavlink.MAVError
 
 
 MAX_DATAGRAM_BYTES = 1200      # below a typical 1500-byte MTU with headroom
+PEER_HOLD_S = 1.5              # a bound GCS silent this long may be replaced by one that heartbeats
+
+
+def log_line(text: str) -> None:
+    """The plant's log (stdout, as its start-up line)."""
+    print(f"sitl-plant: {text}", flush=True)
 
 
 class _Collector:
@@ -50,8 +61,10 @@ class _Collector:
 class Link:
     """One endpoint."""
 
-    def __init__(self, conn_str: str, sysid: int, compid: int, tlog: BinaryIO | None) -> None:
+    def __init__(self, conn_str: str, sysid: int, compid: int, tlog: BinaryIO | None,
+                 log: Callable[[str], None] = log_line) -> None:
         self.name = conn_str
+        self.sysid, self.compid = sysid, compid
         self.conn = mavutil.mavlink_connection(conn_str, source_system=sysid, source_component=compid,
                                                autoreconnect=True)
         self.mav = self.conn.mav
@@ -62,6 +75,19 @@ class Link:
             self.mav.set_send_callback(self._log_sent)
         self.fd = self.conn.fd if self.conn.fd is not None else self.conn.port.fileno()
         self._datagrams = isinstance(self.conn, mavutil.mavudp)
+        self.binding: PeerBinding[Any] | None = self._bind_datagrams(log) if self._datagrams else None
+
+    def _is_gcs_heartbeat(self, msg: Any) -> bool:
+        """A heartbeat of another system (a ground station, an API, a companion): what binds a udpin link."""
+        return msg.get_type() == "HEARTBEAT" and msg.get_srcSystem() != self.sysid
+
+    def _bind_datagrams(self, log: Callable[[str], None]) -> PeerBinding[Any]:
+        conn = self.conn
+        configured = None if conn.udp_server or conn.broadcast else resolve_address(*conn.destination_addr)
+        binding: PeerBinding[Any] = PeerBinding(self.name, "ground station", PEER_HOLD_S, self._is_gcs_heartbeat,
+                                                log, configured)
+        self.mav.file = PeerWriter(conn.port, binding, None if conn.udp_server else conn.write)
+        return binding
 
     def _log_sent(self, msg: object) -> None:
         assert self._tlog is not None
@@ -100,20 +126,23 @@ class Link:
         """All complete messages currently readable (non-blocking); bad bytes are skipped."""
         out: list[object] = []
         for _ in range(64):
-            try:
-                data = self.conn.recv()
-            except OSError:
-                return out
-            if not data:
-                return out
-            if isinstance(data, str):
-                data = data.encode("latin-1")
-            try:
-                msgs = self.mav.parse_buffer(data)
-            except MAVError:
-                msgs = None
-            if self._datagrams and self.mav.buf_len() > 0:
-                self._reset_parser()   # a UDP datagram holds whole packets: drop a truncated tail
+            if self.binding is not None:
+                try:
+                    got = recv_datagram(self.conn.port)
+                except OSError:
+                    return out
+                if got is None:
+                    return out
+                data, addr = got
+                msgs = self.binding.admit(addr, len(data), time.monotonic(), partial(self._parse, data))
+            else:
+                try:
+                    stream = self.conn.recv()
+                except OSError:
+                    return out
+                if not stream:
+                    return out
+                msgs = self._parse(stream.encode("latin-1") if isinstance(stream, str) else stream)
             if msgs:
                 for m in msgs:
                     if m.get_type() == "BAD_DATA":
@@ -123,6 +152,15 @@ class Link:
                     out.append(m)
         return out
 
+    def _parse(self, data: bytes) -> list[Any]:
+        try:
+            msgs = self.mav.parse_buffer(data) or []
+        except MAVError:
+            msgs = []
+        if self._datagrams and self.mav.buf_len() > 0:
+            self._reset_parser()   # a UDP datagram holds whole packets: drop a truncated tail
+        return msgs
+
     def _reset_parser(self) -> None:
         mav = self.mav
         mav.buf = bytearray()
@@ -131,6 +169,9 @@ class Link:
         mav.have_prefix_error = False
 
     def close(self) -> None:
+        summary = self.binding.summary() if self.binding is not None else None
+        if summary is not None:
+            self.binding.log(summary)  # type: ignore[union-attr]
         self.conn.close()
 
 

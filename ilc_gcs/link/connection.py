@@ -15,6 +15,7 @@ import sys
 import time
 from collections import deque
 from dataclasses import dataclass
+from functools import partial
 from typing import Any, Callable
 
 os.environ.setdefault("MAVLINK20", "1")   # MAVLink 2 framing; must precede the mavutil import
@@ -23,6 +24,7 @@ from pymavlink import mavutil  # noqa: E402
 from protocol import mavlink_profile as prof  # noqa: E402
 from protocol.frames import euler_to_quaternion  # noqa: E402
 from protocol.lockstep import wait_readable  # noqa: E402
+from protocol.peer_binding import PeerBinding, PeerWriter, recv_datagram, resolve_address  # noqa: E402
 
 from .errors import CommandRefused, HeartbeatTimeout, LinkError, LinkLost, TelemetryError  # noqa: E402
 from .state import StateAssembler  # noqa: E402
@@ -81,6 +83,7 @@ class VehicleLink:
             raise LinkError(f"cannot open {options.connect!r}: {exc}") from None
         self._udp = isinstance(self.conn, mavutil.mavudp)
         self._pending: list[Any] = []
+        self.binding: PeerBinding[Any] | None = self._bind_datagrams() if self._udp else None
         self.spin_s = 0.0       # busy-poll this long before blocking (lockstep sets it: protocol.lockstep)
         if options.tlog_path:
             # mavfile.recv_msg writes this logfile, mavudp's does not: UDP receive logs in _recv_udp
@@ -99,6 +102,21 @@ class VehicleLink:
         self._next_gcs_hb = 0.0
         self.watchdog = True
 
+    def _bind_datagrams(self) -> PeerBinding[Any]:
+        """udpin/udpbcast: bound to the first target heartbeat's address; udpout: to its destination
+        (protocol.peer_binding, docs/links.md). What this link sends goes to the bound vehicle only."""
+        conn = self.conn
+        configured = None
+        if not conn.udp_server and not conn.broadcast:
+            try:
+                configured = resolve_address(*conn.destination_addr)
+            except OSError as exc:
+                raise LinkError(f"cannot resolve {self.options.connect!r}: {exc}") from None
+        binding: PeerBinding[Any] = PeerBinding(self.options.connect, "vehicle", self.options.loss_timeout_s,
+                                                self._is_target_heartbeat, self.note, configured)
+        conn.mav.file = PeerWriter(conn.port, binding, None if conn.udp_server else conn.write)
+        return binding
+
     def _log(self, msg: Any) -> None:
         """One tlog record, exactly as mavfile.recv_msg writes it (Unix time in us, then the packet)."""
         if self.conn.logfile is not None and msg.get_type() != "BAD_DATA":
@@ -111,8 +129,15 @@ class VehicleLink:
         else:
             print(f"[gcs] warning: {text}", file=sys.stderr, flush=True)
 
+    def note(self, text: str) -> None:
+        """A ground-station log line about the link (``[gcs] ...`` on stderr)."""
+        print(f"[gcs] {text}", file=sys.stderr, flush=True)
+
     # ----- lifecycle -----
     def close(self) -> None:
+        summary = self.binding.summary() if self.binding is not None else None
+        if summary is not None:
+            self.note(summary)
         if self.conn.logfile is not None:
             self.conn.logfile.close()
             self.conn.logfile = None
@@ -151,7 +176,7 @@ class VehicleLink:
                 pass        # udpin before the vehicle has spoken: nowhere to send yet
 
     def _is_target_heartbeat(self, msg: Any) -> bool:
-        if msg.get_srcComponent() != self.target_component or not self.conn.probably_vehicle_heartbeat(msg):
+        if msg.get_type() != "HEARTBEAT" or msg.get_srcComponent() != self.target_component or not self.conn.probably_vehicle_heartbeat(msg):
             return False
         return self.target_system is None or msg.get_srcSystem() == self.target_system
 
@@ -165,8 +190,8 @@ class VehicleLink:
                 self.heartbeat = msg
                 self.last_heartbeat_mono = time.monotonic()
             return
-        if src != self.target_system:
-            return
+        if src != self.target_system or msg.get_srcComponent() != self.target_component:
+            return          # another system or component (on the bound address) moves nothing
         if self.state.feed(msg):
             return
         if kind == "STATUSTEXT":
@@ -175,7 +200,8 @@ class VehicleLink:
             if self.on_statustext is not None:
                 self.on_statustext(text)
         elif kind == "COMMAND_ACK":
-            self.acks.append(msg)
+            if getattr(msg, "target_system", 0) in (0, self.options.source_system):
+                self.acks.append(msg)
         elif kind == "PARAM_VALUE":
             self.params[_text(msg.param_id)] = float(msg.param_value)
 
@@ -195,20 +221,33 @@ class VehicleLink:
             ready = wait_readable([self.conn.port], timeout_s, self.spin_s)
             if not ready:
                 return None
-            data = self.conn.recv()
-            if not data:
+            got = recv_datagram(self.conn.port)
+            if got is None:
                 return None
-            try:
-                msgs = self.conn.mav.parse_buffer(data)
-            except mavlink.MAVError:
-                msgs = None
-            self._pending.extend(m for m in (msgs or []) if m.get_type() != "BAD_DATA")
+            data, addr = got
+            assert self.binding is not None
+            msgs = self.binding.admit(addr, len(data), time.monotonic(), partial(self._parse_datagram, data))
+            self._pending.extend(msgs or [])
             if not self._pending:
                 return None
         msg = self._pending.pop(0)
         if self.conn.logfile is not None:
             self._log(msg)
         return msg
+
+    def _parse_datagram(self, data: bytes) -> list[Any]:
+        """The whole packets of one datagram (a truncated tail is dropped with the datagram)."""
+        mav = self.conn.mav
+        try:
+            msgs = mav.parse_buffer(data) or []
+        except mavlink.MAVError:
+            msgs = []
+        if mav.buf_len() > 0:
+            mav.buf = bytearray()
+            mav.buf_index = 0
+            mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+            mav.have_prefix_error = False
+        return [m for m in msgs if m.get_type() != "BAD_DATA"]
 
     def poll(self, timeout_s: float) -> Any:
         """Receive and dispatch at most one message, waiting up to timeout_s; returns it or None."""
