@@ -57,9 +57,15 @@ class PeerBinding(Generic[M]):
         self.peer_changes = 0
         self.foreign_by_address: dict[Address, int] = {}
         self.foreign_others = 0
+        self.previous: Address | None = None
+
+    def release(self) -> None:
+        """The peer's connection closed (tcpin): the next connection must heartbeat to be bound."""
+        if self.peer is not None and not self.fixed:
+            self.previous, self.peer = self.peer, None
 
     def _bind(self, addr: Address, now_s: float) -> None:
-        old = self.peer
+        old = self.peer if self.peer is not None else self.previous
         self.peer = addr
         self.last_heard_s = now_s
         if old is None:
@@ -67,7 +73,7 @@ class PeerBinding(Generic[M]):
         else:
             self.peer_changes += 1
             self.log(f"link {self.link_name}: {self.peer_kind} moved from {format_address(old)} to "
-                     f"{format_address(addr)} (old address silent, new one sent a heartbeat)")
+                     f"{format_address(addr)} (the old one went silent or closed; the new one sent a heartbeat)")
 
     def _foreign(self, addr: Address, size: int) -> None:
         self.foreign_datagrams += 1
@@ -154,3 +160,31 @@ class PeerWriter:
 def resolve_address(host: str, port: int) -> Address:
     """(IPv4 address, port) as recvfrom reports a sender, so a configured peer compares equal."""
     return socket.gethostbyname(host), int(port)
+
+
+class StreamPeer:
+    """A ``tcpin`` link's peer: the accepted connection, once it has sent a valid heartbeat.
+
+    mavutil's tcpin accepts one connection at a time, so nobody else can write while the peer is
+    connected; a connection accepted later (the peer reconnecting, or anybody else) is unbound
+    until it heartbeats, and the change is logged by the binding."""
+
+    def __init__(self, binding: PeerBinding[Any]) -> None:
+        self.binding = binding
+        self._sock: socket.socket | None = None
+        self._addr: Address = ("unknown", 0)
+
+    def admit(self, sock: socket.socket | None, size: int, now_s: float,
+              parse: Callable[[], Sequence[Any]]) -> Sequence[Any] | None:
+        """The messages parsed from ``sock`` if it is the bound connection (see PeerBinding.admit)."""
+        if sock is None:
+            return None
+        if sock is not self._sock:
+            self._sock = sock
+            try:
+                peer = sock.getpeername()
+                self._addr = (str(peer[0]), int(peer[1]))
+            except OSError:
+                self._addr = ("unknown", 0)
+            self.binding.release()
+        return self.binding.admit(self._addr, size, now_s, parse)

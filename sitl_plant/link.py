@@ -21,7 +21,7 @@ os.environ.setdefault("MAVLINK20", "1")   # must precede the mavutil import: MAV
 
 from pymavlink import mavutil  # noqa: E402
 
-from protocol.peer_binding import PeerBinding, PeerWriter, recv_datagram, resolve_address  # noqa: E402
+from protocol.peer_binding import PeerBinding, PeerWriter, StreamPeer, recv_datagram, resolve_address  # noqa: E402
 
 mavlink = mavutil.mavlink
 MAVError = mavlink.MAVError
@@ -73,9 +73,19 @@ class Link:
         self._tlog = tlog
         if tlog is not None:
             self.mav.set_send_callback(self._log_sent)
-        self.fd = self.conn.fd if self.conn.fd is not None else self.conn.port.fileno()
         self._datagrams = isinstance(self.conn, mavutil.mavudp)
         self.binding: PeerBinding[Any] | None = self._bind_datagrams(log) if self._datagrams else None
+        self._tcpin: StreamPeer | None = None
+        if isinstance(self.conn, mavutil.mavtcpin):
+            self.binding = PeerBinding(self.name, "ground station", PEER_HOLD_S, self._is_gcs_heartbeat, log)
+            self._tcpin = StreamPeer(self.binding)
+
+    def fds(self) -> list[int]:
+        """What to wait on now: a tcpin link's listening socket and, once accepted, its connection."""
+        conn = self.conn
+        if self._tcpin is not None:
+            return [conn.listen.fileno()] + ([conn.port.fileno()] if conn.port is not None else [])
+        return [conn.fd if conn.fd is not None else conn.port.fileno()]
 
     def _is_gcs_heartbeat(self, msg: Any) -> bool:
         """A heartbeat of another system (a ground station, an API, a companion): what binds a udpin link."""
@@ -126,7 +136,7 @@ class Link:
         """All complete messages currently readable (non-blocking); bad bytes are skipped."""
         out: list[object] = []
         for _ in range(64):
-            if self.binding is not None:
+            if self.binding is not None and self._tcpin is None:
                 try:
                     got = recv_datagram(self.conn.port)
                 except OSError:
@@ -142,7 +152,11 @@ class Link:
                     return out
                 if not stream:
                     return out
-                msgs = self._parse(stream.encode("latin-1") if isinstance(stream, str) else stream)
+                chunk = stream.encode("latin-1") if isinstance(stream, str) else stream
+                if self._tcpin is not None:
+                    msgs = self._tcpin.admit(self.conn.port, len(chunk), time.monotonic(), partial(self._parse, chunk))
+                else:
+                    msgs = self._parse(chunk)
             if msgs:
                 for m in msgs:
                     if m.get_type() == "BAD_DATA":
@@ -183,7 +197,8 @@ class Links:
         self.links = [Link(o, sysid, compid, self._tlog) for o in outs]
 
     def fds(self) -> list[int]:
-        return [lk.fd for lk in self.links]
+        """The fds to wait on now (a tcpin link's change when a ground station connects)."""
+        return [fd for lk in self.links for fd in lk.fds()]
 
     def broadcast(self, msg: object) -> None:
         for lk in self.links:

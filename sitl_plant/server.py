@@ -280,7 +280,6 @@ class PlantServer:
         signal.signal(signal.SIGTERM, stop)
         signal.signal(signal.SIGINT, stop)
         deadline = None if self.cfg.max_wall_s is None else time.monotonic() + self.cfg.max_wall_s
-        fds = self.links.fds()
         lockstep = self.cfg.clock == "lockstep"
         clock = None if lockstep else RealtimeClock(self.cfg.speed)
         try:
@@ -299,7 +298,7 @@ class PlantServer:
                             clock.slip_to(self.vehicle.t_us)
                             break
                     wait = min(hb_wait, clock.wall_until(self.vehicle.t_us + ctrl_us))
-                readable = wait_readable(fds, max(0.0, min(wait, 0.5)), LOCKSTEP_SPIN_S if lockstep else 0.0)
+                readable = wait_readable(self.links.fds(), max(0.0, min(wait, 0.5)), LOCKSTEP_SPIN_S if lockstep else 0.0)
                 if readable:
                     self._receive_all(lockstep)
         finally:

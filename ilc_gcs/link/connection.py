@@ -24,7 +24,7 @@ from pymavlink import mavutil  # noqa: E402
 from protocol import mavlink_profile as prof  # noqa: E402
 from protocol.frames import euler_to_quaternion  # noqa: E402
 from protocol.lockstep import wait_readable  # noqa: E402
-from protocol.peer_binding import PeerBinding, PeerWriter, recv_datagram, resolve_address  # noqa: E402
+from protocol.peer_binding import PeerBinding, PeerWriter, StreamPeer, recv_datagram, resolve_address  # noqa: E402
 
 from .errors import CommandRefused, HeartbeatTimeout, LinkError, LinkLost, TelemetryError  # noqa: E402
 from .state import StateAssembler  # noqa: E402
@@ -84,6 +84,11 @@ class VehicleLink:
         self._udp = isinstance(self.conn, mavutil.mavudp)
         self._pending: list[Any] = []
         self.binding: PeerBinding[Any] | None = self._bind_datagrams() if self._udp else None
+        self._tcpin: StreamPeer | None = None
+        if isinstance(self.conn, mavutil.mavtcpin):
+            self.binding = PeerBinding(options.connect, "vehicle", options.loss_timeout_s, self._is_target_heartbeat,
+                                       self.note)
+            self._tcpin = StreamPeer(self.binding)
         self.spin_s = 0.0       # busy-poll this long before blocking (lockstep sets it: protocol.lockstep)
         if options.tlog_path:
             # mavfile.recv_msg writes this logfile, mavudp's does not: UDP receive logs in _recv_udp
@@ -257,6 +262,9 @@ class VehicleLink:
                 msg = self._recv_udp(max(0.0, timeout_s))
             else:
                 msg = self.conn.recv_match(blocking=True, timeout=max(0.0, timeout_s))
+                if msg is not None and self._tcpin is not None \
+                        and not self._tcpin.admit(self.conn.port, 0, time.monotonic(), lambda: [msg]):
+                    msg = None          # a new TCP connection that has not sent the vehicle's heartbeat yet
         except ConnectionRefusedError:
             msg = None                  # ICMP from a peer that went away: the watchdog decides
         except OSError as exc:
