@@ -157,3 +157,18 @@ DEFAULT_STREAM_RATES_HZ: dict[str, float] = {
     "SYSTEM_TIME": 1.0,
 }
 STREAMED_MESSAGES: tuple[str, ...] = tuple(DEFAULT_STREAM_RATES_HZ)
+
+# --- Lockstep setpoint stamps ----------------------------------------------------------------------
+# In lockstep a ground station stamps each SET_ATTITUDE_TARGET's time_boot_ms with the boot time
+# (ms) the setpoint steps the plant TO: the plant's time + one control period. The plant steps only
+# on a setpoint stamped exactly that (or stamped 0: unstamped, stepped as before). Any other stamp
+# (a duplicate, a resend after a lost answer, a late reordered datagram) does not step: the plant
+# answers it with ATTITUDE + LOCAL_POSITION_NED at its current time, so that a ground station whose
+# answer was lost can simply resend the same stamped setpoint, and a link that duplicates or
+# reorders never steps the plant twice.
+LOCKSTEP_UNSTAMPED_MS = 0
+
+
+def lockstep_stamp_steps(stamp_ms: int, plant_ms: int, dt_ms: int) -> bool:
+    """Whether a lockstep setpoint stamped ``stamp_ms`` steps a plant at ``plant_ms`` (see above)."""
+    return stamp_ms == LOCKSTEP_UNSTAMPED_MS or stamp_ms == plant_ms + dt_ms

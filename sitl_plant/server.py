@@ -18,6 +18,7 @@ from sitl_plant.commands import handle_command
 from sitl_plant.config import PlantConfig
 from sitl_plant.ftp import nak_payload
 from sitl_plant.link import Link, Links, mavlink
+from sitl_plant.lockstep_gate import answer_current_state, setpoint_steps
 from sitl_plant.params_table import STREAM_PARAMS, ParamError, ParamTable, build_specs
 from sitl_plant.personality import personality
 from sitl_plant.setpoints import SetpointError, decode_set_attitude_target
@@ -173,6 +174,10 @@ class PlantServer:
         """Dispatch one received message; bad content gets STATUSTEXT / a failed ACK, never an exception."""
         kind = msg.get_type()  # type: ignore[attr-defined]
         if kind == "SET_ATTITUDE_TARGET":
+            if lockstep and self._for_us(msg) and not setpoint_steps(msg, self.vehicle.t_us,
+                                                                     self.params.get(prof.PARAM_CTRL_RATE_HZ)):
+                answer_current_state(link, self.ctx)     # a duplicate or resend: the state, not a second step
+                return
             if self._setpoint(msg) and lockstep:
                 self.step()
             return

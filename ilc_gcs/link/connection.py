@@ -348,12 +348,17 @@ class VehicleLink:
                                         mavlink.MAV_CMD_REQUEST_MESSAGE, 0, msg_id, 0, 0, 0, 0, 0, 0)
 
     # ----- parameters -----
-    def read_param(self, name: str, timeout_s: float = 1.0, retries: int = 3) -> float | None:
-        """PARAM_REQUEST_READ; the value, or None if the vehicle does not answer (unknown name)."""
+    def _tries(self, retries: int | None) -> int:
+        return self.options.command_retries if retries is None else retries
+
+    def read_param(self, name: str, timeout_s: float | None = None, retries: int | None = None) -> float | None:
+        """PARAM_REQUEST_READ, tried ``retries`` times (LinkOptions.command_retries) ``timeout_s`` apart;
+        the value, or None if the vehicle does not answer (unknown name)."""
+        wait_s = self.options.command_timeout_s if timeout_s is None else timeout_s
         self.params.pop(name, None)
-        for _ in range(retries):
+        for _ in range(self._tries(retries)):
             self.conn.mav.param_request_read_send(self.target_system or 0, self.target_component, name.encode(), -1)
-            deadline = time.monotonic() + timeout_s
+            deadline = time.monotonic() + wait_s
             while name not in self.params and time.monotonic() < deadline:
                 self.poll(0.05)
             if name in self.params:
@@ -363,16 +368,19 @@ class VehicleLink:
     def require_param(self, name: str) -> float:
         value = self.read_param(name)
         if value is None:
-            raise LinkError(f"parameter {name} not answered by system {self.target_system}")
+            raise LinkError(f"parameter {name} not answered by system {self.target_system} "
+                            f"after {self.options.command_retries} tries")
         return value
 
-    def set_param(self, name: str, value: float, timeout_s: float = 1.0, retries: int = 3) -> float:
-        """PARAM_SET and read the echo back; LinkError unless the vehicle stored ``value``."""
-        for _ in range(retries):
+    def set_param(self, name: str, value: float, timeout_s: float | None = None, retries: int | None = None) -> float:
+        """PARAM_SET and read the echo back (tried as read_param); LinkError unless the vehicle stored ``value``."""
+        wait_s = self.options.command_timeout_s if timeout_s is None else timeout_s
+        tries = self._tries(retries)
+        for _ in range(tries):
             self.params.pop(name, None)
             self.conn.mav.param_set_send(self.target_system or 0, self.target_component, name.encode(), float(value),
                                          mavlink.MAV_PARAM_TYPE_REAL32)
-            deadline = time.monotonic() + timeout_s
+            deadline = time.monotonic() + wait_s
             while name not in self.params and time.monotonic() < deadline:
                 self.poll(0.05)
             if name in self.params:
@@ -380,15 +388,39 @@ class VehicleLink:
                 if abs(got - float(value)) > 1e-6 * max(1.0, abs(float(value))):
                     raise LinkError(f"parameter {name}: set {value:g}, vehicle kept {got:g}")
                 return got
-        raise LinkError(f"parameter {name}: no PARAM_VALUE echo after {retries} tries")
+        raise LinkError(f"parameter {name}: no PARAM_VALUE echo after {tries} tries")
+
+    def request_until(self, what: str, send: Callable[[], None], done: Callable[[], bool],
+                      timeout_s: float | None = None, retries: int | None = None) -> None:
+        """``send()``, then wait up to ``timeout_s`` for ``done()``; tried ``retries`` times (as MAVSDK
+        retries its requests); LinkError naming ``what`` if it never holds."""
+        wait_s = self.options.command_timeout_s if timeout_s is None else timeout_s
+        tries = self._tries(retries)
+        for _ in range(tries):
+            send()
+            deadline = time.monotonic() + wait_s
+            while not done():
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    break
+                self.poll(min(left, 0.05))
+            else:
+                return
+        raise LinkError(f"no {what} after {tries} tries of {wait_s:g} s")
+
+    def request_message_until(self, msg_id: int, done: Callable[[], bool], what: str) -> None:
+        """MAV_CMD_REQUEST_MESSAGE until ``done()`` (the message, usually), tried as request_until."""
+        self.request_until(what, lambda: self.request_message(msg_id), done)
 
     # ----- setpoints -----
     def send_attitude_target(self, roll_rad: float, pitch_rad: float, yaw_rad: float,
-                             rates_frd_rad_s: tuple[float, float, float] | None, thrust_norm: float) -> None:
-        """SET_ATTITUDE_TARGET: q (NED -> FRD, protocol.frames), FRD body rates (all three or none), thrust 0..1."""
+                             rates_frd_rad_s: tuple[float, float, float] | None, thrust_norm: float,
+                             time_boot_ms: int = 0) -> None:
+        """SET_ATTITUDE_TARGET: q (NED -> FRD, protocol.frames), FRD body rates (all three or none), thrust 0..1;
+        ``time_boot_ms`` is 0 but in lockstep (protocol.mavlink_profile.lockstep_stamp_steps)."""
         q = euler_to_quaternion(roll_rad, pitch_rad, yaw_rad)
         mask = 0 if rates_frd_rad_s is not None else prof.TYPEMASK_BODY_RATES_IGNORE
         p, qr, r = rates_frd_rad_s if rates_frd_rad_s is not None else (0.0, 0.0, 0.0)
         thrust = min(max(float(thrust_norm), 0.0), 1.0)
-        self.conn.mav.set_attitude_target_send(0, self.target_system or 0, self.target_component, mask, list(q),
+        self.conn.mav.set_attitude_target_send(int(time_boot_ms), self.target_system or 0, self.target_component, mask, list(q),
                                                float(p), float(qr), float(r), thrust)

@@ -9,11 +9,19 @@ from protocol.types import VehicleState
 from .errors import TelemetryError
 
 POSITION_FIELDS = ("x", "y", "z", "vx", "vy", "vz")
+REORDER_WINDOW_MS = 10_000     # an older stamp within this is a late (reordered) datagram; beyond it, a reboot
 ATTITUDE_FIELDS = ("roll", "pitch", "yaw", "rollspeed", "pitchspeed", "yawspeed")
 
 
 def _non_finite(msg: Any, fields: tuple[str, ...]) -> list[str]:
     return [f"{f}={getattr(msg, f)!r}" for f in fields if not math.isfinite(float(getattr(msg, f)))]
+
+
+def _not_older(msg: Any, kept: Any) -> bool:
+    if kept is None:
+        return True
+    back_ms = int(kept.time_boot_ms) - int(msg.time_boot_ms)
+    return back_ms <= 0 or back_ms > REORDER_WINDOW_MS
 
 
 class StateAssembler:
@@ -32,13 +40,16 @@ class StateAssembler:
         self.t0_ms = 0
 
     def feed(self, msg: Any) -> bool:
-        """Take one message; True if it was telemetry this assembler uses."""
+        """Take one message; True if it was telemetry this assembler uses. A late datagram (a stamp
+        older than the one kept, by less than REORDER_WINDOW_MS) does not replace the newer one."""
         kind = msg.get_type()
         if kind == "ATTITUDE":
-            self.attitude = msg
+            if _not_older(msg, self.attitude):
+                self.attitude = msg
             return True
         if kind == "LOCAL_POSITION_NED":
-            self.position = msg
+            if _not_older(msg, self.position):
+                self.position = msg
             return True
         return False
 

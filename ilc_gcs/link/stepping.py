@@ -4,10 +4,12 @@ A stepper sends one SET_ATTITUDE_TARGET per control period and hands back the st
 next period. Lockstep: the plant advances exactly one period per setpoint and answers with
 ATTITUDE and LOCAL_POSITION_NED stamped with the new time; the stepper waits for that pair
 before returning, so the learner always sees the state its setpoint produced (no transport
-delay). If the pair stalls (a UDP datagram lost), it first asks for both with REQUEST_MESSAGE
-(the plant answers with its current stamp) and decides on the answer: stamped ``before``, the
-setpoint was lost and is sent again; stamped ``before + dt``, the plant did step and only its
-telemetry was lost (sending again would step it twice). Real time: paced by the monotonic clock
+delay). Each setpoint is stamped with the time it steps the plant to
+(protocol.mavlink_profile.lockstep_stamp_steps): the plant steps only on that stamp and answers any
+other copy with its current state. So when the pair does not come back within RESEND_S (the
+setpoint or its answer lost), the same stamped setpoint is simply sent again: a plant that missed it
+steps, one that stepped answers again, and a duplicated or late datagram never steps it twice.
+Real time: paced by the monotonic clock
 at the control rate; the newest telemetry is the state (a position older than one control
 period than the attitude is warned about once).
 """
@@ -21,7 +23,8 @@ from protocol.types import VehicleState
 
 from .connection import LinkError, VehicleLink, mavlink
 
-STALL_S = 0.25
+STALL_S = 0.25            # sync: ask for the state again after this long
+RESEND_S = 0.01           # step: resend the stamped setpoint after this long without its answer
 LOCKSTEP_STEP_TIMEOUT_S = 5.0
 
 
@@ -53,7 +56,7 @@ class LockstepStepper:
         self.dt_ms = int(round(dt_ms))
         self.dt_s = self.dt_ms * 1e-3
         self.expected_ms: int | None = None
-        self._last_sent: tuple[float, float, float, tuple[float, float, float] | None, float] | None = None
+        self.resends = 0
 
     def sync(self, time_boot_ms: int | None = None) -> VehicleState:
         """Wait for the pair at ``time_boot_ms`` (after a reset), or at whatever time the plant is at."""
@@ -90,32 +93,27 @@ class LockstepStepper:
             self.sync()
         assert self.expected_ms is not None
         link = self.link
-        link.send_attitude_target(roll_rad, pitch_rad, yaw_rad, rates_frd_rad_s, thrust_norm)
-        before = self.expected_ms
-        self.expected_ms = before + self.dt_ms
+        self.expected_ms += self.dt_ms
+        stamp = self.expected_ms                    # the time this setpoint steps the plant to
+        link.send_attitude_target(roll_rad, pitch_rad, yaw_rad, rates_frd_rad_s, thrust_norm, stamp)
         start = time.monotonic()
-        stall_at = start + STALL_S
-        probing = False
+        resend_at = start + RESEND_S
         st = link.state
-        while not st.synchronized_at(self.expected_ms):
+        while not st.synchronized_at(stamp):
             now = time.monotonic()
             if now - start > LOCKSTEP_STEP_TIMEOUT_S:
                 link.check_alive()
-                raise LinkError(f"lockstep: the plant did not answer the setpoint for {self.expected_ms} ms")
+                raise LinkError(f"lockstep: the plant did not answer the setpoint for {stamp} ms "
+                                f"({self.resends} resends so far)")
             stamps = [int(m.time_boot_ms) for m in (st.attitude, st.position) if m is not None]
-            if probing and any(t > self.expected_ms for t in stamps):
-                raise LinkError(f"lockstep: the plant is at {max(stamps)} ms, past the {self.expected_ms} ms "
+            if any(t > stamp for t in stamps):
+                raise LinkError(f"lockstep: the plant is at {max(stamps)} ms, past the {stamp} ms "
                                 "this setpoint was for (stepped twice)")
-            if probing and before in stamps:        # the answer: the plant did not step, the setpoint was lost
-                link.send_attitude_target(roll_rad, pitch_rad, yaw_rad, rates_frd_rad_s, thrust_norm)
-                probing = False
-                stall_at = now + STALL_S
-            elif now > stall_at:                    # ask where the plant is before sending anything again
-                st.clear()
-                _request_state(link)
-                probing = True
-                stall_at = now + STALL_S
-            link.poll(0.05)
+            if now >= resend_at:                    # lost setpoint or lost answer: the same stamp is safe
+                link.send_attitude_target(roll_rad, pitch_rad, yaw_rad, rates_frd_rad_s, thrust_norm, stamp)
+                self.resends += 1
+                resend_at = now + RESEND_S
+            link.poll(min(0.05, max(0.0, resend_at - now)))
         return st.state()
 
 

@@ -40,13 +40,13 @@ LAND_MAX_SIM_S = 120.0
 
 def is_plant(link: VehicleLink) -> bool:
     """True if the vehicle answers PLT_CTRL_HZ (a parameter only sitl_plant has)."""
-    return link.read_param(prof.PARAM_CTRL_RATE_HZ, timeout_s=0.5, retries=2) is not None
+    return link.read_param(prof.PARAM_CTRL_RATE_HZ, timeout_s=0.5) is not None
 
 
 def _boot_ms(link: VehicleLink) -> int:
     link.state.clear()
-    link.request_message(mavlink.MAVLINK_MSG_ID_ATTITUDE)
-    link.wait_for(lambda: link.state.attitude is not None, 2.0, "ATTITUDE (REQUEST_MESSAGE)")
+    link.request_message_until(mavlink.MAVLINK_MSG_ID_ATTITUDE, lambda: link.state.attitude is not None,
+                               "ATTITUDE (REQUEST_MESSAGE)")
     return int(link.state.attitude.time_boot_ms)
 
 
@@ -158,8 +158,10 @@ class PlantProfile:
         if not (land and self._lockstep and stepper is not None):
             return
         landed = len(link.statustexts)
+        heard = link.last_heartbeat_mono
         for _ in range(int(LAND_MAX_SIM_S / stepper.dt_s)):   # lockstep: time moves only with setpoints
             stepper.step(0.0, 0.0, 0.0, None, self.thrust.hover_thrust_norm)
-            if any("disarmed" in t for _, t in link.statustexts[landed:]):
+            if any("disarmed" in t for _, t in link.statustexts[landed:]) \
+                    or (link.last_heartbeat_mono != heard and not link.armed):   # the STATUSTEXT may be lost
                 return
         raise LinkError(f"the plant did not land within {LAND_MAX_SIM_S:g} s of simulated time")
