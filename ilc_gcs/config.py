@@ -28,6 +28,8 @@ keys, wrong types and bad values are errors that name the file, section and key:
     target_system = 1
     heartbeat_timeout_s = 10.0
     loss_timeout_s = 1.5
+    request_timeout_s = 1.0   # each try of a command, parameter read/set or message request
+    request_tries = 3         # tries per request (MAVSDK's habit); raise it on a lossy link (docs/links.md)
 
     [safety]
     max_position_error_m = 5.0
@@ -63,7 +65,8 @@ SCHEMA: dict[str, dict[str, str]] = {
     "learner": {"law": STR, "schedule": STR, "schedule_s_max": NUM, "schedule_error_threshold_m": NUM,
                 "control_rate_hz": NUM, "qfilter_hz": NUM, "lead_samples": LEADS},
     "gains": {"kp_xyz": VEC3, "kd_xyz": VEC3},
-    "link": {"connect": STR, "vehicle": STR, "target_system": INT, "heartbeat_timeout_s": NUM, "loss_timeout_s": NUM},
+    "link": {"connect": STR, "vehicle": STR, "target_system": INT, "heartbeat_timeout_s": NUM, "loss_timeout_s": NUM,
+             "request_timeout_s": NUM, "request_tries": INT},
     "safety": {"max_position_error_m": NUM, "land": BOOL, "abort_hover_s": NUM},
     "settle": {"position_tol_m": NUM, "speed_tol_m_s": NUM, "tilt_deg": NUM, "hold_s": NUM, "timeout_s": NUM},
 }

@@ -116,6 +116,8 @@ def fly(args: argparse.Namespace, initial_memory: IterationMemory | None = None,
                            target_system=_pick(args.target_system, cfg, "link", "target_system", None),
                            heartbeat_timeout_s=timeout,
                            loss_timeout_s=cfg.get("link", "loss_timeout_s", 1.5),
+                           command_timeout_s=cfg.get("link", "request_timeout_s", 1.0),
+                           command_retries=cfg.get("link", "request_tries", 3),
                            tlog_path=str(args.tlog) if args.tlog else None)
         safety = SafetyOptions(_pick(args.max_error_m, cfg, "safety", "max_position_error_m", 5.0),
                                cfg.get("safety", "abort_hover_s", 1.0),

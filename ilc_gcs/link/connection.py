@@ -59,6 +59,8 @@ class LinkOptions:
         for name in ("heartbeat_timeout_s", "loss_timeout_s", "command_timeout_s"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"link option {name} must be > 0, got {getattr(self, name)}")
+        if self.command_retries < 1:
+            raise ValueError(f"link option request_tries must be >= 1, got {self.command_retries}")
         if self.target_system is not None and not 1 <= self.target_system <= 255:
             raise ValueError(f"target system must be 1..255, got {self.target_system}")
 
