@@ -27,6 +27,7 @@ from protocol.lockstep import wait_readable  # noqa: E402
 from protocol.peer_binding import PeerBinding, PeerWriter, StreamPeer, recv_datagram, resolve_address  # noqa: E402
 
 from .errors import CommandRefused, HeartbeatTimeout, LinkError, LinkLost, TelemetryError  # noqa: E402
+from .requests import Requests  # noqa: E402
 from .state import StateAssembler  # noqa: E402
 from .statuslog import StatusLog  # noqa: E402
 
@@ -71,7 +72,7 @@ def _text(value: Any) -> str:
     return str(value).rstrip("\x00")
 
 
-class VehicleLink:
+class VehicleLink(Requests):
     """The GCS end of one link: heartbeats both ways, commands, parameters, streams, setpoints."""
 
     def __init__(self, options: LinkOptions, on_statustext: Callable[[str], None] | None = None,
@@ -348,71 +349,6 @@ class VehicleLink:
         """MAV_CMD_REQUEST_MESSAGE without waiting for the ACK (the message itself answers)."""
         self.conn.mav.command_long_send(self.target_system or 0, self.target_component,
                                         mavlink.MAV_CMD_REQUEST_MESSAGE, 0, msg_id, 0, 0, 0, 0, 0, 0)
-
-    # ----- parameters -----
-    def _tries(self, retries: int | None) -> int:
-        return self.options.command_retries if retries is None else retries
-
-    def read_param(self, name: str, timeout_s: float | None = None, retries: int | None = None) -> float | None:
-        """PARAM_REQUEST_READ, tried ``retries`` times (LinkOptions.command_retries) ``timeout_s`` apart;
-        the value, or None if the vehicle does not answer (unknown name)."""
-        wait_s = self.options.command_timeout_s if timeout_s is None else timeout_s
-        self.params.pop(name, None)
-        for _ in range(self._tries(retries)):
-            self.conn.mav.param_request_read_send(self.target_system or 0, self.target_component, name.encode(), -1)
-            deadline = time.monotonic() + wait_s
-            while name not in self.params and time.monotonic() < deadline:
-                self.poll(0.05)
-            if name in self.params:
-                return self.params[name]
-        return None
-
-    def require_param(self, name: str) -> float:
-        value = self.read_param(name)
-        if value is None:
-            raise LinkError(f"parameter {name} not answered by system {self.target_system} "
-                            f"after {self.options.command_retries} tries")
-        return value
-
-    def set_param(self, name: str, value: float, timeout_s: float | None = None, retries: int | None = None) -> float:
-        """PARAM_SET and read the echo back (tried as read_param); LinkError unless the vehicle stored ``value``."""
-        wait_s = self.options.command_timeout_s if timeout_s is None else timeout_s
-        tries = self._tries(retries)
-        for _ in range(tries):
-            self.params.pop(name, None)
-            self.conn.mav.param_set_send(self.target_system or 0, self.target_component, name.encode(), float(value),
-                                         mavlink.MAV_PARAM_TYPE_REAL32)
-            deadline = time.monotonic() + wait_s
-            while name not in self.params and time.monotonic() < deadline:
-                self.poll(0.05)
-            if name in self.params:
-                got = self.params[name]
-                if abs(got - float(value)) > 1e-6 * max(1.0, abs(float(value))):
-                    raise LinkError(f"parameter {name}: set {value:g}, vehicle kept {got:g}")
-                return got
-        raise LinkError(f"parameter {name}: no PARAM_VALUE echo after {tries} tries")
-
-    def request_until(self, what: str, send: Callable[[], None], done: Callable[[], bool],
-                      timeout_s: float | None = None, retries: int | None = None) -> None:
-        """``send()``, then wait up to ``timeout_s`` for ``done()``; tried ``retries`` times (as MAVSDK
-        retries its requests); LinkError naming ``what`` if it never holds."""
-        wait_s = self.options.command_timeout_s if timeout_s is None else timeout_s
-        tries = self._tries(retries)
-        for _ in range(tries):
-            send()
-            deadline = time.monotonic() + wait_s
-            while not done():
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    break
-                self.poll(min(left, 0.05))
-            else:
-                return
-        raise LinkError(f"no {what} after {tries} tries of {wait_s:g} s")
-
-    def request_message_until(self, msg_id: int, done: Callable[[], bool], what: str) -> None:
-        """MAV_CMD_REQUEST_MESSAGE until ``done()`` (the message, usually), tried as request_until."""
-        self.request_until(what, lambda: self.request_message(msg_id), done)
 
     # ----- setpoints -----
     def send_attitude_target(self, roll_rad: float, pitch_rad: float, yaw_rad: float,
