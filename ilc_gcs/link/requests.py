@@ -13,8 +13,10 @@ from .errors import LinkError
 
 if TYPE_CHECKING:
     from .connection import LinkOptions
+    from .state import StateAssembler
 
 MAV_PARAM_TYPE_REAL32 = 9
+ATTITUDE_ID, LOCAL_POSITION_NED_ID = 30, 32       # MAVLINK_MSG_ID_*
 
 
 class Requests:
@@ -25,6 +27,7 @@ class Requests:
     conn: Any
     target_system: int | None
     target_component: int
+    state: "StateAssembler"
 
     def poll(self, timeout_s: float) -> Any: ...
 
@@ -94,3 +97,15 @@ class Requests:
     def request_message_until(self, msg_id: int, done: Callable[[], bool], what: str) -> None:
         """MAV_CMD_REQUEST_MESSAGE until ``done()`` (the message, usually), tried as request_until."""
         self.request_until(what, lambda: self.request_message(msg_id), done)
+
+    def wait_for_telemetry(self, timeout_s: float | None = None) -> None:
+        """ATTITUDE and LOCAL_POSITION_NED both received: waited for (they stream), and asked for
+        with REQUEST_MESSAGE on every try that has not brought them."""
+        state = self.state
+        if state.has_both():
+            return
+
+        def ask() -> None:
+            for msg_id in (ATTITUDE_ID, LOCAL_POSITION_NED_ID):
+                self.request_message(msg_id)
+        self.request_until("ATTITUDE and LOCAL_POSITION_NED telemetry", ask, state.has_both, timeout_s)

@@ -134,7 +134,7 @@ class RealtimeStepper:
     def current(self) -> VehicleState:
         """The newest pair, at the older stamp; warns once if the position lags by more than a period."""
         link = self.link
-        link.wait_for(link.state.has_both, self.state_timeout_s, "ATTITUDE and LOCAL_POSITION_NED telemetry")
+        link.wait_for_telemetry(self.state_timeout_s)
         state = link.state.state()
         lag_ms = link.state.position_lag_ms()
         if not self.position_lag_warned and lag_ms > self.dt_s * 1e3:

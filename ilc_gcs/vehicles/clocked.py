@@ -156,5 +156,5 @@ class VehicleClockStepper:
     def current_newest(self) -> VehicleState:
         """The newest ATTITUDE + LOCAL_POSITION_NED pair (link.state), whatever its stamp."""
         link = self.link
-        link.wait_for(link.state.has_both, self.state_timeout_s, "ATTITUDE and LOCAL_POSITION_NED telemetry")
+        link.wait_for_telemetry(self.state_timeout_s)
         return link.state.state()
