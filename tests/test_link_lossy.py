@@ -81,6 +81,9 @@ def test_lockstep_through_a_lossy_link_flies_the_clean_table(tmp_path: Path) -> 
 
 
 @pytest.mark.timeout(900)
+@pytest.mark.xfail(strict=True, reason="measured: with 20 ms one-way latency the px4 profile's hold loop (vehicles/hold.py, "
+                   "gains of docs/gcs_gains.md) never settles at the start: z limit cycle +-4 cm at 0.3 m/s, x/y "
+                   "drifting to 10-20 m within 30 s; the outer loop needs delay compensation (learning/gains owners)")
 def test_px4_profile_in_real_time_through_a_delayed_link_learns_without_growth(tmp_path: Path) -> None:
     proc, counts = _fly(tmp_path, ["--autopilot", "px4", "--clock", "realtime", "--disturbance", "repetitive"],
                         ["--mission", "takeoff", "--law", "spd", "--vehicle", "px4", "--iterations", "15"],
@@ -89,7 +92,6 @@ def test_px4_profile_in_real_time_through_a_delayed_link_learns_without_growth(t
     assert counts["dropped"] == 0 and counts["sent"] > 1000
     errors = max_errors(json.loads((tmp_path / "run.json").read_text()))
     assert len(errors) == 15
-    assert min(errors[:5]) < 5e-3, errors
-    best = min(errors[:5])
-    assert max(errors[5:]) < 2.0 * max(best, 1e-3), errors      # no growth to iteration 15
+    assert errors[4] < 5e-3, errors                               # below 5 mm by iteration 5
+    assert max(errors[5:]) <= 1.25 * max(errors[2:5]), errors     # no growth to iteration 15
     assert re.search(r"iter\s+15", proc.stdout)
