@@ -4,6 +4,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from protocol.signing import SigningOptions
 from sitl_plant.config import AUTOPILOTS, CLOCKS, DEFAULT_OUTS, DISTURBANCES, PlantConfig
 from sitl_plant.zenoh_link import ZenohOptions
 
@@ -63,6 +64,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="initial parameter value, repeatable (e.g. GUID_OPTIONS=8, PLT_FS_HOLD_S=1)")
     p.add_argument("--epoch-unix-s", type=float, help="SYSTEM_TIME epoch (default: wall clock; lockstep: fixed)")
     p.add_argument("--max-wall-s", type=float, help="exit after this many wall seconds (for scripts)")
+    sg = p.add_argument_group("MAVLink 2 signing (docs/links.md)")
+    sg.add_argument("--signing-key", metavar="FILE",
+                    help="sign everything sent and check what is received: 32 raw bytes, 64 hex characters or a "
+                         "passphrase (MAVProxy's 'signing setup'); refused if others can read it (chmod 600)")
+    sg.add_argument("--require-signing", action="store_true",
+                    help="with --signing-key: act on no unsigned frame (default: accept them, logged once)")
+    sg.add_argument("--signing-state", metavar="FILE",
+                    help="where signing timestamps survive a restart (default: KEY_FILE.state)")
     z = p.add_argument_group("Zenoh telemetry (off unless an endpoint or config is given)")
     z.add_argument("--zenoh-connect", action="append", default=[], metavar="ENDPOINT",
                    help="connect to a Zenoh router or peer, e.g. tcp/127.0.0.1:7447 (repeatable)")
@@ -89,6 +98,7 @@ def config_from_args(args: argparse.Namespace) -> PlantConfig:
         disturbance=args.disturbance, disturbance_level=args.disturbance_level, noise_pos_m=pos, noise_att_rad=att,
         seed=args.seed, learn_attitude=args.learn_attitude, learn_duration_s=args.learn_duration_s, param_overrides=tuple(args.param),
         epoch_unix_s=args.epoch_unix_s, max_wall_s=args.max_wall_s,
+        signing=SigningOptions(args.signing_key, args.require_signing, args.signing_state),
         zenoh=ZenohOptions(tuple(args.zenoh_connect), tuple(args.zenoh_listen), args.zenoh_config, args.vehicle_id,
                            args.telemetry_hz, args.learn_mission))
 

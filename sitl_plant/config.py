@@ -4,6 +4,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from protocol.signing import SigningOptions
 from sitl_plant.zenoh_link import ZenohOptions
 
 AUTOPILOTS = ("generic", "px4", "ardupilot")
@@ -40,6 +41,7 @@ class PlantConfig:
     heartbeat_hz: float = 1.0
     max_wall_s: float | None = None
     zenoh: ZenohOptions = field(default_factory=ZenohOptions)
+    signing: SigningOptions = field(default_factory=SigningOptions)
 
     def __post_init__(self) -> None:
         if not self.outs:

@@ -21,6 +21,7 @@ os.environ.setdefault("MAVLINK20", "1")   # must precede the mavutil import: MAV
 
 from pymavlink import mavutil  # noqa: E402
 
+from protocol.signing import SigningGuard, SigningOptions  # noqa: E402
 from protocol.peer_binding import PeerBinding, PeerWriter, StreamPeer, recv_datagram, resolve_address  # noqa: E402
 
 mavlink = mavutil.mavlink
@@ -62,7 +63,7 @@ class Link:
     """One endpoint."""
 
     def __init__(self, conn_str: str, sysid: int, compid: int, tlog: BinaryIO | None,
-                 log: Callable[[str], None] = log_line) -> None:
+                 log: Callable[[str], None] = log_line, signing: SigningGuard | None = None, link_id: int = 0) -> None:
         self.name = conn_str
         self.sysid, self.compid = sysid, compid
         self.conn = mavutil.mavlink_connection(conn_str, source_system=sysid, source_component=compid,
@@ -74,6 +75,9 @@ class Link:
         if tlog is not None:
             self.mav.set_send_callback(self._log_sent)
         self._datagrams = isinstance(self.conn, mavutil.mavudp)
+        self.signing = signing
+        if signing is not None:
+            signing.install(self.conn, link_id)     # before binding: only accepted frames can bind
         self.binding: PeerBinding[Any] | None = self._bind_datagrams(log) if self._datagrams else None
         self._tcpin: StreamPeer | None = None
         if isinstance(self.conn, mavutil.mavtcpin):
@@ -133,8 +137,11 @@ class Link:
                 pass
 
     def receive(self) -> list[object]:
-        """All complete messages currently readable (non-blocking); bad bytes are skipped."""
+        """All complete messages currently readable (non-blocking); bad bytes (and, with signing,
+        rejected frames) are skipped."""
         out: list[object] = []
+        if self.signing is not None:
+            self.signing.maybe_save(time.monotonic())
         for _ in range(64):
             if self.binding is not None and self._tcpin is None:
                 try:
@@ -192,9 +199,14 @@ class Link:
 class Links:
     """All endpoints of one plant."""
 
-    def __init__(self, outs: tuple[str, ...], sysid: int, compid: int, tlog_path: str | None) -> None:
+    def __init__(self, outs: tuple[str, ...], sysid: int, compid: int, tlog_path: str | None,
+                 signing: SigningOptions = SigningOptions()) -> None:
+        self.signing = signing.guard(log_line)
         self._tlog: BinaryIO | None = open(tlog_path, "wb") if tlog_path else None
-        self.links = [Link(o, sysid, compid, self._tlog) for o in outs]
+        self.links = [Link(o, sysid, compid, self._tlog, signing=self.signing, link_id=i) for i, o in enumerate(outs)]
+        if self.signing is not None:
+            log_line(f"signing: on ({'required' if signing.require else 'unsigned accepted, logged once'}), "
+                     f"timestamps kept in {self.signing.state_path}")
 
     def fds(self) -> list[int]:
         """The fds to wait on now (a tcpin link's change when a ground station connects)."""
@@ -207,5 +219,10 @@ class Links:
     def close(self) -> None:
         for lk in self.links:
             lk.close()
+        if self.signing is not None:
+            self.signing.save_state()
+            summary = self.signing.summary()
+            if summary is not None:
+                log_line(summary)
         if self._tlog is not None:
             self._tlog.close()

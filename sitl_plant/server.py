@@ -45,7 +45,7 @@ class PlantServer:
         for name, value in cfg.param_overrides:
             self.params.set(name, value)
         self.vehicle = Vehicle(cfg, self.pers, self.params)
-        self.links = Links(cfg.outs, cfg.sysid, prof.AUTOPILOT_COMPONENT_ID, cfg.tlog_path)
+        self.links = Links(cfg.outs, cfg.sysid, prof.AUTOPILOT_COMPONENT_ID, cfg.tlog_path, cfg.signing)
         rates = {msg: self.params.get(p) for p, msg in STREAM_PARAMS.items()}
         self.streams: dict[int, StreamSchedule] = {id(lk): StreamSchedule(rates) for lk in self.links.links}
         if cfg.epoch_unix_s is not None:

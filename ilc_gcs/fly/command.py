@@ -47,6 +47,9 @@ def add_fly_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentP
     p.add_argument("--json", type=Path, help="write the run report (one record per iteration) here")
     p.add_argument("--plots", type=Path, help="write convergence.png and tracking.png in this directory")
     p.add_argument("--tlog", type=Path, help="write a .tlog of the received MAVLink traffic")
+    p.add_argument("--signing-key", metavar="FILE",
+                   help="MAVLink 2 signing: sign all sent, ignore unsigned or badly signed telemetry (32 raw bytes, "
+                        "64 hex characters or a MAVProxy passphrase; chmod 600)")
     p.add_argument("--memory-out", type=Path, help="save the learner's memory (.npz) after each completed iteration")
     p.add_argument("--target-system", type=int, help="MAVLink system id of the vehicle (default: first heartbeat)")
     p.add_argument("--heartbeat-timeout", type=float, help="seconds to wait for the vehicle's heartbeat (default: 10)")
@@ -118,7 +121,7 @@ def fly(args: argparse.Namespace, initial_memory: IterationMemory | None = None,
                            loss_timeout_s=cfg.get("link", "loss_timeout_s", 1.5),
                            command_timeout_s=cfg.get("link", "request_timeout_s", 1.0),
                            command_retries=cfg.get("link", "request_tries", 3),
-                           tlog_path=str(args.tlog) if args.tlog else None)
+                           tlog_path=str(args.tlog) if args.tlog else None, signing_key_path=args.signing_key)
         safety = SafetyOptions(_pick(args.max_error_m, cfg, "safety", "max_position_error_m", 5.0),
                                cfg.get("safety", "abort_hover_s", 1.0),
                                False if args.no_land else cfg.get("safety", "land", True))

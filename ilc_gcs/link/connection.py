@@ -24,6 +24,7 @@ from pymavlink import mavutil  # noqa: E402
 from protocol import mavlink_profile as prof  # noqa: E402
 from protocol.frames import euler_to_quaternion  # noqa: E402
 from protocol.lockstep import wait_readable  # noqa: E402
+from protocol.signing import SigningGuard, SigningKeyError, load_signing_key  # noqa: E402
 from protocol.peer_binding import PeerBinding, PeerWriter, StreamPeer, recv_datagram, resolve_address  # noqa: E402
 
 from .errors import CommandRefused, HeartbeatTimeout, LinkError, LinkLost, TelemetryError  # noqa: E402
@@ -53,6 +54,7 @@ class LinkOptions:
     command_timeout_s: float = 1.0
     command_retries: int = 3
     tlog_path: str | None = None
+    signing_key_path: str | None = None   # sign all we send; act only on frames signed with this key
 
     def __post_init__(self) -> None:
         if not self.connect:
@@ -85,6 +87,15 @@ class VehicleLink(Requests):
         except (OSError, ValueError) as exc:
             raise LinkError(f"cannot open {options.connect!r}: {exc}") from None
         self._udp = isinstance(self.conn, mavutil.mavudp)
+        self.conn.mav.robust_parsing = True     # a rejected frame is BAD_DATA, the rest of its datagram is kept
+        try:
+            self.signing = None if options.signing_key_path is None else \
+                SigningGuard(load_signing_key(options.signing_key_path), True, self.note)
+        except SigningKeyError as exc:
+            self.conn.close()
+            raise LinkError(str(exc)) from None
+        if self.signing is not None:
+            self.signing.install(self.conn, 0)  # before binding: an unsigned heartbeat cannot bind the link
         self._pending: list[Any] = []
         self.binding: PeerBinding[Any] | None = self._bind_datagrams() if self._udp else None
         self._tcpin: StreamPeer | None = None
@@ -143,9 +154,10 @@ class VehicleLink(Requests):
 
     # ----- lifecycle -----
     def close(self) -> None:
-        summary = self.binding.summary() if self.binding is not None else None
-        if summary is not None:
-            self.note(summary)
+        for summary in (self.binding.summary() if self.binding is not None else None,
+                        self.signing.summary() if self.signing is not None else None):
+            if summary is not None:
+                self.note(summary)
         if self.conn.logfile is not None:
             self.conn.logfile.close()
             self.conn.logfile = None
