@@ -6,7 +6,9 @@ Prints, in one run:
 2. the lockstep control steps/s of a minimal setpoint loop against a real sitl-plant process
    (one SET_ATTITUDE_TARGET, wait for the ATTITUDE of the new step), and the real-time factor
    at the control rate;
-3. the ratio of the two.
+3. the ratio of the two;
+4. the lockstep steps/s again with MAVLink 2 signing on both sides (``--signing-key`` on the plant
+   with ``--require-signing``, the client signing with pymavlink), and what signing costs.
 """
 from __future__ import annotations
 
@@ -16,6 +18,7 @@ import select
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -52,10 +55,10 @@ while True:
 class RawClient:
     """A minimal GCS socket: pack with pymavlink, parse with mav.parse_buffer."""
 
-    def __init__(self, port: int) -> None:
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    def __init__(self, port: int, sock: socket.socket | None = None, mav: object | None = None) -> None:
+        self.sock = sock if sock is not None else socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.addr = ("127.0.0.1", port)
-        self.mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+        self.mav = mav if mav is not None else mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
 
     def send_setpoint(self, thrust: float) -> None:
         msg = mavlink.MAVLink_set_attitude_target_message(0, 1, 1, 7, [1.0, 0.0, 0.0, 0.0], 0, 0, 0, thrust)
@@ -99,16 +102,21 @@ def _exchanges_per_s(c: "RawClient", n: int, thrust: float, warmup: int = 50) ->
     return n / (time.perf_counter() - t0)
 
 
-def lockstep(n: int, autopilot: str, extra: list[str]) -> float:
-    """Control steps per second of a setpoint -> ATTITUDE loop against the lockstep plant."""
-    with PlantProcess(["--autopilot", autopilot, "--clock", "lockstep", *extra]) as plant:
-        plant.command(prof.CMD_ITERATION_RESET, 0, 0, -10, 0, 1)
-        plant.conn.close()
-        plant.conn = None
-        c = RawClient(plant.port)
-        # the plant answers whoever talked to it: this socket joins its clients
-        c.sock.sendto(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(c.mav), c.addr)
-        return _exchanges_per_s(c, n, 0.523)
+def lockstep(n: int, autopilot: str, extra: list[str], key: bytes | None = None) -> float:
+    """Control steps per second of a setpoint -> ATTITUDE loop against the lockstep plant (signed with ``key``)."""
+    args = ["--autopilot", autopilot, "--clock", "lockstep", *extra]
+    with tempfile.TemporaryDirectory() as tmp:
+        if key is not None:
+            key_file = os.path.join(tmp, "key")
+            with open(os.open(key_file, os.O_WRONLY | os.O_CREAT, 0o600), "wb") as f:
+                f.write(key)
+            args += ["--signing-key", key_file, "--require-signing"]
+        with PlantProcess(args, signing_key=key) as plant:
+            plant.command(prof.CMD_ITERATION_RESET, 0, 0, -10, 0, 1)
+            # the plant is bound to this socket (docs/links.md): time the loop on it, with its parser
+            c = RawClient(plant.port, plant.conn.port, plant.conn.mav)
+            plant.drain()
+            return _exchanges_per_s(c, n, 0.523)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -131,6 +139,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"lockstep plant ({args.autopilot}, {args.rate_hz:g} Hz control, 1 kHz physics): {ls:8.0f} steps/s "
           f"= {ls / args.rate_hz:.1f}x real time (target >= 30x)")
     print(f"ratio lockstep / ping-pong: {ls / pp:.2f}")
+    signed = lockstep(args.n, args.autopilot, extra, key=os.urandom(32))
+    print(f"lockstep plant with MAVLink 2 signing (required, both sides): {signed:8.0f} steps/s "
+          f"= {signed / args.rate_hz:.1f}x real time; signing costs {100 * (1 - signed / ls):.1f} % (target < 15 %)")
     return 0
 
 

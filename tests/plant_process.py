@@ -29,7 +29,8 @@ def free_udp_port() -> int:
 class PlantProcess:
     """A plant process listening on udpin:127.0.0.1:<free port>, and a GCS-side connection to it."""
 
-    def __init__(self, args: list[str] | None = None, startup_timeout_s: float = 30.0, max_wall_s: float = 120.0) -> None:
+    def __init__(self, args: list[str] | None = None, startup_timeout_s: float = 30.0, max_wall_s: float = 120.0,
+                 signing_key: bytes | None = None) -> None:
         self.port = free_udp_port()
         self.args = list(args or [])
         self.startup_timeout_s = startup_timeout_s
@@ -37,6 +38,7 @@ class PlantProcess:
         self.proc: subprocess.Popen[bytes] | None = None
         self.conn: Any = None
         self.sysid = 1
+        self.signing_key = signing_key
 
     def __enter__(self) -> "PlantProcess":
         cmd = [sys.executable, "-m", "sitl_plant", "--out", f"udpin:127.0.0.1:{self.port}",
@@ -47,6 +49,8 @@ class PlantProcess:
                                                    source_component=mavlink.MAV_COMP_ID_MISSIONPLANNER)
             # the plant streams ~300 msg/s: a test that pauses reading must not overflow and lose an ACK
             self.conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 8 * 1024 * 1024)
+            if self.signing_key is not None:
+                self.conn.setup_signing(self.signing_key, sign_outgoing=True, link_id=0)
             deadline = time.monotonic() + self.startup_timeout_s
             while time.monotonic() < deadline:
                 if self.proc.poll() is not None:
