@@ -124,7 +124,7 @@ class SigningGuard:
         """The hash first, then the timestamp; a stream's timestamp moves only on a good frame."""
         signing = mav.signing
         self._failed_check = True
-        digest = hashlib.sha256(self.key + bytes(msgbuf[:-6])).digest()[:6]
+        digest = hashlib.sha256(signing.secret_key + bytes(msgbuf[:-6])).digest()[:6]
         if digest != bytes(msgbuf[-6:]):
             return self._reject("bad signature", src_system, src_component)
         tlow, thigh = struct.unpack("<IH", bytes(msgbuf[-12:-6]))
@@ -203,3 +203,29 @@ class SigningGuard:
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, self.state_path)
+
+    # ----- SETUP_SIGNING -----
+    def setup_signing(self, msg: Any, key_path: str | Path | None) -> str | None:
+        """MAVLink's SETUP_SIGNING, as ArduPilot takes it, but only when the message itself was signed
+        with the current key: the new key (an all-zero one, which would switch signing off, is refused)
+        and the initial timestamp, kept in ``key_path`` (mode 600). Returns why it was refused, or None."""
+        if not getattr(msg, "_signed", False):
+            return "SETUP_SIGNING refused: only over a signed link"
+        key = bytes(msg.secret_key)
+        if len(key) != KEY_BYTES or not any(key):
+            return "SETUP_SIGNING refused: an all-zero key would switch signing off"
+        self.key = key
+        for mav in self._mavs:
+            mav.signing.secret_key = key
+            mav.signing.timestamp = max(int(mav.signing.timestamp), int(msg.initial_timestamp))
+        if key_path is not None:
+            p = Path(key_path)
+            tmp = p.with_suffix(p.suffix + ".tmp")
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+            with os.fdopen(fd, "wb") as f:
+                f.write(key)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, p)
+        self.save_state()
+        return None

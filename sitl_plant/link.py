@@ -202,11 +202,21 @@ class Links:
     def __init__(self, outs: tuple[str, ...], sysid: int, compid: int, tlog_path: str | None,
                  signing: SigningOptions = SigningOptions()) -> None:
         self.signing = signing.guard(log_line)
+        self._key_path = signing.key_path
         self._tlog: BinaryIO | None = open(tlog_path, "wb") if tlog_path else None
         self.links = [Link(o, sysid, compid, self._tlog, signing=self.signing, link_id=i) for i, o in enumerate(outs)]
         if self.signing is not None:
             log_line(f"signing: on ({'required' if signing.require else 'unsigned accepted, logged once'}), "
                      f"timestamps kept in {self.signing.state_path}")
+
+    def setup_signing(self, msg: object) -> str | None:
+        """SETUP_SIGNING (protocol.signing.SigningGuard.setup_signing); the refusal, or None if applied."""
+        if self.signing is None:
+            return "SETUP_SIGNING refused: this plant was started without --signing-key"
+        refused = self.signing.setup_signing(msg, self._key_path)
+        if refused is None:
+            log_line("signing: key changed by SETUP_SIGNING (over a signed link); saved to the key file")
+        return refused
 
     def fds(self) -> list[int]:
         """The fds to wait on now (a tcpin link's change when a ground station connects)."""

@@ -211,6 +211,12 @@ class PlantServer:
             if reason:
                 self.statustext(mavlink.MAV_SEVERITY_WARNING, reason)
             return
+        if kind == "SETUP_SIGNING":
+            if self._for_us(msg):
+                refused = self.links.setup_signing(msg)
+                self.statustext(mavlink.MAV_SEVERITY_WARNING if refused else mavlink.MAV_SEVERITY_INFO,
+                                refused or "Signing key changed")
+            return
         if kind == "PARAM_REQUEST_LIST":
             if self._for_us(msg):
                 for i in range(len(self.params)):

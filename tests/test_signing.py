@@ -227,3 +227,19 @@ def test_unsigned_gcs_cannot_fly_a_signing_plant(tmp_path: Path) -> None:
     assert proc.returncode == 3, proc.stdout + proc.stderr
     assert "iter" not in proc.stdout                         # nothing was flown
     assert "rejecting frames: unsigned" in plant_log
+
+
+def test_setup_signing_only_over_a_signed_link(tmp_path: Path) -> None:
+    from plant_process import PlantProcess
+    old, new = bytes(range(32)), bytes(range(100, 132))
+    key = _key_file(tmp_path, old)
+    with PlantProcess(["--signing-key", str(key)], signing_key=None) as plant:     # unsigned accepted, logged once
+        plant.conn.mav.setup_signing_send(1, 1, list(new), 0)                        # unsigned: refused
+        assert plant.statustext("only over a signed link") is not None
+        assert key.read_bytes() == old
+    with PlantProcess(["--signing-key", str(key), "--require-signing"], signing_key=old) as plant:
+        plant.conn.mav.setup_signing_send(1, 1, list(new), now_ticks())             # signed with the old key
+        plant.conn.mav.signing.secret_key = new                                      # what the plant now signs with
+        assert plant.statustext("Signing key changed") is not None
+        assert key.read_bytes() == new and (key.stat().st_mode & 0o077) == 0
+        assert plant.param(prof.PARAM_CTRL_RATE_HZ) is not None                      # the new key flies
