@@ -105,6 +105,9 @@ class SigningGuard:
         self._failed_check = False
         self._mavs: list[Any] = []
         self._next_save_s = 0.0
+        self.report: Callable[[str], None] | None = None     # a STATUSTEXT sender for the periodic summary
+        self._next_report_s = 0.0
+        self._reported_total = 0
 
     # ----- setup -----
     def install(self, conn: Any, link_id: int) -> None:
@@ -185,6 +188,17 @@ class SigningGuard:
         if now_s >= self._next_save_s:
             self._next_save_s = now_s + period_s
             self.save_state()
+
+    def maybe_report(self, now_s: float, period_s: float = 10.0) -> None:
+        """A short summary through ``report`` (a STATUSTEXT) when more were rejected, at most every ``period_s``."""
+        total = sum(self.rejected.values())
+        if self.report is None or total == self._reported_total or now_s < self._next_report_s:
+            return
+        self._next_report_s = now_s + period_s
+        self._reported_total = total
+        r = self.rejected
+        self.report(f"Signing rejected {total}: u{r['unsigned']} b{r['bad signature']} "
+                    f"o{r['old timestamp']} l{r['unknown link']}")
 
     def save_state(self) -> None:
         """Write our timestamp and every stream's (write-and-rename, owner-only)."""

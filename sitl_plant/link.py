@@ -141,7 +141,9 @@ class Link:
         rejected frames) are skipped."""
         out: list[object] = []
         if self.signing is not None:
-            self.signing.maybe_save(time.monotonic())
+            now = time.monotonic()
+            self.signing.maybe_save(now)
+            self.signing.maybe_report(now)
         for _ in range(64):
             if self.binding is not None and self._tcpin is None:
                 try:
@@ -206,6 +208,8 @@ class Links:
         self._tlog: BinaryIO | None = open(tlog_path, "wb") if tlog_path else None
         self.links = [Link(o, sysid, compid, self._tlog, signing=self.signing, link_id=i) for i, o in enumerate(outs)]
         if self.signing is not None:
+            self.signing.report = lambda text: self.broadcast(
+                mavlink.MAVLink_statustext_message(mavlink.MAV_SEVERITY_WARNING, text[:50].encode(), 0, 0))
             log_line(f"signing: on ({'required' if signing.require else 'unsigned accepted, logged once'}), "
                      f"timestamps kept in {self.signing.state_path}")
 

@@ -210,6 +210,7 @@ def test_signing_plant_acts_on_no_forged_frame_while_a_signed_gcs_flies(tmp_path
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:] + plant_log[-2000:]
     assert attacker.frames == ATTACK_FRAMES
     assert _table(proc.stdout) == _table(clean.stdout)      # no step, reset, mode or PARAM_SET of theirs acted
+    assert "[vehicle] Signing rejected" in proc.stdout        # the plant's STATUSTEXT summary reached the GCS
     got = re.search(r"signing: rejected (\d+) frame\(s\) \(unsigned (\d+), bad signature (\d+), "
                     r"old timestamp (\d+), unknown link (\d+)\)", plant_log)
     assert got is not None, plant_log[-2000:]
@@ -243,3 +244,36 @@ def test_setup_signing_only_over_a_signed_link(tmp_path: Path) -> None:
         assert plant.statustext("Signing key changed") is not None
         assert key.read_bytes() == new and (key.stat().st_mode & 0o077) == 0
         assert plant.param(prof.PARAM_CTRL_RATE_HZ) is not None                      # the new key flies
+
+
+MAVPROXY = os.environ.get("MAVPROXY", "mavproxy.py")
+
+
+@pytest.mark.skipif(__import__("shutil").which(MAVPROXY) is None,
+                    reason="MAVProxy is not installed (not a dependency; MAVPROXY=/path/to/mavproxy.py to run this)")
+@pytest.mark.parametrize("signed", [True, False], ids=["signing-setup", "no-signing"])
+def test_mavproxy_controls_a_signing_plant_only_with_signing_setup(tmp_path: Path, signed: bool) -> None:
+    key = _key_file(tmp_path, b"staple-horse-42\n")          # MAVProxy hashes the first word only: no spaces
+    port = free_udp_port()
+    plant = subprocess.Popen([sys.executable, "-m", "sitl_plant", "--out", f"udpout:127.0.0.1:{port}", "--autopilot",
+                              "ardupilot", "--signing-key", str(key), "--require-signing", "--max-wall-s", "60"],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        cmd = "signing setup staple-horse-42" if signed else "status"
+        with open(tmp_path / "mp.out", "w") as session_log:
+            try:
+                subprocess.run([MAVPROXY, f"--master=udpin:127.0.0.1:{port}", f"--state-basedir={tmp_path}",
+                                "--non-interactive", f"--cmd={cmd}"], stdout=session_log, stderr=subprocess.STDOUT,
+                               timeout=15, cwd=tmp_path)
+            except subprocess.TimeoutExpired:
+                pass                                        # MAVProxy runs until stopped: 15 s is the session
+    finally:
+        plant.terminate()
+        out, _ = plant.communicate(timeout=20)
+    session = (tmp_path / "mp.out").read_text()
+    assert "Detected vehicle 1:1" in session
+    if signed:
+        assert re.search(r"Received \d+ parameters", session), session[-2000:]
+    else:
+        assert "parameters" not in session.replace("Received 0 parameters", "")
+        assert "rejecting frames: unsigned" in out
