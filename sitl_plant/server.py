@@ -21,6 +21,7 @@ from sitl_plant.config import PlantConfig
 from sitl_plant.ftp import nak_payload
 from sitl_plant.link import Link, Links, mavlink
 from sitl_plant.offboard import ModeRefusal
+from sitl_plant.lockstep_gate import answer_current_state, setpoint_steps
 from sitl_plant.params_table import STREAM_PARAMS, ParamError, ParamTable, build_specs
 from sitl_plant.personality import personality
 from sitl_plant.setpoints import SetpointError, decode_set_attitude_target
@@ -47,7 +48,7 @@ class PlantServer:
         # tens of seconds would look like a dead vehicle (sitl_plant/warmup.py)
         self.warmup_s = warm_up(cfg, self.pers, self._make_params)
         self.vehicle = Vehicle(cfg, self.pers, self.params)
-        self.links = Links(cfg.outs, cfg.sysid, prof.AUTOPILOT_COMPONENT_ID, cfg.tlog_path)
+        self.links = Links(cfg.outs, cfg.sysid, prof.AUTOPILOT_COMPONENT_ID, cfg.tlog_path, cfg.signing)
         rates = {msg: self.params.get(p) for p, msg in STREAM_PARAMS.items()}
         self.streams: dict[int, StreamSchedule] = {id(lk): StreamSchedule(rates) for lk in self.links.links}
         if cfg.epoch_unix_s is not None:
@@ -184,6 +185,10 @@ class PlantServer:
         """Dispatch one received message; bad content gets STATUSTEXT / a failed ACK, never an exception."""
         kind = msg.get_type()  # type: ignore[attr-defined]
         if kind == "SET_ATTITUDE_TARGET":
+            if lockstep and self._for_us(msg) and not setpoint_steps(msg, self.vehicle.t_us,
+                                                                     self.params.get(prof.PARAM_CTRL_RATE_HZ)):
+                answer_current_state(link, self.ctx)     # a duplicate or resend: the state, not a second step
+                return
             if self._setpoint(msg) and lockstep:
                 self.step()
             return
@@ -216,6 +221,12 @@ class PlantServer:
                                                           mavlink.MAV_RESULT_ACCEPTED if refusal is None else refusal.result))
             if refusal is not None:
                 self.statustext(mavlink.MAV_SEVERITY_WARNING, refusal.reason)
+            return
+        if kind == "SETUP_SIGNING":
+            if self._for_us(msg):
+                refused = self.links.setup_signing(msg)
+                self.statustext(mavlink.MAV_SEVERITY_WARNING if refused else mavlink.MAV_SEVERITY_INFO,
+                                refused or "Signing key changed")
             return
         if kind == "PARAM_REQUEST_LIST":
             if self._for_us(msg):
@@ -293,7 +304,6 @@ class PlantServer:
         signal.signal(signal.SIGTERM, stop)
         signal.signal(signal.SIGINT, stop)
         deadline = None if self.cfg.max_wall_s is None else time.monotonic() + self.cfg.max_wall_s
-        fds = self.links.fds()
         lockstep = self.cfg.clock == "lockstep"
         clock = None if lockstep else RealtimeClock(self.cfg.speed)
         stop_heartbeats = threading.Event()
@@ -314,7 +324,7 @@ class PlantServer:
                             clock.slip_to(self.vehicle.t_us)
                             break
                     wait = clock.wall_until(self.vehicle.t_us + ctrl_us)
-                readable = wait_readable(fds, min(wait, 0.5))
+                readable = wait_readable(self.links.fds(), min(wait, 0.5))
                 if readable:
                     self._receive_all(lockstep)
         finally:

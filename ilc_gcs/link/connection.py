@@ -15,6 +15,7 @@ import sys
 import time
 from collections import deque
 from dataclasses import dataclass
+from functools import partial
 from typing import Any, Callable
 
 os.environ.setdefault("MAVLINK20", "1")   # MAVLink 2 framing; must precede the mavutil import
@@ -23,8 +24,11 @@ from pymavlink import mavutil  # noqa: E402
 from protocol import mavlink_profile as prof  # noqa: E402
 from protocol.frames import euler_to_quaternion  # noqa: E402
 from protocol.lockstep import wait_readable  # noqa: E402
+from protocol.signing import SigningGuard, SigningKeyError, load_signing_key  # noqa: E402
+from protocol.peer_binding import PeerBinding, PeerWriter, StreamPeer, recv_datagram, resolve_address  # noqa: E402
 
 from .errors import CommandRefused, HeartbeatTimeout, LinkError, LinkLost, TelemetryError  # noqa: E402
+from .requests import Requests  # noqa: E402
 from .state import StateAssembler  # noqa: E402
 from .statuslog import StatusLog  # noqa: E402
 
@@ -50,6 +54,7 @@ class LinkOptions:
     command_timeout_s: float = 1.0
     command_retries: int = 3
     tlog_path: str | None = None
+    signing_key_path: str | None = None   # sign all we send; act only on frames signed with this key
 
     def __post_init__(self) -> None:
         if not self.connect:
@@ -57,6 +62,8 @@ class LinkOptions:
         for name in ("heartbeat_timeout_s", "loss_timeout_s", "command_timeout_s"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"link option {name} must be > 0, got {getattr(self, name)}")
+        if self.command_retries < 1:
+            raise ValueError(f"link option request_tries must be >= 1, got {self.command_retries}")
         if self.target_system is not None and not 1 <= self.target_system <= 255:
             raise ValueError(f"target system must be 1..255, got {self.target_system}")
 
@@ -67,7 +74,7 @@ def _text(value: Any) -> str:
     return str(value).rstrip("\x00")
 
 
-class VehicleLink:
+class VehicleLink(Requests):
     """The GCS end of one link: heartbeats both ways, commands, parameters, streams, setpoints."""
 
     def __init__(self, options: LinkOptions, on_statustext: Callable[[str], None] | None = None,
@@ -80,7 +87,22 @@ class VehicleLink:
         except (OSError, ValueError) as exc:
             raise LinkError(f"cannot open {options.connect!r}: {exc}") from None
         self._udp = isinstance(self.conn, mavutil.mavudp)
+        self.conn.mav.robust_parsing = True     # a rejected frame is BAD_DATA, the rest of its datagram is kept
+        try:
+            self.signing = None if options.signing_key_path is None else \
+                SigningGuard(load_signing_key(options.signing_key_path), True, self.note)
+        except SigningKeyError as exc:
+            self.conn.close()
+            raise LinkError(str(exc)) from None
+        if self.signing is not None:
+            self.signing.install(self.conn, 0)  # before binding: an unsigned heartbeat cannot bind the link
         self._pending: list[Any] = []
+        self.binding: PeerBinding[Any] | None = self._bind_datagrams() if self._udp else None
+        self._tcpin: StreamPeer | None = None
+        if isinstance(self.conn, mavutil.mavtcpin):
+            self.binding = PeerBinding(options.connect, "vehicle", options.loss_timeout_s, self._is_target_heartbeat,
+                                       self.note)
+            self._tcpin = StreamPeer(self.binding)
         if options.tlog_path:
             # mavfile.recv_msg writes this logfile, mavudp's does not: UDP receive logs in _recv_udp
             self.conn.setup_logfile(options.tlog_path, mode="wb")
@@ -100,6 +122,21 @@ class VehicleLink:
         self._busy_until = 0.0      # a command is waiting for its ACK until then (check_alive)
         self._busy_ended = 0.0
 
+    def _bind_datagrams(self) -> PeerBinding[Any]:
+        """udpin/udpbcast: bound to the first target heartbeat's address; udpout: to its destination
+        (protocol.peer_binding, docs/links.md). What this link sends goes to the bound vehicle only."""
+        conn = self.conn
+        configured = None
+        if not conn.udp_server and not conn.broadcast:
+            try:
+                configured = resolve_address(*conn.destination_addr)
+            except OSError as exc:
+                raise LinkError(f"cannot resolve {self.options.connect!r}: {exc}") from None
+        binding: PeerBinding[Any] = PeerBinding(self.options.connect, "vehicle", self.options.loss_timeout_s,
+                                                self._is_target_heartbeat, self.note, configured)
+        conn.mav.file = PeerWriter(conn.port, binding, None if conn.udp_server else conn.write)
+        return binding
+
     def _log(self, msg: Any) -> None:
         """One tlog record, exactly as mavfile.recv_msg writes it (Unix time in us, then the packet)."""
         if self.conn.logfile is not None and msg.get_type() != "BAD_DATA":
@@ -112,8 +149,16 @@ class VehicleLink:
         else:
             print(f"[gcs] warning: {text}", file=sys.stderr, flush=True)
 
+    def note(self, text: str) -> None:
+        """A ground-station log line about the link (``[gcs] ...`` on stderr)."""
+        print(f"[gcs] {text}", file=sys.stderr, flush=True)
+
     # ----- lifecycle -----
     def close(self) -> None:
+        for summary in (self.binding.summary() if self.binding is not None else None,
+                        self.signing.summary() if self.signing is not None else None):
+            if summary is not None:
+                self.note(summary)
         if self.conn.logfile is not None:
             self.conn.logfile.close()
             self.conn.logfile = None
@@ -152,7 +197,7 @@ class VehicleLink:
                 pass        # udpin before the vehicle has spoken: nowhere to send yet
 
     def _is_target_heartbeat(self, msg: Any) -> bool:
-        if msg.get_srcComponent() != self.target_component or not self.conn.probably_vehicle_heartbeat(msg):
+        if msg.get_type() != "HEARTBEAT" or msg.get_srcComponent() != self.target_component or not self.conn.probably_vehicle_heartbeat(msg):
             return False
         return self.target_system is None or msg.get_srcSystem() == self.target_system
 
@@ -166,8 +211,8 @@ class VehicleLink:
                 self.heartbeat = msg
                 self.last_heartbeat_mono = time.monotonic()
             return
-        if src != self.target_system:
-            return
+        if src != self.target_system or msg.get_srcComponent() != self.target_component:
+            return          # another system or component (on the bound address) moves nothing
         if self.state.feed(msg):
             return
         if kind == "STATUSTEXT":
@@ -176,7 +221,8 @@ class VehicleLink:
             if self.on_statustext is not None:
                 self.on_statustext(text)
         elif kind == "COMMAND_ACK":
-            self.acks.append(msg)
+            if getattr(msg, "target_system", 0) in (0, self.options.source_system):
+                self.acks.append(msg)
         elif kind == "PARAM_VALUE":
             self.params[_text(msg.param_id)] = float(msg.param_value)
 
@@ -201,20 +247,33 @@ class VehicleLink:
             ready = wait_readable([self.conn.port], timeout_s)
             if not ready:
                 return None
-            data = self.conn.recv()
-            if not data:
+            got = recv_datagram(self.conn.port)
+            if got is None:
                 return None
-            try:
-                msgs = self.conn.mav.parse_buffer(data)
-            except mavlink.MAVError:
-                msgs = None
-            self._pending.extend(m for m in (msgs or []) if m.get_type() != "BAD_DATA")
+            data, addr = got
+            assert self.binding is not None
+            msgs = self.binding.admit(addr, len(data), time.monotonic(), partial(self._parse_datagram, data))
+            self._pending.extend(msgs or [])
             if not self._pending:
                 return None
         msg = self._pending.pop(0)
         if self.conn.logfile is not None:
             self._log(msg)
         return msg
+
+    def _parse_datagram(self, data: bytes) -> list[Any]:
+        """The whole packets of one datagram (a truncated tail is dropped with the datagram)."""
+        mav = self.conn.mav
+        try:
+            msgs = mav.parse_buffer(data) or []
+        except mavlink.MAVError:
+            msgs = []
+        if mav.buf_len() > 0:
+            mav.buf = bytearray()
+            mav.buf_index = 0
+            mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+            mav.have_prefix_error = False
+        return [m for m in msgs if m.get_type() != "BAD_DATA"]
 
     def poll(self, timeout_s: float) -> Any:
         """Receive and dispatch at most one message, waiting up to timeout_s; returns it or None."""
@@ -224,6 +283,9 @@ class VehicleLink:
                 msg = self._recv_udp(max(0.0, timeout_s))
             else:
                 msg = self.conn.recv_match(blocking=True, timeout=max(0.0, timeout_s))
+                if msg is not None and self._tcpin is not None \
+                        and not self._tcpin.admit(self.conn.port, 0, time.monotonic(), lambda: [msg]):
+                    msg = None          # a new TCP connection that has not sent the vehicle's heartbeat yet
         except ConnectionRefusedError:
             msg = None                  # ICMP from a peer that went away: the watchdog decides
         except OSError as exc:
@@ -318,48 +380,15 @@ class VehicleLink:
         self.conn.mav.command_long_send(self.target_system or 0, self.target_component,
                                         mavlink.MAV_CMD_REQUEST_MESSAGE, 0, msg_id, 0, 0, 0, 0, 0, 0)
 
-    # ----- parameters -----
-    def read_param(self, name: str, timeout_s: float = 1.0, retries: int = 3) -> float | None:
-        """PARAM_REQUEST_READ; the value, or None if the vehicle does not answer (unknown name)."""
-        self.params.pop(name, None)
-        for _ in range(retries):
-            self.conn.mav.param_request_read_send(self.target_system or 0, self.target_component, name.encode(), -1)
-            deadline = time.monotonic() + timeout_s
-            while name not in self.params and time.monotonic() < deadline:
-                self.poll(0.05)
-            if name in self.params:
-                return self.params[name]
-        return None
-
-    def require_param(self, name: str) -> float:
-        value = self.read_param(name)
-        if value is None:
-            raise LinkError(f"parameter {name} not answered by system {self.target_system}")
-        return value
-
-    def set_param(self, name: str, value: float, timeout_s: float = 1.0, retries: int = 3) -> float:
-        """PARAM_SET and read the echo back; LinkError unless the vehicle stored ``value``."""
-        for _ in range(retries):
-            self.params.pop(name, None)
-            self.conn.mav.param_set_send(self.target_system or 0, self.target_component, name.encode(), float(value),
-                                         mavlink.MAV_PARAM_TYPE_REAL32)
-            deadline = time.monotonic() + timeout_s
-            while name not in self.params and time.monotonic() < deadline:
-                self.poll(0.05)
-            if name in self.params:
-                got = self.params[name]
-                if abs(got - float(value)) > 1e-6 * max(1.0, abs(float(value))):
-                    raise LinkError(f"parameter {name}: set {value:g}, vehicle kept {got:g}")
-                return got
-        raise LinkError(f"parameter {name}: no PARAM_VALUE echo after {retries} tries")
-
     # ----- setpoints -----
     def send_attitude_target(self, roll_rad: float, pitch_rad: float, yaw_rad: float,
-                             rates_frd_rad_s: tuple[float, float, float] | None, thrust_norm: float) -> None:
-        """SET_ATTITUDE_TARGET: q (NED -> FRD, protocol.frames), FRD body rates (all three or none), thrust 0..1."""
+                             rates_frd_rad_s: tuple[float, float, float] | None, thrust_norm: float,
+                             time_boot_ms: int = 0) -> None:
+        """SET_ATTITUDE_TARGET: q (NED -> FRD, protocol.frames), FRD body rates (all three or none), thrust 0..1;
+        ``time_boot_ms`` is 0 but in lockstep (protocol.mavlink_profile.lockstep_stamp_steps)."""
         q = euler_to_quaternion(roll_rad, pitch_rad, yaw_rad)
         mask = 0 if rates_frd_rad_s is not None else prof.TYPEMASK_BODY_RATES_IGNORE
         p, qr, r = rates_frd_rad_s if rates_frd_rad_s is not None else (0.0, 0.0, 0.0)
         thrust = min(max(float(thrust_norm), 0.0), 1.0)
-        self.conn.mav.set_attitude_target_send(0, self.target_system or 0, self.target_component, mask, list(q),
+        self.conn.mav.set_attitude_target_send(int(time_boot_ms), self.target_system or 0, self.target_component, mask, list(q),
                                                float(p), float(qr), float(r), thrust)
