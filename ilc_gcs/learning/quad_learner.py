@@ -28,6 +28,9 @@ from protocol.frames import body_rates_from_euler_rates, euler_rates_from_body_r
 from protocol.summary import summarize
 from protocol.types import AttitudeThrustTarget, VehicleState
 
+from ..estimation.iteration import IterationEstimator, IterationSettings
+from ..estimation.kalman import EstimatorSettings, StateEstimator, accel_command_thesis
+from ..estimation.noise import NoiseEstimate, NoiseMeter
 from .laws import LawConfig, PDILC, make_law
 from .learner import IterationOutcome
 from .memory import IterationMemory
@@ -36,6 +39,8 @@ from .schedules import make_schedule
 from .quad_outer import desired_attitude
 
 CHANNELS = ("u1", "ux", "uy", "dux", "duy")
+NOISE_UPDATE_SAMPLES = 20         # how often (samples) the noise estimate re-tunes the online filter
+NOISE_PROBE_SEED = 20120          # the noise_power probe's seed (any fixed value)
 
 
 @dataclass(frozen=True)
@@ -75,6 +80,14 @@ class LearnerConfig:
     turn runs away (eq. 5.2's roll and pitch disturbance alone take 17 % of the OS4's rotor range).
 
     ``compensate_yaw``: rotate the learned (u_x, u_y) into the measured heading (quad_outer).
+
+    ``max_tilt_rate_rad_s``: the largest roll and pitch rate the learner commands, and the bound of
+    its stored du_x, du_y (which are rates of the normalized horizontal acceleration, ~ rad/s): a rate
+    command beyond what the attitude loop can follow only saturates the rotors (clean missions need
+    under 0.8 rad/s; a non-repeating disturbance learned at high frequency asked for tens).
+
+    ``estimation``: the online state estimator (ilc_gcs.estimation.kalman); ``iteration``: the
+    learning gain from the data and forgetting (ilc_gcs.estimation.iteration).
     """
 
     control_rate_hz: float = 100.0
@@ -90,6 +103,9 @@ class LearnerConfig:
     thrust_headroom: float = 0.0
     yaw_rad: float = 0.0                  # heading offset added to the mission's own yaw (rad)
     compensate_yaw: bool = True
+    max_tilt_rate_rad_s: float = 3.0
+    estimation: EstimatorSettings = field(default_factory=EstimatorSettings)
+    iteration: IterationSettings = field(default_factory=IterationSettings)
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.control_rate_hz) and self.control_rate_hz > 0):
@@ -140,8 +156,9 @@ class QuadLearner:
         kd = [g * dz, dx, dy, dx, dy]
         qf = QFilter(self.config.qfilter_hz, self.config.control_rate_hz) if self.config.qfilter_hz else None
         big = self.config.thrust_limit_m_s2
+        du = self.config.max_tilt_rate_rad_s
         cfg = LawConfig(qfilter=qf, lead_samples=self.config.leads,
-                        u_min=(0.0, -0.95, -0.95, -1e3, -1e3), u_max=(big, 0.95, 0.95, 1e3, 1e3))
+                        u_min=(0.0, -0.95, -0.95, -du, -du), u_max=(big, 0.95, 0.95, du, du))
         schedule = make_schedule(self.config.schedule, self.config.schedule_s_max,
                                  self.config.schedule_error_threshold_m) if self.config.law.startswith("spd") else None
         self._law: PDILC = make_law(self.config.law, kp, kd, memory, cfg, schedule=schedule)
@@ -155,6 +172,13 @@ class QuadLearner:
         self._active = False
         yaw_d = np.unwrap(self._des.yaw_rad)
         self._yaw_rate = np.gradient(yaw_d, self.config.dt_s) if n > 1 else np.zeros(n)
+        self._estimator = StateEstimator(self.config.estimation, dt)
+        self._meter = NoiseMeter(dt, n)
+        self.noise: NoiseEstimate | None = None      # the last measurement-noise estimate
+        u_ref = np.zeros((n, len(CHANNELS)))
+        u_ref[:, 0] = g
+        self._iteration = IterationEstimator(self.config.iteration, u_ref, self.config.control_rate_hz)
+        self._u_before: NDArray[np.float64] | None = None
 
     @property
     def grid_t_s(self) -> NDArray[np.float64]:
@@ -179,7 +203,19 @@ class QuadLearner:
         self._prev_e_vel = None
         self._applied[:] = np.nan
         self._active = True
+        self._u_before = self.memory.u.copy()
+        self._meter.reset()
+        self._estimator.set_noise(self.noise)
+        self._estimator.begin()
         return self._law.k_next
+
+    @property
+    def estimator(self) -> StateEstimator:
+        return self._estimator
+
+    @property
+    def iteration_estimator(self) -> IterationEstimator:
+        return self._iteration
 
     def setpoint(self, i: int, state: VehicleState) -> AttitudeThrustTarget:
         """The attitude+thrust target for grid sample i, from the state measured at t_i."""
@@ -190,11 +226,14 @@ class QuadLearner:
         droll, _, dyaw = euler_rates_from_body_rates(state.roll_rad, state.pitch_rad, state.rollspeed_rad_s,
                                                      state.pitchspeed_rad_s, state.yawspeed_rad_s)
         vel = ned_to_thesis_position(np.array([state.vn_m_s, state.ve_m_s, state.vd_m_s]))
+        meas_pos, meas_vel = pos, vel
+        pos, vel = self._estimator.update(pos, vel)
         d = self._des
         e_pos = d.pos_m[i] - pos
         e_vel = d.vel_m_s[i] - vel
         # acceleration error: backward difference of the velocity error, i.e. measured acceleration
         # (v_i - v_{i-1}) / T against the desired one taken the same way, so that both lag T/2 alike
+        # (with noise, of the filtered velocity: a noisy position is never differenced twice)
         e_acc = np.zeros(3) if self._prev_e_vel is None else (e_vel - self._prev_e_vel) / self.config.dt_s
         self._prev_e_vel = e_vel
         e = np.array([e_pos[2], e_pos[0], e_pos[1], e_vel[0], e_vel[1]])
@@ -206,6 +245,13 @@ class QuadLearner:
         else:
             att = desired_attitude(u[1], u[2], u[3], u[4], state.roll_rad, droll)
         thrust = min(max(u[0], 0.0), self.config.thrust_limit_m_s2)
+        accel = accel_command_thesis(thrust, state.roll_rad, state.pitch_rad, state.yaw_rad, self.config.gravity_m_s2)
+        self._estimator.command(accel)
+        self._meter.add(meas_pos, meas_vel, accel)
+        if self.config.estimation.kind == "kalman" and (i + 1) % NOISE_UPDATE_SAMPLES == 0:
+            est = self._meter.estimate()
+            if est is not None and (self.noise is None or est.samples >= self.noise.samples // 2):
+                self._estimator.set_noise(est)
         self._ff[i] = self._law.feedforward(i)
         self._applied[i] = (thrust, att.ux_used, att.uy_used, u[3], u[4])
         self._e[i] = e
@@ -213,8 +259,9 @@ class QuadLearner:
         self._pos[i] = pos
         self._ang[i] = (state.roll_rad, state.pitch_rad, state.yaw_rad)
         yaw = self.config.yaw_rad + float(d.yaw_rad[i])          # eq. 4.83: the mission's yaw (0 in chapter 5)
-        p, q, r = body_rates_from_euler_rates(att.roll_rad, att.pitch_rad, att.roll_rate_rad_s,
-                                              att.pitch_rate_rad_s, float(self._yaw_rate[i]))
+        lim = self.config.max_tilt_rate_rad_s
+        p, q, r = body_rates_from_euler_rates(att.roll_rad, att.pitch_rad, min(max(att.roll_rate_rad_s, -lim), lim),
+                                              min(max(att.pitch_rate_rad_s, -lim), lim), float(self._yaw_rate[i]))
         return AttitudeThrustTarget(att.roll_rad, att.pitch_rad, yaw, p, q, r, thrust)
 
     @property
@@ -243,12 +290,52 @@ class QuadLearner:
         if missing.any():
             raise RuntimeError(f"iteration incomplete: no setpoint at sample {int(np.argmax(missing))}; abort it instead")
         self._commit_table()
+        factor = self._law.factor
         self._law.end_iteration(summary.max_position_error_m)
         self._active = False
+        est = self._meter.estimate()
+        if est is not None:
+            self.noise = est
+        assert self._u_before is not None
+        power = self.noise_power(factor)
+        self.memory.u = self._iteration.blend(self._u_before, self.memory.u, power)
         errors = {"e_x_m": err[:, 0].copy(), "e_y_m": err[:, 1].copy(), "e_z_m": err[:, 2].copy()}
         return IterationOutcome(summary, self.grid_t_s.copy(), self._pos.copy(), self._des.pos_m.copy(),
                                 self._ang.copy(), errors)
 
     def abort_iteration(self, reason: str) -> None:
         self._law.abort_iteration()
+        self._iteration.forget_history()
         self._active = False
+
+    def noise_power(self, factor: float) -> NDArray[np.float64]:
+        """Per channel, the mean square of the Q-filtered feedback that measurement noise alone causes:
+        white noise of the estimated level run through the estimator and the law's online gains
+        (seeded: a pure function of the estimate). Zero when the estimator sees no noise."""
+        n, m = self._ff.shape
+        cfg = self.config
+        if self.noise is None or cfg.estimation.kind == "none":
+            return np.zeros(m)
+        probe = StateEstimator(cfg.estimation, cfg.dt_s)
+        probe.set_noise(self.noise)
+        if not probe.filtering:
+            return np.zeros(m)
+        rng = np.random.default_rng(NOISE_PROBE_SEED)
+        sp = np.asarray(self.noise.position_m if cfg.estimation.position_noise_m is None
+                        else (cfg.estimation.position_noise_m,) * 3)
+        sv = np.asarray(self.noise.velocity_m_s if cfg.estimation.velocity_noise_m_s is None
+                        else (cfg.estimation.velocity_noise_m_s,) * 3)
+        probe.begin()
+        zero = np.zeros(3)
+        probe.update(zero, zero)
+        ep, ev = np.zeros((n, 3)), np.zeros((n, 3))
+        for i in range(n):
+            ep[i], ev[i] = probe.update(rng.normal(0.0, 1.0, 3) * sp, rng.normal(0.0, 1.0, 3) * sv)
+        ea = np.vstack([np.zeros((1, 3)), np.diff(ev, axis=0) / cfg.dt_s])
+        e = np.column_stack([ep[:, 2], ep[:, 0], ep[:, 1], ev[:, 0], ev[:, 1]])
+        de = np.column_stack([ev[:, 2], ev[:, 0], ev[:, 1], ea[:, 0], ea[:, 1]])
+        law = self._law
+        fb = factor * (e * np.asarray(law.gains.kp_on) + de * np.asarray(law.gains.kd_on))
+        if law.config.qfilter is not None:
+            fb = law.config.qfilter.apply(fb)
+        return np.asarray(np.mean(fb ** 2, axis=0))

@@ -1,0 +1,15 @@
+"""State and noise estimation for the learner: what it feeds on instead of raw telemetry samples.
+
+* :mod:`.noise`: the measurement-noise level estimated from the data (differences of the measured
+  position and velocity against the commanded acceleration, robust to outliers);
+* :mod:`.kalman`: an online Kalman filter per axis on position, velocity and an acceleration bias,
+  at the control rate, its steady-state gain from scipy's discrete algebraic Riccati solver;
+* :mod:`.iteration`: the iteration-domain estimate of the repeating input correction (after
+  Mueller, Schoellig and D'Andrea 2012): the learning gain from the data, and forgetting.
+"""
+from .iteration import IterationEstimator, IterationSettings
+from .kalman import AxisKalman, EstimatorSettings, StateEstimator
+from .noise import NoiseEstimate, NoiseMeter
+
+__all__ = ["AxisKalman", "EstimatorSettings", "IterationEstimator", "IterationSettings", "NoiseEstimate",
+           "NoiseMeter", "StateEstimator"]

@@ -1,0 +1,109 @@
+"""Robustness benchmark: the ground station against sitl-plant under noise, random disturbance, a
+heavier vehicle and yaw (python scripts/bench_robustness.py --help).
+
+Each scenario starts a real ``sitl-plant --clock lockstep`` and a real ``ilc-gcs fly`` process
+talking MAVLink over UDP loopback, eq. 5.2 on unless the scenario says otherwise, and prints one
+table: scenario, max position error per iteration (measured, and true where the plant publishes
+its ground truth), aborts, saturated fraction, wall time.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests"))
+from gcs_process import free_udp_port, gcs_command, start_plant, stop  # noqa: E402
+
+EQ52 = ["--disturbance", "repetitive"]
+NOISE = ["--noise-pos-m", "0.005", "--noise-att-rad", "0.0035"]
+HEAVY = ["--param", "MDL_MASS_KG=0.676", "--param", "MDL_IXX=0.007474", "--param", "MDL_IYY=0.00747",
+         "--param", "MDL_IZZ=0.013452"]
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One row of the table: plant options, mission, iterations."""
+
+    name: str
+    plant_args: tuple[str, ...]
+    mission: str
+    iterations: int
+    gcs_args: tuple[str, ...] = ()
+
+
+SCENARIOS: tuple[Scenario, ...] = (
+    Scenario("clean takeoff", tuple(EQ52), "takeoff", 9),
+    Scenario("clean xy", tuple(EQ52), "xy", 9),
+    Scenario("noise takeoff", (*EQ52, *NOISE), "takeoff", 50),
+    Scenario("noise xy", (*EQ52, *NOISE), "xy", 50),
+    Scenario("noise circle", (*EQ52, *NOISE), "circle", 50),
+    Scenario("random dist. xy", ("--disturbance", "random"), "xy", 30),
+    Scenario("random dist. takeoff", ("--disturbance", "random"), "takeoff", 30),
+    Scenario("mass +30% takeoff", (*EQ52, *HEAVY), "takeoff", 15),
+    Scenario("mass +30% xy", (*EQ52, *HEAVY), "xy", 15),
+    Scenario("mass +30% circle", (*EQ52, *HEAVY), "circle", 15),
+    Scenario("mass +15% xy", (*EQ52, "--param", "MDL_MASS_KG=0.598"), "xy", 9),
+    Scenario("mass +30% half dist. xy", ("--disturbance", "repetitive", "--disturbance-level", "0.5", *HEAVY), "xy", 9),
+)
+
+
+def run(s: Scenario, timeout_s: float) -> dict:
+    """Fly one scenario; its report (iterations, rc) as a dict."""
+    port = free_udp_port()
+    with tempfile.TemporaryDirectory() as tmp:
+        report = Path(tmp) / "report.json"
+        plant = start_plant(port, ["--clock", "lockstep", *s.plant_args], max_wall_s=timeout_s + 30)
+        t0 = time.perf_counter()
+        try:
+            proc = subprocess.run(gcs_command(port, ["--mission", s.mission, "--iterations", str(s.iterations),
+                                                     "--json", str(report), *s.gcs_args]),
+                                  capture_output=True, text=True, timeout=timeout_s)
+        finally:
+            stop(plant)
+        wall = time.perf_counter() - t0
+        data = json.loads(report.read_text()) if report.exists() else {"iterations": []}
+    data["rc"], data["wall_s"], data["stdout"], data["stderr"] = proc.returncode, wall, proc.stdout, proc.stderr
+    return data
+
+
+def _fmt(values: list[float]) -> str:
+    return " ".join(f"{v:.2g}" for v in values)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--only", action="append", default=[], help="run only scenarios whose name contains this")
+    p.add_argument("--timeout-s", type=float, default=900.0, help="per scenario (default: 900)")
+    p.add_argument("--json", type=Path, help="write every scenario's figures here")
+    args = p.parse_args(argv)
+    rows = [s for s in SCENARIOS if not args.only or any(o in s.name for o in args.only)]
+    out = {}
+    print("| scenario | max position error per iteration, m (measured) | true | aborts | saturated fraction | wall s |")
+    print("|---|---|---|---|---|---|")
+    for s in rows:
+        d = run(s, args.timeout_s)
+        its = d["iterations"]
+        meas = [max(it["e_x_m"], it["e_y_m"], it["e_z_m"]) for it in its]
+        true = [it["true_max_position_error_m"] for it in its if it.get("true_max_position_error_m") is not None]
+        sat = [it["saturated_fraction"] for it in its if it.get("saturated_fraction") is not None]
+        aborts = sum(1 for it in its if it["aborted"])
+        print(f"| {s.name} | {_fmt(meas)} | {_fmt(true) or '-'} | {aborts} (rc {d['rc']}) | "
+              f"{_fmt(sat) or '-'} | {d['wall_s']:.0f} |", flush=True)
+        out[s.name] = {"measured_m": meas, "true_m": true, "saturated_fraction": sat, "aborts": aborts,
+                       "rc": d["rc"], "wall_s": d["wall_s"]}
+        if d["rc"] not in (0, 1):
+            print(d["stderr"][-2000:], file=sys.stderr)
+    if args.json is not None:
+        args.json.write_text(json.dumps(out, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
