@@ -17,6 +17,23 @@ keys, wrong types and bad values are errors that name the file, section and key:
     control_rate_hz = 100.0
     qfilter_hz = 10.0         # 0 disables the Q-filter
     lead_samples = [1, 2, 2, 2, 2]   # per channel (u1, ux, uy, dux, duy), or one integer
+    learning_gain = "auto"    # iteration-domain gain: "auto" (from the data) or a number in (0, 1]
+    min_learning_gain = 0.1   # floor of the data-driven gain (per iteration; 0: the update may switch off)
+    forgetting = 0.0          # per iteration, fraction pulled back to the hover table (1 - lambda)
+    band_split_hz = 3.0       # the innovation is judged below and above this frequency (Hz)
+    trust_recovery = 0.25     # per iteration, how much trust a band that repeats again regains
+    thrust_headroom = 0.0     # fraction of the maximum thrust kept free for the attitude loop
+    max_tilt_rate_rad_s = 3.0 # largest roll/pitch rate commanded, bound of the stored du_x, du_y
+    noisy_schedule_s_max = 2.0  # cap of the SPD factor s(k) while measurement noise is seen
+
+    [estimation]              # the online state estimator (ilc_gcs/estimation)
+    kind = "kalman"           # kalman, or none (raw telemetry)
+    position_noise_m = "auto" # measurement noise std (m), or "auto": estimated from the data
+    velocity_noise_m_s = "auto"
+    noise_floor_m = 0.0005    # below this position noise (and the next) measurements pass through
+    velocity_noise_floor_m_s = 0.002
+    accel_noise_m_s2 = 0.5    # unmodelled white acceleration (m/s^2)
+    bias_walk_m_s2 = 0.1      # acceleration-bias change per control period (m/s^2)
 
     [gains]                   # outer-loop gains on (x, y, z), sampled-link defaults (docs/gcs_gains.md)
     kp_xyz = [2.0, 2.0, 12.0]
@@ -49,7 +66,21 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from .estimation import EstimatorSettings, IterationSettings
 from .missions import Trajectory, TrajectoryFileError, load_trajectory, mission_from_toml_dict
+
+
+def estimation_settings(cfg: "GcsConfig") -> EstimatorSettings:
+    """[estimation] over the defaults of EstimatorSettings."""
+    d = EstimatorSettings()
+    return EstimatorSettings(**{k: cfg.get("estimation", k, getattr(d, k)) for k in SCHEMA["estimation"]})
+
+
+def iteration_settings(cfg: "GcsConfig") -> IterationSettings:
+    """The iteration-domain keys of [learner] over the defaults of IterationSettings."""
+    d = IterationSettings()
+    keys = ("learning_gain", "min_learning_gain", "forgetting", "band_split_hz", "trust_recovery")
+    return IterationSettings(**{k: cfg.get("learner", k, getattr(d, k)) for k in keys})
 
 
 class ConfigError(ValueError):
@@ -57,11 +88,17 @@ class ConfigError(ValueError):
 
 
 NUM, INT, STR, BOOL, VEC3 = "number", "integer", "string", "boolean", "list of 3 numbers"
+NUM_AUTO = "number >= 0 or \"auto\""
 LEADS = "integer or list of 5 integers"
 SCHEMA: dict[str, dict[str, str]] = {
     "mission": {"name": STR, "file": STR, "origin_up_m": "number or \"auto\"", "segment": "segments", "yaw_rad": NUM},
     "learner": {"law": STR, "schedule": STR, "schedule_s_max": NUM, "schedule_error_threshold_m": NUM,
-                "control_rate_hz": NUM, "qfilter_hz": NUM, "lead_samples": LEADS},
+                "control_rate_hz": NUM, "qfilter_hz": NUM, "lead_samples": LEADS,
+                "learning_gain": NUM_AUTO, "min_learning_gain": NUM, "forgetting": NUM, "band_split_hz": NUM,
+                "trust_recovery": NUM, "thrust_headroom": NUM, "max_tilt_rate_rad_s": NUM,
+                "noisy_schedule_s_max": NUM},
+    "estimation": {"kind": STR, "position_noise_m": NUM_AUTO, "velocity_noise_m_s": NUM_AUTO, "noise_floor_m": NUM,
+                   "velocity_noise_floor_m_s": NUM, "accel_noise_m_s2": NUM, "bias_walk_m_s2": NUM},
     "gains": {"kp_xyz": VEC3, "kd_xyz": VEC3},
     "link": {"connect": STR, "vehicle": STR, "target_system": INT, "heartbeat_timeout_s": NUM, "loss_timeout_s": NUM},
     "safety": {"max_position_error_m": NUM, "land": BOOL, "abort_hover_s": NUM},
@@ -89,6 +126,12 @@ class GcsConfig:
 def _check(path: Path, section: str, key: str, kind: str, value: Any) -> Any:
     where = f"{path}: [{section}] {key}"
     is_num = isinstance(value, (int, float)) and not isinstance(value, bool)
+    if kind == NUM_AUTO:
+        if value == "auto":
+            return None
+        if not is_num or not math.isfinite(value) or value < 0:
+            raise ConfigError(f"{where} must be a number >= 0 or \"auto\", got {value!r}")
+        return float(value)
     if kind == NUM:
         if not is_num or not math.isfinite(value):
             raise ConfigError(f"{where} must be a finite number, got {value!r}")

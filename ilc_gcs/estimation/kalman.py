@@ -25,6 +25,7 @@ from scipy.linalg import solve_discrete_are
 from .noise import NoiseEstimate
 
 MIN_STD_P_M, MIN_STD_V_M_S = 1e-5, 1e-4
+PRIOR_SIGMAS = 4.0
 REGAIN_RATIO = 1.2         # recompute the gain when a noise level moves by more than this factor
 
 
@@ -108,6 +109,7 @@ class StateEstimator:
         self._levels: tuple[tuple[float, float], ...] | None = None
         self._a_prev = np.zeros(3)
         self._started = False
+        self._prior: NDArray[np.float64] | None = None
 
     @property
     def filtering(self) -> bool:
@@ -140,20 +142,30 @@ class StateEstimator:
         else:
             self._started = False
 
-    def begin(self) -> None:
-        """A new iteration: the next measurement initialises the state."""
+    def begin(self, prior_pos_m: NDArray[np.float64] | None = None) -> None:
+        """A new iteration: the next measurement initialises the state. ``prior_pos_m``: where the
+        vehicle was put (the reset pose, or the settled start): the position starts there unless the
+        first measurement is more than PRIOR_SIGMAS noise deviations from it. The steady-state gain
+        corrects the position slowly when the velocity is measured well (about 10 s at 5 mm, 0.5 mm/s),
+        so starting from one noisy sample would carry that sample's error through the iteration."""
         self._started = False
         self._a_prev = np.zeros(3)
+        self._prior = None if prior_pos_m is None else np.asarray(prior_pos_m, dtype=float)
 
     def update(self, pos_m: NDArray[np.float64], vel_m_s: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Estimated (position, velocity) at this sample from the measured ones."""
         if self._axes is None:
             return pos_m, vel_m_s
         if not self._started:
-            for ax, p, v in zip(self._axes, pos_m, vel_m_s):
+            start = pos_m.copy()
+            if self._prior is not None and self._levels is not None:
+                sigma = np.array([lv[0] for lv in self._levels])
+                near = np.abs(pos_m - self._prior) <= PRIOR_SIGMAS * np.maximum(sigma, MIN_STD_P_M)
+                start = np.where(near, self._prior, pos_m)
+            for ax, p, v in zip(self._axes, start, vel_m_s):
                 ax.reset(float(p), float(v))
             self._started = True
-            return pos_m.copy(), vel_m_s.copy()
+            return start, vel_m_s.copy()
         out = [ax.update(float(p), float(v), float(a)) for ax, p, v, a in zip(self._axes, pos_m, vel_m_s, self._a_prev)]
         return np.array([o[0] for o in out]), np.array([o[1] for o in out])
 

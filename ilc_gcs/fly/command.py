@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ..config import ConfigError, GcsConfig, load_config
+from ..config import ConfigError, GcsConfig, estimation_settings, iteration_settings, load_config
 from ..learning.laws import LAW_NAMES
 from ..learning.memory import IterationMemory
 from ..learning.quad_learner import CHANNELS, LearnerConfig, OuterGains, QuadLearner
@@ -77,7 +77,11 @@ def _learner_config(args: argparse.Namespace, cfg: GcsConfig, max_specific_thrus
         schedule_s_max=cfg.get("learner", "schedule_s_max", d.schedule_s_max),
         schedule_error_threshold_m=cfg.get("learner", "schedule_error_threshold_m", d.schedule_error_threshold_m),
         gains=gains, qfilter_hz=q if q else None, lead_samples=cfg.get("learner", "lead_samples", d.lead_samples),
-        max_specific_thrust_m_s2=max_specific_thrust_m_s2)
+        max_specific_thrust_m_s2=max_specific_thrust_m_s2,
+        thrust_headroom=cfg.get("learner", "thrust_headroom", d.thrust_headroom),
+        max_tilt_rate_rad_s=cfg.get("learner", "max_tilt_rate_rad_s", d.max_tilt_rate_rad_s),
+        noisy_schedule_s_max=cfg.get("learner", "noisy_schedule_s_max", d.noisy_schedule_s_max),
+        estimation=estimation_settings(cfg), iteration=iteration_settings(cfg))
 
 
 def _settle(cfg: GcsConfig) -> SettleCriterion:

@@ -143,6 +143,11 @@ class PDILC:
         self._offline_ff = mem.u + e_prev * self._kp_off + de_prev * self._kd_off
         return self._factor
 
+    def limit_factor(self, s_max: float) -> float:
+        """Cap this iteration's s(k) at ``s_max`` (after ``begin_iteration``); returns the factor used."""
+        self._factor = min(self._factor, s_max)
+        return self._factor
+
     def feedforward(self, i: int) -> NDArray[np.float64]:
         """u_k(t_i) plus the offline terms: what is applied before this run's feedback."""
         if self._offline_ff is None:

@@ -36,10 +36,11 @@ from .learner import IterationOutcome
 from .memory import IterationMemory
 from .qfilter import QFilter
 from .schedules import make_schedule
-from .quad_outer import desired_attitude
+from .quad_outer import LIM_U, desired_attitude
 
 CHANNELS = ("u1", "ux", "uy", "dux", "duy")
 NOISE_UPDATE_SAMPLES = 20         # how often (samples) the noise estimate re-tunes the online filter
+MIN_TILT_SINE = 0.1               # height first never takes x-y authority below this (about 6 deg)
 NOISE_PROBE_SEED = 20120          # the noise_power probe's seed (any fixed value)
 
 
@@ -86,6 +87,10 @@ class LearnerConfig:
     command beyond what the attitude loop can follow only saturates the rotors (clean missions need
     under 0.8 rad/s; a non-repeating disturbance learned at high frequency asked for tens).
 
+    ``noisy_schedule_s_max``: the SPD factor s(k) is capped here while the estimator sees measurement
+    noise (the online gain multiplies the noise it feeds back, and the filter's lag eats into the
+    sampled loop's margin: at s = 3 the circle with 5 mm noise ran away in iteration 3, at 2 it did not).
+
     ``estimation``: the online state estimator (ilc_gcs.estimation.kalman); ``iteration``: the
     learning gain from the data and forgetting (ilc_gcs.estimation.iteration).
     """
@@ -104,6 +109,8 @@ class LearnerConfig:
     yaw_rad: float = 0.0                  # heading offset added to the mission's own yaw (rad)
     compensate_yaw: bool = True
     max_tilt_rate_rad_s: float = 3.0
+    height_first: bool = True
+    noisy_schedule_s_max: float = 2.0
     estimation: EstimatorSettings = field(default_factory=EstimatorSettings)
     iteration: IterationSettings = field(default_factory=IterationSettings)
 
@@ -118,6 +125,10 @@ class LearnerConfig:
                              f" got {self.max_specific_thrust_m_s2}")
         if not (0.0 <= self.thrust_headroom < 1.0):
             raise ValueError(f"thrust_headroom must lie in [0, 1), got {self.thrust_headroom}")
+        for name in ("max_tilt_rate_rad_s", "noisy_schedule_s_max"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be finite and > 0, got {v}")
 
     @property
     def thrust_limit_m_s2(self) -> float:
@@ -206,7 +217,9 @@ class QuadLearner:
         self._u_before = self.memory.u.copy()
         self._meter.reset()
         self._estimator.set_noise(self.noise)
-        self._estimator.begin()
+        self._estimator.begin(self._des.pos_m[0])
+        if self._estimator.filtering:
+            self._law.limit_factor(self.config.noisy_schedule_s_max)
         return self._law.k_next
 
     @property
@@ -223,7 +236,7 @@ class QuadLearner:
             raise RuntimeError("begin_iteration() must be called before setpoint()")
         pos = ned_to_thesis_position(np.array([state.north_m, state.east_m, state.down_m]))
         # eqs. 4.81/4.82 take Euler-angle rates; ATTITUDE reports FRD body rates
-        droll, _, dyaw = euler_rates_from_body_rates(state.roll_rad, state.pitch_rad, state.rollspeed_rad_s,
+        droll, dpitch, dyaw = euler_rates_from_body_rates(state.roll_rad, state.pitch_rad, state.rollspeed_rad_s,
                                                      state.pitchspeed_rad_s, state.yawspeed_rad_s)
         vel = ned_to_thesis_position(np.array([state.vn_m_s, state.ve_m_s, state.vd_m_s]))
         meas_pos, meas_vel = pos, vel
@@ -239,13 +252,17 @@ class QuadLearner:
         e = np.array([e_pos[2], e_pos[0], e_pos[1], e_vel[0], e_vel[1]])
         de = np.array([e_vel[2], e_vel[0], e_vel[1], e_acc[0], e_acc[1]])
         u = self._law.propose(i, e, de)
+        lim = self.tilt_limit(u[0])
         if self.config.compensate_yaw:
-            att = desired_attitude(u[1], u[2], u[3], u[4], state.roll_rad, droll,
+            att = desired_attitude(u[1], u[2], u[3], u[4], state.roll_rad, droll, lim=lim,
                                    yaw_rad=state.yaw_rad, yaw_rate_rad_s=dyaw)
         else:
-            att = desired_attitude(u[1], u[2], u[3], u[4], state.roll_rad, droll)
+            att = desired_attitude(u[1], u[2], u[3], u[4], state.roll_rad, droll, lim=lim)
         thrust = min(max(u[0], 0.0), self.config.thrust_limit_m_s2)
-        accel = accel_command_thesis(thrust, state.roll_rad, state.pitch_rad, state.yaw_rad, self.config.gravity_m_s2)
+        # the attitude over the coming period: the measured one, advanced half a period at its rates
+        half = 0.5 * self.config.dt_s
+        accel = accel_command_thesis(thrust, state.roll_rad + half * droll, state.pitch_rad + half * dpitch,
+                                     state.yaw_rad + half * dyaw, self.config.gravity_m_s2)
         self._estimator.command(accel)
         self._meter.add(meas_pos, meas_vel, accel)
         if self.config.estimation.kind == "kalman" and (i + 1) % NOISE_UPDATE_SAMPLES == 0:
@@ -263,6 +280,17 @@ class QuadLearner:
         p, q, r = body_rates_from_euler_rates(att.roll_rad, att.pitch_rad, min(max(att.roll_rate_rad_s, -lim), lim),
                                               min(max(att.pitch_rate_rad_s, -lim), lim), float(self._yaw_rate[i]))
         return AttitudeThrustTarget(att.roll_rad, att.pitch_rad, yaw, p, q, r, thrust)
+
+    def tilt_limit(self, u1_m_s2: float) -> float:
+        """The bound on the normalized horizontal inputs (sine of the tilt): the listing's 0.95, or less
+        when the thrust the z channel asks for (u1) leaves less: height first, so that a vehicle short
+        of thrust gives up some x-y tracking instead of falling. With tilt theta at the thrust limit
+        T_max the lift is T_max cos(theta), which must stay >= min(u1, T_max) cos_margin."""
+        t_max = self.config.thrust_limit_m_s2
+        need = min(max(u1_m_s2, 0.0), t_max) / t_max
+        if not self.config.height_first:
+            return LIM_U
+        return min(LIM_U, math.sqrt(max(1.0 - need * need, MIN_TILT_SINE ** 2)))
 
     @property
     def initial_yaw_rad(self) -> float:
