@@ -24,7 +24,10 @@ def _summary_to_json(s: IterationSummary) -> dict[str, Any]:
 
 
 _NON_FINITE = {"nan": math.nan, "inf": math.inf, "-inf": -math.inf}
-_SUMMARY_FLOATS = tuple(f.name for f in fields(IterationSummary) if f.name not in ("k", "aborted", "note"))
+# optional observations (ground truth, saturation): absent or null in records written before them
+_SUMMARY_OPTIONAL = ("true_max_position_error_m", "saturated_fraction")
+_SUMMARY_FLOATS = tuple(f.name for f in fields(IterationSummary)
+                        if f.name not in ("k", "aborted", "note", *_SUMMARY_OPTIONAL))
 
 
 def _summary_float(name: str, v: Any) -> float:
@@ -44,7 +47,7 @@ def _summary_from_json(d: Any) -> IterationSummary:
     unknown = sorted(str(k) for k in set(d) - names)
     if unknown:
         raise RecordSchemaError(f"summary has unknown field(s): {', '.join(unknown)}")
-    missing = [f.name for f in fields(IterationSummary) if f.name not in d]
+    missing = [f.name for f in fields(IterationSummary) if f.name not in d and f.name not in _SUMMARY_OPTIONAL]
     if missing:
         raise RecordSchemaError(f"summary lacks field(s): {', '.join(missing)}")
     k = d["k"]
@@ -55,7 +58,10 @@ def _summary_from_json(d: Any) -> IterationSummary:
         raise RecordSchemaError(f"summary field 'aborted' must be a bool, got {type(aborted).__name__}")
     if not isinstance(note, str):
         raise RecordSchemaError(f"summary field 'note' must be a string, got {type(note).__name__}")
-    return IterationSummary(k, *(_summary_float(n, d[n]) for n in _SUMMARY_FLOATS), aborted=aborted, note=note)
+    given = {n: d[n] for n in _SUMMARY_OPTIONAL if n in d}              # absent: not observed
+    optional = {n: None if n not in given or given[n] is None else _summary_float(n, given[n]) for n in _SUMMARY_OPTIONAL}
+    return IterationSummary(k, *(_summary_float(n, d[n]) for n in _SUMMARY_FLOATS), aborted=aborted, note=note,
+                            **optional)
 
 
 def _canonical(body: Any, what: str) -> str:

@@ -140,6 +140,14 @@ PARAM_CTRL_RATE_HZ = "PLT_CTRL_HZ"            # lockstep: one setpoint advances 
 PARAM_MAX_THRUST_N = "PLT_MAX_THRUST"         # thrust = 1.0 means this many newtons (read-only)
 PARAM_OFB_STREAM_S = "PLT_OFB_STRM_S"         # px4: setpoint stream age needed before OFFBOARD
 
+# --- Ground truth (sim only) -----------------------------------------------------------------------
+# sitl_plant knows its true state. Asked for with SET_MESSAGE_INTERVAL(DEBUG_VECT), it sends each
+# control period a DEBUG_VECT named GROUND_TRUTH_NAME: time_usec = the tick's simulation time (the
+# same stamp as that tick's ATTITUDE / LOCAL_POSITION_NED), x, y, z = the TRUE position, LOCAL_NED,
+# metres, without measurement noise. A real vehicle never sends it; a ground station uses it only
+# to judge (the true tracking error in its report), never to fly.
+GROUND_TRUTH_NAME = "TRUTH_NED"
+
 # --- Streams ---------------------------------------------------------------------------------------
 # Default rates (Hz) of the px4 and generic personalities: PX4's onboard (API, 14540) link.
 # The ardupilot personality streams nothing by default, like ArduCopter (SRx_* = 0).
@@ -155,5 +163,6 @@ DEFAULT_STREAM_RATES_HZ: dict[str, float] = {
     "EXTENDED_SYS_STATE": 5.0,
     "BATTERY_STATUS": 1.0,
     "SYSTEM_TIME": 1.0,
+    "DEBUG_VECT": 0.0,          # sim only: the true position (GROUND_TRUTH_NAME), off unless asked for
 }
 STREAMED_MESSAGES: tuple[str, ...] = tuple(DEFAULT_STREAM_RATES_HZ)

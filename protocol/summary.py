@@ -28,6 +28,8 @@ class IterationSummary:
     wall_time_s: float
     aborted: bool = False
     note: str = ""
+    true_max_position_error_m: float | None = None   # sim only: against the vehicle's ground truth
+    saturated_fraction: float | None = None          # of the iteration's samples, any rotor at a limit
 
     @property
     def max_position_error_m(self) -> float:
@@ -39,6 +41,10 @@ class IterationSummary:
     def progress_line(self, label: str = "") -> str:
         head = f"{label} " if label else ""
         flag = "  ABORTED: " + self.note if self.aborted else ""
+        if self.saturated_fraction is not None:
+            flag = f"  sat {100 * self.saturated_fraction:.0f} %" + flag
+        if self.true_max_position_error_m is not None:
+            flag = f"  true |e| {self.true_max_position_error_m:.3e} m" + flag
         return (
             f"{head}iter {self.k:3d}  |e_x| {self.e_x_m:.3e} m  |e_y| {self.e_y_m:.3e} m  |e_z| {self.e_z_m:.3e} m"
             f"  |phi| {self.phi_deg:.3e}  |theta| {self.theta_deg:.3e}  |psi| {self.psi_deg:.3e} deg"

@@ -107,7 +107,9 @@ def handle_command(svc: PlantServices, link: Link, streams: StreamSchedule, cmd:
             t0_ms = svc.iteration_reset(p[0], p[1], p[2], p[3], p[4] == 1.0, p[5] == 1.0)
         except ValueError as exc:
             return CommandResult(DENIED, f"Reset denied: {exc}")
-        return CommandResult(ACCEPTED, None, t0_ms)
+        # the ground truth of the new t0 (its stamp was already sent, with the state before the reset)
+        truth = (svc.message_now("DEBUG_VECT"),) if streams.interval_us("DEBUG_VECT") > 0 else ()
+        return CommandResult(ACCEPTED, None, t0_ms, followups=truth)
     if cmd == prof.CMD_DISCARD_ITERATION:
         v.discard_learning_iteration()
         return CommandResult(ACCEPTED, None)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from typing import Callable
 
+from sitl_plant.ground_truth import ground_truth
 from sitl_plant.link import mavlink
 from sitl_plant.vehicle import Vehicle
 
@@ -141,6 +142,7 @@ BUILDERS: dict[str, Builder] = {
     "EXTENDED_SYS_STATE": extended_sys_state,
     "BATTERY_STATUS": battery_status,
     "SYSTEM_TIME": system_time,
+    "DEBUG_VECT": ground_truth,
 }
 
 

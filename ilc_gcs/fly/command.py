@@ -22,6 +22,7 @@ from ..learning.memory import IterationMemory
 from ..learning.quad_learner import CHANNELS, LearnerConfig, OuterGains, QuadLearner
 from ..link import LinkError, LinkOptions, VehicleLink
 from ..missions import MISSION_NAMES, TrajectoryFileError, UnknownMissionError, get_mission, sample_on_grid
+from ..report.observers import IterationObserver, request_observations
 from ..vehicles import VEHICLE_CHOICES, SettleCriterion, select_profile
 from .memory_link import FlyMemory, MemorySetupError, add_memory_arguments, record_context
 from .memory_sync import trajectory_digest
@@ -180,6 +181,11 @@ def _fly_connected(args: argparse.Namespace, plan: FlyPlan, memory: FlyMemory | 
                   f"{profile.thrust.hover_thrust_norm:.4f}, control rate {rate:g} Hz", flush=True)
             lcfg = _learner_config(args, cfg, profile.thrust.max_specific_thrust_m_s2)
             learner = QuadLearner(traj, lcfg, initial_memory)
+            observer = IterationObserver(sample_on_grid(traj, lcfg.dt_s).pos_m, 1000.0 * lcfg.dt_s,
+                                         lambda s: print(s, flush=True))
+            link.listeners.append(observer.feed)
+            for warning in request_observations(link, rate, simulator=profile.name == "plant"):
+                link.warn(warning)
             if memory is not None:
                 on_iteration = memory.sink(record_context(memory.vehicle_id, memory.mission, learner, lcfg, profile,
                                                           traj, link.target_system, hb, args.mission or traj.name),
@@ -187,7 +193,8 @@ def _fly_connected(args: argparse.Namespace, plan: FlyPlan, memory: FlyMemory | 
             sink = _with_memory_file(args.memory_out, on_iteration)
             desired = sample_on_grid(traj, lcfg.dt_s).pos_m
             runner = FlyRunner(link, profile, learner, traj.initial_pos_m, desired, rate, learner.initial_yaw_rad, safety,
-                               sink, lambda s: print(s, flush=True), label=traj.name)
+                               sink, lambda s: print(s, flush=True), label=traj.name,
+                               annotate=lambda summary: observer.annotate(summary, link.state.t0_ms))
             result = runner.run(args.iterations, prepared=True)
         except LinkError as exc:
             print(f"ilc-gcs fly: error: {exc}", file=sys.stderr)

@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable
 
 import numpy as np
@@ -79,7 +79,8 @@ class FlyRunner:
     def __init__(self, link: VehicleLink, profile: VehicleProfile, learner: Learner, initial_pos_m: NDArray[np.float64],
                  desired_pos_m: NDArray[np.float64], control_rate_hz: float, yaw_rad: float = 0.0,
                  safety: SafetyOptions = SafetyOptions(), on_iteration: IterationSink | None = None,
-                 print_fn: Callable[[str], None] = print, label: str = "") -> None:
+                 print_fn: Callable[[str], None] = print, label: str = "",
+                 annotate: Callable[[IterationSummary], IterationSummary] | None = None) -> None:
         self.link, self.profile, self.learner = link, profile, learner
         self.initial_ned_m = thesis_to_ned_position(np.asarray(initial_pos_m, dtype=float))
         self.desired_pos_m = np.asarray(desired_pos_m, dtype=float)
@@ -91,6 +92,7 @@ class FlyRunner:
         self.on_iteration = on_iteration
         self.print = print_fn
         self.label = label
+        self.annotate = annotate        # adds what the learner does not see (true error, saturation)
         self.stepper: Stepper | None = None
 
     # ----- one iteration -----
@@ -130,6 +132,8 @@ class FlyRunner:
             learner.abort_iteration(reason)
             flown = int(np.sum(np.isfinite(rec[:, 0])))
             summary = self._aborted_summary(k, rec, flown, time.perf_counter() - wall0, reason)
+            if self.annotate is not None:
+                summary = self.annotate(summary)
             result.summaries.append(summary)
             result.sim_time_s += flown / self.control_rate_hz
             self.print(summary.progress_line(self.label))
@@ -138,6 +142,8 @@ class FlyRunner:
             learner.abort_iteration(f"{type(exc).__name__}: {exc}")
             raise
         outcome = learner.end_iteration(time.perf_counter() - wall0)
+        if self.annotate is not None:
+            outcome = replace(outcome, summary=self.annotate(outcome.summary))
         result.summaries.append(outcome.summary)
         result.outcomes.append(outcome)
         result.sim_time_s += float(learner.grid_t_s[-1]) + 1.0 / self.control_rate_hz
