@@ -20,11 +20,12 @@ keys, wrong types and bad values are errors that name the file, section and key:
     learning_gain = "auto"    # iteration-domain gain: "auto" (from the data) or a number in (0, 1]
     min_learning_gain = 0.1   # floor of the data-driven gain (per iteration; 0: the update may switch off)
     forgetting = 0.0          # per iteration, fraction pulled back to the hover table (1 - lambda)
-    band_split_hz = 3.0       # the innovation is judged below and above this frequency (Hz)
-    trust_recovery = 0.25     # per iteration, how much trust a band that repeats again regains
     thrust_headroom = 0.0     # fraction of the maximum thrust kept free for the attitude loop
     max_tilt_rate_rad_s = 3.0 # largest roll/pitch rate commanded, bound of the stored du_x, du_y
     noisy_schedule_s_max = 2.0  # cap of the SPD factor s(k) while measurement noise is seen
+    heading_gain = 0.0        # yaw feed-forward learned from the ground station (0 = off; take-off: 2)
+    heading_lead_samples = 20
+    heading_max_offset_rad = 0.5
 
     [estimation]              # the online state estimator (ilc_gcs/estimation)
     kind = "kalman"           # kalman, or none (raw telemetry)
@@ -67,6 +68,7 @@ from pathlib import Path
 from typing import Any
 
 from .estimation import EstimatorSettings, IterationSettings
+from .learning.heading import HeadingSettings
 from .missions import Trajectory, TrajectoryFileError, load_trajectory, mission_from_toml_dict
 
 
@@ -76,10 +78,18 @@ def estimation_settings(cfg: "GcsConfig") -> EstimatorSettings:
     return EstimatorSettings(**{k: cfg.get("estimation", k, getattr(d, k)) for k in SCHEMA["estimation"]})
 
 
+def heading_settings(cfg: "GcsConfig") -> HeadingSettings:
+    """The heading_* keys of [learner] over the defaults of HeadingSettings."""
+    d = HeadingSettings()
+    return HeadingSettings(cfg.get("learner", "heading_gain", d.gain),
+                           cfg.get("learner", "heading_lead_samples", d.lead_samples),
+                           cfg.get("learner", "heading_max_offset_rad", d.max_offset_rad))
+
+
 def iteration_settings(cfg: "GcsConfig") -> IterationSettings:
     """The iteration-domain keys of [learner] over the defaults of IterationSettings."""
     d = IterationSettings()
-    keys = ("learning_gain", "min_learning_gain", "forgetting", "band_split_hz", "trust_recovery")
+    keys = ("learning_gain", "min_learning_gain", "forgetting")
     return IterationSettings(**{k: cfg.get("learner", k, getattr(d, k)) for k in keys})
 
 
@@ -94,9 +104,10 @@ SCHEMA: dict[str, dict[str, str]] = {
     "mission": {"name": STR, "file": STR, "origin_up_m": "number or \"auto\"", "segment": "segments", "yaw_rad": NUM},
     "learner": {"law": STR, "schedule": STR, "schedule_s_max": NUM, "schedule_error_threshold_m": NUM,
                 "control_rate_hz": NUM, "qfilter_hz": NUM, "lead_samples": LEADS,
-                "learning_gain": NUM_AUTO, "min_learning_gain": NUM, "forgetting": NUM, "band_split_hz": NUM,
-                "trust_recovery": NUM, "thrust_headroom": NUM, "max_tilt_rate_rad_s": NUM,
-                "noisy_schedule_s_max": NUM},
+                "learning_gain": NUM_AUTO, "min_learning_gain": NUM, "forgetting": NUM,
+                "thrust_headroom": NUM, "max_tilt_rate_rad_s": NUM,
+                "noisy_schedule_s_max": NUM, "heading_gain": NUM, "heading_lead_samples": INT,
+                "heading_max_offset_rad": NUM},
     "estimation": {"kind": STR, "position_noise_m": NUM_AUTO, "velocity_noise_m_s": NUM_AUTO, "noise_floor_m": NUM,
                    "velocity_noise_floor_m_s": NUM, "accel_noise_m_s2": NUM, "bias_walk_m_s2": NUM},
     "gains": {"kp_xyz": VEC3, "kd_xyz": VEC3},

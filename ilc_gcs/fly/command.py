@@ -16,7 +16,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ..config import ConfigError, GcsConfig, estimation_settings, iteration_settings, load_config
+from ..config import (ConfigError, GcsConfig, estimation_settings, heading_settings, iteration_settings,
+                      load_config)
 from ..learning.laws import LAW_NAMES
 from ..learning.memory import IterationMemory
 from ..learning.quad_learner import CHANNELS, LearnerConfig, OuterGains, QuadLearner
@@ -82,7 +83,7 @@ def _learner_config(args: argparse.Namespace, cfg: GcsConfig, max_specific_thrus
         thrust_headroom=cfg.get("learner", "thrust_headroom", d.thrust_headroom),
         max_tilt_rate_rad_s=cfg.get("learner", "max_tilt_rate_rad_s", d.max_tilt_rate_rad_s),
         noisy_schedule_s_max=cfg.get("learner", "noisy_schedule_s_max", d.noisy_schedule_s_max),
-        estimation=estimation_settings(cfg), iteration=iteration_settings(cfg))
+        estimation=estimation_settings(cfg), iteration=iteration_settings(cfg), heading=heading_settings(cfg))
 
 
 def _settle(cfg: GcsConfig) -> SettleCriterion:

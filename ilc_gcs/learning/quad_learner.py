@@ -31,6 +31,7 @@ from protocol.types import AttitudeThrustTarget, VehicleState
 from ..estimation.iteration import IterationEstimator, IterationSettings
 from ..estimation.kalman import EstimatorSettings, StateEstimator, accel_command_thesis
 from ..estimation.noise import NoiseEstimate, NoiseMeter
+from .heading import HeadingLearner, HeadingSettings
 from .laws import LawConfig, PDILC, make_law
 from .learner import IterationOutcome
 from .memory import IterationMemory
@@ -92,7 +93,8 @@ class LearnerConfig:
     sampled loop's margin: at s = 3 the circle with 5 mm noise ran away in iteration 3, at 2 it did not).
 
     ``estimation``: the online state estimator (ilc_gcs.estimation.kalman); ``iteration``: the
-    learning gain from the data and forgetting (ilc_gcs.estimation.iteration).
+    learning gain from the data and forgetting (ilc_gcs.estimation.iteration); ``heading``: the yaw
+    feed-forward learned from the ground station (ilc_gcs.learning.heading).
     """
 
     control_rate_hz: float = 100.0
@@ -113,6 +115,7 @@ class LearnerConfig:
     noisy_schedule_s_max: float = 2.0
     estimation: EstimatorSettings = field(default_factory=EstimatorSettings)
     iteration: IterationSettings = field(default_factory=IterationSettings)
+    heading: HeadingSettings = field(default_factory=HeadingSettings)
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.control_rate_hz) and self.control_rate_hz > 0):
@@ -188,8 +191,9 @@ class QuadLearner:
         self.noise: NoiseEstimate | None = None      # the last measurement-noise estimate
         u_ref = np.zeros((n, len(CHANNELS)))
         u_ref[:, 0] = g
-        self._iteration = IterationEstimator(self.config.iteration, u_ref, self.config.control_rate_hz)
+        self._iteration = IterationEstimator(self.config.iteration, u_ref)
         self._u_before: NDArray[np.float64] | None = None
+        self._heading = HeadingLearner(self.config.heading, n, dt, qf)
 
     @property
     def grid_t_s(self) -> NDArray[np.float64]:
@@ -215,6 +219,7 @@ class QuadLearner:
         self._applied[:] = np.nan
         self._active = True
         self._u_before = self.memory.u.copy()
+        self._heading.begin()
         self._meter.reset()
         self._estimator.set_noise(self.noise)
         self._estimator.begin(self._des.pos_m[0])
@@ -275,10 +280,12 @@ class QuadLearner:
         self._de[i] = de
         self._pos[i] = pos
         self._ang[i] = (state.roll_rad, state.pitch_rad, state.yaw_rad)
-        yaw = self.config.yaw_rad + float(d.yaw_rad[i])          # eq. 4.83: the mission's yaw (0 in chapter 5)
+        yaw_d = self.config.yaw_rad + float(d.yaw_rad[i])        # eq. 4.83: the mission's yaw (0 in chapter 5)
+        self._heading.record(i, yaw_d, state.yaw_rad)
+        yaw, yaw_rate = self._heading.command(i, yaw_d, float(self._yaw_rate[i]))
         lim = self.config.max_tilt_rate_rad_s
         p, q, r = body_rates_from_euler_rates(att.roll_rad, att.pitch_rad, min(max(att.roll_rate_rad_s, -lim), lim),
-                                              min(max(att.pitch_rate_rad_s, -lim), lim), float(self._yaw_rate[i]))
+                                              min(max(att.pitch_rate_rad_s, -lim), lim), yaw_rate)
         return AttitudeThrustTarget(att.roll_rad, att.pitch_rad, yaw, p, q, r, thrust)
 
     def tilt_limit(self, u1_m_s2: float) -> float:
@@ -318,6 +325,7 @@ class QuadLearner:
         if missing.any():
             raise RuntimeError(f"iteration incomplete: no setpoint at sample {int(np.argmax(missing))}; abort it instead")
         self._commit_table()
+        self._heading.end()
         factor = self._law.factor
         self._law.end_iteration(summary.max_position_error_m)
         self._active = False
@@ -333,7 +341,6 @@ class QuadLearner:
 
     def abort_iteration(self, reason: str) -> None:
         self._law.abort_iteration()
-        self._iteration.forget_history()
         self._active = False
 
     def noise_power(self, factor: float) -> NDArray[np.float64]:
