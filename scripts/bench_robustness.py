@@ -22,7 +22,8 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 from gcs_process import free_udp_port, gcs_command, start_plant, stop  # noqa: E402
 
 EQ52 = ["--disturbance", "repetitive"]
-NOISE = ["--noise-pos-m", "0.005", "--noise-att-rad", "0.0035"]
+NOISE = ["--noise-pos-m", "0.005", "--noise-att-rad", "0.0035"]          # 5 mm, 0.2 deg
+NOISE_VEL = [*NOISE, "--noise-vel-m-s", "0.01"]
 HEAVY = ["--param", "MDL_MASS_KG=0.676", "--param", "MDL_IXX=0.007474", "--param", "MDL_IYY=0.00747",
          "--param", "MDL_IZZ=0.013452"]
 
@@ -35,22 +36,20 @@ class Scenario:
     plant_args: tuple[str, ...]
     mission: str
     iterations: int
-    gcs_args: tuple[str, ...] = ()
+    config: str = ""              # TOML for ilc-gcs fly --config ("" = defaults)
 
 
+MISSIONS = ("takeoff", "landing", "xy", "xy_long", "circle")
+HEADING = "[learner]\nheading_gain = 2.0\n"
 SCENARIOS: tuple[Scenario, ...] = (
-    Scenario("clean takeoff", tuple(EQ52), "takeoff", 9),
-    Scenario("clean xy", tuple(EQ52), "xy", 9),
-    Scenario("noise takeoff", (*EQ52, *NOISE), "takeoff", 50),
-    Scenario("noise xy", (*EQ52, *NOISE), "xy", 50),
-    Scenario("noise circle", (*EQ52, *NOISE), "circle", 50),
-    Scenario("random dist. xy", ("--disturbance", "random"), "xy", 30),
-    Scenario("random dist. takeoff", ("--disturbance", "random"), "takeoff", 30),
-    Scenario("mass +30% takeoff", (*EQ52, *HEAVY), "takeoff", 15),
-    Scenario("mass +30% xy", (*EQ52, *HEAVY), "xy", 15),
-    Scenario("mass +30% circle", (*EQ52, *HEAVY), "circle", 15),
+    *(Scenario(f"clean {m}", tuple(EQ52), m, 9) for m in MISSIONS),
+    *(Scenario(f"noise {m}", (*EQ52, *NOISE), m, 50) for m in MISSIONS),
+    Scenario("noise+velocity 1 cm/s xy", (*EQ52, *NOISE_VEL), "xy", 5),
+    *(Scenario(f"random dist. {m}", ("--disturbance", "random"), m, 30) for m in MISSIONS),
+    *(Scenario(f"mass +30% {m}", (*EQ52, *HEAVY), m, 15) for m in MISSIONS),
     Scenario("mass +15% xy", (*EQ52, "--param", "MDL_MASS_KG=0.598"), "xy", 9),
     Scenario("mass +30% half dist. xy", ("--disturbance", "repetitive", "--disturbance-level", "0.5", *HEAVY), "xy", 9),
+    Scenario("heading takeoff (heading_gain 2)", tuple(EQ52), "takeoff", 9, HEADING),
 )
 
 
@@ -59,11 +58,15 @@ def run(s: Scenario, timeout_s: float) -> dict:
     port = free_udp_port()
     with tempfile.TemporaryDirectory() as tmp:
         report = Path(tmp) / "report.json"
+        extra: list[str] = []
+        if s.config:
+            (Path(tmp) / "gcs.toml").write_text(s.config)
+            extra = ["--config", str(Path(tmp) / "gcs.toml")]
         plant = start_plant(port, ["--clock", "lockstep", *s.plant_args], max_wall_s=timeout_s + 30)
         t0 = time.perf_counter()
         try:
             proc = subprocess.run(gcs_command(port, ["--mission", s.mission, "--iterations", str(s.iterations),
-                                                     "--json", str(report), *s.gcs_args]),
+                                                     "--json", str(report), *extra]),
                                   capture_output=True, text=True, timeout=timeout_s)
         finally:
             stop(plant)
@@ -80,13 +83,18 @@ def _fmt(values: list[float]) -> str:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--only", action="append", default=[], help="run only scenarios whose name contains this")
+    p.add_argument("--list", action="store_true", help="list the scenarios and exit")
     p.add_argument("--timeout-s", type=float, default=900.0, help="per scenario (default: 900)")
     p.add_argument("--json", type=Path, help="write every scenario's figures here")
     args = p.parse_args(argv)
     rows = [s for s in SCENARIOS if not args.only or any(o in s.name for o in args.only)]
+    if args.list:
+        for s in rows:
+            print(f"{s.name}: sitl-plant {' '.join(s.plant_args)}; --mission {s.mission} x {s.iterations}")
+        return 0
     out = {}
-    print("| scenario | max position error per iteration, m (measured) | true | aborts | saturated fraction | wall s |")
-    print("|---|---|---|---|---|---|")
+    print("| scenario | max position error per iteration, m (measured) | true | aborts | saturated fraction | max psi, deg | wall s |")
+    print("|---|---|---|---|---|---|---|")
     for s in rows:
         d = run(s, args.timeout_s)
         its = d["iterations"]
@@ -94,9 +102,10 @@ def main(argv: list[str] | None = None) -> int:
         true = [it["true_max_position_error_m"] for it in its if it.get("true_max_position_error_m") is not None]
         sat = [it["saturated_fraction"] for it in its if it.get("saturated_fraction") is not None]
         aborts = sum(1 for it in its if it["aborted"])
+        psi = [it["psi_deg"] for it in its]
         print(f"| {s.name} | {_fmt(meas)} | {_fmt(true) or '-'} | {aborts} (rc {d['rc']}) | "
-              f"{_fmt(sat) or '-'} | {d['wall_s']:.0f} |", flush=True)
-        out[s.name] = {"measured_m": meas, "true_m": true, "saturated_fraction": sat, "aborts": aborts,
+              f"{_fmt(sat) or '-'} | {_fmt(psi)} | {d['wall_s']:.0f} |", flush=True)
+        out[s.name] = {"measured_m": meas, "true_m": true, "saturated_fraction": sat, "aborts": aborts, "psi_deg": psi,
                        "rc": d["rc"], "wall_s": d["wall_s"]}
         if d["rc"] not in (0, 1):
             print(d["stderr"][-2000:], file=sys.stderr)

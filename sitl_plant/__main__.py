@@ -54,6 +54,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"measurement noise ({DEFAULT_NOISE_POS_M} m, {DEFAULT_NOISE_ATT_RAD} rad std) on telemetry")
     p.add_argument("--noise-pos-m", type=float, help="position noise std (m), implies --noise")
     p.add_argument("--noise-att-rad", type=float, help="attitude noise std (rad), implies --noise")
+    p.add_argument("--noise-vel-m-s", type=float, help="velocity noise std (m/s; 0 with --noise), implies --noise")
     p.add_argument("--seed", type=int, default=0, help="seed for random disturbance and noise")
     p.add_argument("--learn-attitude", action="store_true",
                    help="plant-side online ILC on u2..u4 (eq. 4.78 stored input), one iteration per reset command")
@@ -79,7 +80,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def config_from_args(args: argparse.Namespace) -> PlantConfig:
     """Parsed arguments -> PlantConfig (raises ValueError on inconsistent options)."""
-    noisy = args.noise or args.noise_pos_m is not None or args.noise_att_rad is not None
+    noisy = args.noise or any(v is not None for v in (args.noise_pos_m, args.noise_att_rad, args.noise_vel_m_s))
     pos = args.noise_pos_m if args.noise_pos_m is not None else (DEFAULT_NOISE_POS_M if noisy else 0.0)
     att = args.noise_att_rad if args.noise_att_rad is not None else (DEFAULT_NOISE_ATT_RAD if noisy else 0.0)
     return PlantConfig(
@@ -87,6 +88,7 @@ def config_from_args(args: argparse.Namespace) -> PlantConfig:
         clock=args.clock, speed=args.speed, control_rate_hz=args.rate_hz, physics_rate_hz=args.physics_hz,
         home_lat_deg=args.home[0], home_lon_deg=args.home[1], home_alt_m=args.home[2], tlog_path=args.tlog,
         disturbance=args.disturbance, disturbance_level=args.disturbance_level, noise_pos_m=pos, noise_att_rad=att,
+        noise_vel_m_s=args.noise_vel_m_s if args.noise_vel_m_s is not None else 0.0,
         seed=args.seed, learn_attitude=args.learn_attitude, learn_duration_s=args.learn_duration_s, param_overrides=tuple(args.param),
         epoch_unix_s=args.epoch_unix_s, max_wall_s=args.max_wall_s,
         zenoh=ZenohOptions(tuple(args.zenoh_connect), tuple(args.zenoh_listen), args.zenoh_config, args.vehicle_id,

@@ -32,6 +32,7 @@ class PlantConfig:
     disturbance_level: float = 1.0
     noise_pos_m: float = 0.0
     noise_att_rad: float = 0.0
+    noise_vel_m_s: float = 0.0
     seed: int = 0
     learn_attitude: bool = False
     learn_duration_s: float = 30.0
@@ -60,7 +61,7 @@ class PlantConfig:
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
             raise ValueError(f"physics rate {self.physics_rate_hz} Hz must be an integer multiple of the "
                              f"control rate {self.control_rate_hz} Hz")
-        if min(self.noise_pos_m, self.noise_att_rad, self.disturbance_level) < 0:
+        if min(self.noise_pos_m, self.noise_att_rad, self.noise_vel_m_s, self.disturbance_level) < 0:
             raise ValueError("--noise and --disturbance-level must be >= 0")
 
     @property

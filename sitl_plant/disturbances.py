@@ -156,16 +156,21 @@ def make_disturbance(kind: str, level: float = 1.0, seed: int = 0) -> Disturbanc
 
 @dataclass(frozen=True)
 class MeasurementNoise:
-    """Seeded Gaussian noise on reported position (m) and attitude (rad, per Euler angle)."""
+    """Seeded Gaussian noise on reported position (m), attitude (rad, per Euler angle) and velocity (m/s)."""
 
     position_std_m: float = 0.0
     attitude_std_rad: float = 0.0
     seed: int = 0
+    velocity_std_m_s: float = 0.0
 
     def __post_init__(self) -> None:
-        if not (self.position_std_m >= 0 and self.attitude_std_rad >= 0
-                and math.isfinite(self.position_std_m) and math.isfinite(self.attitude_std_rad)):
-            raise ValueError("position_std_m and attitude_std_rad must be finite and >= 0")
+        stds = (self.position_std_m, self.attitude_std_rad, self.velocity_std_m_s)
+        if not all(v >= 0 and math.isfinite(v) for v in stds):
+            raise ValueError("position_std_m, attitude_std_rad and velocity_std_m_s must be finite and >= 0")
+
+    @property
+    def active(self) -> bool:
+        return self.position_std_m > 0 or self.attitude_std_rad > 0 or self.velocity_std_m_s > 0
 
     def generator(self) -> "MeasurementNoiseGenerator":
         """A fresh generator; two generators from equal MeasurementNoise give equal sequences."""
@@ -183,6 +188,14 @@ class MeasurementNoiseGenerator:
         """pos + N(0, position_std_m^2) per axis."""
         pos = np.asarray(pos_ned_m, dtype=float)
         return pos + self._rng.normal(0.0, self.noise.position_std_m, size=pos.shape)
+
+    def velocity_ned_m_s(self, vel_ned_m_s: ArrayLike) -> NDArray[np.float64]:
+        """vel + N(0, velocity_std_m_s^2) per axis (no draw at all when the std is 0, so that runs
+        without velocity noise repeat the sequences of before)."""
+        vel = np.asarray(vel_ned_m_s, dtype=float)
+        if self.noise.velocity_std_m_s == 0:
+            return vel
+        return vel + self._rng.normal(0.0, self.noise.velocity_std_m_s, size=vel.shape)
 
     def euler_rad(self, euler_rad: ArrayLike) -> NDArray[np.float64]:
         """(roll, pitch, yaw) + N(0, attitude_std_rad^2) per angle."""

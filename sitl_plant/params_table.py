@@ -87,6 +87,7 @@ def build_specs(cfg: PlantConfig, quad: QuadParams, stream_defaults_hz: dict[str
         ParamSpec("DIST_LEVEL", cfg.disturbance_level, 0.0, 100.0, "reset", "disturbance scale (1 = eq. 5.2)"),
         ParamSpec("NOISE_POS_M", cfg.noise_pos_m, 0.0, 100.0, "reset", "reported position noise std (m)"),
         ParamSpec("NOISE_ATT_RAD", cfg.noise_att_rad, 0.0, 1.0, "reset", "reported attitude noise std (rad)"),
+        ParamSpec("NOISE_VEL_M_S", cfg.noise_vel_m_s, 0.0, 10.0, "reset", "reported velocity noise std (m/s)"),
         ParamSpec(prof.PARAM_FS_HOLD_S, 0.5, 0.05, 600.0, "live", "setpoint loss: level and hold after (s)"),
         ParamSpec(prof.PARAM_FS_LAND_S, 5.0, 0.1, 3600.0, "live", "setpoint loss: land and disarm after (s)"),
         ParamSpec(prof.PARAM_CTRL_RATE_HZ, cfg.control_rate_hz, 1.0, cfg.physics_rate_hz, "live",

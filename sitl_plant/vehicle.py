@@ -116,8 +116,8 @@ class Vehicle:
         seed = iteration_seed(self.cfg.seed, self.resets)
         self.plant = AttitudeControlledPlant(self.quad, gains, self.cfg.physics_rate_hz,
                                              make_disturbance(kind, g.get("DIST_LEVEL"), seed))
-        noise = MeasurementNoise(g.get("NOISE_POS_M"), g.get("NOISE_ATT_RAD"), seed)
-        self._noise = noise.generator() if noise.position_std_m > 0 or noise.attitude_std_rad > 0 else None
+        noise = MeasurementNoise(g.get("NOISE_POS_M"), g.get("NOISE_ATT_RAD"), seed, g.get("NOISE_VEL_M_S"))
+        self._noise = noise.generator() if noise.active else None
         self._reported: Reported | None = None
         self.params.set(prof.PARAM_MAX_THRUST_N, self.quad.max_total_thrust_n, force=True)
         self.params.set(prof.HOVER_THRUST_PARAM[self.cfg.autopilot], self.quad.hover_thrust_fraction, force=True)
@@ -359,12 +359,13 @@ class Vehicle:
         if r is not None and r.tick == self.tick:
             return r
         p = self.plant
-        pos, euler, q = p.pos_ned_m, p.euler_rad, p.q_wxyz
+        pos, vel, euler, q = p.pos_ned_m, p.vel_ned_m_s, p.euler_rad, p.q_wxyz
         if self._noise is not None:
             pos = self._noise.position_ned_m(pos)
             euler = self._noise.euler_rad(euler)
             q = np.array(euler_to_quaternion(*(float(v) for v in euler)))
-        r = Reported(self.tick, pos, p.vel_ned_m_s, euler, q, p.omega_frd_rad_s)
+            vel = self._noise.velocity_ned_m_s(vel)
+        r = Reported(self.tick, pos, vel, euler, q, p.omega_frd_rad_s)
         self._reported = r
         return r
 

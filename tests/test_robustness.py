@@ -1,0 +1,152 @@
+"""Issue 10, "What it must show": real sitl-plant and ilc-gcs processes in lockstep over UDP, eq. 5.2
+on unless said otherwise. The true error comes from the plant's sim-only ground truth (DEBUG_VECT
+TRUTH_NED), never from the noisy measurement.
+
+CI budget (about 3 minutes on 2 cores): the noise claim over 50 iterations on the take-off, over 12
+iterations (the "by iteration 10" part) on the other four missions; the random disturbance over 30
+iterations. Everything over all missions and 50 iterations: scripts/bench_robustness.py.
+Where a target is not reached the test is a strict xfail whose reason gives the figure measured.
+"""
+from __future__ import annotations
+
+import json
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+from gcs_process import free_udp_port, gcs_command, start_plant, stop
+
+pytestmark = pytest.mark.timeout(300)
+EQ52 = ["--clock", "lockstep", "--disturbance", "repetitive"]
+NOISE = ["--noise-pos-m", "0.005", "--noise-att-rad", "0.0035"]          # 5 mm, 0.2 deg
+HEAVY = ["--param", "MDL_MASS_KG=0.676", "--param", "MDL_IXX=0.007474", "--param", "MDL_IYY=0.00747",
+         "--param", "MDL_IZZ=0.013452"]                                   # mass +30 %, inertia +20 %
+
+
+def fly(tmp_path: Path, plant: list[str], mission: str, iterations: int, config: str = "",
+        timeout_s: float = 240.0) -> tuple[list[dict], str]:
+    """Plant + ground station; the report's iterations and the ground station's stdout."""
+    port = free_udp_port()
+    report = tmp_path / f"{mission}.json"
+    extra = []
+    if config:
+        (tmp_path / "gcs.toml").write_text(config)
+        extra = ["--config", str(tmp_path / "gcs.toml")]
+    proc = start_plant(port, plant, max_wall_s=timeout_s + 30)
+    try:
+        run = subprocess.run(gcs_command(port, ["--mission", mission, "--iterations", str(iterations),
+                                                "--json", str(report), *extra]),
+                             capture_output=True, text=True, timeout=timeout_s)
+    finally:
+        stop(proc)
+    assert run.returncode in (0, 1), f"ilc-gcs failed ({run.returncode}):\n{run.stdout}\n{run.stderr}"
+    return json.loads(report.read_text())["iterations"], run.stdout
+
+
+def true_errors(its: list[dict]) -> list[float]:
+    assert all(it["true_max_position_error_m"] is not None for it in its if not it["aborted"])
+    return [it["true_max_position_error_m"] for it in its]
+
+
+def test_noise_take_off_50_iterations_no_abort_no_creep(tmp_path: Path) -> None:
+    its, out = fly(tmp_path, [*EQ52, *NOISE], "takeoff", 50)
+    assert len(its) == 50 and not any(it["aborted"] for it in its)
+    e = true_errors(its)
+    assert max(e[9:]) < 5e-3, e                         # true error below 5 mm by iteration 10
+    assert max(e[40:50]) <= 1.25 * max(e[10:20]), e     # no creep
+    assert e[0] > 1e-2                                  # iteration 1 had work to do
+    assert "true |e|" in out
+
+
+@pytest.mark.parametrize("mission", ["landing", "xy", "xy_long", "circle"])
+def test_noise_other_missions_true_error_below_5_mm_by_iteration_10(tmp_path: Path, mission: str) -> None:
+    its, _ = fly(tmp_path, [*EQ52, *NOISE], mission, 12)
+    assert len(its) == 12 and not any(it["aborted"] for it in its)
+    e = true_errors(its)
+    assert max(e[9:]) < 5e-3, e
+
+
+@pytest.mark.xfail(strict=True, reason="velocity noise of 1 cm/s (with 5 mm, 0.2 deg): the differenced filtered"
+                   " velocity still drives 0.3-0.5 rad/s of roll/pitch-rate noise through du_x, du_y; the"
+                   " rotors saturate 66-75 % of the time and xy flies at 1.3-4.4 m (bench_robustness.py)")
+def test_noise_with_velocity_noise(tmp_path: Path) -> None:
+    its, _ = fly(tmp_path, [*EQ52, *NOISE, "--noise-vel-m-s", "0.01"], "xy", 10)
+    assert not any(it["aborted"] for it in its) and max(true_errors(its)[9:]) < 5e-3
+
+
+def _random_claim(its: list[dict]) -> None:
+    assert len(its) == 30 and not any(it["aborted"] for it in its)
+    e = true_errors(its)
+    assert max(e) <= 1.5 * e[0], e
+    assert np.mean(e[9:30]) < e[0], e
+
+
+@pytest.mark.parametrize("mission", ["takeoff", "landing"])
+def test_random_disturbance_30_iterations(tmp_path: Path, mission: str) -> None:
+    its, _ = fly(tmp_path, ["--clock", "lockstep", "--disturbance", "random"], mission, 30)
+    _random_claim(its)
+
+
+@pytest.mark.xfail(strict=True, reason="measured: xy 0.081 m at it. 1, then 0.4-2.2 m with the rotors saturated"
+                   " 30-54 % of each iteration (no abort); xy_long and circle abort (circle in iteration 1,"
+                   " on feedback alone): the learned tables chase the previous realization at up to 10 Hz")
+@pytest.mark.parametrize("mission", ["xy"])
+def test_random_disturbance_30_iterations_translations(tmp_path: Path, mission: str) -> None:
+    its, _ = fly(tmp_path, ["--clock", "lockstep", "--disturbance", "random"], mission, 30)
+    _random_claim(its)
+
+
+def test_heavier_vehicle_take_off_is_reported_infeasible_and_does_not_grow(tmp_path: Path) -> None:
+    """At full eq. 5.2 a 0.676 kg OS4 needs more than its 14.4 m/s^2 to climb 10 m in 5 s and reject
+    the disturbance: the rotors saturate ~42 % of each iteration. It must say so, once, keep flying
+    and not get worse after iteration 3."""
+    its, out = fly(tmp_path, [*EQ52, *HEAVY], "takeoff", 8)
+    assert len(its) == 8 and not any(it["aborted"] for it in its)
+    e = true_errors(its)
+    assert all(e[k + 1] <= e[k] * 1.02 for k in range(2, 7)), e
+    assert all(it["saturated_fraction"] > 0.2 for it in its)
+    assert out.count("mission looks infeasible for this vehicle") == 1
+
+
+@pytest.mark.xfail(strict=True, reason="measured: mass +30 %, inertia +20 %, full eq. 5.2: xy and circle lose"
+                   " control in iteration 1 (rotors saturated > 90 %): the hover alone takes 68 % of the thrust,"
+                   " d1 up to 21 % more, the roll/pitch disturbance 17 % of the differential range")
+def test_heavier_vehicle_xy_keeps_control(tmp_path: Path) -> None:
+    its, _ = fly(tmp_path, [*EQ52, *HEAVY], "xy", 5)
+    assert not any(it["aborted"] for it in its)
+
+
+@pytest.mark.parametrize("plant", [["--param", "MDL_MASS_KG=0.598"],
+                                   ["--disturbance-level", "0.5", *HEAVY]], ids=["mass+15%", "heavy-half-eq52"])
+def test_heavier_vehicle_where_feasible_below_1_mm_by_iteration_5(tmp_path: Path, plant: list[str]) -> None:
+    its, _ = fly(tmp_path, [*EQ52, *plant], "xy", 5)
+    assert not any(it["aborted"] for it in its)
+    assert true_errors(its)[4] < 1e-3
+
+
+def test_heading_learned_from_the_ground_station(tmp_path: Path) -> None:
+    """With [learner] heading_gain = 2 the take-off's heading error falls from 6.86 deg iteration
+    after iteration, and the position still learns below 1 mm by iteration 5."""
+    its, _ = fly(tmp_path, EQ52, "takeoff", 6, config="[learner]\nheading_gain = 2.0\n")
+    psi = [it["psi_deg"] for it in its]
+    assert psi[0] > 6.0 and all(psi[k + 1] < psi[k] for k in range(5)) and psi[5] < 1.0, psi
+    assert true_errors(its)[4] < 1e-3
+
+
+@pytest.mark.xfail(strict=True, reason="measured: |psi| 6.86, 4.40, 2.56, 1.59, 1.07 deg at iterations 1-5 with"
+                   " heading_gain 2 (0.82 at 6); the OS4's yaw loop (Kd/Kp = 1.5 s, drag-torque authority) needs"
+                   " about 4 rad of feed-forward per rad of error, and higher gains oscillate")
+def test_heading_below_half_a_degree_by_iteration_5(tmp_path: Path) -> None:
+    its, _ = fly(tmp_path, EQ52, "takeoff", 5, config="[learner]\nheading_gain = 2.0\n")
+    assert its[4]["psi_deg"] < 0.5
+
+
+def test_clean_true_error_equals_measured(tmp_path: Path) -> None:
+    """Without noise the ground truth and the telemetry agree (float32 on the wire), so the true
+    column can be trusted where it differs."""
+    its, _ = fly(tmp_path, EQ52, "xy", 3)
+    for it in its:
+        measured = max(it["e_x_m"], it["e_y_m"], it["e_z_m"])
+        assert it["true_max_position_error_m"] == pytest.approx(measured, rel=1e-3, abs=1e-6)
+        assert it["saturated_fraction"] == 0.0
