@@ -15,6 +15,11 @@ duy      dY_d - dY       ddY_d - ddY (measured)  Kp_y, Kd_y
 u1 is learned as specific thrust (m/s^2, hover = g), which is the thesis's (b/m) u1; the vehicle
 profile turns it into normalized thrust. Measured acceleration is the backward difference of the
 reported velocity, not the nominal model's (b/m) u1, so vehicles of unknown mass still learn.
+
+With measurement noise (ilc_gcs.estimation): the errors are of the online Kalman estimate, not of the
+raw telemetry (below the noise floor the two are the same); the feedback recorded in an iteration
+enters the table only through the zero-phase Q-filter (sosfiltfilt) and the iteration-domain gain,
+and the summaries' errors are the estimate's (the plant's ground truth gives the true ones).
 """
 from __future__ import annotations
 
