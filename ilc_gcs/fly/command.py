@@ -16,12 +16,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ..config import ConfigError, GcsConfig, load_config
+from ..config import (ConfigError, GcsConfig, estimation_settings, heading_settings, iteration_settings,
+                      load_config)
 from ..learning.laws import LAW_NAMES
 from ..learning.memory import IterationMemory
 from ..learning.quad_learner import CHANNELS, LearnerConfig, OuterGains, QuadLearner
 from ..link import LinkError, LinkOptions, VehicleLink
 from ..missions import MISSION_NAMES, TrajectoryFileError, UnknownMissionError, get_mission, sample_on_grid
+from ..report.observers import IterationObserver, request_observations
 from ..vehicles import VEHICLE_CHOICES, SettleCriterion, select_profile
 from .memory_link import FlyMemory, MemorySetupError, add_memory_arguments, record_context
 from .memory_sync import trajectory_digest
@@ -80,7 +82,11 @@ def _learner_config(args: argparse.Namespace, cfg: GcsConfig, max_specific_thrus
         schedule_s_max=cfg.get("learner", "schedule_s_max", d.schedule_s_max),
         schedule_error_threshold_m=cfg.get("learner", "schedule_error_threshold_m", d.schedule_error_threshold_m),
         gains=gains, qfilter_hz=q if q else None, lead_samples=cfg.get("learner", "lead_samples", d.lead_samples),
-        max_specific_thrust_m_s2=max_specific_thrust_m_s2)
+        max_specific_thrust_m_s2=max_specific_thrust_m_s2,
+        thrust_headroom=cfg.get("learner", "thrust_headroom", d.thrust_headroom),
+        max_tilt_rate_rad_s=cfg.get("learner", "max_tilt_rate_rad_s", d.max_tilt_rate_rad_s),
+        noisy_schedule_s_max=cfg.get("learner", "noisy_schedule_s_max", d.noisy_schedule_s_max),
+        estimation=estimation_settings(cfg), iteration=iteration_settings(cfg), heading=heading_settings(cfg))
 
 
 def _settle(cfg: GcsConfig) -> SettleCriterion:
@@ -181,6 +187,11 @@ def _fly_connected(args: argparse.Namespace, plan: FlyPlan, memory: FlyMemory | 
                   f"{profile.thrust.hover_thrust_norm:.4f}, control rate {rate:g} Hz", flush=True)
             lcfg = _learner_config(args, cfg, profile.thrust.max_specific_thrust_m_s2)
             learner = QuadLearner(traj, lcfg, initial_memory)
+            observer = IterationObserver(sample_on_grid(traj, lcfg.dt_s).pos_m, 1000.0 * lcfg.dt_s,
+                                         lambda s: print(s, flush=True))
+            link.listeners.append(observer.feed)
+            for warning in request_observations(link, rate, simulator=profile.name == "plant"):
+                link.warn(warning)
             if memory is not None:
                 on_iteration = memory.sink(record_context(memory.vehicle_id, memory.mission, learner, lcfg, profile,
                                                           traj, link.target_system, hb, args.mission or traj.name),
@@ -188,7 +199,8 @@ def _fly_connected(args: argparse.Namespace, plan: FlyPlan, memory: FlyMemory | 
             sink = _with_memory_file(args.memory_out, on_iteration)
             desired = sample_on_grid(traj, lcfg.dt_s).pos_m
             runner = FlyRunner(link, profile, learner, traj.initial_pos_m, desired, rate, learner.initial_yaw_rad, safety,
-                               sink, lambda s: print(s, flush=True), label=traj.name)
+                               sink, lambda s: print(s, flush=True), label=traj.name,
+                               annotate=lambda summary: observer.annotate(summary, link.state.t0_ms))
             result = runner.run(args.iterations, prepared=True)
         except LinkError as exc:
             print(f"ilc-gcs fly: error: {exc}", file=sys.stderr)

@@ -121,6 +121,7 @@ class VehicleLink(Requests):
         self.watchdog = True
         self._busy_until = 0.0      # a command is waiting for its ACK until then (check_alive)
         self._busy_ended = 0.0
+        self.listeners: list[Callable[[Any], None]] = []   # called with every message from the target
 
     def _bind_datagrams(self) -> PeerBinding[Any]:
         """udpin/udpbcast: bound to the first target heartbeat's address; udpout: to its destination
@@ -213,6 +214,8 @@ class VehicleLink(Requests):
             return
         if src != self.target_system or msg.get_srcComponent() != self.target_component:
             return          # another system or component (on the bound address) moves nothing
+        for listener in self.listeners:
+            listener(msg)
         if self.state.feed(msg):
             return
         if kind == "STATUSTEXT":
