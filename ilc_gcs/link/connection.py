@@ -98,6 +98,7 @@ class VehicleLink:
         self.message_intervals: dict[int, int] = {}
         self._next_gcs_hb = 0.0
         self.watchdog = True
+        self.listeners: list[Callable[[Any], None]] = []     # called with every message from the target
 
     def _log(self, msg: Any) -> None:
         """One tlog record, exactly as mavfile.recv_msg writes it (Unix time in us, then the packet)."""
@@ -167,6 +168,8 @@ class VehicleLink:
             return
         if src != self.target_system:
             return
+        for listener in self.listeners:
+            listener(msg)
         if self.state.feed(msg):
             return
         if kind == "STATUSTEXT":

@@ -10,6 +10,8 @@ Ending a run switches to LAND (9); hold means ALT_HOLD (2).
 from __future__ import annotations
 
 import time
+from functools import partial
+from typing import Callable
 
 from numpy.typing import NDArray
 
@@ -19,6 +21,7 @@ from ..link import LinkError, Stepper, VehicleLink
 from ..link.connection import mavlink
 from .base import SettleCriterion, ThrustModel
 from .hold import HoldGains, hold_at
+from .readiness import ReadinessOptions, arm_with_retries, wait_until_ready
 from .px4 import Px4Profile, arm, confirm_mode, position_ned, set_message_intervals
 
 READY_TEXT = "ArduPilot Ready"
@@ -45,16 +48,15 @@ def ensure_thrust_is_thrust(link: VehicleLink) -> int:
 
 def wait_ready(link: VehicleLink, timeout_s: float = READY_TIMEOUT_S, joined_grace_s: float = READY_GRACE_S) -> bool:
     """Until STATUSTEXT "ArduPilot Ready" (True), or, if we joined after boot and the text never
-    comes, a standby/active heartbeat for ``joined_grace_s`` (False, and a warning says so)."""
+    comes, a standby/active heartbeat for ``joined_grace_s`` (False). Joining late is normal (the
+    text is sent once, at boot), so it is not warned about: readiness (readiness.py) decides when
+    the vehicle can arm, and the mode is checked in the heartbeat again before arming."""
     deadline = time.monotonic() + timeout_s
     joined = time.monotonic()
     while not any(READY_TEXT in t for _, t in link.statustexts):
         hb = link.heartbeat
         booted = hb is not None and hb.system_status in (mavlink.MAV_STATE_STANDBY, mavlink.MAV_STATE_ACTIVE)
         if booted and time.monotonic() - joined > joined_grace_s:
-            link.warn(f"no {READY_TEXT!r} STATUSTEXT within {joined_grace_s:g} s, but the heartbeat says "
-                      "standby/active: taking the vehicle as booted (joined after its boot?); the mode is "
-                      "checked in the heartbeat again before arming")
             return False
         if time.monotonic() > deadline:
             raise LinkError(f"no {READY_TEXT!r} within {timeout_s:g} s")
@@ -67,16 +69,19 @@ class ArduPilotProfile(Px4Profile):
 
     name = "ardupilot"
 
-    def __init__(self, settle: SettleCriterion = SettleCriterion(), hold_gains: HoldGains = HoldGains()) -> None:
-        super().__init__(settle, hold_gains)
+    def __init__(self, settle: SettleCriterion = SettleCriterion(), hold_gains: HoldGains = HoldGains(),
+                 readiness: ReadinessOptions = ReadinessOptions(),
+                 print_fn: Callable[[str], None] = partial(print, flush=True)) -> None:
+        super().__init__(settle, hold_gains, readiness, print_fn)
         self.guid_options: int | None = None
         self.ready_text_seen: bool | None = None
 
     def prepare(self, link: VehicleLink, control_rate_hz: float) -> None:
         self.ready_text_seen = wait_ready(link)
         self.guid_options = ensure_thrust_is_thrust(link)
+        set_message_intervals(link, control_rate_hz, (mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT,))
+        wait_until_ready(link, self.readiness, self.print).close()
         self.thrust = ThrustModel(link.require_param(prof.HOVER_THRUST_PARAM["ardupilot"]))
-        set_message_intervals(link, control_rate_hz)
 
     def enter_setpoint_mode(self, link: VehicleLink, stepper: Stepper, yaw_rad: float) -> None:
         copter_set_mode(link, prof.COPTER_MODE_GUIDED_NOGPS)
@@ -87,9 +92,14 @@ class ArduPilotProfile(Px4Profile):
         link.drain()
         if link.custom_mode != prof.COPTER_MODE_GUIDED_NOGPS:      # overwritten at the end of boot
             self.enter_setpoint_mode(link, stepper, yaw_rad)
-        arm(link)
+        arm_with_retries(link, lambda: self._arm_in_mode(link, stepper, yaw_rad), self.readiness, None, self.print)
         here = position_ned(stepper.current())      # stream at once: no thrust for ~10 s disarms it
         hold_at(stepper, self.thrust, here, yaw_rad, 0.2, self.hold_gains)
+
+    def _arm_in_mode(self, link: VehicleLink, stepper: Stepper, yaw_rad: float) -> None:
+        if link.custom_mode != prof.COPTER_MODE_GUIDED_NOGPS:
+            self.enter_setpoint_mode(link, stepper, yaw_rad)
+        arm(link)
 
     def stop(self, link: VehicleLink, stepper: Stepper | None, land: bool) -> None:
         copter_set_mode(link, prof.COPTER_MODE_LAND if land else prof.COPTER_MODE_ALT_HOLD)

@@ -5,6 +5,9 @@ run switches to AUTO.LAND (PX4 lands and disarms itself) or AUTO.LOITER (HOLD).
 """
 from __future__ import annotations
 
+from functools import partial
+from typing import Callable
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -16,15 +19,22 @@ from ..link.connection import mavlink
 from .base import SettleCriterion, ThrustModel
 from .clocked import VehicleClockStepper
 from .hold import HoldGains, fly_back, hold_at
+from .readiness import ReadinessOptions, arm_with_retries, wait_until_ready
 
 PRESTREAM_S = 1.5          # PX4 wants > 1 s of setpoints at >= 2 Hz before OFFBOARD / arming
 MODE_CONFIRM_S = 3.0
 
 
-def set_message_intervals(link: VehicleLink, control_rate_hz: float) -> None:
-    """ATTITUDE and LOCAL_POSITION_NED at the control rate."""
+STATUS_RATE_HZ = 5.0       # SYS_STATUS, EXTENDED_SYS_STATE (readiness, landed state for the safety monitor)
+
+
+def set_message_intervals(link: VehicleLink, control_rate_hz: float, extra: tuple[int, ...] = ()) -> None:
+    """ATTITUDE and LOCAL_POSITION_NED at the control rate; SYS_STATUS, EXTENDED_SYS_STATE (and
+    ``extra``) at STATUS_RATE_HZ."""
     for msg_id in (mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED):
         link.set_message_interval(msg_id, control_rate_hz)
+    for msg_id in (mavlink.MAVLINK_MSG_ID_SYS_STATUS, mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, *extra):
+        link.set_message_interval(msg_id, STATUS_RATE_HZ)
 
 
 def arm(link: VehicleLink) -> None:
@@ -67,14 +77,19 @@ class Px4Profile:
     name = "px4"
     lockstep = False
 
-    def __init__(self, settle: SettleCriterion = SettleCriterion(), hold_gains: HoldGains = HoldGains()) -> None:
+    def __init__(self, settle: SettleCriterion = SettleCriterion(), hold_gains: HoldGains = HoldGains(),
+                 readiness: ReadinessOptions = ReadinessOptions(),
+                 print_fn: Callable[[str], None] = partial(print, flush=True)) -> None:
         self.settle = settle
         self.hold_gains = hold_gains
+        self.readiness = readiness
+        self.print = print_fn
         self.thrust = ThrustModel(0.5)
 
     def prepare(self, link: VehicleLink, control_rate_hz: float) -> None:
         self.thrust = ThrustModel(link.require_param(prof.HOVER_THRUST_PARAM["px4"]))
         set_message_intervals(link, control_rate_hz)
+        wait_until_ready(link, self.readiness, self.print).close()
 
     def make_stepper(self, link: VehicleLink, control_rate_hz: float) -> Stepper:
         """Real time, sample n = the vehicle's state stamped anchor + n T (clocked.py)."""
@@ -89,7 +104,8 @@ class Px4Profile:
     def start(self, link: VehicleLink, stepper: Stepper, initial_ned_m: NDArray[np.float64], yaw_rad: float) -> None:
         here = position_ned(stepper.current())
         hold_at(stepper, self.thrust, here, yaw_rad, PRESTREAM_S, self.hold_gains)
-        arm(link)
+        arm_with_retries(link, lambda: arm(link), self.readiness,
+                         lambda s: hold_at(stepper, self.thrust, here, yaw_rad, s, self.hold_gains), self.print)
         self.enter_setpoint_mode(link, stepper, yaw_rad)
 
     def to_initial_state(self, link: VehicleLink, stepper: Stepper, initial_ned_m: NDArray[np.float64],
