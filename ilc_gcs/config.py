@@ -29,14 +29,18 @@ keys, wrong types and bad values are errors that name the file, section and key:
     heartbeat_timeout_s = 10.0
     loss_timeout_s = 1.5
 
-    [safety]
-    max_position_error_m = 5.0
+    [safety]                  # abort rules (ilc_gcs/fly/safety.py)
+    max_position_error_m = 5.0    # never more than the height above ground
+    max_tilt_deg = 45.0
+    min_height_m = 0.7        # floor above ground (the down position at arming), once above it
     land = true               # land at the end / after an abort (false: hand over to a hold mode)
     abort_hover_s = 1.0
 
     [settle]                  # vehicles without a reset: when they are back at the initial state
-    position_tol_m = 0.003
-    speed_tol_m_s = 0.01
+    position_tol_m = 0.003    # floors: raised to k_sigma x the noise measured at rest (vehicles/settle.py)
+    speed_tol_m_s = 0.01      # speed from position (reported velocity is biased on real EKFs)
+    k_sigma = 3.0
+    rest_s = 3.0              # vehicle seconds at rest to measure the noise; 0: fixed tolerances
     tilt_deg = 2.0
     hold_s = 0.5
     timeout_s = 30.0
@@ -64,8 +68,9 @@ SCHEMA: dict[str, dict[str, str]] = {
                 "control_rate_hz": NUM, "qfilter_hz": NUM, "lead_samples": LEADS},
     "gains": {"kp_xyz": VEC3, "kd_xyz": VEC3},
     "link": {"connect": STR, "vehicle": STR, "target_system": INT, "heartbeat_timeout_s": NUM, "loss_timeout_s": NUM},
-    "safety": {"max_position_error_m": NUM, "land": BOOL, "abort_hover_s": NUM},
-    "settle": {"position_tol_m": NUM, "speed_tol_m_s": NUM, "tilt_deg": NUM, "hold_s": NUM, "timeout_s": NUM},
+    "safety": {"max_position_error_m": NUM, "land": BOOL, "abort_hover_s": NUM, "max_tilt_deg": NUM, "min_height_m": NUM},
+    "settle": {"position_tol_m": NUM, "speed_tol_m_s": NUM, "tilt_deg": NUM, "hold_s": NUM, "timeout_s": NUM,
+               "k_sigma": NUM, "rest_s": NUM},
 }
 
 

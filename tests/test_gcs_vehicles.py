@@ -108,9 +108,8 @@ def test_ardupilot_profile_thrust_option_guided_nogps_hover_and_flies(tmp_path: 
     # GUIDED_NOGPS (custom mode 20) entered and armed, in the vehicle's heartbeat
     hbs = _vehicle_heartbeats(msgs)
     assert any(m.custom_mode == prof.COPTER_MODE_GUIDED_NOGPS and m.base_mode & ARMED for m in hbs)
-    # "ArduPilot Ready": waited for if the vehicle sends it, else tolerated with a warning
-    ready = any(m.get_type() == "STATUSTEXT" and "ArduPilot Ready" in m.text for m in msgs)
-    assert ("no 'ArduPilot Ready' STATUSTEXT" in err) != ready
+    # "ArduPilot Ready": waited for if the vehicle sends it; joining late (no text) is normal, not warned about
+    assert "ArduPilot Ready" not in err
 
     e = max_errors(report)
     assert len(e) == 2 and not any(it["aborted"] for it in report["iterations"])

@@ -26,7 +26,7 @@ from ..vehicles import VEHICLE_CHOICES, SettleCriterion, select_profile
 from .memory_link import FlyMemory, MemorySetupError, add_memory_arguments, record_context
 from .memory_sync import trajectory_digest
 from .mission import ShiftedTrajectory, place_mission, resolve_mission
-from .output import save_memory, table_text, write_plots, write_report
+from .output import profile_report, save_memory, table_text, write_failure_report, write_plots, write_report
 from .runner import FlyRunner, IterationSink, SafetyOptions
 
 EXIT_OK, EXIT_ABORTED, EXIT_BAD_INPUT, EXIT_LINK = 0, 1, 2, 3
@@ -52,7 +52,10 @@ def add_fly_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentP
     p.add_argument("--heartbeat-timeout", type=float, help="seconds to wait for the vehicle's heartbeat (default: 10)")
     p.add_argument("--origin-up-m", help='shift the mission up by this many metres, or "auto" (default: auto, '
                    "lowest point 2 m above ground)")
-    p.add_argument("--max-error-m", type=float, help="abort an iteration beyond this position error (default: 5 m)")
+    p.add_argument("--max-error-m", type=float, help="abort an iteration beyond this position error (default: 5 m; "
+                   "never more than the height above ground)")
+    p.add_argument("--max-tilt-deg", type=float, help="abort beyond this roll or pitch (default: 45 deg)")
+    p.add_argument("--min-height-m", type=float, help="abort below this height above ground, once above it (default: 0.7 m)")
     p.add_argument("--no-land", action="store_true", help="at the end / after an abort hand over to a hold mode instead of landing")
     add_memory_arguments(p)
     p.set_defaults(func=cmd_fly)
@@ -85,7 +88,8 @@ def _settle(cfg: GcsConfig) -> SettleCriterion:
     return SettleCriterion(cfg.get("settle", "position_tol_m", d.position_tol_m),
                            cfg.get("settle", "speed_tol_m_s", d.speed_tol_m_s),
                            math.radians(cfg.get("settle", "tilt_deg", math.degrees(d.tilt_tol_rad))),
-                           cfg.get("settle", "hold_s", d.hold_s), cfg.get("settle", "timeout_s", d.timeout_s))
+                           cfg.get("settle", "hold_s", d.hold_s), cfg.get("settle", "timeout_s", d.timeout_s),
+                           cfg.get("settle", "k_sigma", d.k_sigma), cfg.get("settle", "rest_s", d.rest_s))
 
 
 def _origin(args: argparse.Namespace, cfg: GcsConfig) -> float | str:
@@ -117,20 +121,21 @@ def fly(args: argparse.Namespace, initial_memory: IterationMemory | None = None,
                            heartbeat_timeout_s=timeout,
                            loss_timeout_s=cfg.get("link", "loss_timeout_s", 1.5),
                            tlog_path=str(args.tlog) if args.tlog else None)
-        safety = SafetyOptions(_pick(args.max_error_m, cfg, "safety", "max_position_error_m", 5.0),
-                               cfg.get("safety", "abort_hover_s", 1.0),
-                               False if args.no_land else cfg.get("safety", "land", True))
+        d = SafetyOptions()
+        safety = SafetyOptions(_pick(args.max_error_m, cfg, "safety", "max_position_error_m", d.max_position_error_m),
+                               cfg.get("safety", "abort_hover_s", d.abort_hover_s),
+                               False if args.no_land else cfg.get("safety", "land", d.land),
+                               _pick(args.max_tilt_deg, cfg, "safety", "max_tilt_deg", d.max_tilt_deg),
+                               _pick(args.min_height_m, cfg, "safety", "min_height_m", d.min_height_m))
         vehicle = _pick(args.vehicle, cfg, "link", "vehicle", "auto")
         settle = _settle(cfg)
         _learner_config(args, cfg, 40.0)          # validate before connecting
     except (ConfigError, TrajectoryFileError, UnknownMissionError, ValueError) as exc:
-        print(f"ilc-gcs fly: error: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        return _error_exit(args, EXIT_BAD_INPUT, str(exc))
     try:
         memory = FlyMemory.open(args)
     except MemorySetupError as exc:
-        print(f"ilc-gcs fly: error: {exc}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        return _error_exit(args, EXIT_BAD_INPUT, str(exc))
     plan = FlyPlan(cfg, traj, opts, safety, vehicle, settle)
     with memory if memory is not None else contextlib.nullcontext():
         return _fly_connected(args, plan, memory, initial_memory, on_iteration)
@@ -158,8 +163,7 @@ def _fly_connected(args: argparse.Namespace, plan: FlyPlan, memory: FlyMemory | 
     try:
         link = VehicleLink(opts, on_statustext=status)
     except LinkError as exc:
-        print(f"ilc-gcs fly: error: {exc}", file=sys.stderr)
-        return EXIT_LINK
+        return _error_exit(args, EXIT_LINK, str(exc), traj.name)
     with link:
         try:
             hb = link.connect()
@@ -186,17 +190,18 @@ def _fly_connected(args: argparse.Namespace, plan: FlyPlan, memory: FlyMemory | 
                                sink, lambda s: print(s, flush=True), label=traj.name)
             result = runner.run(args.iterations, prepared=True)
         except LinkError as exc:
-            print(f"ilc-gcs fly: error: {exc}", file=sys.stderr)
-            return EXIT_LINK
+            return _error_exit(args, EXIT_LINK, str(exc), traj.name)
         except MemorySetupError as exc:
-            print(f"ilc-gcs fly: error: {exc}", file=sys.stderr)
-            return EXIT_BAD_INPUT
+            return _error_exit(args, EXIT_BAD_INPUT, str(exc), traj.name)
         except KeyboardInterrupt:
-            print("ilc-gcs fly: interrupted before the first iteration", file=sys.stderr)
-            return EXIT_ABORTED
+            return _error_exit(args, EXIT_ABORTED, "interrupted before the first iteration", traj.name)
     title = f"{traj.name}, law {lcfg.law}, {profile.name}{' lockstep' if profile.lockstep else ''} over MAVLink"
     print(table_text(result, title))
     print(f"simulated {result.sim_time_s:.2f} s in {result.wall_time_s:.2f} s wall: speed x{result.speed_ratio:.1f}")
+    if result.setpoints:
+        print(f"late setpoints: {result.late_setpoints} of {result.setpoints} "
+              f"({100.0 * result.late_setpoints / result.setpoints:.2f} %; sent on the newest telemetry, not on its stamp)")
+    status = EXIT_ABORTED if result.abort_reason is not None else EXIT_OK
     try:
         if args.memory_out is not None:
             save_memory(learner.memory, args.memory_out)
@@ -208,7 +213,9 @@ def _fly_connected(args: argparse.Namespace, plan: FlyPlan, memory: FlyMemory | 
                      "kd_xyz": list(lcfg.gains.kd_xyz)}
             write_report(result, args.json, traj.name, lcfg.law, gains,
                          {"memory_k": learner.memory.k, "control_rate_hz": rate, "origin_up_m": traj.offset_up_m,
-                          "connect": opts.connect, "hover_thrust": profile.thrust.hover_thrust_norm})
+                          "connect": opts.connect, "hover_thrust": profile.thrust.hover_thrust_norm,
+                          "exit_status": status, "reason": result.abort_reason or "completed",
+                          **profile_report(profile)})
             print(f"report: {args.json}")
     except OSError as exc:                  # the vehicle is down already; say what could not be written
         print(f"ilc-gcs fly: error: cannot write {exc.filename}: {exc.strerror}", file=sys.stderr)
@@ -217,6 +224,17 @@ def _fly_connected(args: argparse.Namespace, plan: FlyPlan, memory: FlyMemory | 
         print(f"ilc-gcs fly: run aborted: {result.abort_reason}", file=sys.stderr)
         return EXIT_ABORTED
     return EXIT_OK
+
+
+def _error_exit(args: argparse.Namespace, status: int, reason: str, mission: str | None = None) -> int:
+    """Print the error and, with --json, write a report that says why (every exit path leaves one)."""
+    print(f"ilc-gcs fly: error: {reason}", file=sys.stderr)
+    if getattr(args, "json", None) is not None:
+        try:
+            write_failure_report(args.json, mission or str(args.mission or "takeoff"), status, reason)
+        except OSError as exc:
+            print(f"ilc-gcs fly: error: cannot write {exc.filename}: {exc.strerror}", file=sys.stderr)
+    return status
 
 
 def _with_memory_file(path: Path | None, sink: IterationSink | None) -> IterationSink | None:

@@ -40,8 +40,29 @@ def write_report(result: FlyResult, path: Path, mission: str, law: str, gains: d
     """protocol.summary.RunReport, one record per iteration flown (aborted ones flagged)."""
     info = {"vehicle": result.vehicle, "lockstep": result.lockstep, "sim_time_s": result.sim_time_s,
             "wall_time_s": result.wall_time_s, "speed_ratio": result.speed_ratio,
-            "abort_reason": result.abort_reason, "completed_iterations": len(result.outcomes), **extra}
+            "abort_reason": result.abort_reason, "completed_iterations": len(result.outcomes),
+            "late_setpoints": result.late_setpoints, "setpoints": result.setpoints, **extra}
     RunReport(mission, law, gains, list(result.summaries), info).write_json(path)
+
+
+def write_failure_report(path: Path, mission: str, exit_status: int, reason: str) -> None:
+    """The report of a run that flew nothing (bad input, link or vehicle refused): exit status and reason."""
+    RunReport(mission, "", {}, [], {"exit_status": exit_status, "reason": reason, "abort_reason": reason,
+                                     "completed_iterations": 0}).write_json(path)
+
+
+def profile_report(profile: Any) -> dict[str, Any]:
+    """What a real-vehicle profile measured and chose (rest noise, settle criterion, gains), if it has them."""
+    out: dict[str, Any] = {}
+    noise = getattr(profile, "noise", None)
+    if noise is not None:
+        out["rest_noise"] = {"position_sd_m": list(noise.position_sd_m), "velocity_mean_m_s": list(noise.velocity_mean_m_s),
+                             "velocity_sd_m_s": list(noise.velocity_sd_m_s), "samples": noise.samples}
+    settle = getattr(profile, "settle", None)
+    if settle is not None:
+        out["settle"] = {"position_tol_m": settle.position_tol_m, "speed_tol_m_s": settle.speed_tol_m_s,
+                         "tilt_tol_deg": float(np.degrees(settle.tilt_tol_rad)), "hold_s": settle.hold_s}
+    return out
 
 
 def save_memory(memory: IterationMemory, path: Path) -> None:

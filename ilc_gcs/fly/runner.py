@@ -32,23 +32,29 @@ from ..learning.learner import IterationOutcome, Learner
 from ..learning.memory import IterationMemory
 from ..link import LinkError, LinkLost, Stepper, VehicleLink
 from ..vehicles.base import VehicleProfile
+from ..vehicles.clocked import VehicleClockStepper
+from .safety import SafetyAbort, SafetyLimits, SafetyMonitor
 
 IterationSink = Callable[[int, IterationMemory, IterationOutcome], None]
 
 
 @dataclass(frozen=True)
 class SafetyOptions:
-    """Abort bound and what to do when stopping."""
+    """Abort limits (safety.py), and what to do when stopping."""
 
     max_position_error_m: float = 5.0
     abort_hover_s: float = 1.0
     land: bool = True
+    max_tilt_deg: float = 45.0
+    min_height_m: float = 0.7
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.max_position_error_m) and self.max_position_error_m > 0):
-            raise ValueError(f"max_position_error_m must be > 0, got {self.max_position_error_m}")
+        self.limits()           # validates
         if not self.abort_hover_s >= 0:
             raise ValueError("abort_hover_s must be >= 0")
+
+    def limits(self) -> SafetyLimits:
+        return SafetyLimits(self.max_position_error_m, self.max_tilt_deg, self.min_height_m)
 
 
 class IterationAborted(RuntimeError):
@@ -67,6 +73,8 @@ class FlyResult:
     wall_time_s: float = 0.0
     lockstep: bool = False
     vehicle: str = ""
+    late_setpoints: int = 0         # real time: setpoints sent on the newest telemetry, not on their stamp
+    setpoints: int = 0
 
     @property
     def speed_ratio(self) -> float:
@@ -92,19 +100,18 @@ class FlyRunner:
         self.print = print_fn
         self.label = label
         self.stepper: Stepper | None = None
+        self.monitor = SafetyMonitor(link, safety.limits(), getattr(profile, "setpoint_modes", None))
 
     # ----- one iteration -----
     def _fly_iteration(self, stepper: Stepper, state: VehicleState, rec: NDArray[np.float64]) -> int:
         """Stream the mission; fills rec (N, 6: thesis position, angles) and returns samples flown."""
-        learner, thrust = self.learner, self.profile.thrust
-        bound = self.safety.max_position_error_m
+        learner, thrust, monitor = self.learner, self.profile.thrust, self.monitor
         for i in range(len(learner.grid_t_s)):
             pos = ned_to_thesis_position(np.array([state.north_m, state.east_m, state.down_m]))
             rec[i, :3] = pos
             rec[i, 3:] = (state.roll_rad, state.pitch_rad, state.yaw_rad)
-            err = float(np.max(np.abs(self.desired_pos_m[i] - pos)))
-            if not err <= bound:
-                raise IterationAborted(f"position error {err:.2f} m beyond the bound {bound:g} m at t = {i / self.control_rate_hz:.2f} s")
+            monitor.check(state)
+            monitor.check_error(state, thesis_to_ned_position(self.desired_pos_m[i]), i / self.control_rate_hz)
             target = learner.setpoint(i, state)
             state = stepper.step(target.roll_rad, target.pitch_rad, target.yaw_rad,
                                  (target.roll_rate_rad_s, target.pitch_rate_rad_s, target.yaw_rate_rad_s),
@@ -120,12 +127,13 @@ class FlyRunner:
     def run_iteration(self, stepper: Stepper, result: FlyResult) -> None:
         learner = self.learner
         state = self.profile.to_initial_state(self.link, stepper, self.initial_ned_m, self.yaw_rad)
+        late0 = stepper.late_steps if isinstance(stepper, VehicleClockStepper) else 0
         k = learner.begin_iteration()
         rec = np.full((len(learner.grid_t_s), 6), np.nan)
         wall0 = time.perf_counter()
         try:
             self._fly_iteration(stepper, state, rec)
-        except (IterationAborted, LinkError, KeyboardInterrupt) as exc:
+        except (IterationAborted, SafetyAbort, LinkError, KeyboardInterrupt) as exc:
             reason = "Ctrl-C" if isinstance(exc, KeyboardInterrupt) else str(exc)
             learner.abort_iteration(reason)
             flown = int(np.sum(np.isfinite(rec[:, 0])))
@@ -147,9 +155,15 @@ class FlyRunner:
             except OSError as exc:
                 raise IterationAborted(f"iteration {outcome.summary.k} could not be saved: {exc}") from exc
         self.print(outcome.summary.progress_line(self.label))
+        if isinstance(stepper, VehicleClockStepper) and stepper.late_steps > late0:
+            self.print(f"  iteration {outcome.summary.k}: {stepper.late_steps - late0} of {len(learner.grid_t_s)} "
+                       "setpoints late (telemetry of their stamp not there in time: sent on the newest)")
 
     # ----- a run -----
     def _stop(self, stepper: Stepper | None, hover_first: bool, link_ok: bool) -> None:
+        self.monitor.enabled = False            # stopping: the rules have fired already
+        if isinstance(stepper, VehicleClockStepper):
+            stepper.guard = None
         if not link_ok:
             self.print("link lost: cannot command the vehicle; its own setpoint-loss failsafe takes over")
             return
@@ -176,21 +190,33 @@ class FlyRunner:
         result = FlyResult(lockstep=profile.lockstep, vehicle=profile.name)
         started = False
         try:
+            self.monitor.set_ground(stepper.current().down_m)      # before arming: the vehicle is on its ground
             profile.start(link, stepper, self.initial_ned_m, self.yaw_rad)
             started = True
+            self.monitor.enabled = True
+            if isinstance(stepper, VehicleClockStepper):          # fly-backs and hovers are guarded too
+                stepper.guard = self.monitor.check
             wall0 = time.perf_counter()
             try:
                 for _ in range(iterations):
                     self.run_iteration(stepper, result)
-            except LinkError as exc:          # between iterations (reset, fly-back): the run ends
+            except (LinkError, SafetyAbort) as exc:   # between iterations (reset, fly-back): the run ends
                 raise IterationAborted(str(exc)) from exc
             finally:
                 result.wall_time_s = time.perf_counter() - wall0
+                if isinstance(stepper, VehicleClockStepper):
+                    result.late_setpoints, result.setpoints = stepper.late_steps, stepper.steps
         except IterationAborted as exc:
             result.abort_reason = str(exc)
-            self.print(f"run aborted: {exc}; stopping the vehicle")
             cause = exc.__cause__
-            self._stop(stepper, hover_first=not isinstance(cause, LinkLost), link_ok=not isinstance(cause, LinkLost))
+            lost = isinstance(cause, LinkLost)
+            hands_off = isinstance(cause, SafetyAbort) and cause.hands_off
+            self.print(f"run aborted: {exc}; " + ("hands off: the vehicle is not ours to command now" if hands_off
+                                                  else "stopping the vehicle"))
+            if hands_off:
+                self.monitor.enabled = False
+                return result
+            self._stop(stepper, hover_first=not lost, link_ok=not lost)
             return result
         except KeyboardInterrupt:
             result.abort_reason = "Ctrl-C"

@@ -68,6 +68,7 @@ class ArduPilotProfile(Px4Profile):
     """An ArduCopter vehicle: same fly-back and hold as PX4, its own modes and thrust semantics."""
 
     name = "ardupilot"
+    setpoint_modes = frozenset({prof.COPTER_MODE_GUIDED_NOGPS})
 
     def __init__(self, settle: SettleCriterion = SettleCriterion(), hold_gains: HoldGains = HoldGains(),
                  readiness: ReadinessOptions = ReadinessOptions(),
@@ -82,6 +83,7 @@ class ArduPilotProfile(Px4Profile):
         set_message_intervals(link, control_rate_hz, (mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT,))
         wait_until_ready(link, self.readiness, self.print).close()
         self.thrust = ThrustModel(link.require_param(prof.HOVER_THRUST_PARAM["ardupilot"]))
+        self.calibrate_settle(link)
 
     def enter_setpoint_mode(self, link: VehicleLink, stepper: Stepper, yaw_rad: float) -> None:
         copter_set_mode(link, prof.COPTER_MODE_GUIDED_NOGPS)

@@ -4,8 +4,8 @@ brings a vehicle to a mission's initial state and stops it, per autopilot.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Protocol
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -13,6 +13,9 @@ from numpy.typing import NDArray
 from protocol.types import VehicleState
 
 from ..link import Stepper, VehicleLink
+
+if TYPE_CHECKING:
+    from .settle import VehicleNoise
 
 
 @dataclass(frozen=True)
@@ -40,14 +43,15 @@ class ThrustModel:
 
 @dataclass(frozen=True)
 class SettleCriterion:
-    """When a vehicle that has no reset counts as back at the initial state.
+    """When a vehicle that has no reset counts as back at the initial state (settle.py judges it).
 
-    Settled: within ``position_tol_m`` of the initial position, speed below ``speed_tol_m_s``
-    and roll and pitch below ``tilt_tol_rad``, continuously for ``hold_s``; give up (error)
-    after ``timeout_s``. Defaults: 3 mm, 1 cm/s, 2 deg, for 0.5 s, within 30 s. The position
-    tolerance is a floor under every iteration's max error (the error at t = 0 cannot be learned
-    away), so it sits below the learning target; a vehicle whose position estimate is noisier
-    than that needs a looser [settle] in the config, and its floor rises with it.
+    Settled: over a window of ``hold_s``, the mean position within ``position_tol_m`` of the initial
+    position on every axis, the speed measured from the position (first to last sample) below
+    ``speed_tol_m_s``, and roll and pitch below ``tilt_tol_rad``; give up (error naming the failing
+    test and the observed values) after ``timeout_s``. With a measured rest noise, :meth:`scaled`
+    raises each tolerance to ``k_sigma`` times the vehicle's own standard deviation (the given
+    tolerances are then floors). Defaults: 3 mm, 1 cm/s, 2 deg, 0.5 s, 30 s, k = 3. The position
+    tolerance is a floor under every iteration's max error (the error at t = 0 cannot be learned away).
     """
 
     position_tol_m: float = 0.003
@@ -55,13 +59,20 @@ class SettleCriterion:
     tilt_tol_rad: float = math.radians(2.0)
     hold_s: float = 0.5
     timeout_s: float = 30.0
+    k_sigma: float = 3.0
+    rest_s: float = 3.0               # vehicle seconds of telemetry at rest to measure the noise (0: don't)
 
-    def holds(self, state: VehicleState, target_ned_m: NDArray[np.float64]) -> bool:
-        pos = np.array([state.north_m, state.east_m, state.down_m])
-        vel = np.array([state.vn_m_s, state.ve_m_s, state.vd_m_s])
-        return (float(np.linalg.norm(pos - target_ned_m)) <= self.position_tol_m
-                and float(np.linalg.norm(vel)) <= self.speed_tol_m_s
-                and max(abs(state.roll_rad), abs(state.pitch_rad)) <= self.tilt_tol_rad)
+    def scaled(self, noise: "VehicleNoise") -> "SettleCriterion":
+        """Tolerances max(floor, k sigma): position from the largest per-axis position sd, speed from
+        the position noise over the window (sqrt 2 sd / hold_s)."""
+        sd = max(noise.position_sd_m)
+        pos = max(self.position_tol_m, self.k_sigma * sd)
+        speed = max(self.speed_tol_m_s, self.k_sigma * math.sqrt(2.0) * sd / self.hold_s)
+        return replace(self, position_tol_m=pos, speed_tol_m_s=speed)
+
+    def describe(self) -> str:
+        return (f"{self.position_tol_m * 1e3:.1f} mm, {self.speed_tol_m_s * 1e2:.2f} cm/s (from position), "
+                f"{math.degrees(self.tilt_tol_rad):.1f} deg, for {self.hold_s:g} s, within {self.timeout_s:g} s")
 
 
 class VehicleProfile(Protocol):

@@ -20,7 +20,8 @@ from __future__ import annotations
 
 import time
 from collections import deque
-from typing import Any
+from dataclasses import replace
+from typing import Any, Callable
 
 from protocol.types import VehicleState
 
@@ -48,6 +49,8 @@ class VehicleClockStepper:
         self._next = time.monotonic()
         self.late_steps = 0
         self.steps = 0
+        self.velocity_bias_ned_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self.guard: Callable[[VehicleState], None] | None = None    # called on every stepped state (safety)
         self._late_warned = False
 
     # ----- receiving -----
@@ -87,7 +90,14 @@ class VehicleClockStepper:
     def _state(self, att: Any, pos: Any) -> VehicleState:
         sa = StateAssembler()
         sa.attitude, sa.position, sa.t0_ms = att, pos, self.link.state.t0_ms
-        return sa.state()
+        return self.debiased(sa.state())
+
+    def debiased(self, state: VehicleState) -> VehicleState:
+        """The state with the estimated velocity bias (``velocity_bias_ned_m_s``) removed."""
+        b = self.velocity_bias_ned_m_s
+        if not any(b):
+            return state
+        return replace(state, vn_m_s=state.vn_m_s - b[0], ve_m_s=state.ve_m_s - b[1], vd_m_s=state.vd_m_s - b[2])
 
     # ----- the Stepper protocol -----
     def current(self) -> VehicleState:
@@ -138,7 +148,7 @@ class VehicleClockStepper:
             a, p = self._nearest(self._att, target, tol), self._nearest(self._pos, target, tol)
             if a is not None and p is not None:
                 self._next = max(a[1], p[1])            # phase-locked to the vehicle's tick
-                return self._state(a[2], p[2])
+                return self._guarded(self._state(a[2], p[2]))
             if self._att and self._pos and min(self._att[-1][0], self._pos[-1][0]) > target + tol:
                 break                                   # that stamp will not come: it was missed
             left = deadline - time.monotonic()
@@ -151,10 +161,15 @@ class VehicleClockStepper:
             link.warn(f"no telemetry stamped {target:.0f} ms within {self.grace_s * 1e3:.0f} ms of its period "
                       "(a command polled meanwhile, a vehicle streaming below the control rate, or datagrams "
                       "lost): using the newest")
-        return self.current_newest()
+        return self._guarded(self.current_newest())
+
+    def _guarded(self, state: VehicleState) -> VehicleState:
+        if self.guard is not None:
+            self.guard(state)
+        return state
 
     def current_newest(self) -> VehicleState:
         """The newest ATTITUDE + LOCAL_POSITION_NED pair (link.state), whatever its stamp."""
         link = self.link
         link.wait_for(link.state.has_both, self.state_timeout_s, "ATTITUDE and LOCAL_POSITION_NED telemetry")
-        return link.state.state()
+        return self.debiased(link.state.state())

@@ -26,6 +26,7 @@ from protocol.types import VehicleState
 
 from ..link import LinkError, Stepper
 from .base import SettleCriterion, ThrustModel
+from .settle import SettleJudge
 
 
 @dataclass(frozen=True)
@@ -89,25 +90,23 @@ def hold_at(stepper: Stepper, thrust: ThrustModel, target_ned_m: NDArray[np.floa
 
 
 def fly_back(stepper: Stepper, thrust: ThrustModel, target_ned_m: NDArray[np.float64], yaw_rad: float,
-             criterion: SettleCriterion, gains: HoldGains = HoldGains()) -> VehicleState:
-    """Fly to target_ned_m and settle there against ``criterion``; LinkError after its timeout."""
+             criterion: SettleCriterion, gains: HoldGains = HoldGains()) -> tuple[VehicleState, SettleJudge]:
+    """Fly to target_ned_m and settle there against ``criterion`` (settle.SettleJudge); returns the
+    state and the judge (its ``last`` window holds the velocity bias); LinkError after the timeout,
+    naming the failing test and the values observed."""
     state = stepper.current()
-    need = max(1, int(math.ceil(criterion.hold_s / stepper.dt_s)))
-    run = 0
+    judge = SettleJudge(criterion.position_tol_m, criterion.speed_tol_m_s, criterion.tilt_tol_rad,
+                        criterion.hold_s, stepper.dt_s)
     integral = np.zeros(3)
+    target = np.asarray(target_ned_m, dtype=float)
     deadline = time.monotonic() + criterion.timeout_s
     max_steps = int(math.ceil(criterion.timeout_s / stepper.dt_s))
     for _ in range(max_steps):
-        if criterion.holds(state, np.asarray(target_ned_m)):
-            run += 1
-            if run >= need:
-                return state
-        else:
-            run = 0
+        if judge.feed(state, target):
+            return state, judge
         if time.monotonic() > deadline:
             break
         roll, pitch, a = hold_command(state, target_ned_m, yaw_rad, gains, thrust.gravity_m_s2, integral, stepper.dt_s)
         state = stepper.step(roll, pitch, yaw_rad, None, thrust.normalized(a))
-    raise LinkError(f"did not settle at the initial state {np.round(target_ned_m, 3).tolist()} (NED) within "
-                    f"{criterion.timeout_s:g} s (criterion: {criterion.position_tol_m} m, {criterion.speed_tol_m_s} m/s, "
-                    f"{math.degrees(criterion.tilt_tol_rad):.1f} deg for {criterion.hold_s} s)")
+    raise LinkError(f"did not settle at the initial state {np.round(target, 3).tolist()} (NED) within "
+                    f"{criterion.timeout_s:g} s: {judge.failure()} (criterion: {criterion.describe()})")

@@ -14,11 +14,12 @@ from numpy.typing import NDArray
 from protocol import mavlink_profile as prof
 from protocol.types import VehicleState
 
-from ..link import LinkError, Stepper, VehicleLink
+from ..link import CommandRefused, LinkError, Stepper, VehicleLink
 from ..link.connection import mavlink
 from .base import SettleCriterion, ThrustModel
 from .clocked import VehicleClockStepper
 from .hold import HoldGains, fly_back, hold_at
+from .settle import VehicleNoise, measure_rest_noise
 from .readiness import ReadinessOptions, arm_with_retries, wait_until_ready
 
 PRESTREAM_S = 1.5          # PX4 wants > 1 s of setpoints at >= 2 Hz before OFFBOARD / arming
@@ -34,7 +35,10 @@ def set_message_intervals(link: VehicleLink, control_rate_hz: float, extra: tupl
     for msg_id in (mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED):
         link.set_message_interval(msg_id, control_rate_hz)
     for msg_id in (mavlink.MAVLINK_MSG_ID_SYS_STATUS, mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, *extra):
-        link.set_message_interval(msg_id, STATUS_RATE_HZ)
+        try:                        # best effort: readiness and safety use them where the vehicle sends them
+            link.set_message_interval(msg_id, STATUS_RATE_HZ)
+        except CommandRefused as exc:
+            link.warn(f"{exc}: judged without it")
 
 
 def arm(link: VehicleLink) -> None:
@@ -76,6 +80,7 @@ class Px4Profile:
 
     name = "px4"
     lockstep = False
+    setpoint_modes = frozenset({prof.PX4_CUSTOM_MODE_OFFBOARD})    # heartbeat custom_mode while we fly (safety)
 
     def __init__(self, settle: SettleCriterion = SettleCriterion(), hold_gains: HoldGains = HoldGains(),
                  readiness: ReadinessOptions = ReadinessOptions(),
@@ -85,11 +90,22 @@ class Px4Profile:
         self.readiness = readiness
         self.print = print_fn
         self.thrust = ThrustModel(0.5)
+        self.noise: VehicleNoise | None = None
 
     def prepare(self, link: VehicleLink, control_rate_hz: float) -> None:
         self.thrust = ThrustModel(link.require_param(prof.HOVER_THRUST_PARAM["px4"]))
         set_message_intervals(link, control_rate_hz)
         wait_until_ready(link, self.readiness, self.print).close()
+        self.calibrate_settle(link)
+
+    def calibrate_settle(self, link: VehicleLink) -> None:
+        """Measure the noise at rest (settle.rest_s of vehicle time) and scale the settle criterion to it."""
+        if self.settle.rest_s <= 0:
+            return
+        self.noise = measure_rest_noise(link, self.settle.rest_s)
+        self.settle = self.settle.scaled(self.noise)
+        self.print(f"noise at rest: {self.noise.describe()}")
+        self.print(f"settle criterion (k = {self.settle.k_sigma:g} sigma, floors as configured): {self.settle.describe()}")
 
     def make_stepper(self, link: VehicleLink, control_rate_hz: float) -> Stepper:
         """Real time, sample n = the vehicle's state stamped anchor + n T (clocked.py)."""
@@ -110,7 +126,13 @@ class Px4Profile:
 
     def to_initial_state(self, link: VehicleLink, stepper: Stepper, initial_ned_m: NDArray[np.float64],
                          yaw_rad: float) -> VehicleState:
-        state = fly_back(stepper, self.thrust, initial_ned_m, yaw_rad, self.settle, self.hold_gains)
+        state, judge = fly_back(stepper, self.thrust, initial_ned_m, yaw_rad, self.settle, self.hold_gains)
+        if isinstance(stepper, VehicleClockStepper) and judge.last is not None:
+            residual = judge.last.significant_bias()     # what the reported velocity still says beyond the position
+            if any(residual):
+                stepper.velocity_bias_ned_m_s = tuple(float(b + r) for b, r in zip(stepper.velocity_bias_ned_m_s, residual))
+                self.print("velocity bias removed from the reported velocity: ("
+                           + ", ".join(f"{b * 100:.2f}" for b in stepper.velocity_bias_ned_m_s) + ") cm/s N, E, D")
         if isinstance(stepper, VehicleClockStepper):        # mission time 0 = the stamp of this state
             stepper.anchor(state)
             link.state.t0_ms = stepper.sample_stamp_ms

@@ -1,0 +1,142 @@
+"""Settling against the vehicle's own noise: measure it at rest, then judge a window of hold_s.
+
+Real estimators do not sit still: ArduCopter SITL's EKF reports 1.4-1.7 cm/s of velocity while its
+position holds within millimetres, and PX4 SIH's position estimate has a standard deviation of
+2-6 cm at rest. A fixed criterion of millimetres and 1 cm/s cannot be met there. So:
+
+- :func:`measure_rest_noise` samples LOCAL_POSITION_NED on the ground before arming (``rest_s`` of
+  vehicle time): per-axis position standard deviation, mean and standard deviation of the reported
+  velocity (its mean is the velocity bias at rest).
+- :meth:`SettleCriterion.scaled` (base.py) puts each tolerance at max(floor, k sigma).
+- :class:`SettleJudge` judges windows of ``hold_s``: the window-mean position within the position
+  tolerance of the target on every axis, the speed *from position* (first to last sample of the
+  window, least squares) under the speed tolerance -- reported velocity is not trusted for this, it is biased --
+  and the tilt under its tolerance. It also estimates the velocity bias of the window (mean reported
+  velocity minus the position-derived one), and keeps the best window so that a timeout names the
+  failing test and the values observed.
+"""
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from protocol.types import VehicleState
+
+from ..link import LinkError, VehicleLink
+
+
+@dataclass(frozen=True)
+class VehicleNoise:
+    """The vehicle's estimate at rest: per-axis (N, E, D) standard deviations and the velocity bias."""
+
+    position_sd_m: tuple[float, float, float]
+    velocity_mean_m_s: tuple[float, float, float]
+    velocity_sd_m_s: tuple[float, float, float]
+    samples: int
+    duration_s: float
+
+    def describe(self) -> str:
+        f = lambda v: "(" + ", ".join(f"{x * 100:.2f}" for x in v) + ")"  # noqa: E731
+        return (f"position sd {f(self.position_sd_m)} cm, velocity mean {f(self.velocity_mean_m_s)} cm/s, "
+                f"sd {f(self.velocity_sd_m_s)} cm/s (N, E, D; {self.samples} samples over {self.duration_s:.1f} s)")
+
+
+def measure_rest_noise(link: VehicleLink, rest_s: float, timeout_s: float = 30.0) -> VehicleNoise:
+    """LOCAL_POSITION_NED statistics over ``rest_s`` of vehicle time (time_boot_ms), bounded by timeout_s wall."""
+    seen: list[tuple[int, float, float, float, float, float, float]] = []
+
+    def on_msg(msg: object) -> None:
+        if msg.get_type() == "LOCAL_POSITION_NED":       # type: ignore[attr-defined]
+            m = msg
+            seen.append((int(m.time_boot_ms), m.x, m.y, m.z, m.vx, m.vy, m.vz))  # type: ignore[attr-defined]
+    link.listeners.append(on_msg)
+    try:
+        deadline = time.monotonic() + timeout_s
+        while not (len(seen) > 2 and seen[-1][0] - seen[0][0] >= rest_s * 1e3):
+            if time.monotonic() > deadline:
+                break
+            link.poll(0.05)
+    finally:
+        link.listeners.remove(on_msg)
+    if len(seen) < 3:
+        raise LinkError(f"only {len(seen)} LOCAL_POSITION_NED within {timeout_s:g} s: cannot measure the vehicle's noise")
+    a = np.array(seen, dtype=float)
+    pos, vel = a[:, 1:4], a[:, 4:7]
+    return VehicleNoise(tuple(np.std(pos, axis=0)), tuple(np.mean(vel, axis=0)), tuple(np.std(vel, axis=0)),
+                        len(seen), (a[-1, 0] - a[0, 0]) * 1e-3)
+
+
+@dataclass(frozen=True)
+class WindowStats:
+    """One hold_s window: how far each test is from passing."""
+
+    position_error_m: float        # max over axes of |window-mean position - target|
+    speed_m_s: float               # least-squares speed from the window's positions
+    tilt_rad: float                # max over the window of max(|roll|, |pitch|)
+    velocity_bias_m_s: NDArray[np.float64]      # mean reported velocity minus the speed from position (N, E, D)
+    speed_se_m_s: NDArray[np.float64]           # standard error of the speed from position, per axis
+
+    def significant_bias(self, k: float = 3.0) -> NDArray[np.float64]:
+        """The velocity bias where it exceeds k standard errors, else 0 (per axis)."""
+        return np.where(np.abs(self.velocity_bias_m_s) > k * self.speed_se_m_s, self.velocity_bias_m_s, 0.0)
+
+
+class SettleJudge:
+    """Feeds states one control period apart; ``settled`` once a whole window passes."""
+
+    def __init__(self, position_tol_m: float, speed_tol_m_s: float, tilt_tol_rad: float, hold_s: float,
+                 dt_s: float) -> None:
+        self.tols = (position_tol_m, speed_tol_m_s, tilt_tol_rad)
+        self.n = max(2, int(math.ceil(hold_s / dt_s)))
+        self.dt_s = dt_s
+        self.window: deque[VehicleState] = deque(maxlen=self.n)
+        self.best: WindowStats | None = None
+        self.last: WindowStats | None = None
+
+    def stats(self, target_ned_m: NDArray[np.float64]) -> WindowStats:
+        w = list(self.window)
+        pos = np.array([[s.north_m, s.east_m, s.down_m] for s in w])
+        vel = np.array([[s.vn_m_s, s.ve_m_s, s.vd_m_s] for s in w])
+        t = np.arange(len(w)) * self.dt_s               # the stepper's samples are one period apart (vehicle time)
+        tc = t - t.mean()
+        slope = tc @ (pos - pos.mean(axis=0)) / (tc @ tc)           # least-squares speed from position, per axis
+        resid = pos - pos.mean(axis=0) - np.outer(tc, slope)
+        slope_se = np.sqrt(np.sum(resid ** 2, axis=0) / max(1, len(w) - 2) / (tc @ tc))
+        tilt = max(max(abs(s.roll_rad), abs(s.pitch_rad)) for s in w)
+        return WindowStats(float(np.max(np.abs(pos.mean(axis=0) - target_ned_m))), float(np.linalg.norm(slope)),
+                           tilt, vel.mean(axis=0) - slope, slope_se)
+
+    def feed(self, state: VehicleState, target_ned_m: NDArray[np.float64]) -> bool:
+        """True when the last hold_s of states pass all three tests."""
+        self.window.append(state)
+        if len(self.window) < self.n:
+            return False
+        st = self.stats(np.asarray(target_ned_m, dtype=float))
+        self.last = st
+        if self.best is None or self._score(st) < self._score(self.best):
+            self.best = st
+        ok = st.position_error_m <= self.tols[0] and st.speed_m_s <= self.tols[1] and st.tilt_rad <= self.tols[2]
+        return ok
+
+    def _score(self, st: WindowStats) -> float:
+        return max(st.position_error_m / self.tols[0], st.speed_m_s / self.tols[1], st.tilt_rad / self.tols[2])
+
+    def failure(self) -> str:
+        """Which tests failed in the best window seen, with the observed values."""
+        st = self.best
+        if st is None:
+            return f"no full {self.n}-sample window was flown"
+        p, v, t = self.tols
+        out = []
+        if st.position_error_m > p:
+            out.append(f"position {st.position_error_m * 1e3:.1f} mm > {p * 1e3:.1f} mm")
+        if st.speed_m_s > v:
+            out.append(f"speed (from position) {st.speed_m_s * 1e2:.2f} cm/s > {v * 1e2:.2f} cm/s")
+        if st.tilt_rad > t:
+            out.append(f"tilt {math.degrees(st.tilt_rad):.2f} deg > {math.degrees(t):.2f} deg")
+        return ("best window: " + ", ".join(out)) if out else "no window passed all tests at once"
