@@ -17,6 +17,9 @@ keys, wrong types and bad values are errors that name the file, section and key:
     control_rate_hz = 100.0
     qfilter_hz = 10.0         # 0 disables the Q-filter
     lead_samples = [1, 2, 2, 2, 2]   # per channel (u1, ux, uy, dux, duy), or one integer
+    phase_margin_deg = 40.0   # real vehicles (px4, ardupilot): xy gains, SPD cap, Q-filter and leads
+    kp_over_kd_xy = 0.5       # are chosen from the attitude response for this margin (vehicles/gains.py),
+                              # unless set here ([gains] kp_xyz/kd_xyz, [learner] keys above)
 
     [gains]                   # outer-loop gains on (x, y, z), sampled-link defaults (docs/gcs_gains.md)
     kp_xyz = [2.0, 2.0, 12.0]
@@ -65,7 +68,8 @@ LEADS = "integer or list of 5 integers"
 SCHEMA: dict[str, dict[str, str]] = {
     "mission": {"name": STR, "file": STR, "origin_up_m": "number or \"auto\"", "segment": "segments", "yaw_rad": NUM},
     "learner": {"law": STR, "schedule": STR, "schedule_s_max": NUM, "schedule_error_threshold_m": NUM,
-                "control_rate_hz": NUM, "qfilter_hz": NUM, "lead_samples": LEADS},
+                "control_rate_hz": NUM, "qfilter_hz": NUM, "lead_samples": LEADS, "phase_margin_deg": NUM,
+                "kp_over_kd_xy": NUM},
     "gains": {"kp_xyz": VEC3, "kd_xyz": VEC3},
     "link": {"connect": STR, "vehicle": STR, "target_system": INT, "heartbeat_timeout_s": NUM, "loss_timeout_s": NUM},
     "safety": {"max_position_error_m": NUM, "land": BOOL, "abort_hover_s": NUM, "max_tilt_deg": NUM, "min_height_m": NUM},
@@ -89,6 +93,11 @@ class GcsConfig:
             raise KeyError(f"config key [{section}] {key} is not in ilc_gcs.config.SCHEMA")
         values = self.sections[section] if section in self.sections else {}
         return values[key] if key in values else default
+
+    def has(self, section: str, key: str) -> bool:
+        """Whether the file sets [section] key."""
+        self.get(section, key, None)            # the schema check
+        return section in self.sections and key in self.sections[section]
 
 
 def _check(path: Path, section: str, key: str, kind: str, value: Any) -> Any:

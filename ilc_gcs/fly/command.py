@@ -28,6 +28,7 @@ from .memory_sync import trajectory_digest
 from .mission import ShiftedTrajectory, place_mission, resolve_mission
 from .output import profile_report, save_memory, table_text, write_failure_report, write_plots, write_report
 from .runner import FlyRunner, IterationSink, SafetyOptions
+from .tuning import default_response, tune
 
 EXIT_OK, EXIT_ABORTED, EXIT_BAD_INPUT, EXIT_LINK = 0, 1, 2, 3
 LAW_ALIASES = {"pd": "pd_on"}
@@ -179,6 +180,10 @@ def _fly_connected(args: argparse.Namespace, plan: FlyPlan, memory: FlyMemory | 
             print(f"vehicle profile {profile.name}{' (lockstep)' if profile.lockstep else ''}, hover thrust "
                   f"{profile.thrust.hover_thrust_norm:.4f}, control rate {rate:g} Hz", flush=True)
             lcfg = _learner_config(args, cfg, profile.thrust.max_specific_thrust_m_s2)
+            response = default_response(profile.name)
+            tuned = None
+            if response is not None:
+                lcfg, tuned = tune(lcfg, cfg, response, lambda s: print(s, flush=True))
             learner = QuadLearner(traj, lcfg, initial_memory)
             if memory is not None:
                 on_iteration = memory.sink(record_context(memory.vehicle_id, memory.mission, learner, lcfg, profile,
@@ -215,6 +220,12 @@ def _fly_connected(args: argparse.Namespace, plan: FlyPlan, memory: FlyMemory | 
                          {"memory_k": learner.memory.k, "control_rate_hz": rate, "origin_up_m": traj.offset_up_m,
                           "connect": opts.connect, "hover_thrust": profile.thrust.hover_thrust_norm,
                           "exit_status": status, "reason": result.abort_reason or "completed",
+                          "tuning": None if tuned is None else {
+                              "delay_s": tuned.response.delay_s, "bandwidth_rad_s": tuned.response.bandwidth_rad_s,
+                              "source": tuned.response.source, "phase_margin_deg": tuned.margins.phase_margin_deg,
+                              "crossover_hz": tuned.margins.crossover_rad_s / (2 * math.pi),
+                              "schedule_s_max": lcfg.schedule_s_max, "qfilter_hz": lcfg.qfilter_hz,
+                              "lead_samples": list(lcfg.leads)},
                           **profile_report(profile)})
             print(f"report: {args.json}")
     except OSError as exc:                  # the vehicle is down already; say what could not be written

@@ -61,17 +61,23 @@ class SettleCriterion:
     timeout_s: float = 30.0
     k_sigma: float = 3.0
     rest_s: float = 3.0               # vehicle seconds of telemetry at rest to measure the noise (0: don't)
+    axis_tol_m: tuple[float, float, float] | None = None    # per axis (N, E, D), set by scaled()
+
+    def position_tols_m(self) -> tuple[float, float, float]:
+        """The position tolerance per axis (N, E, D)."""
+        return self.axis_tol_m if self.axis_tol_m is not None else (self.position_tol_m,) * 3
 
     def scaled(self, noise: "VehicleNoise") -> "SettleCriterion":
-        """Tolerances max(floor, k sigma): position from the largest per-axis position sd, speed from
-        the position noise over the window (sqrt 2 sd / hold_s)."""
-        sd = max(noise.position_sd_m)
-        pos = max(self.position_tol_m, self.k_sigma * sd)
-        speed = max(self.speed_tol_m_s, self.k_sigma * math.sqrt(2.0) * sd / self.hold_s)
-        return replace(self, position_tol_m=pos, speed_tol_m_s=speed)
+        """Tolerances max(floor, k sigma): per axis from that axis's position sd; the speed from the
+        standard error of a least-squares slope over the window, sd sqrt(12 / n) / hold_s (n samples at 100 Hz)."""
+        axis = tuple(max(self.position_tol_m, self.k_sigma * sd) for sd in noise.position_sd_m)
+        n = max(3.0, self.hold_s * 100.0)
+        speed = max(self.speed_tol_m_s, self.k_sigma * max(noise.position_sd_m) * math.sqrt(12.0 / n) / self.hold_s)
+        return replace(self, axis_tol_m=axis, speed_tol_m_s=speed)  # type: ignore[arg-type]
 
     def describe(self) -> str:
-        return (f"{self.position_tol_m * 1e3:.1f} mm, {self.speed_tol_m_s * 1e2:.2f} cm/s (from position), "
+        pos = "/".join(f"{t * 1e3:.1f}" for t in self.position_tols_m())
+        return (f"{pos} mm (N/E/D), {self.speed_tol_m_s * 1e2:.2f} cm/s (from position), "
                 f"{math.degrees(self.tilt_tol_rad):.1f} deg, for {self.hold_s:g} s, within {self.timeout_s:g} s")
 
 

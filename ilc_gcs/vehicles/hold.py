@@ -95,7 +95,7 @@ def fly_back(stepper: Stepper, thrust: ThrustModel, target_ned_m: NDArray[np.flo
     state and the judge (its ``last`` window holds the velocity bias); LinkError after the timeout,
     naming the failing test and the values observed."""
     state = stepper.current()
-    judge = SettleJudge(criterion.position_tol_m, criterion.speed_tol_m_s, criterion.tilt_tol_rad,
+    judge = SettleJudge(criterion.position_tols_m(), criterion.speed_tol_m_s, criterion.tilt_tol_rad,
                         criterion.hold_s, stepper.dt_s)
     integral = np.zeros(3)
     target = np.asarray(target_ned_m, dtype=float)

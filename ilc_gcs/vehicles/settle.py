@@ -75,7 +75,8 @@ def measure_rest_noise(link: VehicleLink, rest_s: float, timeout_s: float = 30.0
 class WindowStats:
     """One hold_s window: how far each test is from passing."""
 
-    position_error_m: float        # max over axes of |window-mean position - target|
+    position_ratio: float          # max over axes of |window-mean position - target| / that axis's tolerance
+    offset_m: NDArray[np.float64]  # |window-mean position - target| per axis (N, E, D)
     speed_m_s: float               # least-squares speed from the window's positions
     tilt_rad: float                # max over the window of max(|roll|, |pitch|)
     velocity_bias_m_s: NDArray[np.float64]      # mean reported velocity minus the speed from position (N, E, D)
@@ -89,9 +90,10 @@ class WindowStats:
 class SettleJudge:
     """Feeds states one control period apart; ``settled`` once a whole window passes."""
 
-    def __init__(self, position_tol_m: float, speed_tol_m_s: float, tilt_tol_rad: float, hold_s: float,
-                 dt_s: float) -> None:
-        self.tols = (position_tol_m, speed_tol_m_s, tilt_tol_rad)
+    def __init__(self, position_tols_m: tuple[float, float, float], speed_tol_m_s: float, tilt_tol_rad: float,
+                 hold_s: float, dt_s: float) -> None:
+        self.axis_tols = np.asarray(position_tols_m, dtype=float)
+        self.tols = (1.0, speed_tol_m_s, tilt_tol_rad)        # position as a ratio to each axis's tolerance
         self.n = max(2, int(math.ceil(hold_s / dt_s)))
         self.dt_s = dt_s
         self.window: deque[VehicleState] = deque(maxlen=self.n)
@@ -108,7 +110,8 @@ class SettleJudge:
         resid = pos - pos.mean(axis=0) - np.outer(tc, slope)
         slope_se = np.sqrt(np.sum(resid ** 2, axis=0) / max(1, len(w) - 2) / (tc @ tc))
         tilt = max(max(abs(s.roll_rad), abs(s.pitch_rad)) for s in w)
-        return WindowStats(float(np.max(np.abs(pos.mean(axis=0) - target_ned_m))), float(np.linalg.norm(slope)),
+        off = np.abs(pos.mean(axis=0) - target_ned_m)
+        return WindowStats(float(np.max(off / self.axis_tols)), off, float(np.linalg.norm(slope)),
                            tilt, vel.mean(axis=0) - slope, slope_se)
 
     def feed(self, state: VehicleState, target_ned_m: NDArray[np.float64]) -> bool:
@@ -120,11 +123,11 @@ class SettleJudge:
         self.last = st
         if self.best is None or self._score(st) < self._score(self.best):
             self.best = st
-        ok = st.position_error_m <= self.tols[0] and st.speed_m_s <= self.tols[1] and st.tilt_rad <= self.tols[2]
+        ok = st.position_ratio <= self.tols[0] and st.speed_m_s <= self.tols[1] and st.tilt_rad <= self.tols[2]
         return ok
 
     def _score(self, st: WindowStats) -> float:
-        return max(st.position_error_m / self.tols[0], st.speed_m_s / self.tols[1], st.tilt_rad / self.tols[2])
+        return max(st.position_ratio / self.tols[0], st.speed_m_s / self.tols[1], st.tilt_rad / self.tols[2])
 
     def failure(self) -> str:
         """Which tests failed in the best window seen, with the observed values."""
@@ -133,8 +136,9 @@ class SettleJudge:
             return f"no full {self.n}-sample window was flown"
         p, v, t = self.tols
         out = []
-        if st.position_error_m > p:
-            out.append(f"position {st.position_error_m * 1e3:.1f} mm > {p * 1e3:.1f} mm")
+        if st.position_ratio > p:
+            out.append(f"position offset {'/'.join(f'{o * 1e3:.1f}' for o in st.offset_m)} mm > "
+                       f"{'/'.join(f'{t * 1e3:.1f}' for t in self.axis_tols)} mm (N/E/D)")
         if st.speed_m_s > v:
             out.append(f"speed (from position) {st.speed_m_s * 1e2:.2f} cm/s > {v * 1e2:.2f} cm/s")
         if st.tilt_rad > t:

@@ -1,0 +1,50 @@
+"""The learner's settings for a real vehicle, chosen from its attitude response (vehicles/gains.py).
+
+For the ``px4`` and ``ardupilot`` profiles the x-y gains, the SPD multiplier cap, the Q-filter and
+the leads come from the vehicle's attitude delay and bandwidth (the per-profile default measured on
+the SITLs, or identified at the start of the run with ``--identify``), for the phase margin of
+``[learner] phase_margin_deg``. Anything the config file sets explicitly wins. Our plant keeps the
+learner's own defaults (it answers in a few ms; docs/gcs_gains.md).
+"""
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Callable
+
+from ..config import GcsConfig
+from ..learning.quad_learner import LearnerConfig, OuterGains
+from ..vehicles.gains import PROFILE_RESPONSES, ChosenGains, choose_gains
+from ..vehicles.identify import AttitudeResponse
+
+DEFAULT_PHASE_MARGIN_DEG = 40.0
+DEFAULT_KP_OVER_KD = 0.5
+
+
+def default_response(profile_name: str) -> AttitudeResponse | None:
+    """The measured per-profile attitude response, or None for vehicles we do not tune (our plant)."""
+    return PROFILE_RESPONSES[profile_name] if profile_name in PROFILE_RESPONSES else None
+
+
+def tune(lcfg: LearnerConfig, cfg: GcsConfig, response: AttitudeResponse,
+         print_fn: Callable[[str], None] = print) -> tuple[LearnerConfig, ChosenGains]:
+    """``lcfg`` with the gains chosen for ``response``, except where the config file sets them."""
+    chosen = choose_gains(response, lcfg.dt_s, cfg.get("learner", "phase_margin_deg", DEFAULT_PHASE_MARGIN_DEG),
+                          cfg.get("learner", "kp_over_kd_xy", DEFAULT_KP_OVER_KD), base_leads=lcfg.leads)
+    kp, kd = list(lcfg.gains.kp_xyz), list(lcfg.gains.kd_xyz)
+    if not cfg.has("gains", "kp_xyz"):
+        kp[0] = kp[1] = chosen.kp_xy
+    if not cfg.has("gains", "kd_xyz"):
+        kd[0] = kd[1] = chosen.kd_xy
+    out = replace(lcfg, gains=OuterGains(tuple(kp), tuple(kd)))      # type: ignore[arg-type]
+    if not cfg.has("learner", "schedule_s_max"):
+        out = replace(out, schedule_s_max=chosen.schedule_s_max)
+    if not cfg.has("learner", "qfilter_hz"):
+        out = replace(out, qfilter_hz=chosen.qfilter_hz)
+    if not cfg.has("learner", "lead_samples"):
+        leads = lcfg.leads
+        out = replace(out, lead_samples=(leads[0], *chosen.lead_samples[1:]))   # u1: thrust acts without the attitude loop
+    print_fn(f"attitude response: {response.describe()}")
+    print_fn(f"chosen for {cfg.get('learner', 'phase_margin_deg', DEFAULT_PHASE_MARGIN_DEG):g} deg of phase margin: "
+             f"{chosen.describe()}; in use: kp_xyz {list(out.gains.kp_xyz)}, kd_xyz {list(out.gains.kd_xyz)}, "
+             f"SPD cap {out.schedule_s_max:g}, Q-filter {out.qfilter_hz} Hz, leads {list(out.leads)}")
+    return out, chosen
