@@ -22,7 +22,7 @@ from ..learning.memory import IterationMemory
 from ..learning.quad_learner import CHANNELS, LearnerConfig, OuterGains, QuadLearner
 from ..link import LinkError, LinkOptions, VehicleLink
 from ..missions import MISSION_NAMES, TrajectoryFileError, UnknownMissionError, get_mission, sample_on_grid
-from ..vehicles import VEHICLE_CHOICES, SettleCriterion, select_profile
+from ..vehicles import VEHICLE_CHOICES, Px4Profile, SettleCriterion, select_profile
 from .memory_link import FlyMemory, MemorySetupError, add_memory_arguments, record_context
 from .memory_sync import trajectory_digest
 from .mission import ShiftedTrajectory, place_mission, resolve_mission
@@ -84,8 +84,8 @@ def _learner_config(args: argparse.Namespace, cfg: GcsConfig, max_specific_thrus
         max_specific_thrust_m_s2=max_specific_thrust_m_s2)
 
 
-def _settle(cfg: GcsConfig) -> SettleCriterion:
-    d = SettleCriterion()
+def _settle(cfg: GcsConfig, d: SettleCriterion = SettleCriterion()) -> SettleCriterion:
+    """[settle] over the defaults ``d`` (a vehicle profile's own)."""
     return SettleCriterion(cfg.get("settle", "position_tol_m", d.position_tol_m),
                            cfg.get("settle", "speed_tol_m_s", d.speed_tol_m_s),
                            math.radians(cfg.get("settle", "tilt_deg", math.degrees(d.tilt_tol_rad))),
@@ -175,7 +175,9 @@ def _fly_connected(args: argparse.Namespace, plan: FlyPlan, memory: FlyMemory | 
                 initial_memory = memory.initial_memory(link.target_system, traj.name, grid, CHANNELS,
                                                        _learner_config(args, cfg, 40.0).law,
                                                        trajectory_digest(traj, grid)) or initial_memory
-            profile = select_profile(link, vehicle, settle)
+            profile = select_profile(link, vehicle)
+            if isinstance(profile, Px4Profile):         # [settle] over the profile's measured defaults
+                profile.settle = _settle(cfg, profile.default_settle)
             profile.prepare(link, rate)
             print(f"vehicle profile {profile.name}{' (lockstep)' if profile.lockstep else ''}, hover thrust "
                   f"{profile.thrust.hover_thrust_norm:.4f}, control rate {rate:g} Hz", flush=True)

@@ -12,8 +12,9 @@ from ilc_gcs.vehicles.px4 import Px4Profile
 VEHICLE_CHOICES = ("auto", "plant", "px4", "ardupilot")
 
 
-def select_profile(link: VehicleLink, requested: str, settle: SettleCriterion = SettleCriterion()) -> VehicleProfile:
-    """The profile for ``requested``; 'auto' asks for PLT_CTRL_HZ, then looks at the heartbeat's autopilot."""
+def select_profile(link: VehicleLink, requested: str, settle: SettleCriterion | None = None) -> VehicleProfile:
+    """The profile for ``requested``; 'auto' asks for PLT_CTRL_HZ, then looks at the heartbeat's autopilot.
+    ``settle`` None: the profile's own defaults (``default_settle``)."""
     if requested not in VEHICLE_CHOICES:
         raise ValueError(f"unknown vehicle {requested!r}; choose one of {', '.join(VEHICLE_CHOICES)}")
     if requested == "auto":

@@ -68,9 +68,10 @@ class ArduPilotProfile(Px4Profile):
     """An ArduCopter vehicle: same fly-back and hold as PX4, its own modes and thrust semantics."""
 
     name = "ardupilot"
+    default_settle = SettleCriterion()      # its EKF holds within mm at rest; 1.4-1.7 cm/s velocity bias (removed)
     setpoint_modes = frozenset({prof.COPTER_MODE_GUIDED_NOGPS})
 
-    def __init__(self, settle: SettleCriterion = SettleCriterion(), hold_gains: HoldGains = HoldGains(),
+    def __init__(self, settle: SettleCriterion | None = None, hold_gains: HoldGains = HoldGains(),
                  readiness: ReadinessOptions = ReadinessOptions(),
                  print_fn: Callable[[str], None] = partial(print, flush=True)) -> None:
         super().__init__(settle, hold_gains, readiness, print_fn)

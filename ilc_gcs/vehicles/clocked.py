@@ -9,8 +9,10 @@ the PD feedback answers that phantom error with a thrust spike, and the learner 
 the error grew from iteration to iteration (measured: docs/gcs_gains.md, "Real-time vehicles").
 
 Here sample n of a run is the vehicle's state stamped anchor + n T: after each setpoint the stepper
-waits for the ATTITUDE and LOCAL_POSITION_NED nearest that stamp (within T/2; each type on its own,
-so vehicles that stamp them differently still pair), keeping a short history so that a GCS that
+waits for the ATTITUDE and LOCAL_POSITION_NED nearest that stamp (within T; each type on its own,
+so vehicles that stamp them differently still pair; the nearest within one period once a message
+at or after the stamp has come, since vehicles on their own tick, PX4 SIH's 4 ms grid for one, rarely
+stamp t0 + n T exactly), keeping a short history so that a GCS that
 fell behind catches up on the states it missed instead of skipping them. The setpoint then goes
 out right after the vehicle's tick, a whole period before the next one. If the stamp has not
 arrived one grace period after the wall-clock pace (a vehicle streaming slower than the control
@@ -87,6 +89,15 @@ class VehicleClockStepper:
                 best = item
         return best
 
+    @classmethod
+    def _resolved(cls, history: deque[tuple[int, float, Any]], target_ms: float,
+                  tol_ms: float) -> tuple[int, float, Any] | None:
+        """The message nearest target_ms (within tol_ms), once the stream has reached target_ms (a later
+        message could be nearer until then); None while waiting."""
+        if not history or history[-1][0] < target_ms:
+            return None
+        return cls._nearest(history, target_ms, tol_ms)
+
     def _state(self, att: Any, pos: Any) -> VehicleState:
         sa = StateAssembler()
         sa.attitude, sa.position, sa.t0_ms = att, pos, self.link.state.t0_ms
@@ -104,7 +115,7 @@ class VehicleClockStepper:
         """The state at the current sample's stamp if it is known, else the newest pair."""
         if self._anchor_ms is not None:
             target = self._anchor_ms + self._n * self.dt_ms
-            a, p = self._nearest(self._att, target, self.dt_ms / 2), self._nearest(self._pos, target, self.dt_ms / 2)
+            a, p = self._nearest(self._att, target, self.dt_ms), self._nearest(self._pos, target, self.dt_ms)
             if a is not None and p is not None:
                 return self._state(a[2], p[2])
         return self.current_newest()
@@ -137,7 +148,7 @@ class VehicleClockStepper:
         self.steps += 1
         self._n += 1
         target = self._anchor_ms + self._n * self.dt_ms
-        tol = self.dt_ms / 2
+        tol = self.dt_ms            # vehicles on their own tick (PX4 SIH: 4 ms grid, 8-16 ms apart) rarely stamp t exactly
         self._next += self.dt_s
         now = time.monotonic()
         if self._next < now - 5 * self.dt_s:
@@ -145,7 +156,7 @@ class VehicleClockStepper:
         deadline = self._next + self.grace_s
         while True:
             self._drain()
-            a, p = self._nearest(self._att, target, tol), self._nearest(self._pos, target, tol)
+            a, p = self._resolved(self._att, target, tol), self._resolved(self._pos, target, tol)
             if a is not None and p is not None:
                 self._next = max(a[1], p[1])            # phase-locked to the vehicle's tick
                 return self._guarded(self._state(a[2], p[2]))

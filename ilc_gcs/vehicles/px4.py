@@ -5,6 +5,7 @@ run switches to AUTO.LAND (PX4 lands and disarms itself) or AUTO.LOITER (HOLD).
 """
 from __future__ import annotations
 
+import math
 from functools import partial
 from typing import Callable
 
@@ -80,12 +81,15 @@ class Px4Profile:
 
     name = "px4"
     lockstep = False
+    # PX4 SIH's estimate wanders by centimetres (sd 2-6 cm at rest, z over 0.5 m in 8 s; sitl/README):
+    # a longer rest measurement and window, and more time (docs/real_autopilots.md)
+    default_settle = SettleCriterion(tilt_tol_rad=math.radians(3.0), hold_s=1.0, timeout_s=60.0, rest_s=5.0)
     setpoint_modes = frozenset({prof.PX4_CUSTOM_MODE_OFFBOARD})    # heartbeat custom_mode while we fly (safety)
 
-    def __init__(self, settle: SettleCriterion = SettleCriterion(), hold_gains: HoldGains = HoldGains(),
+    def __init__(self, settle: SettleCriterion | None = None, hold_gains: HoldGains = HoldGains(),
                  readiness: ReadinessOptions = ReadinessOptions(),
                  print_fn: Callable[[str], None] = partial(print, flush=True)) -> None:
-        self.settle = settle
+        self.settle = settle if settle is not None else self.default_settle
         self.hold_gains = hold_gains
         self.readiness = readiness
         self.print = print_fn
@@ -102,14 +106,18 @@ class Px4Profile:
         """Measure the noise at rest (settle.rest_s of vehicle time) and scale the settle criterion to it."""
         if self.settle.rest_s <= 0:
             return
-        self.noise = measure_rest_noise(link, self.settle.rest_s)
+        self.noise = measure_rest_noise(link, self.settle.rest_s, timeout_s=max(30.0, 3 * self.settle.rest_s))
         self.settle = self.settle.scaled(self.noise)
         self.print(f"noise at rest: {self.noise.describe()}")
         self.print(f"settle criterion (k = {self.settle.k_sigma:g} sigma, floors as configured): {self.settle.describe()}")
 
     def make_stepper(self, link: VehicleLink, control_rate_hz: float) -> Stepper:
-        """Real time, sample n = the vehicle's state stamped anchor + n T (clocked.py)."""
-        return VehicleClockStepper(link, control_rate_hz)
+        """Real time, sample n = the vehicle's state stamped anchor + n T (clocked.py); the velocity
+        bias measured at rest, if any, removed from the start."""
+        stepper = VehicleClockStepper(link, control_rate_hz)
+        if self.noise is not None:
+            stepper.velocity_bias_ned_m_s = self.noise.velocity_bias_m_s
+        return stepper
 
     def enter_setpoint_mode(self, link: VehicleLink, stepper: Stepper, yaw_rad: float) -> None:
         here = position_ned(stepper.current())

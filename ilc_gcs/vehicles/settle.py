@@ -39,11 +39,13 @@ class VehicleNoise:
     velocity_sd_m_s: tuple[float, float, float]
     samples: int
     duration_s: float
+    velocity_bias_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)   # significant part of mean v - slope(p)
 
     def describe(self) -> str:
         f = lambda v: "(" + ", ".join(f"{x * 100:.2f}" for x in v) + ")"  # noqa: E731
         return (f"position sd {f(self.position_sd_m)} cm, velocity mean {f(self.velocity_mean_m_s)} cm/s, "
-                f"sd {f(self.velocity_sd_m_s)} cm/s (N, E, D; {self.samples} samples over {self.duration_s:.1f} s)")
+                f"sd {f(self.velocity_sd_m_s)} cm/s, bias beyond the position's drift {f(self.velocity_bias_m_s)} cm/s "
+                f"(N, E, D; {self.samples} samples over {self.duration_s:.1f} s; position sd detrended)")
 
 
 def measure_rest_noise(link: VehicleLink, rest_s: float, timeout_s: float = 30.0) -> VehicleNoise:
@@ -66,9 +68,22 @@ def measure_rest_noise(link: VehicleLink, rest_s: float, timeout_s: float = 30.0
     if len(seen) < 3:
         raise LinkError(f"only {len(seen)} LOCAL_POSITION_NED within {timeout_s:g} s: cannot measure the vehicle's noise")
     a = np.array(seen, dtype=float)
-    pos, vel = a[:, 1:4], a[:, 4:7]
-    return VehicleNoise(tuple(np.std(pos, axis=0)), tuple(np.mean(vel, axis=0)), tuple(np.std(vel, axis=0)),
-                        len(seen), (a[-1, 0] - a[0, 0]) * 1e-3)
+    t, pos, vel = (a[:, 0] - a[0, 0]) * 1e-3, a[:, 1:4], a[:, 4:7]
+    slope, se = _slope(t, pos)
+    bias = vel.mean(axis=0) - slope          # what the velocity says beyond the position's own drift
+    bias = np.where(np.abs(bias) > 3.0 * (se + vel.std(axis=0) / np.sqrt(len(t))), bias, 0.0)
+    return VehicleNoise(tuple(np.std(pos - np.outer(t - t.mean(), slope), axis=0)), tuple(np.mean(vel, axis=0)),
+                        tuple(np.std(vel, axis=0)), len(seen), float(t[-1]), tuple(float(b) for b in bias))
+
+
+def _slope(t_s: NDArray[np.float64], pos: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Least-squares slope per column of pos over t_s, and its standard error."""
+    tc = t_s - t_s.mean()
+    centred = pos - pos.mean(axis=0)
+    slope = tc @ centred / (tc @ tc)
+    resid = centred - np.outer(tc, slope)
+    se = np.sqrt(np.sum(resid ** 2, axis=0) / max(1, len(t_s) - 2) / (tc @ tc))
+    return slope, se
 
 
 @dataclass(frozen=True)
@@ -105,10 +120,7 @@ class SettleJudge:
         pos = np.array([[s.north_m, s.east_m, s.down_m] for s in w])
         vel = np.array([[s.vn_m_s, s.ve_m_s, s.vd_m_s] for s in w])
         t = np.arange(len(w)) * self.dt_s               # the stepper's samples are one period apart (vehicle time)
-        tc = t - t.mean()
-        slope = tc @ (pos - pos.mean(axis=0)) / (tc @ tc)           # least-squares speed from position, per axis
-        resid = pos - pos.mean(axis=0) - np.outer(tc, slope)
-        slope_se = np.sqrt(np.sum(resid ** 2, axis=0) / max(1, len(w) - 2) / (tc @ tc))
+        slope, slope_se = _slope(t, pos)                 # least-squares speed from position, per axis
         tilt = max(max(abs(s.roll_rad), abs(s.pitch_rad)) for s in w)
         off = np.abs(pos.mean(axis=0) - target_ned_m)
         return WindowStats(float(np.max(off / self.axis_tols)), off, float(np.linalg.norm(slope)),
