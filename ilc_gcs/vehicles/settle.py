@@ -8,8 +8,8 @@ position holds within millimetres, and PX4 SIH's position estimate has a standar
   vehicle time): per-axis position standard deviation, mean and standard deviation of the reported
   velocity (its mean is the velocity bias at rest).
 - :meth:`SettleCriterion.scaled` (base.py) puts each tolerance at max(floor, k sigma).
-- :class:`SettleJudge` judges windows of ``hold_s``: the window-mean position within the position
-  tolerance of the target on every axis, the speed *from position* (first to last sample of the
+- :class:`SettleJudge` judges windows of ``hold_s``: the window-mean position and the last sample
+  (mission time 0) within the position tolerance of the target on every axis, the speed *from position* (first to last sample of the
   window, least squares) under the speed tolerance -- reported velocity is not trusted for this, it is biased --
   and the tilt under its tolerance. It also estimates the velocity bias of the window (mean reported
   velocity minus the position-derived one), and keeps the best window so that a timeout names the
@@ -91,7 +91,7 @@ class WindowStats:
     """One hold_s window: how far each test is from passing."""
 
     position_ratio: float          # max over axes of |window-mean position - target| / that axis's tolerance
-    offset_m: NDArray[np.float64]  # |window-mean position - target| per axis (N, E, D)
+    offset_m: NDArray[np.float64]  # max of |window mean - target| and |last sample - target|, per axis (N, E, D)
     speed_m_s: float               # least-squares speed from the window's positions
     tilt_rad: float                # max over the window of max(|roll|, |pitch|)
     velocity_bias_m_s: NDArray[np.float64]      # mean reported velocity minus the speed from position (N, E, D)
@@ -122,7 +122,8 @@ class SettleJudge:
         t = np.arange(len(w)) * self.dt_s               # the stepper's samples are one period apart (vehicle time)
         slope, slope_se = _slope(t, pos)                 # least-squares speed from position, per axis
         tilt = max(max(abs(s.roll_rad), abs(s.pitch_rad)) for s in w)
-        off = np.abs(pos.mean(axis=0) - target_ned_m)
+        # the window's mean and its last sample (the one that becomes mission time 0) within tolerance
+        off = np.maximum(np.abs(pos.mean(axis=0) - target_ned_m), np.abs(pos[-1] - target_ned_m))
         return WindowStats(float(np.max(off / self.axis_tols)), off, float(np.linalg.norm(slope)),
                            tilt, vel.mean(axis=0) - slope, slope_se)
 

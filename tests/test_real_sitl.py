@@ -1,0 +1,165 @@
+"""The ground station against the real autopilots in ../shared/sitl: ArduCopter SITL and PX4 SITL (SIH).
+
+Found through ARDUCOPTER_BIN and PX4_SITL_DIR (``.ci/run`` sets them when ../shared/sitl exists);
+skipped with the reason when absent. Every SITL runs in its own loopback-only network namespace
+(scripts/real_sitl.py: ``unshare -n``; PX4 also with a private /tmp) and ``ilc-gcs fly`` joins it
+with ``nsenter``. Default settings, no config file (except the forced loss of control), eq. 5.2
+not applicable (a real vehicle). One SITL start-up is shared per vehicle and speed (module-scoped
+fixtures): the first run against a fresh SITL is started together with it (readiness), the others
+join it while it sits landed and disarmed.
+
+Learning targets (issue 9): 10 iterations with no abort; iteration 10's max position error at most
+30 % of iteration 1's, or within 2 sigma of the position noise measured at rest (whichever is
+larger); no growth after iteration 5 (every later iteration within the larger of iteration 5's
+error and 2 sigma, plus 2 sigma).
+"""
+from __future__ import annotations
+
+import importlib.util
+import json
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any, Iterator
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+_spec = importlib.util.spec_from_file_location("real_sitl", ROOT / "scripts" / "real_sitl.py")
+assert _spec is not None and _spec.loader is not None
+real_sitl = importlib.util.module_from_spec(_spec)
+sys.modules["real_sitl"] = real_sitl
+_spec.loader.exec_module(real_sitl)
+
+pytestmark = pytest.mark.timeout(600)
+BINS = real_sitl.SitlBinaries.from_env()
+CONNECT = {"ardupilot": "udpin:127.0.0.1:14550", "px4": "udpin:127.0.0.1:14540"}
+ITERATIONS = 10
+RUN_TIMEOUT_S = 420.0
+
+
+def _start(vehicle: str, speedup: float, tmp: Path) -> Iterator[Any]:
+    reason = BINS.unavailable(vehicle)
+    if reason is not None:
+        pytest.skip(reason)
+    sitl = real_sitl.RealSitl(vehicle, speedup, workdir=tmp)
+    try:
+        yield sitl.start()
+    finally:
+        sitl.stop()
+
+
+@pytest.fixture(scope="module")
+def ardupilot_x5(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
+    yield from _start("ardupilot", 5.0, tmp_path_factory.mktemp("arducopter_x5"))
+
+
+@pytest.fixture(scope="module")
+def ardupilot_x1(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
+    yield from _start("ardupilot", 1.0, tmp_path_factory.mktemp("arducopter_x1"))
+
+
+@pytest.fixture(scope="module")
+def px4_x4(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
+    yield from _start("px4", 4.0, tmp_path_factory.mktemp("px4_x4"))
+
+
+@pytest.fixture(scope="module")
+def px4_x1(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
+    yield from _start("px4", 1.0, tmp_path_factory.mktemp("px4_x1"))
+
+
+def fly(sitl: Any, tmp: Path, mission: str, iterations: int = ITERATIONS,
+        extra: list[str] | None = None) -> tuple[int, str, str, dict[str, Any]]:
+    """``ilc-gcs fly`` beside the SITL, defaults only; returns (rc, stdout, stderr, the --json report)."""
+    report = tmp / f"{mission}.json"
+    argv = [sys.executable, "-u", "-m", "ilc_gcs.cli", "fly", "--connect", CONNECT[sitl.vehicle],
+            "--vehicle", sitl.vehicle, "--mission", mission, "--iterations", str(iterations),
+            "--json", str(report), "--store-root", str(tmp / "store"), "--memory-out", str(tmp / f"{mission}.npz"),
+            "--heartbeat-timeout", "30", *(extra or [])]
+    try:
+        r = sitl.run(argv, RUN_TIMEOUT_S)
+    except subprocess.TimeoutExpired as exc:
+        pytest.fail(f"ilc-gcs did not finish within {RUN_TIMEOUT_S:g} s; SITL log: {sitl.log_tail()}\n{exc.stdout}")
+    assert report.exists(), f"no --json report (rc {r.returncode}):\n{r.stdout}\n{r.stderr}"
+    return r.returncode, r.stdout, r.stderr, json.loads(report.read_text())
+
+
+def max_errors(report: dict[str, Any]) -> list[float]:
+    return [max(it["e_x_m"], it["e_y_m"], it["e_z_m"]) for it in report["iterations"]]
+
+
+def assert_learns(rc: int, out: str, err: str, report: dict[str, Any]) -> None:
+    """The issue's targets, with the figures in the failure message."""
+    e = max_errors(report)
+    sigma = max(report["rest_noise"]["position_sd_m"])
+    floor = 2.0 * sigma
+    shown = ", ".join(f"{v * 1e3:.1f}" for v in e)
+    what = f"max errors (mm) {shown}; 2 sigma at rest {floor * 1e3:.1f} mm\n{out[-3000:]}\n{err[-2000:]}"
+    assert rc == 0 and report["exit_status"] == 0, f"exit {rc}: {report['reason']}; {what}"
+    assert len(e) == ITERATIONS and not any(it["aborted"] for it in report["iterations"]), what
+    assert e[-1] <= max(0.3 * e[0], floor), what
+    assert all(v <= max(e[4], floor) + floor for v in e[5:]), "growth after iteration 5: " + what
+
+
+# ----- ArduCopter -----
+def test_ardupilot_started_together_waits_until_ready_then_learns_takeoff_x5(ardupilot_x5: Any, tmp_path: Path) -> None:
+    """Started with the SITL: readiness is waited for and reported (no 'Need Alt Estimate' failure,
+    no spurious 'ArduPilot Ready' warning), then the take-off learns at speedup 5."""
+    rc, out, err, report = fly(ardupilot_x5, tmp_path, "takeoff")
+    assert "readiness: position estimate flowing" in out
+    assert "Need Alt Estimate" not in err and "arming refused" not in err
+    assert "ArduPilot Ready" not in err
+    assert "attitude response: delay 48 ms" in out and "phase margin 40.0 deg" in out
+    assert "late setpoints:" in out and report["setpoints"] > 0
+    assert_learns(rc, out, err, report)
+
+
+@pytest.mark.parametrize("mission", ["xy", "landing"])
+def test_ardupilot_learns_x5(ardupilot_x5: Any, tmp_path: Path, mission: str) -> None:
+    assert_learns(*fly(ardupilot_x5, tmp_path, mission))
+
+
+def test_ardupilot_loss_of_control_aborts_on_tilt_before_the_ground(ardupilot_x5: Any, tmp_path: Path) -> None:
+    """An absurd x-y gain from config: the tilt limit aborts before ground contact, the vehicle is
+    levelled and landed, nothing of that iteration is stored, exit 1 with the reason in the json."""
+    cfg = tmp_path / "absurd.toml"
+    cfg.write_text("[gains]\nkp_xyz = [60.0, 60.0, 12.0]\nkd_xyz = [60.0, 60.0, 3.0]\n")
+    rc, out, err, report = fly(ardupilot_x5, tmp_path, "xy", 3, ["--config", str(cfg), "--tlog", str(tmp_path / "g.tlog")])
+    assert rc == 1 and report["exit_status"] == 1, out + err
+    assert "tilt" in report["reason"] and "beyond the limit 45 deg" in report["reason"], report["reason"]
+    assert report["completed_iterations"] == 0 and report["iterations"][0]["aborted"]
+    assert not (tmp_path / "xy.npz").exists()          # --memory-out: written only for a completed iteration
+    keys = subprocess.run([sys.executable, "-m", "ilc_gcs.cli", "memory", "ls", "sys1/xy", "--store-root",
+                           str(tmp_path / "store"), "--zenoh-listen", "none"], capture_output=True, text=True, timeout=60)
+    assert "iter/1" not in keys.stdout, keys.stdout
+    # the witness: the vehicle stayed above the floor until the abort, and LAND (9) was asked for
+    from pymavlink import mavutil
+    log = mavutil.mavlink_connection(str(tmp_path / "g.tlog"))
+    downs, land = [], False
+    for _ in range(3_000_000):
+        m = log.recv_match()
+        if m is None:
+            break
+        if m.get_type() == "LOCAL_POSITION_NED" and m.get_srcSystem() == 1:
+            downs.append(m.z)
+        if m.get_type() == "COMMAND_LONG" and m.command == 176 and int(m.param2) == 9:
+            land = True
+            break
+    log.close()
+    assert land, "LAND was not commanded after the abort"
+    assert min(-d for d in downs[-200:]) > 0.5, "the vehicle came within 0.5 m of the ground before the abort"
+
+
+def test_ardupilot_learns_takeoff_in_real_time(ardupilot_x1: Any, tmp_path: Path) -> None:
+    """Speedup 1, started together with the SITL (about 50 s until its EKF gives a position)."""
+    rc, out, err, report = fly(ardupilot_x1, tmp_path, "takeoff")
+    assert "Need Alt Estimate" not in err
+    assert_learns(rc, out, err, report)
+
+
+# ----- PX4 -----
+def test_px4_started_together_learns_takeoff_x4(px4_x4: Any, tmp_path: Path) -> None:
+    rc, out, err, report = fly(px4_x4, tmp_path, "takeoff")
+    assert "readiness: position estimate flowing" in out and "arming refused" not in err
+    assert_learns(rc, out, err, report)
