@@ -68,7 +68,9 @@ class ArduPilotProfile(Px4Profile):
     """An ArduCopter vehicle: same fly-back and hold as PX4, its own modes and thrust semantics."""
 
     name = "ardupilot"
-    default_settle = SettleCriterion()      # its EKF holds within mm at rest; 1.4-1.7 cm/s velocity bias (removed)
+    # its EKF holds within 0.5 mm at rest (detrended), but wanders by about 5 mm in hover (measured after the
+    # xy mission: the best 0.5 s window in 30 s was 5.8/5.0 mm off); 1.4-1.7 cm/s velocity bias (removed)
+    default_settle = SettleCriterion(position_tol_m=0.006, timeout_s=45.0)
     setpoint_modes = frozenset({prof.COPTER_MODE_GUIDED_NOGPS})
 
     def __init__(self, settle: SettleCriterion | None = None, hold_gains: HoldGains = HoldGains(),

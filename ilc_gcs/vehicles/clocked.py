@@ -14,9 +14,12 @@ so vehicles that stamp them differently still pair; the nearest within one perio
 at or after the stamp has come, since vehicles on their own tick, PX4 SIH's 4 ms grid for one, rarely
 stamp t0 + n T exactly), keeping a short history so that a GCS that
 fell behind catches up on the states it missed instead of skipping them. The setpoint then goes
-out right after the vehicle's tick, a whole period before the next one. If the stamp has not
-arrived one grace period after the wall-clock pace (a vehicle streaming slower than the control
-rate, lost datagrams), the newest telemetry is used and counted (``late_steps``, warned once).
+out right after the vehicle's tick, a whole period before the next one: the vehicle's clock paces
+the loop, at any speedup. The stepper waits for a stamp as long as the vehicle's clock has not
+passed it (a SITL that stalls on a busy machine has not used that time either), bounded by
+``state_timeout_s``; if the clock went past it (lost datagrams, a stream slower than the control
+rate), the newest state is used, extrapolated to the stamp by its velocity, and counted
+(``late_steps``, warned once, reported per iteration).
 """
 from __future__ import annotations
 
@@ -37,18 +40,15 @@ DRAIN_MAX = 400
 class VehicleClockStepper:
     """Setpoints at the control rate; sample n is the vehicle's state at anchor + n T (vehicle time)."""
 
-    def __init__(self, link: VehicleLink, control_rate_hz: float, grace_periods: float = 1.0,
-                 state_timeout_s: float = 1.0) -> None:
+    def __init__(self, link: VehicleLink, control_rate_hz: float, state_timeout_s: float = 1.0) -> None:
         self.link = link
         self.dt_s = 1.0 / control_rate_hz
         self.dt_ms = 1000.0 / control_rate_hz
-        self.grace_s = grace_periods * self.dt_s
         self.state_timeout_s = state_timeout_s
         self._att: deque[tuple[int, float, Any]] = deque(maxlen=HISTORY)     # (stamp ms, arrival, msg)
         self._pos: deque[tuple[int, float, Any]] = deque(maxlen=HISTORY)
         self._anchor_ms: float | None = None
         self._n = 0
-        self._next = time.monotonic()
         self.late_steps = 0
         self.steps = 0
         self.velocity_bias_ned_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -128,7 +128,6 @@ class VehicleClockStepper:
             state = self.current()
         self._anchor_ms = float(round(state.t_s * 1e3) + link.state.t0_ms)
         self._n = 0
-        self._next = time.monotonic()
         return state
 
     @property
@@ -149,19 +148,17 @@ class VehicleClockStepper:
         self._n += 1
         target = self._anchor_ms + self._n * self.dt_ms
         tol = self.dt_ms            # vehicles on their own tick (PX4 SIH: 4 ms grid, 8-16 ms apart) rarely stamp t exactly
-        self._next += self.dt_s
-        now = time.monotonic()
-        if self._next < now - 5 * self.dt_s:
-            self._next = now
-        deadline = self._next + self.grace_s
+        # wait as long as the vehicle's clock has not passed the stamp: a SITL that stalls (a busy machine, a
+        # speedup it cannot keep) has not used that time either; bounded by state_timeout_s of wall time
+        deadline = time.monotonic() + self.state_timeout_s
         while True:
             self._drain()
             a, p = self._resolved(self._att, target, tol), self._resolved(self._pos, target, tol)
             if a is not None and p is not None:
-                self._next = max(a[1], p[1])            # phase-locked to the vehicle's tick
                 return self._guarded(self._state(a[2], p[2]))
-            if self._att and self._pos and min(self._att[-1][0], self._pos[-1][0]) > target + tol:
-                break                                   # that stamp will not come: it was missed
+            newest = max(self._att[-1][0] if self._att else -1, self._pos[-1][0] if self._pos else -1)
+            if newest > target + tol:
+                break                                   # the vehicle's clock passed it: that stamp was lost
             left = deadline - time.monotonic()
             if left <= 0:
                 break
@@ -169,10 +166,18 @@ class VehicleClockStepper:
         self.late_steps += 1
         if not self._late_warned:
             self._late_warned = True
-            link.warn(f"no telemetry stamped {target:.0f} ms within {self.grace_s * 1e3:.0f} ms of its period "
-                      "(a command polled meanwhile, a vehicle streaming below the control rate, or datagrams "
-                      "lost): using the newest")
-        return self._guarded(self.current_newest())
+            link.warn(f"no telemetry stamped {target:.0f} ms (the vehicle's clock went past it, or nothing came "
+                      f"within {self.state_timeout_s:g} s): using the newest, extrapolated to that stamp (counted)")
+        return self._guarded(self._extrapolated(target))
+
+    def _extrapolated(self, target_ms: float) -> VehicleState:
+        """The newest pair with its position moved by velocity x (target - its stamp): a state a few
+        periods off its stamp reads v dt of phantom error, which the feedback would answer with a spike."""
+        state = self.current_newest()
+        pos = self.link.state.position
+        dt_s = (target_ms - int(pos.time_boot_ms)) * 1e-3
+        return replace(state, t_s=(target_ms - self.link.state.t0_ms) * 1e-3, north_m=state.north_m + state.vn_m_s * dt_s,
+                       east_m=state.east_m + state.ve_m_s * dt_s, down_m=state.down_m + state.vd_m_s * dt_s)
 
     def _guarded(self, state: VehicleState) -> VehicleState:
         if self.guard is not None:
