@@ -5,6 +5,7 @@ import argparse
 import sys
 
 from sitl_plant.config import AUTOPILOTS, CLOCKS, DEFAULT_OUTS, DISTURBANCES, PlantConfig
+from sitl_plant.personality import CALIBRATIONS, Calibration
 from sitl_plant.zenoh_link import ZenohOptions
 
 DEFAULT_NOISE_POS_M, DEFAULT_NOISE_ATT_RAD = 0.005, 0.001
@@ -61,6 +62,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="length of the plant's attitude-memory grid (mission time, s)")
     p.add_argument("--param", type=_param, action="append", default=[], metavar="NAME=VALUE",
                    help="initial parameter value, repeatable (e.g. GUID_OPTIONS=8, PLT_FS_HOLD_S=1)")
+    c = p.add_argument_group("calibration against the real autopilot of --autopilot (docs/real_autopilots.md)")
+    c.add_argument("--calibrated", action="store_true",
+                   help="add the attitude delay and bandwidth, velocity bias and position noise measured on that "
+                        "autopilot's SITL (sitl_plant/personality.py CALIBRATIONS); the options below override")
+    c.add_argument("--attitude-delay-ms", type=float, help="extra roll/pitch command delay (ms)")
+    c.add_argument("--attitude-bandwidth-rad-s", type=float, help="first-order lag on the roll/pitch command (rad/s; 0: none)")
+    c.add_argument("--velocity-bias", type=_vec3, metavar="VN,VE,VD", help="bias added to the reported velocity (m/s)")
     p.add_argument("--epoch-unix-s", type=float, help="SYSTEM_TIME epoch (default: wall clock; lockstep: fixed)")
     p.add_argument("--max-wall-s", type=float, help="exit after this many wall seconds (for scripts)")
     z = p.add_argument_group("Zenoh telemetry (off unless an endpoint or config is given)")
@@ -77,9 +85,22 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _vec3(text: str) -> tuple[float, float, float]:
+    parts = text.split(",")
+    if len(parts) != 3:
+        raise argparse.ArgumentTypeError(f"need three comma-separated numbers, got {text!r}")
+    try:
+        return (float(parts[0]), float(parts[1]), float(parts[2]))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"need three comma-separated numbers, got {text!r}") from None
+
+
 def config_from_args(args: argparse.Namespace) -> PlantConfig:
     """Parsed arguments -> PlantConfig (raises ValueError on inconsistent options)."""
+    cal = CALIBRATIONS[args.autopilot] if args.calibrated else Calibration()
     noisy = args.noise or args.noise_pos_m is not None or args.noise_att_rad is not None
+    if args.calibrated and args.noise_pos_m is None and cal.position_noise_m > 0:
+        args.noise_pos_m, noisy = cal.position_noise_m, True
     pos = args.noise_pos_m if args.noise_pos_m is not None else (DEFAULT_NOISE_POS_M if noisy else 0.0)
     att = args.noise_att_rad if args.noise_att_rad is not None else (DEFAULT_NOISE_ATT_RAD if noisy else 0.0)
     return PlantConfig(
@@ -90,7 +111,11 @@ def config_from_args(args: argparse.Namespace) -> PlantConfig:
         seed=args.seed, learn_attitude=args.learn_attitude, learn_duration_s=args.learn_duration_s, param_overrides=tuple(args.param),
         epoch_unix_s=args.epoch_unix_s, max_wall_s=args.max_wall_s,
         zenoh=ZenohOptions(tuple(args.zenoh_connect), tuple(args.zenoh_listen), args.zenoh_config, args.vehicle_id,
-                           args.telemetry_hz, args.learn_mission))
+                           args.telemetry_hz, args.learn_mission),
+        attitude_delay_s=cal.attitude_delay_s if args.attitude_delay_ms is None else args.attitude_delay_ms * 1e-3,
+        attitude_bandwidth_rad_s=cal.attitude_bandwidth_rad_s if args.attitude_bandwidth_rad_s is None
+        else args.attitude_bandwidth_rad_s,
+        velocity_bias_ned_m_s=cal.velocity_bias_ned_m_s if args.velocity_bias is None else args.velocity_bias)
 
 
 def main(argv: list[str] | None = None) -> int:

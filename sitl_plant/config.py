@@ -40,6 +40,10 @@ class PlantConfig:
     heartbeat_hz: float = 1.0
     max_wall_s: float | None = None
     zenoh: ZenohOptions = field(default_factory=ZenohOptions)
+    # a real autopilot's attitude response and estimator on top of ours (command_shaping.py; --calibrated)
+    attitude_delay_s: float = 0.0
+    attitude_bandwidth_rad_s: float = 0.0
+    velocity_bias_ned_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
         if not self.outs:
@@ -60,6 +64,8 @@ class PlantConfig:
         if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
             raise ValueError(f"physics rate {self.physics_rate_hz} Hz must be an integer multiple of the "
                              f"control rate {self.control_rate_hz} Hz")
+        if not (self.attitude_delay_s >= 0 and self.attitude_bandwidth_rad_s >= 0):
+            raise ValueError("--attitude-delay-ms and --attitude-bandwidth-rad-s must be >= 0")
         if min(self.noise_pos_m, self.noise_att_rad, self.disturbance_level) < 0:
             raise ValueError("--noise and --disturbance-level must be >= 0")
 

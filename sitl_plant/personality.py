@@ -82,6 +82,28 @@ PERSONALITIES: dict[str, Personality] = {
 }
 
 
+@dataclass(frozen=True)
+class Calibration:
+    """What a real autopilot of this personality adds to our plant (``--calibrated``), measured on the
+    SITLs in ../shared/sitl (docs/real_autopilots.md): attitude command delay and first-order bandwidth
+    (beyond our inner loop's own ~4 ms; scripts/identify_attitude.py), the EKF's velocity bias at rest
+    (N, E, D) and position noise (sd, m)."""
+
+    attitude_delay_s: float = 0.0
+    attitude_bandwidth_rad_s: float = 0.0
+    velocity_bias_ned_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    position_noise_m: float = 0.0
+
+
+CALIBRATIONS: dict[str, Calibration] = {
+    "generic": Calibration(),
+    # identified: ArduCopter 48 ms / 6.5 rad/s, our plant (ardupilot personality) 10 ms / fast: +38 ms
+    "ardupilot": Calibration(0.038, 6.5, (-0.014, 0.013, 0.009), 0.0005),
+    # identified: PX4 SIH 115 ms / 5.8 rad/s; its estimate noise sd 2-5 cm at rest
+    "px4": Calibration(0.105, 5.8, (0.0, 0.0, 0.0), 0.03),
+}
+
+
 def personality(key: str) -> Personality:
     """Look up a personality by its --autopilot name."""
     if key not in PERSONALITIES:

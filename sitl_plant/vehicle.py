@@ -21,6 +21,7 @@ import numpy as np
 
 from protocol import mavlink_profile as prof
 from protocol.frames import euler_to_quaternion
+from sitl_plant.command_shaping import AttitudeCommandShaper
 from sitl_plant.config import DISTURBANCES, PlantConfig
 from sitl_plant.disturbances import MeasurementNoise, iteration_seed, make_disturbance
 from sitl_plant.failsafe import STAGE_HOLD, STAGE_LAND, FailsafeEvent, SetpointFailsafe
@@ -89,6 +90,7 @@ class Vehicle:
         self._at_rest = False
         self.learning = PlantAttitudeLearning(cfg.learn_duration_s, params) if cfg.learn_attitude else None
         self.resets = 0          # iteration resets so far: seeds the random disturbance and noise
+        self.shaper = AttitudeCommandShaper(cfg.attitude_delay_s, cfg.attitude_bandwidth_rad_s, 1.0 / cfg.control_rate_hz)
         self._build_plant()
         self._place((0.0, 0.0, 0.0), 0.0, hover=False)
 
@@ -123,6 +125,7 @@ class Vehicle:
         self.params.set(prof.HOVER_THRUST_PARAM[self.cfg.autopilot], self.quad.hover_thrust_fraction, force=True)
 
     def _place(self, pos_ned_m: tuple[float, float, float], yaw_rad: float, hover: bool) -> None:
+        self.shaper.reset()
         self.plant.reset(pos_ned_m=pos_ned_m, euler_rad=(0.0, 0.0, yaw_rad), t_s=self.mission_t_s)
         self.motors_on = hover
         self.on_ground = pos_ned_m[2] >= -GROUND_EPS_M
@@ -290,7 +293,11 @@ class Vehicle:
                 self.hold_z_m = float(self.plant.pos_ned_m[2])
             else:
                 thrust_n = sp.thrust_norm * self.quad.max_total_thrust_n
+            if self.shaper.active:          # --calibrated: a real autopilot's attitude response
+                r, p, dr, dp = self.shaper.shape(sp.roll_rad, sp.pitch_rad)
+                return (r, p, sp.yaw_rad, dr, dp, sp.euler_rates_rad_s[2], thrust_n)
             return (sp.roll_rad, sp.pitch_rad, sp.yaw_rad, *sp.euler_rates_rad_s, thrust_n)
+        self.shaper.reset()
         if behaviour == prof.MODE_CLASS_LAND:
             vz_cmd = self.params.get("LAND_SPEED")
         else:
@@ -364,7 +371,8 @@ class Vehicle:
             pos = self._noise.position_ned_m(pos)
             euler = self._noise.euler_rad(euler)
             q = np.array(euler_to_quaternion(*(float(v) for v in euler)))
-        r = Reported(self.tick, pos, p.vel_ned_m_s, euler, q, p.omega_frd_rad_s)
+        vel = p.vel_ned_m_s + np.asarray(self.cfg.velocity_bias_ned_m_s)     # --calibrated: the EKF's bias
+        r = Reported(self.tick, pos, vel, euler, q, p.omega_frd_rad_s)
         self._reported = r
         return r
 
