@@ -1,0 +1,72 @@
+"""Settle judging, attitude identification, gain choice and the plant's command shaping (no processes)."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from ilc_gcs.vehicles.base import SettleCriterion
+from ilc_gcs.vehicles.gains import PROFILE_RESPONSES, choose_gains, margins
+from ilc_gcs.vehicles.identify import AttitudeResponse, fit_response, simulate
+from ilc_gcs.vehicles.settle import SettleJudge, VehicleNoise
+from protocol.types import VehicleState
+from sitl_plant.command_shaping import AttitudeCommandShaper
+
+DT = 0.01
+
+
+def _state(i: int, north_m: float, vn_m_s: float, roll_rad: float = 0.0) -> VehicleState:
+    return VehicleState(i * DT, north_m, 0.0, -2.0, vn_m_s, 0.0, 0.0, roll_rad, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+def test_settle_judges_position_speed_from_position_and_finds_the_velocity_bias() -> None:
+    """A vehicle at rest 1 mm off, whose EKF reports 1.7 cm/s (ArduCopter SITL): settled, since speed
+    is judged from position; the bias is found. The same vehicle drifting at 2 cm/s is not, and the
+    failure names the test and the value."""
+    rng = np.random.default_rng(3)
+    target = np.array([0.0, 0.0, -2.0])
+    still = SettleJudge((0.003, 0.003, 0.003), 0.01, math.radians(2), 0.5, DT)
+    ok = [still.feed(_state(i, 0.001 + rng.normal(0, 2e-4), 0.017 + rng.normal(0, 5e-3)), target) for i in range(60)]
+    assert ok[-1] and not any(ok[:49])
+    assert still.last is not None and abs(still.last.significant_bias()[0] - 0.017) < 0.003
+    drift = SettleJudge((0.003, 0.003, 0.003), 0.01, math.radians(2), 0.5, DT)
+    assert not any(drift.feed(_state(i, -0.005 + 0.02 * i * DT, 0.0), target) for i in range(60))
+    assert "speed (from position) 2.00 cm/s > 1.00 cm/s" in drift.failure()
+
+
+def test_settle_tolerances_scale_with_the_measured_noise_per_axis() -> None:
+    noise = VehicleNoise((0.02, 0.001, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 300, 3.0)
+    c = SettleCriterion().scaled(noise)
+    assert c.position_tols_m() == pytest.approx((0.06, 0.003, 0.003))       # 3 sigma, floors 3 mm
+    assert c.speed_tol_m_s > 0.01
+
+
+def test_identification_recovers_delay_and_bandwidth() -> None:
+    cmd = np.concatenate([np.zeros(20), np.full(60, 0.087), np.full(60, -0.087), np.zeros(60)])
+    rng = np.random.default_rng(0)
+    meas = simulate(cmd, DT, 0.04, 6.5, 0.0) + rng.normal(0, 0.002, len(cmd))
+    r = fit_response(cmd, meas, DT)
+    assert r.delay_s == pytest.approx(0.04, abs=0.006) and r.bandwidth_rad_s == pytest.approx(6.5, rel=0.1)
+
+
+def test_gains_keep_the_stated_phase_margin_where_the_defaults_have_none() -> None:
+    """ArduCopter's measured response: the default Kp = Kd = 2 (x3 multiplier) leave no margin (the
+    2-3 Hz oscillation of issue 9); the chosen gains keep 40 deg with the multiplier capped at 1."""
+    ac = PROFILE_RESPONSES["ardupilot"]
+    assert margins(2.0, 2.0, ac, DT).phase_margin_deg < 0 and margins(6.0, 6.0, ac, DT).phase_margin_deg < 0
+    chosen = choose_gains(ac, DT, 40.0, 0.5)
+    assert chosen.schedule_s_max == 1.0
+    assert margins(chosen.kp_xy, chosen.kd_xy, ac, DT).phase_margin_deg == pytest.approx(40.0, abs=0.5)
+    assert chosen.lead_samples[1] > 2 and chosen.qfilter_hz < 10.0
+    fast = choose_gains(AttitudeResponse(0.01, 60.0), DT, 40.0, 0.5)      # a fast vehicle keeps the multiplier
+    assert fast.schedule_s_max == 3.0 and fast.kd_xy > chosen.kd_xy
+
+
+def test_command_shaper_delays_and_lags() -> None:
+    sh = AttitudeCommandShaper(0.04, 6.5, DT)
+    out = [sh.shape(0.1 if i >= 10 else 0.0, 0.0)[0] for i in range(200)]
+    assert out[13] == 0.0 and out[14] > 0.0                             # 4 periods late
+    k = 14 + int(round(1 / 6.5 / DT))
+    assert out[k] == pytest.approx(0.1 * (1 - math.exp(-1)), rel=0.1)   # one time constant later: 63 %
+    assert out[-1] == pytest.approx(0.1, rel=1e-3)
