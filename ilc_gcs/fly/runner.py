@@ -16,7 +16,6 @@ and pass ``on_iteration(k, memory, outcome)`` to receive each completed iteratio
 """
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 from typing import Callable

@@ -42,6 +42,7 @@ class LoopMargins:
 
 
 def open_loop(w: np.ndarray, kp: float, kd: float, resp: AttitudeResponse, dt_s: float, g: float = 9.81) -> np.ndarray:
+    """L(jw) of the horizontal loop (module docstring) at the frequencies w (rad/s)."""
     jw = 1j * w
     return g * (kd * jw + kp) * np.exp(-jw * (resp.delay_s + dt_s / 2)) * resp.bandwidth_rad_s / (jw + resp.bandwidth_rad_s) / jw ** 2
 

@@ -10,7 +10,9 @@ they let a pilot arm, in order:
   reports it as present (ArduPilot does; PX4 sends the arming-check result in the same bit);
 - LOCAL_POSITION_NED flowing (``min_position_msgs`` received within the last ``position_window_s``);
 - EKF_STATUS_REPORT's position flags set, where the vehicle sends that message (ArduPilot);
-- a home position (HOME_POSITION, asked for with MAV_CMD_REQUEST_MESSAGE).
+- a home position (HOME_POSITION, asked for with MAV_CMD_REQUEST_MESSAGE);
+- disarmed: a vehicle still landing from an earlier run is waited for (its noise at rest is
+  measured next, and arming it again mid-descent would be someone else's flight).
 
 Each condition met is printed once; the pre-arm STATUSTEXTs are kept and the last one is given in
 the error if the deadline passes (VehicleNotReady -> exit 3). Arming is then retried after a
@@ -112,6 +114,8 @@ class ReadinessWatch:
             out.append(f"EKF_STATUS_REPORT flags 0x{self.ekf_flags:x} lack absolute position")
         if self.home is None:
             out.append("no HOME_POSITION")
+        if self.link.armed:
+            out.append("still armed (landing from an earlier run?): waiting until it disarms")
         return out
 
     def last_reason(self) -> str | None:
@@ -128,7 +132,8 @@ def wait_until_ready(link: VehicleLink, opts: ReadinessOptions = ReadinessOption
     reported: set[str] = set()
     conditions = {"pre-arm checks passed (SYS_STATUS)": lambda: watch.prearm_ok() is not False and watch.sys_status is not None,
                   "position estimate flowing (LOCAL_POSITION_NED)": watch.position_flowing,
-                  "home position set": lambda: watch.home is not None}
+                  "home position set": lambda: watch.home is not None,
+                  "disarmed, at rest": lambda: not link.armed}
     while True:
         for name, ok in conditions.items():
             if name not in reported and ok():
