@@ -71,6 +71,7 @@ class ArduPilotProfile(Px4Profile):
     # its EKF holds within 0.5 mm at rest (detrended), but wanders by about 5 mm in hover (measured after the
     # xy mission: the best 0.5 s window in 30 s was 5.8/5.0 mm off); 1.4-1.7 cm/s velocity bias (removed)
     default_settle = SettleCriterion(position_tol_m=0.006, timeout_s=45.0)
+    velocity_bias_tau_s = None              # a steady bias: the settle windows' estimate is enough
     setpoint_modes = frozenset({prof.COPTER_MODE_GUIDED_NOGPS})
 
     def __init__(self, settle: SettleCriterion | None = None, hold_gains: HoldGains = HoldGains(),

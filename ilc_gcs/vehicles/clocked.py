@@ -40,7 +40,8 @@ DRAIN_MAX = 400
 class VehicleClockStepper:
     """Setpoints at the control rate; sample n is the vehicle's state at anchor + n T (vehicle time)."""
 
-    def __init__(self, link: VehicleLink, control_rate_hz: float, state_timeout_s: float = 1.0) -> None:
+    def __init__(self, link: VehicleLink, control_rate_hz: float, state_timeout_s: float = 1.0,
+                 bias_tau_s: float | None = None, bias_window_s: float = 0.5) -> None:
         self.link = link
         self.dt_s = 1.0 / control_rate_hz
         self.dt_ms = 1000.0 / control_rate_hz
@@ -53,6 +54,11 @@ class VehicleClockStepper:
         self.steps = 0
         self.velocity_bias_ned_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self.guard: Callable[[VehicleState], None] | None = None    # called on every stepped state (safety)
+        # bias_tau_s: track the velocity bias continuously (mean reported velocity minus the position's own
+        # speed over bias_window_s, low-passed with this time constant): for estimates whose velocity and
+        # position disagree for seconds (PX4 SIH); None: only the settle windows' estimate (profiles)
+        self.bias_tau_s = bias_tau_s
+        self.bias_window_ms = bias_window_s * 1e3
         self._late_warned = False
 
     # ----- receiving -----
@@ -155,6 +161,7 @@ class VehicleClockStepper:
             self._drain()
             a, p = self._resolved(self._att, target, tol), self._resolved(self._pos, target, tol)
             if a is not None and p is not None:
+                self._track_bias(p[0])
                 return self._guarded(self._state(a[2], p[2]))
             newest = max(self._att[-1][0] if self._att else -1, self._pos[-1][0] if self._pos else -1)
             if newest > target + tol:
@@ -169,6 +176,22 @@ class VehicleClockStepper:
             link.warn(f"no telemetry stamped {target:.0f} ms (the vehicle's clock went past it, or nothing came "
                       f"within {self.state_timeout_s:g} s): using the newest, extrapolated to that stamp (counted)")
         return self._guarded(self._extrapolated(target))
+
+    def _track_bias(self, stamp_ms: int) -> None:
+        if self.bias_tau_s is None:
+            return
+        window = [m for t, _, m in self._pos if stamp_ms - self.bias_window_ms <= t <= stamp_ms]
+        if len(window) < 3:
+            return
+        span_s = (int(window[-1].time_boot_ms) - int(window[0].time_boot_ms)) * 1e-3
+        if span_s < 0.5 * self.bias_window_ms * 1e-3:
+            return
+        first, last = window[0], window[-1]
+        speed = ((last.x - first.x) / span_s, (last.y - first.y) / span_s, (last.z - first.z) / span_s)
+        mean_v = [sum(getattr(m, k) for m in window) / len(window) for k in ("vx", "vy", "vz")]
+        k = min(1.0, self.dt_s / self.bias_tau_s)
+        self.velocity_bias_ned_m_s = tuple(b + k * ((v - s) - b) for b, v, s in
+                                           zip(self.velocity_bias_ned_m_s, mean_v, speed))  # type: ignore[assignment]
 
     def _extrapolated(self, target_ms: float) -> VehicleState:
         """The newest pair with its position moved by velocity x (target - its stamp): a state a few

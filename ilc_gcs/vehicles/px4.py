@@ -84,6 +84,8 @@ class Px4Profile:
     # PX4 SIH's estimate wanders by centimetres (sd 2-6 cm at rest, z over 0.5 m in 8 s; sitl/README):
     # a longer rest measurement and window, and more time (docs/real_autopilots.md)
     default_settle = SettleCriterion(tilt_tol_rad=math.radians(3.0), hold_s=1.0, timeout_s=60.0, rest_s=5.0)
+    # its reported velocity and position disagree by up to 0.4 m/s for seconds in hover: track the bias
+    velocity_bias_tau_s: float | None = 2.0
     setpoint_modes = frozenset({prof.PX4_CUSTOM_MODE_OFFBOARD})    # heartbeat custom_mode while we fly (safety)
 
     def __init__(self, settle: SettleCriterion | None = None, hold_gains: HoldGains = HoldGains(),
@@ -114,7 +116,7 @@ class Px4Profile:
     def make_stepper(self, link: VehicleLink, control_rate_hz: float) -> Stepper:
         """Real time, sample n = the vehicle's state stamped anchor + n T (clocked.py); the velocity
         bias measured at rest, if any, removed from the start."""
-        stepper = VehicleClockStepper(link, control_rate_hz)
+        stepper = VehicleClockStepper(link, control_rate_hz, bias_tau_s=self.velocity_bias_tau_s)
         if self.noise is not None:
             stepper.velocity_bias_ned_m_s = self.noise.velocity_bias_m_s
         return stepper
