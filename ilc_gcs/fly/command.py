@@ -57,6 +57,10 @@ def add_fly_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentP
                    "never more than the height above ground)")
     p.add_argument("--max-tilt-deg", type=float, help="abort beyond this roll or pitch (default: 45 deg)")
     p.add_argument("--min-height-m", type=float, help="abort below this height above ground, once above it (default: 0.7 m)")
+    p.add_argument("--identify", action="store_true",
+                   help="real vehicles: identify the attitude delay and bandwidth in hover at the start (three "
+                        "bounded 5 deg roll doublets) and choose the gains from that, instead of the profile's "
+                        "measured default (docs/real_autopilots.md)")
     p.add_argument("--no-land", action="store_true", help="at the end / after an abort hand over to a hold mode instead of landing")
     add_memory_arguments(p)
     p.set_defaults(func=cmd_fly)
@@ -181,21 +185,39 @@ def _fly_connected(args: argparse.Namespace, plan: FlyPlan, memory: FlyMemory | 
             profile.prepare(link, rate)
             print(f"vehicle profile {profile.name}{' (lockstep)' if profile.lockstep else ''}, hover thrust "
                   f"{profile.thrust.hover_thrust_norm:.4f}, control rate {rate:g} Hz", flush=True)
-            lcfg = _learner_config(args, cfg, profile.thrust.max_specific_thrust_m_s2)
+            base_lcfg = _learner_config(args, cfg, profile.thrust.max_specific_thrust_m_s2)
+            lcfg, tuned = base_lcfg, None
             response = default_response(profile.name)
-            tuned = None
             if response is not None:
-                lcfg, tuned = tune(lcfg, cfg, response, lambda s: print(s, flush=True))
-            learner = QuadLearner(traj, lcfg, initial_memory)
-            if memory is not None:
-                on_iteration = memory.sink(record_context(memory.vehicle_id, memory.mission, learner, lcfg, profile,
-                                                          traj, link.target_system, hb, args.mission or traj.name),
-                                           on_iteration)
-            sink = _with_memory_file(args.memory_out, on_iteration)
+                lcfg, tuned = tune(base_lcfg, cfg, response, lambda s: print(s, flush=True))
+            user_sink = on_iteration
+
+            def build(lcfg_: LearnerConfig) -> tuple[QuadLearner, IterationSink | None]:
+                learner_ = QuadLearner(traj, lcfg_, initial_memory)
+                sink_ = user_sink
+                if memory is not None:
+                    sink_ = memory.sink(record_context(memory.vehicle_id, memory.mission, learner_, lcfg_, profile,
+                                                       traj, link.target_system, hb, args.mission or traj.name), sink_)
+                return learner_, _with_memory_file(args.memory_out, sink_)
+
+            learner, sink = build(lcfg)
             desired = sample_on_grid(traj, lcfg.dt_s).pos_m
             runner = FlyRunner(link, profile, learner, traj.initial_pos_m, desired, rate, learner.initial_yaw_rad, safety,
                                sink, lambda s: print(s, flush=True), label=traj.name)
+
+            def retune() -> None:           # --identify: the response measured after arming replaces the default
+                nonlocal lcfg, tuned
+                assert isinstance(profile, Px4Profile) and runner.stepper is not None
+                profile.identify_if_asked(runner.stepper, runner.initial_ned_m, runner.yaw_rad)
+                assert profile.response is not None
+                lcfg, tuned = tune(base_lcfg, cfg, profile.response, lambda s: print(s, flush=True))
+                runner.learner, runner.on_iteration = build(lcfg)
+
+            if args.identify and isinstance(profile, Px4Profile):
+                profile.identify = True
+                runner.on_started = retune
             result = runner.run(args.iterations, prepared=True)
+            learner = runner.learner
         except LinkError as exc:
             return _error_exit(args, EXIT_LINK, str(exc), traj.name)
         except MemorySetupError as exc:

@@ -100,6 +100,7 @@ class FlyRunner:
         self.label = label
         self.stepper: Stepper | None = None
         self.monitor = SafetyMonitor(link, safety.limits(), getattr(profile, "setpoint_modes", None))
+        self.on_started: Callable[[], None] | None = None      # after arming, before iteration 1 (--identify)
 
     # ----- one iteration -----
     def _fly_iteration(self, stepper: Stepper, state: VehicleState, rec: NDArray[np.float64]) -> int:
@@ -195,6 +196,8 @@ class FlyRunner:
             self.monitor.enabled = True
             if isinstance(stepper, VehicleClockStepper):          # fly-backs and hovers are guarded too
                 stepper.guard = self.monitor.check
+            if self.on_started is not None:
+                self.on_started()
             wall0 = time.perf_counter()
             try:
                 for _ in range(iterations):

@@ -20,6 +20,7 @@ from ..link.connection import mavlink
 from .base import SettleCriterion, ThrustModel
 from .clocked import VehicleClockStepper
 from .hold import HoldGains, fly_back, hold_at
+from .identify import AttitudeResponse, identify_attitude
 from .settle import VehicleNoise, measure_rest_noise
 from .readiness import ReadinessOptions, arm_with_retries, wait_until_ready
 
@@ -97,6 +98,8 @@ class Px4Profile:
         self.print = print_fn
         self.thrust = ThrustModel(0.5)
         self.noise: VehicleNoise | None = None
+        self.identify = False                      # --identify: measure the attitude response after arming
+        self.response: AttitudeResponse | None = None
 
     def prepare(self, link: VehicleLink, control_rate_hz: float) -> None:
         self.thrust = ThrustModel(link.require_param(prof.HOVER_THRUST_PARAM["px4"]))
@@ -133,6 +136,21 @@ class Px4Profile:
         arm_with_retries(link, lambda: arm(link), self.readiness,
                          lambda s: hold_at(stepper, self.thrust, here, yaw_rad, s, self.hold_gains), self.print)
         self.enter_setpoint_mode(link, stepper, yaw_rad)
+
+    def identify_if_asked(self, stepper: Stepper, initial_ned_m: NDArray[np.float64], yaw_rad: float,
+                          repeats: int = 3) -> None:
+        """--identify (after start, with the safety monitor on): at the initial state, ``repeats`` bounded
+        roll doublets; the median is ``response``."""
+        if not self.identify:
+            return
+        fits = []
+        for _ in range(repeats):
+            fly_back(stepper, self.thrust, initial_ned_m, yaw_rad, self.settle, self.hold_gains)
+            fits.append(identify_attitude(stepper, self.thrust, initial_ned_m, yaw_rad))
+            self.print(f"identified: {fits[-1].describe()}")
+        delays = sorted(f.delay_s for f in fits)
+        bws = sorted(f.bandwidth_rad_s for f in fits)
+        self.response = AttitudeResponse(delays[len(fits) // 2], bws[len(fits) // 2], source=f"identified, median of {repeats}")
 
     def to_initial_state(self, link: VehicleLink, stepper: Stepper, initial_ned_m: NDArray[np.float64],
                          yaw_rad: float) -> VehicleState:
