@@ -27,6 +27,9 @@ keys, wrong types and bad values are errors that name the file, section and key:
     heading_lead_samples = 20
     heading_max_offset_rad = 0.5
 
+    phase_margin_deg = 40.0   # real vehicles (px4, ardupilot): xy gains, SPD cap, Q-filter and leads
+    kp_over_kd_xy = 0.5       # are chosen from the attitude response for this margin (vehicles/gains.py),
+                              # unless set here ([gains] kp_xyz/kd_xyz, [learner] keys above)
     [estimation]              # the online state estimator (ilc_gcs/estimation)
     kind = "kalman"           # kalman, or none (raw telemetry)
     position_noise_m = "auto" # measurement noise std (m), or "auto": estimated from the data
@@ -49,14 +52,18 @@ keys, wrong types and bad values are errors that name the file, section and key:
     request_timeout_s = 1.0   # each try of a command, parameter read/set or message request
     request_tries = 3         # tries per request (MAVSDK's habit); raise it on a lossy link (docs/links.md)
 
-    [safety]
-    max_position_error_m = 5.0
+    [safety]                  # abort rules (ilc_gcs/fly/safety.py)
+    max_position_error_m = 5.0    # never more than the height above ground
+    max_tilt_deg = 45.0
+    min_height_m = 0.7        # floor above ground (the down position at arming), once above it
     land = true               # land at the end / after an abort (false: hand over to a hold mode)
     abort_hover_s = 1.0
 
     [settle]                  # vehicles without a reset: when they are back at the initial state
-    position_tol_m = 0.003
-    speed_tol_m_s = 0.01
+    position_tol_m = 0.003    # floors: raised to k_sigma x the noise measured at rest (vehicles/settle.py)
+    speed_tol_m_s = 0.01      # speed from position (reported velocity is biased on real EKFs)
+    k_sigma = 3.0
+    rest_s = 3.0              # vehicle seconds at rest to measure the noise; 0: fixed tolerances
     tilt_deg = 2.0
     hold_s = 0.5
     timeout_s = 30.0
@@ -109,14 +116,15 @@ SCHEMA: dict[str, dict[str, str]] = {
                 "learning_gain": NUM_AUTO, "min_learning_gain": NUM, "forgetting": NUM,
                 "thrust_headroom": NUM, "max_tilt_rate_rad_s": NUM,
                 "noisy_schedule_s_max": NUM, "heading_gain": NUM, "heading_lead_samples": INT,
-                "heading_max_offset_rad": NUM},
+                "heading_max_offset_rad": NUM, "phase_margin_deg": NUM, "kp_over_kd_xy": NUM},
     "estimation": {"kind": STR, "position_noise_m": NUM_AUTO, "velocity_noise_m_s": NUM_AUTO, "noise_floor_m": NUM,
                    "velocity_noise_floor_m_s": NUM, "accel_noise_m_s2": NUM, "bias_walk_m_s2": NUM},
     "gains": {"kp_xyz": VEC3, "kd_xyz": VEC3},
     "link": {"connect": STR, "vehicle": STR, "target_system": INT, "heartbeat_timeout_s": NUM, "loss_timeout_s": NUM,
              "request_timeout_s": NUM, "request_tries": INT},
-    "safety": {"max_position_error_m": NUM, "land": BOOL, "abort_hover_s": NUM},
-    "settle": {"position_tol_m": NUM, "speed_tol_m_s": NUM, "tilt_deg": NUM, "hold_s": NUM, "timeout_s": NUM},
+    "safety": {"max_position_error_m": NUM, "land": BOOL, "abort_hover_s": NUM, "max_tilt_deg": NUM, "min_height_m": NUM},
+    "settle": {"position_tol_m": NUM, "speed_tol_m_s": NUM, "tilt_deg": NUM, "hold_s": NUM, "timeout_s": NUM,
+               "k_sigma": NUM, "rest_s": NUM},
 }
 
 
@@ -135,6 +143,11 @@ class GcsConfig:
             raise KeyError(f"config key [{section}] {key} is not in ilc_gcs.config.SCHEMA")
         values = self.sections[section] if section in self.sections else {}
         return values[key] if key in values else default
+
+    def has(self, section: str, key: str) -> bool:
+        """Whether the file sets [section] key."""
+        self.get(section, key, None)            # the schema check
+        return section in self.sections and key in self.sections[section]
 
 
 def _check(path: Path, section: str, key: str, kind: str, value: Any) -> Any:

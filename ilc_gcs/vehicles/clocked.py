@@ -9,18 +9,24 @@ the PD feedback answers that phantom error with a thrust spike, and the learner 
 the error grew from iteration to iteration (measured: docs/gcs_gains.md, "Real-time vehicles").
 
 Here sample n of a run is the vehicle's state stamped anchor + n T: after each setpoint the stepper
-waits for the ATTITUDE and LOCAL_POSITION_NED nearest that stamp (within T/2; each type on its own,
-so vehicles that stamp them differently still pair), keeping a short history so that a GCS that
+waits for the ATTITUDE and LOCAL_POSITION_NED nearest that stamp (within T; each type on its own,
+so vehicles that stamp them differently still pair; the nearest within one period once a message
+at or after the stamp has come, since vehicles on their own tick, PX4 SIH's 4 ms grid for one, rarely
+stamp t0 + n T exactly), keeping a short history so that a GCS that
 fell behind catches up on the states it missed instead of skipping them. The setpoint then goes
-out right after the vehicle's tick, a whole period before the next one. If the stamp has not
-arrived one grace period after the wall-clock pace (a vehicle streaming slower than the control
-rate, lost datagrams), the newest telemetry is used and counted (``late_steps``, warned once).
+out right after the vehicle's tick, a whole period before the next one: the vehicle's clock paces
+the loop, at any speedup. The stepper waits for a stamp as long as the vehicle's clock has not
+passed it (a SITL that stalls on a busy machine has not used that time either), bounded by
+``state_timeout_s``; if the clock went past it (lost datagrams, a stream slower than the control
+rate), the newest state is used, extrapolated to the stamp by its velocity, and counted
+(``late_steps``, warned once, reported per iteration).
 """
 from __future__ import annotations
 
 import time
 from collections import deque
-from typing import Any
+from dataclasses import replace
+from typing import Any, Callable
 
 from protocol.types import VehicleState
 
@@ -34,20 +40,25 @@ DRAIN_MAX = 400
 class VehicleClockStepper:
     """Setpoints at the control rate; sample n is the vehicle's state at anchor + n T (vehicle time)."""
 
-    def __init__(self, link: VehicleLink, control_rate_hz: float, grace_periods: float = 1.0,
-                 state_timeout_s: float = 1.0) -> None:
+    def __init__(self, link: VehicleLink, control_rate_hz: float, state_timeout_s: float = 1.0,
+                 bias_tau_s: float | None = None, bias_window_s: float = 0.5) -> None:
         self.link = link
         self.dt_s = 1.0 / control_rate_hz
         self.dt_ms = 1000.0 / control_rate_hz
-        self.grace_s = grace_periods * self.dt_s
         self.state_timeout_s = state_timeout_s
         self._att: deque[tuple[int, float, Any]] = deque(maxlen=HISTORY)     # (stamp ms, arrival, msg)
         self._pos: deque[tuple[int, float, Any]] = deque(maxlen=HISTORY)
         self._anchor_ms: float | None = None
         self._n = 0
-        self._next = time.monotonic()
         self.late_steps = 0
         self.steps = 0
+        self.velocity_bias_ned_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self.guard: Callable[[VehicleState], None] | None = None    # called on every stepped state (safety)
+        # bias_tau_s: track the velocity bias continuously (mean reported velocity minus the position's own
+        # speed over bias_window_s, low-passed with this time constant): for estimates whose velocity and
+        # position disagree for seconds (PX4 SIH); None: only the settle windows' estimate (profiles)
+        self.bias_tau_s = bias_tau_s
+        self.bias_window_ms = bias_window_s * 1e3
         self._late_warned = False
 
     # ----- receiving -----
@@ -84,17 +95,33 @@ class VehicleClockStepper:
                 best = item
         return best
 
+    @classmethod
+    def _resolved(cls, history: deque[tuple[int, float, Any]], target_ms: float,
+                  tol_ms: float) -> tuple[int, float, Any] | None:
+        """The message nearest target_ms (within tol_ms), once the stream has reached target_ms (a later
+        message could be nearer until then); None while waiting."""
+        if not history or history[-1][0] < target_ms:
+            return None
+        return cls._nearest(history, target_ms, tol_ms)
+
     def _state(self, att: Any, pos: Any) -> VehicleState:
         sa = StateAssembler()
         sa.attitude, sa.position, sa.t0_ms = att, pos, self.link.state.t0_ms
-        return sa.state()
+        return self.debiased(sa.state())
+
+    def debiased(self, state: VehicleState) -> VehicleState:
+        """The state with the estimated velocity bias (``velocity_bias_ned_m_s``) removed."""
+        b = self.velocity_bias_ned_m_s
+        if not any(b):
+            return state
+        return replace(state, vn_m_s=state.vn_m_s - b[0], ve_m_s=state.ve_m_s - b[1], vd_m_s=state.vd_m_s - b[2])
 
     # ----- the Stepper protocol -----
     def current(self) -> VehicleState:
         """The state at the current sample's stamp if it is known, else the newest pair."""
         if self._anchor_ms is not None:
             target = self._anchor_ms + self._n * self.dt_ms
-            a, p = self._nearest(self._att, target, self.dt_ms / 2), self._nearest(self._pos, target, self.dt_ms / 2)
+            a, p = self._nearest(self._att, target, self.dt_ms), self._nearest(self._pos, target, self.dt_ms)
             if a is not None and p is not None:
                 return self._state(a[2], p[2])
         return self.current_newest()
@@ -107,7 +134,6 @@ class VehicleClockStepper:
             state = self.current()
         self._anchor_ms = float(round(state.t_s * 1e3) + link.state.t0_ms)
         self._n = 0
-        self._next = time.monotonic()
         return state
 
     @property
@@ -127,20 +153,19 @@ class VehicleClockStepper:
         self.steps += 1
         self._n += 1
         target = self._anchor_ms + self._n * self.dt_ms
-        tol = self.dt_ms / 2
-        self._next += self.dt_s
-        now = time.monotonic()
-        if self._next < now - 5 * self.dt_s:
-            self._next = now
-        deadline = self._next + self.grace_s
+        tol = self.dt_ms            # vehicles on their own tick (PX4 SIH: 4 ms grid, 8-16 ms apart) rarely stamp t exactly
+        # wait as long as the vehicle's clock has not passed the stamp: a SITL that stalls (a busy machine, a
+        # speedup it cannot keep) has not used that time either; bounded by state_timeout_s of wall time
+        deadline = time.monotonic() + self.state_timeout_s
         while True:
             self._drain()
-            a, p = self._nearest(self._att, target, tol), self._nearest(self._pos, target, tol)
+            a, p = self._resolved(self._att, target, tol), self._resolved(self._pos, target, tol)
             if a is not None and p is not None:
-                self._next = max(a[1], p[1])            # phase-locked to the vehicle's tick
-                return self._state(a[2], p[2])
-            if self._att and self._pos and min(self._att[-1][0], self._pos[-1][0]) > target + tol:
-                break                                   # that stamp will not come: it was missed
+                self._track_bias(p[0])
+                return self._guarded(self._state(a[2], p[2]))
+            newest = max(self._att[-1][0] if self._att else -1, self._pos[-1][0] if self._pos else -1)
+            if newest > target + tol:
+                break                                   # the vehicle's clock passed it: that stamp was lost
             left = deadline - time.monotonic()
             if left <= 0:
                 break
@@ -148,13 +173,42 @@ class VehicleClockStepper:
         self.late_steps += 1
         if not self._late_warned:
             self._late_warned = True
-            link.warn(f"no telemetry stamped {target:.0f} ms within {self.grace_s * 1e3:.0f} ms of its period "
-                      "(a command polled meanwhile, a vehicle streaming below the control rate, or datagrams "
-                      "lost): using the newest")
-        return self.current_newest()
+            link.warn(f"no telemetry stamped {target:.0f} ms (the vehicle's clock went past it, or nothing came "
+                      f"within {self.state_timeout_s:g} s): using the newest, extrapolated to that stamp (counted)")
+        return self._guarded(self._extrapolated(target))
+
+    def _track_bias(self, stamp_ms: int) -> None:
+        if self.bias_tau_s is None:
+            return
+        window = [m for t, _, m in self._pos if stamp_ms - self.bias_window_ms <= t <= stamp_ms]
+        if len(window) < 3:
+            return
+        span_s = (int(window[-1].time_boot_ms) - int(window[0].time_boot_ms)) * 1e-3
+        if span_s < 0.5 * self.bias_window_ms * 1e-3:
+            return
+        first, last = window[0], window[-1]
+        speed = ((last.x - first.x) / span_s, (last.y - first.y) / span_s, (last.z - first.z) / span_s)
+        mean_v = [sum(getattr(m, k) for m in window) / len(window) for k in ("vx", "vy", "vz")]
+        k = min(1.0, self.dt_s / self.bias_tau_s)
+        self.velocity_bias_ned_m_s = tuple(b + k * ((v - s) - b) for b, v, s in
+                                           zip(self.velocity_bias_ned_m_s, mean_v, speed))  # type: ignore[assignment]
+
+    def _extrapolated(self, target_ms: float) -> VehicleState:
+        """The newest pair with its position moved by velocity x (target - its stamp): a state a few
+        periods off its stamp reads v dt of phantom error, which the feedback would answer with a spike."""
+        state = self.current_newest()
+        pos = self.link.state.position
+        dt_s = (target_ms - int(pos.time_boot_ms)) * 1e-3
+        return replace(state, t_s=(target_ms - self.link.state.t0_ms) * 1e-3, north_m=state.north_m + state.vn_m_s * dt_s,
+                       east_m=state.east_m + state.ve_m_s * dt_s, down_m=state.down_m + state.vd_m_s * dt_s)
+
+    def _guarded(self, state: VehicleState) -> VehicleState:
+        if self.guard is not None:
+            self.guard(state)
+        return state
 
     def current_newest(self) -> VehicleState:
         """The newest ATTITUDE + LOCAL_POSITION_NED pair (link.state), whatever its stamp."""
         link = self.link
         link.wait_for_telemetry(self.state_timeout_s)
-        return link.state.state()
+        return self.debiased(link.state.state())

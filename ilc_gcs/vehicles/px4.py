@@ -5,27 +5,43 @@ run switches to AUTO.LAND (PX4 lands and disarms itself) or AUTO.LOITER (HOLD).
 """
 from __future__ import annotations
 
+import math
+from functools import partial
+from typing import Callable
+
 import numpy as np
 from numpy.typing import NDArray
 
 from protocol import mavlink_profile as prof
 from protocol.types import VehicleState
 
-from ..link import LinkError, Stepper, VehicleLink
+from ..link import CommandRefused, LinkError, Stepper, VehicleLink
 from ..link.connection import mavlink
 from .base import SettleCriterion, ThrustModel
 from .clocked import VehicleClockStepper
 from .hold import HoldGains, fly_back, hold_at
+from .identify import AttitudeResponse, identify_attitude
+from .settle import VehicleNoise, measure_rest_noise
+from .readiness import ReadinessOptions, arm_with_retries, wait_until_ready
 
 PRESTREAM_S = 1.5          # PX4 wants > 1 s of setpoints at >= 2 Hz before OFFBOARD / arming
 MODE_CONFIRM_S = 3.0
 ARM_ACK_TIMEOUT_S = 3.0    # per try: a real autopilot runs its arming checks before it ACKs
 
 
-def set_message_intervals(link: VehicleLink, control_rate_hz: float) -> None:
-    """ATTITUDE and LOCAL_POSITION_NED at the control rate."""
+STATUS_RATE_HZ = 5.0       # SYS_STATUS, EXTENDED_SYS_STATE (readiness, landed state for the safety monitor)
+
+
+def set_message_intervals(link: VehicleLink, control_rate_hz: float, extra: tuple[int, ...] = ()) -> None:
+    """ATTITUDE and LOCAL_POSITION_NED at the control rate; SYS_STATUS, EXTENDED_SYS_STATE (and
+    ``extra``) at STATUS_RATE_HZ."""
     for msg_id in (mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED):
         link.set_message_interval(msg_id, control_rate_hz)
+    for msg_id in (mavlink.MAVLINK_MSG_ID_SYS_STATUS, mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, *extra):
+        try:                        # best effort: readiness and safety use them where the vehicle sends them
+            link.set_message_interval(msg_id, STATUS_RATE_HZ)
+        except CommandRefused as exc:
+            link.warn(f"{exc}: judged without it")
 
 
 def arm(link: VehicleLink) -> None:
@@ -67,19 +83,47 @@ class Px4Profile:
 
     name = "px4"
     lockstep = False
+    # PX4 SIH's estimate wanders by centimetres (sd 2-6 cm at rest, z over 0.5 m in 8 s; sitl/README):
+    # a longer rest measurement and window, and more time (docs/real_autopilots.md)
+    default_settle = SettleCriterion(tilt_tol_rad=math.radians(3.0), hold_s=1.0, timeout_s=60.0, rest_s=5.0)
+    # its reported velocity and position disagree by up to 0.4 m/s for seconds in hover: track the bias
+    velocity_bias_tau_s: float | None = 2.0
+    setpoint_modes = frozenset({prof.PX4_CUSTOM_MODE_OFFBOARD})    # heartbeat custom_mode while we fly (safety)
 
-    def __init__(self, settle: SettleCriterion = SettleCriterion(), hold_gains: HoldGains = HoldGains()) -> None:
-        self.settle = settle
+    def __init__(self, settle: SettleCriterion | None = None, hold_gains: HoldGains = HoldGains(),
+                 readiness: ReadinessOptions = ReadinessOptions(),
+                 print_fn: Callable[[str], None] = partial(print, flush=True)) -> None:
+        self.settle = settle if settle is not None else self.default_settle
         self.hold_gains = hold_gains
+        self.readiness = readiness
+        self.print = print_fn
         self.thrust = ThrustModel(0.5)
+        self.noise: VehicleNoise | None = None
+        self.identify = False                      # --identify: measure the attitude response after arming
+        self.response: AttitudeResponse | None = None
 
     def prepare(self, link: VehicleLink, control_rate_hz: float) -> None:
         self.thrust = ThrustModel(link.require_param(prof.HOVER_THRUST_PARAM["px4"]))
         set_message_intervals(link, control_rate_hz)
+        wait_until_ready(link, self.readiness, self.print).close()
+        self.calibrate_settle(link)
+
+    def calibrate_settle(self, link: VehicleLink) -> None:
+        """Measure the noise at rest (settle.rest_s of vehicle time) and scale the settle criterion to it."""
+        if self.settle.rest_s <= 0:
+            return
+        self.noise = measure_rest_noise(link, self.settle.rest_s, timeout_s=max(30.0, 3 * self.settle.rest_s))
+        self.settle = self.settle.scaled(self.noise)
+        self.print(f"noise at rest: {self.noise.describe()}")
+        self.print(f"settle criterion (k = {self.settle.k_sigma:g} sigma, floors as configured): {self.settle.describe()}")
 
     def make_stepper(self, link: VehicleLink, control_rate_hz: float) -> Stepper:
-        """Real time, sample n = the vehicle's state stamped anchor + n T (clocked.py)."""
-        return VehicleClockStepper(link, control_rate_hz)
+        """Real time, sample n = the vehicle's state stamped anchor + n T (clocked.py); the velocity
+        bias measured at rest, if any, removed from the start."""
+        stepper = VehicleClockStepper(link, control_rate_hz, bias_tau_s=self.velocity_bias_tau_s)
+        if self.noise is not None:
+            stepper.velocity_bias_ned_m_s = self.noise.velocity_bias_m_s
+        return stepper
 
     def enter_setpoint_mode(self, link: VehicleLink, stepper: Stepper, yaw_rad: float) -> None:
         here = position_ned(stepper.current())
@@ -90,12 +134,34 @@ class Px4Profile:
     def start(self, link: VehicleLink, stepper: Stepper, initial_ned_m: NDArray[np.float64], yaw_rad: float) -> None:
         here = position_ned(stepper.current())
         hold_at(stepper, self.thrust, here, yaw_rad, PRESTREAM_S, self.hold_gains)
-        arm(link)
+        arm_with_retries(link, lambda: arm(link), self.readiness,
+                         lambda s: hold_at(stepper, self.thrust, here, yaw_rad, s, self.hold_gains), self.print)
         self.enter_setpoint_mode(link, stepper, yaw_rad)
+
+    def identify_if_asked(self, stepper: Stepper, initial_ned_m: NDArray[np.float64], yaw_rad: float,
+                          repeats: int = 3) -> None:
+        """--identify (after start, with the safety monitor on): at the initial state, ``repeats`` bounded
+        roll doublets; the median is ``response``."""
+        if not self.identify:
+            return
+        fits = []
+        for _ in range(repeats):
+            fly_back(stepper, self.thrust, initial_ned_m, yaw_rad, self.settle, self.hold_gains)
+            fits.append(identify_attitude(stepper, self.thrust, initial_ned_m, yaw_rad))
+            self.print(f"identified: {fits[-1].describe()}")
+        delays = sorted(f.delay_s for f in fits)
+        bws = sorted(f.bandwidth_rad_s for f in fits)
+        self.response = AttitudeResponse(delays[len(fits) // 2], bws[len(fits) // 2], source=f"identified, median of {repeats}")
 
     def to_initial_state(self, link: VehicleLink, stepper: Stepper, initial_ned_m: NDArray[np.float64],
                          yaw_rad: float) -> VehicleState:
-        state = fly_back(stepper, self.thrust, initial_ned_m, yaw_rad, self.settle, self.hold_gains)
+        state, judge = fly_back(stepper, self.thrust, initial_ned_m, yaw_rad, self.settle, self.hold_gains)
+        if isinstance(stepper, VehicleClockStepper) and judge.last is not None:
+            residual = judge.last.significant_bias()     # what the reported velocity still says beyond the position
+            if any(residual):
+                stepper.velocity_bias_ned_m_s = tuple(float(b + r) for b, r in zip(stepper.velocity_bias_ned_m_s, residual))
+                self.print("velocity bias removed from the reported velocity: ("
+                           + ", ".join(f"{b * 100:.2f}" for b in stepper.velocity_bias_ned_m_s) + ") cm/s N, E, D")
         if isinstance(stepper, VehicleClockStepper):        # mission time 0 = the stamp of this state
             stepper.anchor(state)
             link.state.t0_ms = stepper.sample_stamp_ms
