@@ -81,17 +81,19 @@ class VehicleClockStepper:
                 break
             self._record(msg)
         # messages received by others' polls (commands, parameter reads) still reached link.state
+        # (a plant's reset re-stamps: the state after it can carry the stamp of the last one before it)
         st = self.link.state
         for history, msg in ((self._att, st.attitude), (self._pos, st.position)):
-            if msg is not None and (not history or int(msg.time_boot_ms) > history[-1][0]):
+            if msg is not None and (not history or (int(msg.time_boot_ms) >= history[-1][0]
+                                                    and msg is not history[-1][2])):
                 history.append((int(msg.time_boot_ms), time.monotonic(), msg))
 
     @staticmethod
     def _nearest(history: deque[tuple[int, float, Any]], target_ms: float, tol_ms: float) -> tuple[int, float, Any] | None:
         best = None
-        for item in history:
+        for item in history:            # on a tie the later arrival wins (the state after a reset)
             d = abs(item[0] - target_ms)
-            if d <= tol_ms and (best is None or d < abs(best[0] - target_ms)):
+            if d <= tol_ms and (best is None or d <= abs(best[0] - target_ms)):
                 best = item
         return best
 
@@ -120,6 +122,7 @@ class VehicleClockStepper:
     def current(self) -> VehicleState:
         """The state at the current sample's stamp if it is known, else the newest pair."""
         if self._anchor_ms is not None:
+            self._drain()
             target = self._anchor_ms + self._n * self.dt_ms
             a, p = self._nearest(self._att, target, self.dt_ms), self._nearest(self._pos, target, self.dt_ms)
             if a is not None and p is not None:
