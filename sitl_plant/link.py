@@ -12,6 +12,7 @@ directions, readable by mavlogdump.py.
 from __future__ import annotations
 
 import os
+import socket
 import struct
 import time
 from functools import partial
@@ -21,8 +22,8 @@ os.environ.setdefault("MAVLINK20", "1")   # must precede the mavutil import: MAV
 
 from pymavlink import mavutil  # noqa: E402
 
-from protocol.signing import SigningGuard, SigningOptions  # noqa: E402
 from protocol.peer_binding import PeerBinding, PeerWriter, StreamPeer, recv_datagram, resolve_address  # noqa: E402
+from protocol.signing import SigningGuard, SigningOptions  # noqa: E402
 
 mavlink = mavutil.mavlink
 MAVError = mavlink.MAVError
@@ -155,6 +156,8 @@ class Link:
                 data, addr = got
                 msgs = self.binding.admit(addr, len(data), time.monotonic(), partial(self._parse, data))
             else:
+                if self._tcpin is not None and self._tcp_peer_closed():
+                    return out
                 try:
                     stream = self.conn.recv()
                 except OSError:
@@ -174,6 +177,24 @@ class Link:
                         self._tlog.write(struct.pack(">Q", int(time.time() * 1e6)) + m.get_msgbuf())
                     out.append(m)
         return out
+
+    def _tcp_peer_closed(self) -> bool:
+        """tcpin: the ground station closed its connection (EOF). mavutil's tcpin would read nothing from it
+        for ever and never accept the next one; close it, so that the next connection is accepted."""
+        conn = self.conn
+        if conn.port is None:
+            return False
+        try:
+            if conn.port.recv(1, socket.MSG_PEEK | socket.MSG_DONTWAIT) != b"":
+                return False
+        except BlockingIOError:
+            return False
+        except OSError:
+            pass
+        conn.port.close()
+        conn.port = None
+        conn.fd = conn.listen.fileno()
+        return True
 
     def _parse(self, data: bytes) -> list[Any]:
         try:

@@ -24,8 +24,8 @@ from pymavlink import mavutil  # noqa: E402
 from protocol import mavlink_profile as prof  # noqa: E402
 from protocol.frames import euler_to_quaternion  # noqa: E402
 from protocol.lockstep import wait_readable  # noqa: E402
-from protocol.signing import SigningGuard, SigningKeyError, load_signing_key  # noqa: E402
 from protocol.peer_binding import PeerBinding, PeerWriter, StreamPeer, recv_datagram, resolve_address  # noqa: E402
+from protocol.signing import SigningGuard, SigningKeyError, load_signing_key  # noqa: E402
 
 from .errors import CommandRefused, HeartbeatTimeout, LinkError, LinkLost, TelemetryError  # noqa: E402
 from .requests import Requests  # noqa: E402
@@ -196,7 +196,9 @@ class VehicleLink(Requests):
                 pass        # udpin before the vehicle has spoken: nowhere to send yet
 
     def _is_target_heartbeat(self, msg: Any) -> bool:
-        if msg.get_type() != "HEARTBEAT" or msg.get_srcComponent() != self.target_component or not self.conn.probably_vehicle_heartbeat(msg):
+        if msg.get_type() != "HEARTBEAT" or msg.get_srcComponent() != self.target_component:
+            return False
+        if not self.conn.probably_vehicle_heartbeat(msg):
             return False
         return self.target_system is None or msg.get_srcSystem() == self.target_system
 
@@ -220,7 +222,7 @@ class VehicleLink(Requests):
             if self.on_statustext is not None:
                 self.on_statustext(text)
         elif kind == "COMMAND_ACK":
-            if getattr(msg, "target_system", 0) in (0, self.options.source_system):
+            if msg.target_system in (0, self.options.source_system):     # MAVLink 1 ACKs carry 0
                 self.acks.append(msg)
         elif kind == "PARAM_VALUE":
             self.params[_text(msg.param_id)] = float(msg.param_value)
