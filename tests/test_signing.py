@@ -277,3 +277,25 @@ def test_mavproxy_controls_a_signing_plant_only_with_signing_setup(tmp_path: Pat
     else:
         assert "parameters" not in session.replace("Received 0 parameters", "")
         assert "rejecting frames: unsigned" in out
+
+
+def test_with_a_key_an_unsigned_heartbeat_cannot_bind_the_link(tmp_path: Path) -> None:
+    from gcs_process import start_plant
+    from ilc_gcs.link import LinkOptions, VehicleLink
+    key = _key_file(tmp_path, bytes(range(32)))
+    port = free_udp_port()
+    forged = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 0, 0, 4, 3)
+    with VehicleLink(LinkOptions(connect=f"udpin:127.0.0.1:{port}", signing_key_path=str(key),
+                                 heartbeat_timeout_s=30)) as link, \
+            socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as stranger:
+        stranger.bind(("127.0.0.1", 0))
+        stranger.sendto(bytes(forged.pack(mavlink.MAVLink(None, srcSystem=1, srcComponent=1))), ("127.0.0.1", port))
+        link.poll(1.0)                                   # the stranger's unsigned heartbeat is read first
+        assert link.binding is not None and link.binding.peer is None and link.heartbeat is None
+        assert link.signing is not None and link.signing.rejected["unsigned"] == 1
+        plant = start_plant(port, ["--autopilot", "px4", "--signing-key", str(key)])
+        try:
+            link.connect()
+            assert link.binding.peer is not None and link.binding.peer != stranger.getsockname()
+        finally:
+            stop(plant)
