@@ -299,3 +299,29 @@ def test_with_a_key_an_unsigned_heartbeat_cannot_bind_the_link(tmp_path: Path) -
             assert link.binding.peer is not None and link.binding.peer != stranger.getsockname()
         finally:
             stop(plant)
+
+
+def test_a_frame_replayed_after_a_plant_restart_is_refused(tmp_path: Path) -> None:
+    from plant_process import PlantProcess
+    key_bytes = bytes(range(7, 39))
+    key = _key_file(tmp_path, key_bytes)
+    args = ["--signing-key", str(key), "--require-signing"]
+    mav = mavlink.MAVLink(None, srcSystem=250, srcComponent=190)       # a second stream (link 3) on the bound socket
+    mav.signing.secret_key = key_bytes
+    mav.signing.sign_outgoing = True
+    mav.signing.link_id = 3
+    mav.signing.timestamp = now_ticks()
+    recorded = bytes(mavlink.MAVLink_param_set_message(1, 1, prof.PARAM_FS_HOLD_S.encode(), 1.5,
+                                                       mavlink.MAV_PARAM_TYPE_REAL32).pack(mav))
+    with PlantProcess(args, signing_key=key_bytes) as plant:
+        plant.conn.port.sendto(recorded, ("127.0.0.1", plant.port))
+        assert plant.recv("PARAM_VALUE", 5, lambda m: m.param_id == prof.PARAM_FS_HOLD_S).param_value == pytest.approx(1.5)
+        plant.conn.mav.param_set_send(1, 1, prof.PARAM_FS_HOLD_S.encode(), 0.7, mavlink.MAV_PARAM_TYPE_REAL32)
+        assert plant.recv("PARAM_VALUE", 5, lambda m: m.param_id == prof.PARAM_FS_HOLD_S).param_value == pytest.approx(0.7)
+    with PlantProcess([*args, "--param", f"{prof.PARAM_FS_HOLD_S}=0.7"], signing_key=key_bytes) as plant:
+        plant.conn.port.sendto(recorded, ("127.0.0.1", plant.port))   # the replay, first frame of its stream
+        assert plant.param(prof.PARAM_FS_HOLD_S).param_value == pytest.approx(0.7)    # not acted on
+        assert plant.proc is not None
+        plant.proc.terminate()
+        out, _ = plant.proc.communicate(timeout=20)
+    assert "rejected 1 frame(s) (unsigned 0, bad signature 0, old timestamp 1, unknown link 0)" in out.decode()
