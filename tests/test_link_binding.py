@@ -199,4 +199,5 @@ def test_a_plant_bound_to_its_ground_station_ignores_and_counts_a_stranger() -> 
     host, sport = stranger.address
     assert f"dropping datagrams from {host}:{sport}" in out
     dropped = re.search(r"dropped (\d+) foreign datagram\(s\)", out)
-    assert dropped is not None and int(dropped.group(1)) == 600, out
+    # all 600 unless the kernel dropped some while the plant was descheduled (UDP receive buffer full)
+    assert dropped is not None and 0 < int(dropped.group(1)) <= stranger.sent, out
