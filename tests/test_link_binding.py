@@ -152,12 +152,16 @@ class _Gcs:
         self.conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=255,
                                                source_component=mavlink.MAV_COMP_ID_MISSIONPLANNER)
 
-    def recv(self, kind: str, timeout_s: float, cond: Any = None) -> Any:
+    def recv(self, kind: str, timeout_s: float, cond: Any = None, ask: Any = None) -> Any:
+        """The first ``kind`` from the plant; ``ask()`` is sent now and again every 0.5 s (a request
+        may be lost to a full receive buffer right after a flood)."""
         deadline = time.monotonic() + timeout_s
         next_hb = 0.0
         while time.monotonic() < deadline:
             if time.monotonic() >= next_hb:
                 self.conn.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+                if ask is not None:
+                    ask()
                 next_hb = time.monotonic() + 0.5
             m = self.conn.recv_match(type=kind, blocking=True, timeout=0.1)
             if m is not None and m.get_srcSystem() == 1 and (cond is None or cond(m)):
@@ -174,19 +178,20 @@ def test_a_plant_bound_to_its_ground_station_ignores_and_counts_a_stranger() -> 
     try:
         hb = gcs.recv("HEARTBEAT", 60)
         assert not hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
-        rate = gcs.conn.mav
-        rate.param_request_read_send(1, 1, prof.PARAM_CTRL_RATE_HZ.encode(), -1)
-        assert gcs.recv("PARAM_VALUE", 10).param_value == pytest.approx(100.0)
+        mav = gcs.conn.mav
+
+        def read_rate() -> None:
+            mav.param_request_read_send(1, 1, prof.PARAM_CTRL_RATE_HZ.encode(), -1)
+
+        assert gcs.recv("PARAM_VALUE", 10, ask=read_rate).param_value == pytest.approx(100.0)
         stranger.start()
         stranger.join(timeout=60)
         assert stranger.sent == 600
-        # the stranger's datagrams were queued before these: the plant has read them all when it answers
-        gcs.conn.mav.command_long_send(1, 1, mavlink.MAV_CMD_REQUEST_MESSAGE, 0, mavlink.MAVLINK_MSG_ID_ATTITUDE,
-                                       0, 0, 0, 0, 0, 0)
-        att = gcs.recv("ATTITUDE", 10)
+        # the stranger's datagrams were queued before these: the plant has read them when it answers
+        att = gcs.recv("ATTITUDE", 10, ask=lambda: mav.command_long_send(
+            1, 1, mavlink.MAV_CMD_REQUEST_MESSAGE, 0, mavlink.MAVLINK_MSG_ID_ATTITUDE, 0, 0, 0, 0, 0, 0))
         assert att.time_boot_ms == 0                    # lockstep: not one of its setpoints stepped the plant
-        rate.param_request_read_send(1, 1, prof.PARAM_CTRL_RATE_HZ.encode(), -1)
-        assert gcs.recv("PARAM_VALUE", 10).param_value == pytest.approx(100.0)   # its PARAM_SET was ignored
+        assert gcs.recv("PARAM_VALUE", 10, ask=read_rate).param_value == pytest.approx(100.0)   # PARAM_SET ignored
         hb = gcs.recv("HEARTBEAT", 10)
         assert not hb.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED             # its arm command too
         assert stranger.replies == 0                    # and the plant kept answering its own GCS only
