@@ -277,3 +277,51 @@ def test_mavproxy_controls_a_signing_plant_only_with_signing_setup(tmp_path: Pat
     else:
         assert "parameters" not in session.replace("Received 0 parameters", "")
         assert "rejecting frames: unsigned" in out
+
+
+def test_with_a_key_an_unsigned_heartbeat_cannot_bind_the_link(tmp_path: Path) -> None:
+    from gcs_process import start_plant
+    from ilc_gcs.link import LinkOptions, VehicleLink
+    key = _key_file(tmp_path, bytes(range(32)))
+    port = free_udp_port()
+    forged = mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_PX4, 0, 0, 4, 3)
+    with VehicleLink(LinkOptions(connect=f"udpin:127.0.0.1:{port}", signing_key_path=str(key),
+                                 heartbeat_timeout_s=30)) as link, \
+            socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as stranger:
+        stranger.bind(("127.0.0.1", 0))
+        stranger.sendto(bytes(forged.pack(mavlink.MAVLink(None, srcSystem=1, srcComponent=1))), ("127.0.0.1", port))
+        link.poll(1.0)                                   # the stranger's unsigned heartbeat is read first
+        assert link.binding is not None and link.binding.peer is None and link.heartbeat is None
+        assert link.signing is not None and link.signing.rejected["unsigned"] == 1
+        plant = start_plant(port, ["--autopilot", "px4", "--signing-key", str(key)])
+        try:
+            link.connect()
+            assert link.binding.peer is not None and link.binding.peer != stranger.getsockname()
+        finally:
+            stop(plant)
+
+
+def test_a_frame_replayed_after_a_plant_restart_is_refused(tmp_path: Path) -> None:
+    from plant_process import PlantProcess
+    key_bytes = bytes(range(7, 39))
+    key = _key_file(tmp_path, key_bytes)
+    args = ["--signing-key", str(key), "--require-signing"]
+    mav = mavlink.MAVLink(None, srcSystem=250, srcComponent=190)       # a second stream (link 3) on the bound socket
+    mav.signing.secret_key = key_bytes
+    mav.signing.sign_outgoing = True
+    mav.signing.link_id = 3
+    mav.signing.timestamp = now_ticks()
+    recorded = bytes(mavlink.MAVLink_param_set_message(1, 1, prof.PARAM_FS_HOLD_S.encode(), 1.5,
+                                                       mavlink.MAV_PARAM_TYPE_REAL32).pack(mav))
+    with PlantProcess(args, signing_key=key_bytes) as plant:
+        plant.conn.port.sendto(recorded, ("127.0.0.1", plant.port))
+        assert plant.recv("PARAM_VALUE", 5, lambda m: m.param_id == prof.PARAM_FS_HOLD_S).param_value == pytest.approx(1.5)
+        plant.conn.mav.param_set_send(1, 1, prof.PARAM_FS_HOLD_S.encode(), 0.7, mavlink.MAV_PARAM_TYPE_REAL32)
+        assert plant.recv("PARAM_VALUE", 5, lambda m: m.param_id == prof.PARAM_FS_HOLD_S).param_value == pytest.approx(0.7)
+    with PlantProcess([*args, "--param", f"{prof.PARAM_FS_HOLD_S}=0.7"], signing_key=key_bytes) as plant:
+        plant.conn.port.sendto(recorded, ("127.0.0.1", plant.port))   # the replay, first frame of its stream
+        assert plant.param(prof.PARAM_FS_HOLD_S).param_value == pytest.approx(0.7)    # not acted on
+        assert plant.proc is not None
+        plant.proc.terminate()
+        out, _ = plant.proc.communicate(timeout=20)
+    assert "rejected 1 frame(s) (unsigned 0, bad signature 0, old timestamp 1, unknown link 0)" in out.decode()
