@@ -48,9 +48,9 @@ keys, wrong types and bad values are errors that name the file, section and key:
     vehicle = "auto"          # auto, plant, px4, ardupilot
     target_system = 1
     heartbeat_timeout_s = 10.0
-    loss_timeout_s = 1.5
+    loss_timeout_s = 5.0      # no heartbeat for this long: the link is lost (MAVLink: about 5 missed)
     request_timeout_s = 1.0   # each try of a command, parameter read/set or message request
-    request_tries = 3         # tries per request (MAVSDK's habit); raise it on a lossy link (docs/links.md)
+    request_tries = 5         # tries per request (MAVSDK tries 3); raise it on a very lossy link (docs/links.md)
 
     [safety]                  # abort rules (ilc_gcs/fly/safety.py)
     max_position_error_m = 5.0    # never more than the height above ground

@@ -3,8 +3,8 @@
 - Lossy, lockstep: 10 % of the datagrams dropped, 5 % duplicated, 5 % reordered, both directions,
   seeded. The ground station connects and flies 9 take-off iterations with eq. 5.2 on; lockstep is
   deterministic, so the table must be the clean run's to the last digit: no step stalled for
-  good, none was taken twice. Config for a link that lossy (docs/links.md): heartbeat loss after
-  4.5 s (MAVLink's 4-5 missed heartbeats) and 8 tries per request.
+  good, none was taken twice. The default heartbeat rule (lost after 5 s) holds; requests get 8
+  tries instead of 5, so that the run cannot fail by chance (docs/links.md).
 - Delayed, real time: the px4 profile against ``sitl-plant --autopilot px4 --clock realtime``
   through 20 ms one-way latency with 5 ms jitter: below 5 mm by iteration 5, no growth to 15.
 """
@@ -25,7 +25,7 @@ from plant_process import free_udp_port
 LOCKSTEP = ["--autopilot", "px4", "--clock", "lockstep", "--disturbance", "repetitive"]
 LOSSY = LinkFaults(drop=0.10, duplicate=0.05, reorder=0.05)
 DELAYED = LinkFaults(latency_s=0.020, jitter_s=0.005)
-LOSSY_LINK_TOML = "[link]\nloss_timeout_s = 4.5\nrequest_tries = 8\n"
+LOSSY_LINK_TOML = "[link]\nrequest_tries = 8\n"
 
 
 def _fly(tmp: Path, plant_args: list[str], gcs_args: list[str], faults: LinkFaults | None, seed: int,

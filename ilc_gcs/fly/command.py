@@ -129,13 +129,14 @@ def fly(args: argparse.Namespace, initial_memory: IterationMemory | None = None,
             raise ValueError(f"--iterations must be >= 1, got {args.iterations}")
         rate = cfg.get("learner", "control_rate_hz", LearnerConfig().control_rate_hz)
         traj = place_mission(base, _origin(args, cfg), 1.0 / rate)
-        timeout = _pick(args.heartbeat_timeout, cfg, "link", "heartbeat_timeout_s", 10.0)
-        opts = LinkOptions(connect=_pick(args.connect, cfg, "link", "connect", "udpin:0.0.0.0:14550"),
-                           target_system=_pick(args.target_system, cfg, "link", "target_system", None),
+        dl = LinkOptions()
+        timeout = _pick(args.heartbeat_timeout, cfg, "link", "heartbeat_timeout_s", dl.heartbeat_timeout_s)
+        opts = LinkOptions(connect=_pick(args.connect, cfg, "link", "connect", dl.connect),
+                           target_system=_pick(args.target_system, cfg, "link", "target_system", dl.target_system),
                            heartbeat_timeout_s=timeout,
-                           loss_timeout_s=cfg.get("link", "loss_timeout_s", 1.5),
-                           command_timeout_s=cfg.get("link", "request_timeout_s", 1.0),
-                           command_retries=cfg.get("link", "request_tries", 3),
+                           loss_timeout_s=cfg.get("link", "loss_timeout_s", dl.loss_timeout_s),
+                           command_timeout_s=cfg.get("link", "request_timeout_s", dl.command_timeout_s),
+                           command_retries=cfg.get("link", "request_tries", dl.command_retries),
                            tlog_path=str(args.tlog) if args.tlog else None, signing_key_path=args.signing_key)
         d = SafetyOptions()
         safety = SafetyOptions(_pick(args.max_error_m, cfg, "safety", "max_position_error_m", d.max_position_error_m),

@@ -50,9 +50,9 @@ class LinkOptions:
     target_system: int | None = None      # None: the first autopilot heartbeat decides
     source_system: int = 255
     heartbeat_timeout_s: float = 10.0
-    loss_timeout_s: float = 1.5
+    loss_timeout_s: float = 5.0           # MAVLink's heartbeat rule: lost after about 5 missed (1 Hz)
     command_timeout_s: float = 1.0
-    command_retries: int = 3
+    command_retries: int = 5              # tries per request: 0.2 % fail on a link losing 10 % each way
     tlog_path: str | None = None
     signing_key_path: str | None = None   # sign all we send; act only on frames signed with this key
 
