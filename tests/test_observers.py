@@ -34,6 +34,10 @@ def test_true_error_is_taken_at_the_samples_stamps() -> None:
     assert "true |e| 3.000e-02 m" in s.progress_line()
     missing = obs.annotate(summarize(2, np.zeros((3, 3)), np.zeros((3, 3)), 0.02, 0.1), t0_ms=5000)
     assert missing.true_max_position_error_m is None     # no ground truth: not claimed
+    obs.feed(_truth(2000, (0.0, 0.0, -2.0)))
+    obs.feed(_truth(2020, (0.25, 0.0, -2.0)))            # the 2010 datagram was lost: 2 of 3 < 90 %
+    assert obs.annotate(summarize(3, np.zeros((3, 3)), np.zeros((3, 3)), 0.02, 0.1), t0_ms=2000
+                        ).true_max_position_error_m is None
 
 
 def test_saturated_fraction_from_servo_outputs_and_actuator_status() -> None:

@@ -182,8 +182,8 @@ def _fly_connected(args: argparse.Namespace, plan: FlyPlan, memory: FlyMemory | 
                   f"{profile.thrust.hover_thrust_norm:.4f}, control rate {rate:g} Hz", flush=True)
             lcfg = _learner_config(args, cfg, profile.thrust.max_specific_thrust_m_s2)
             learner = QuadLearner(traj, lcfg, initial_memory)
-            observer = IterationObserver(sample_on_grid(traj, lcfg.dt_s).pos_m, 1000.0 * lcfg.dt_s,
-                                         lambda s: print(s, flush=True))
+            desired = sample_on_grid(traj, lcfg.dt_s).pos_m
+            observer = IterationObserver(desired, 1000.0 * lcfg.dt_s, lambda s: print(s, flush=True))
             link.listeners.append(observer.feed)
             for warning in request_observations(link, rate, simulator=profile.name == "plant"):
                 link.warn(warning)
@@ -192,7 +192,6 @@ def _fly_connected(args: argparse.Namespace, plan: FlyPlan, memory: FlyMemory | 
                                                           traj, link.target_system, hb, args.mission or traj.name),
                                            on_iteration)
             sink = _with_memory_file(args.memory_out, on_iteration)
-            desired = sample_on_grid(traj, lcfg.dt_s).pos_m
             runner = FlyRunner(link, profile, learner, traj.initial_pos_m, desired, rate, learner.initial_yaw_rad, safety,
                                sink, lambda s: print(s, flush=True), label=traj.name,
                                annotate=lambda summary: observer.annotate(summary, link.state.t0_ms))

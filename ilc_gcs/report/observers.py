@@ -1,7 +1,8 @@
 """What the ground station observes beside the state it flies on, per iteration, for its report:
 
 * the true tracking error, where the vehicle is a simulator that publishes its ground truth
-  (DEBUG_VECT ``TRUTH_NED``, protocol.mavlink_profile.GROUND_TRUTH_NAME; sim only);
+  (DEBUG_VECT ``TRUTH_NED``, protocol.mavlink_profile.GROUND_TRUTH_NAME; sim only): the max over the
+  samples whose ground truth arrived (a lost datagram leaves a gap), none below 90 % of them;
 * the fraction of the iteration in which a rotor was saturated, from SERVO_OUTPUT_RAW (PWM at or
   beyond ``pwm_max_us - margin`` or ``pwm_min_us + margin`` on any of the first ``rotors`` outputs
   while armed) or, where sent, ACTUATOR_OUTPUT_STATUS in [0, 1] (sitl_plant: Omega / Omega_max).
@@ -24,6 +25,7 @@ from protocol.summary import IterationSummary
 from ..link import LinkError, VehicleLink
 from ..link.connection import mavlink
 
+MIN_TRUTH_FRACTION = 0.9  # below this share of samples with ground truth, no true error is claimed
 KEEP_MS = 600_000          # stamps older than this before the newest are dropped (10 min of flight)
 
 
@@ -51,13 +53,15 @@ class GroundTruthRecorder:
             self._pos = {t: p for t, p in self._pos.items() if t > newest - KEEP_MS}
 
     def true_positions(self, t0_ms: int, dt_ms: float, n: int) -> NDArray[np.float64] | None:
-        """(n, 3) thesis-frame true positions at stamps t0 + i dt, or None if any is missing."""
-        out = np.empty((n, 3))
+        """(n, 3) thesis-frame true positions at stamps t0 + i dt, NaN where the datagram was lost,
+        or None if fewer than MIN_TRUTH_FRACTION of them came."""
+        out = np.full((n, 3), np.nan)
         for i in range(n):
             stamp = int(round(t0_ms + i * dt_ms))
-            if stamp not in self._pos:
-                return None
-            out[i] = ned_to_thesis_position(self._pos[stamp])
+            if stamp in self._pos:
+                out[i] = ned_to_thesis_position(self._pos[stamp])
+        if np.mean(np.isfinite(out[:, 0])) < MIN_TRUTH_FRACTION:
+            return None
         return out
 
 
@@ -148,7 +152,7 @@ class IterationObserver:
         """The summary with true_max_position_error_m and saturated_fraction where known."""
         n = len(self.desired_pos_m)
         true = self.truth.true_positions(t0_ms, self.dt_ms, n) if not summary.aborted else None
-        true_err = None if true is None else float(np.max(np.abs(self.desired_pos_m - true)))
+        true_err = None if true is None else float(np.nanmax(np.abs(self.desired_pos_m - true)))
         sat = self.saturation.fraction(t0_ms, int(round(t0_ms + (n - 1) * self.dt_ms)))
         out = replace(summary, true_max_position_error_m=true_err, saturated_fraction=sat)
         if not summary.aborted:
