@@ -22,6 +22,7 @@ keys, wrong types and bad values are errors that name the file, section and key:
     forgetting = 0.0          # per iteration, fraction pulled back to the hover table (1 - lambda)
     thrust_headroom = 0.0     # fraction of the maximum thrust kept free for the attitude loop
     max_tilt_rate_rad_s = 3.0 # largest roll/pitch rate commanded, bound of the stored du_x, du_y
+    height_first = true       # tilt bounded by the thrust the z channel leaves (sin tilt <= sqrt(1 - (u1/T)^2))
     noisy_schedule_s_max = 2.0  # cap of the SPD factor s(k) while measurement noise is seen
     heading_gain = 0.0        # yaw feed-forward learned from the ground station (0 = off; take-off: 2)
     heading_lead_samples = 20
@@ -105,7 +106,7 @@ SCHEMA: dict[str, dict[str, str]] = {
     "learner": {"law": STR, "schedule": STR, "schedule_s_max": NUM, "schedule_error_threshold_m": NUM,
                 "control_rate_hz": NUM, "qfilter_hz": NUM, "lead_samples": LEADS,
                 "learning_gain": NUM_AUTO, "min_learning_gain": NUM, "forgetting": NUM,
-                "thrust_headroom": NUM, "max_tilt_rate_rad_s": NUM,
+                "thrust_headroom": NUM, "max_tilt_rate_rad_s": NUM, "height_first": BOOL,
                 "noisy_schedule_s_max": NUM, "heading_gain": NUM, "heading_lead_samples": INT,
                 "heading_max_offset_rad": NUM},
     "estimation": {"kind": STR, "position_noise_m": NUM_AUTO, "velocity_noise_m_s": NUM_AUTO, "noise_floor_m": NUM,

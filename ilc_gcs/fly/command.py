@@ -82,6 +82,7 @@ def _learner_config(args: argparse.Namespace, cfg: GcsConfig, max_specific_thrus
         max_specific_thrust_m_s2=max_specific_thrust_m_s2,
         thrust_headroom=cfg.get("learner", "thrust_headroom", d.thrust_headroom),
         max_tilt_rate_rad_s=cfg.get("learner", "max_tilt_rate_rad_s", d.max_tilt_rate_rad_s),
+        height_first=cfg.get("learner", "height_first", d.height_first),
         noisy_schedule_s_max=cfg.get("learner", "noisy_schedule_s_max", d.noisy_schedule_s_max),
         estimation=estimation_settings(cfg), iteration=iteration_settings(cfg), heading=heading_settings(cfg))
 

@@ -93,6 +93,8 @@ class LearnerConfig:
     command beyond what the attitude loop can follow only saturates the rotors (clean missions need
     under 0.8 rad/s; a non-repeating disturbance learned at high frequency asked for tens).
 
+    ``height_first``: bound the tilt by the thrust the z channel leaves (``tilt_limit``).
+
     ``noisy_schedule_s_max``: the SPD factor s(k) is capped here while the estimator sees measurement
     noise (the online gain multiplies the noise it feeds back, and the filter's lag eats into the
     sampled loop's margin: at s = 3 the circle with 5 mm noise ran away in iteration 3, at 2 it did not).
