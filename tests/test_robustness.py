@@ -2,7 +2,8 @@
 on unless said otherwise. The true error comes from the plant's sim-only ground truth (DEBUG_VECT
 TRUTH_NED), never from the noisy measurement.
 
-CI budget (about 3 minutes on 2 cores): the noise claim over 50 iterations on the take-off, over 12
+CI budget (measured 5 minutes for this file on the shared 2-core machine under load; the whole suite
+18 minutes): the noise claim over 50 iterations on the take-off, over 12
 iterations (the "by iteration 10" part) on the other four missions; the random disturbance over 30
 iterations. Everything over all missions and 50 iterations: scripts/bench_robustness.py.
 Where a target is not reached the test is a strict xfail whose reason gives the figure measured.
