@@ -52,13 +52,24 @@ def _table(stdout: str) -> list[str]:
     return lines[start:end]
 
 
+OBSERVED = ("true_max_position_error_m", "saturated_fraction")   # sampled through the link (report/observers.py)
+
+
 def _report(path: Path) -> dict[str, Any]:
+    """The run report without wall-clock figures and without what is observed through the link: the
+    ground truth and actuator outputs are samples, and a lossy link loses some of them."""
     rep = json.loads(path.read_text())
     for key in ("wall_time_s", "speed_ratio", "connect"):
         rep.pop(key)
     for it in rep["iterations"]:
         it.pop("wall_time_s")
+        for key in OBSERVED:
+            it.pop(key, None)
     return rep
+
+
+def _true_errors(path: Path) -> list[float]:
+    return [it["true_max_position_error_m"] for it in json.loads(path.read_text())["iterations"]]
 
 
 @pytest.mark.timeout(400)
@@ -78,6 +89,12 @@ def test_lockstep_through_a_lossy_link_flies_the_clean_table(tmp_path: Path) -> 
     assert len(errors) == 9 and errors[6] < 1e-3
     assert _table(lossy.stdout) == _table(clean.stdout)            # no stall, no double step: the same run
     assert _report(tmp_path / "lossy" / "run.json") == _report(tmp_path / "clean" / "run.json")
+    # the same flight, its ground truth seen through the lossy link: the max over the samples that
+    # arrived is at most the clean run's max over all of them
+    clean_true = _true_errors(tmp_path / "clean" / "run.json")
+    assert all(e is not None for e in clean_true)
+    for lossy_e, clean_e in zip(_true_errors(tmp_path / "lossy" / "run.json"), clean_true):
+        assert lossy_e is None or lossy_e <= clean_e * (1 + 1e-12)      # None: no ground truth got through
 
 
 @pytest.mark.timeout(900)

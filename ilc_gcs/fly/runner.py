@@ -196,7 +196,10 @@ class FlyRunner:
         result = FlyResult(lockstep=profile.lockstep, vehicle=profile.name)
         started = False
         try:
-            self.monitor.set_ground(stepper.current().down_m)      # before arming: the vehicle is on its ground
+            # before arming the vehicle stands on its ground; one already armed (a resumed run, a vehicle handed
+            # over in the air) is not: its ground is then LOCAL_POSITION_NED's origin, where its estimator started
+            here_down_m = stepper.current().down_m
+            self.monitor.set_ground(max(here_down_m, 0.0) if link.armed else here_down_m)
             profile.start(link, stepper, self.initial_ned_m, self.yaw_rad)
             started = True
             self.monitor.enabled = True

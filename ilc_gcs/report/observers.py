@@ -2,7 +2,8 @@
 
 * the true tracking error, where the vehicle is a simulator that publishes its ground truth
   (DEBUG_VECT ``TRUTH_NED``, protocol.mavlink_profile.GROUND_TRUTH_NAME; sim only): the max over the
-  samples whose ground truth arrived (a lost datagram leaves a gap), none below 90 % of them;
+  samples whose ground truth arrived (a lost datagram leaves a gap), none below 90 % of them; sample 0
+  (the reset pose) is left out, its stamp being that of the last state before the reset too;
 * the fraction of the iteration in which a rotor was saturated, from SERVO_OUTPUT_RAW (PWM at or
   beyond ``pwm_max_us - margin`` or ``pwm_min_us + margin`` on any of the first ``rotors`` outputs
   while armed) or, where sent, ACTUATOR_OUTPUT_STATUS in [0, 1] (sitl_plant: Omega / Omega_max).
@@ -56,11 +57,11 @@ class GroundTruthRecorder:
         """(n, 3) thesis-frame true positions at stamps t0 + i dt, NaN where the datagram was lost,
         or None if fewer than MIN_TRUTH_FRACTION of them came."""
         out = np.full((n, 3), np.nan)
-        for i in range(n):
+        for i in range(1, n):   # sample 0's stamp is also the last one before the reset: ambiguous when reordered
             stamp = int(round(t0_ms + i * dt_ms))
             if stamp in self._pos:
                 out[i] = ned_to_thesis_position(self._pos[stamp])
-        if np.mean(np.isfinite(out[:, 0])) < MIN_TRUTH_FRACTION:
+        if n < 2 or np.mean(np.isfinite(out[1:, 0])) < MIN_TRUTH_FRACTION:
             return None
         return out
 
