@@ -190,7 +190,9 @@ class FlyRunner:
         result = FlyResult(lockstep=profile.lockstep, vehicle=profile.name)
         started = False
         try:
-            self.monitor.set_ground(stepper.current().down_m)      # before arming: the vehicle is on its ground
+            # ground: where a disarmed vehicle stands; a vehicle already armed (hovering from an earlier
+            # run, our plant after a resume) is over its local origin's ground (home, at boot)
+            self.monitor.set_ground(0.0 if link.armed else stepper.current().down_m)
             profile.start(link, stepper, self.initial_ned_m, self.yaw_rad)
             started = True
             self.monitor.enabled = True

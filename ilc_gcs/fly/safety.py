@@ -11,7 +11,8 @@ An iteration (and a fly-back) is aborted, before the ground comes, when:
   (heartbeat system_status CRITICAL / EMERGENCY, or a "Crash" STATUSTEXT), or in a mode that the
   ground station did not ask for (a pilot or a failsafe took over).
 
-Ground is the down position at arming (``set_ground``). A :class:`SafetyAbort` says whether the
+Ground is the down position of the disarmed vehicle before arming, or the local origin (home) if
+it is armed already (``set_ground``). A :class:`SafetyAbort` says whether the
 ground station should still hover and land (tilt, floor, bound: yes) or keep its hands off (mode
 taken over, landed, disarmed: no setpoints, no mode switch).
 """
