@@ -121,7 +121,7 @@ class VehicleClockStepper:
         """The state at the current sample's stamp if it is known, else the newest pair."""
         if self._anchor_ms is not None:
             target = self._anchor_ms + self._n * self.dt_ms
-            a, p = self._nearest(self._att, target, self.dt_ms), self._nearest(self._pos, target, self.dt_ms)
+            a, p = self._nearest(self._att, target, self.dt_ms / 2), self._nearest(self._pos, target, self.dt_ms / 2)
             if a is not None and p is not None:
                 return self._state(a[2], p[2])
         return self.current_newest()
@@ -134,6 +134,13 @@ class VehicleClockStepper:
             state = self.current()
         self._anchor_ms = float(round(state.t_s * 1e3) + link.state.t0_ms)
         self._n = 0
+        # forget what came before: after our plant's reset a stale message can carry the same stamp as a new one
+        self._att.clear()
+        self._pos.clear()
+        st = link.state
+        for history, msg in ((self._att, st.attitude), (self._pos, st.position)):
+            if msg is not None:
+                history.append((int(msg.time_boot_ms), time.monotonic(), msg))
         return state
 
     @property
