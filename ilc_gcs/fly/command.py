@@ -155,12 +155,12 @@ class FlyPlan:
     opts: LinkOptions
     safety: SafetyOptions
     vehicle: str
-    settle: SettleCriterion
+    settle: SettleCriterion          # [settle] validated over the generic defaults; profiles apply it over theirs
 
 
 def _fly_connected(args: argparse.Namespace, plan: FlyPlan, memory: FlyMemory | None,
                    initial_memory: IterationMemory | None, on_iteration: IterationSink | None) -> int:
-    cfg, traj, opts, safety, vehicle, settle = plan.cfg, plan.traj, plan.opts, plan.safety, plan.vehicle, plan.settle
+    cfg, traj, opts, safety, vehicle = plan.cfg, plan.traj, plan.opts, plan.safety, plan.vehicle
 
     def status(text: str) -> None:
         print(f"[vehicle] {text}", flush=True)
