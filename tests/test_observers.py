@@ -25,7 +25,7 @@ def _truth(t_ms: int, ned: tuple[float, float, float]) -> object:
 
 def test_true_error_is_taken_at_the_samples_stamps() -> None:
     desired = np.array([[0.0, 0.0, 2.0], [0.1, 0.0, 2.0], [0.2, 0.0, 2.0]])      # thesis frame, Z up
-    obs = IterationObserver(desired, 10.0, print)
+    obs = IterationObserver(desired, 10.0, print, rate_hz=100.0)      # ground truth at every sample
     obs.feed(_truth(990, (9.0, 9.0, -9.0)))             # before the iteration: ignored
     for i, north in enumerate((0.0, 0.1, 0.23)):
         obs.feed(_truth(1000 + 10 * i, (north, 0.0, -2.0)))
@@ -35,7 +35,7 @@ def test_true_error_is_taken_at_the_samples_stamps() -> None:
     missing = obs.annotate(summarize(2, np.zeros((3, 3)), np.zeros((3, 3)), 0.02, 0.1), t0_ms=5000)
     assert missing.true_max_position_error_m is None     # no ground truth: not claimed
     obs.feed(_truth(2000, (0.0, 0.0, -2.0)))
-    obs.feed(_truth(2020, (0.25, 0.0, -2.0)))            # the 2010 datagram was lost: 2 of 3 < 90 %
+    obs.feed(_truth(2020, (0.25, 0.0, -2.0)))            # the 2010 datagram was lost: 1 of 2 < 90 % (sample 0 is left out)
     assert obs.annotate(summarize(3, np.zeros((3, 3)), np.zeros((3, 3)), 0.02, 0.1), t0_ms=2000
                         ).true_max_position_error_m is None
 

@@ -2,8 +2,9 @@
 
 * the true tracking error, where the vehicle is a simulator that publishes its ground truth
   (DEBUG_VECT ``TRUTH_NED``, protocol.mavlink_profile.GROUND_TRUTH_NAME; sim only): the max over the
-  samples whose ground truth arrived (a lost datagram leaves a gap), none below 90 % of them; sample 0
-  (the reset pose) is left out, its stamp being that of the last state before the reset too;
+  samples whose ground truth arrived (OBSERVATION_RATE_HZ, 20 Hz; a lost datagram leaves a gap), none
+  below 90 % of them; sample 0 (the reset pose) is left out, its stamp being that of the last state
+  before the reset too;
 * the fraction of the iteration in which a rotor was saturated, from SERVO_OUTPUT_RAW (PWM at or
   beyond ``pwm_max_us - margin`` or ``pwm_min_us + margin`` on any of the first ``rotors`` outputs
   while armed) or, where sent, ACTUATOR_OUTPUT_STATUS in [0, 1] (sitl_plant: Omega / Omega_max).
@@ -26,6 +27,7 @@ from protocol.summary import IterationSummary
 from ..link import LinkError, VehicleLink
 from ..link.connection import mavlink
 
+OBSERVATION_RATE_HZ = 20.0  # ground truth and rotor outputs: the true error is the max over these samples
 MIN_TRUTH_FRACTION = 0.9  # below this share of samples with ground truth, no true error is claimed
 KEEP_MS = 600_000          # stamps older than this before the newest are dropped (10 min of flight)
 
@@ -53,15 +55,19 @@ class GroundTruthRecorder:
             newest = max(self._pos)
             self._pos = {t: p for t, p in self._pos.items() if t > newest - KEEP_MS}
 
-    def true_positions(self, t0_ms: int, dt_ms: float, n: int) -> NDArray[np.float64] | None:
-        """(n, 3) thesis-frame true positions at stamps t0 + i dt, NaN where the datagram was lost,
-        or None if fewer than MIN_TRUTH_FRACTION of them came."""
+    def true_positions(self, t0_ms: int, dt_ms: float, n: int, period_ms: float) -> NDArray[np.float64] | None:
+        """(n, 3) thesis-frame true positions at the samples t0 + i dt that have ground truth (NaN at the
+        others), or None if fewer than MIN_TRUTH_FRACTION of those expected at one per ``period_ms`` came.
+        Sample 0's stamp is also that of the last state before the reset, so it is left out."""
         out = np.full((n, 3), np.nan)
-        for i in range(1, n):   # sample 0's stamp is also the last one before the reset: ambiguous when reordered
-            stamp = int(round(t0_ms + i * dt_ms))
-            if stamp in self._pos:
-                out[i] = ned_to_thesis_position(self._pos[stamp])
-        if n < 2 or np.mean(np.isfinite(out[1:, 0])) < MIN_TRUTH_FRACTION:
+        end_ms = t0_ms + (n - 1) * dt_ms
+        for stamp, pos in self._pos.items():
+            if t0_ms < stamp <= end_ms + 0.5:
+                i = (stamp - t0_ms) / dt_ms
+                if abs(i - round(i)) < 1e-6:
+                    out[int(round(i))] = ned_to_thesis_position(pos)
+        expected = (n - 1) * dt_ms / period_ms
+        if expected < 1 or np.sum(np.isfinite(out[:, 0])) < MIN_TRUTH_FRACTION * expected:
             return None
         return out
 
@@ -138,9 +144,10 @@ class IterationObserver:
     """Annotates each iteration's summary with the true error and the saturated fraction."""
 
     def __init__(self, desired_pos_m: NDArray[np.float64], dt_ms: float, print_fn: Callable[[str], None],
-                 limits: ActuatorLimits = ActuatorLimits()) -> None:
+                 limits: ActuatorLimits = ActuatorLimits(), rate_hz: float = OBSERVATION_RATE_HZ) -> None:
         self.desired_pos_m = np.asarray(desired_pos_m, dtype=float)
         self.dt_ms = dt_ms
+        self.period_ms = max(dt_ms, 1000.0 / rate_hz)     # what request_observations asked for
         self.truth = GroundTruthRecorder()
         self.saturation = SaturationMonitor(limits)
         self.infeasible = InfeasibilityWatch(print_fn)
@@ -152,7 +159,7 @@ class IterationObserver:
     def annotate(self, summary: IterationSummary, t0_ms: int) -> IterationSummary:
         """The summary with true_max_position_error_m and saturated_fraction where known."""
         n = len(self.desired_pos_m)
-        true = self.truth.true_positions(t0_ms, self.dt_ms, n) if not summary.aborted else None
+        true = self.truth.true_positions(t0_ms, self.dt_ms, n, self.period_ms) if not summary.aborted else None
         true_err = None if true is None else float(np.nanmax(np.abs(self.desired_pos_m - true)))
         sat = self.saturation.fraction(t0_ms, int(round(t0_ms + (n - 1) * self.dt_ms)))
         out = replace(summary, true_max_position_error_m=true_err, saturated_fraction=sat)
@@ -162,8 +169,10 @@ class IterationObserver:
 
 
 def request_observations(link: VehicleLink, rate_hz: float, simulator: bool) -> list[str]:
-    """Ask the vehicle for what the observer reads, at the control rate: rotor outputs (and on a
-    simulator its ground truth). A vehicle that refuses one is not an error: the report then says
+    """Ask the vehicle for what the observer reads, at ``rate_hz`` (OBSERVATION_RATE_HZ, or the control
+    rate if lower): rotor outputs (and on a simulator its ground truth). Not at the control rate: in
+    lockstep every message per step costs the plant a pack and the ground station a parse (two more
+    took the demo from x30 to x24). A vehicle that refuses one is not an error: the report then says
     nothing about it. Returns the warnings (one line each) for what was refused."""
     wanted = [mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW]
     if simulator:
