@@ -23,7 +23,7 @@ from ..learning.memory import IterationMemory
 from ..learning.quad_learner import CHANNELS, LearnerConfig, OuterGains, QuadLearner
 from ..link import LinkError, LinkOptions, VehicleLink
 from ..missions import MISSION_NAMES, TrajectoryFileError, UnknownMissionError, get_mission, sample_on_grid
-from ..report.observers import OBSERVATION_RATE_HZ, IterationObserver, request_observations
+from ..report.observers import IterationObserver, request_observations
 from ..vehicles import VEHICLE_CHOICES, Px4Profile, SettleCriterion, select_profile
 from .memory_link import FlyMemory, MemorySetupError, add_memory_arguments, record_context
 from .memory_sync import trajectory_digest
@@ -217,7 +217,7 @@ def _fly_connected(args: argparse.Namespace, plan: FlyPlan, memory: FlyMemory | 
             desired = sample_on_grid(traj, lcfg.dt_s).pos_m
             observer = IterationObserver(desired, 1000.0 * lcfg.dt_s, lambda s: print(s, flush=True))
             link.listeners.append(observer.feed)
-            for warning in request_observations(link, min(rate, OBSERVATION_RATE_HZ), simulator=profile.name == "plant"):
+            for warning in request_observations(link, rate, simulator=profile.name == "plant"):
                 link.warn(warning)
             runner = FlyRunner(link, profile, learner, traj.initial_pos_m, desired, rate, learner.initial_yaw_rad, safety,
                                sink, lambda s: print(s, flush=True), label=traj.name,

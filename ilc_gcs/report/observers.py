@@ -2,7 +2,7 @@
 
 * the true tracking error, where the vehicle is a simulator that publishes its ground truth
   (DEBUG_VECT ``TRUTH_NED``, protocol.mavlink_profile.GROUND_TRUTH_NAME; sim only): the max over the
-  samples whose ground truth arrived (OBSERVATION_RATE_HZ, 20 Hz; a lost datagram leaves a gap), none
+  samples whose ground truth arrived (at the control rate; a lost datagram leaves a gap), none
   below 90 % of them; sample 0 (the reset pose) is left out, its stamp being that of the last state
   before the reset too;
 * the fraction of the iteration in which a rotor was saturated, from SERVO_OUTPUT_RAW (PWM at or
@@ -27,7 +27,6 @@ from protocol.summary import IterationSummary
 from ..link import LinkError, VehicleLink
 from ..link.connection import mavlink
 
-OBSERVATION_RATE_HZ = 20.0  # ground truth and rotor outputs: the true error is the max over these samples
 MIN_TRUTH_FRACTION = 0.9  # below this share of samples with ground truth, no true error is claimed
 KEEP_MS = 600_000          # stamps older than this before the newest are dropped (10 min of flight)
 
@@ -144,10 +143,11 @@ class IterationObserver:
     """Annotates each iteration's summary with the true error and the saturated fraction."""
 
     def __init__(self, desired_pos_m: NDArray[np.float64], dt_ms: float, print_fn: Callable[[str], None],
-                 limits: ActuatorLimits = ActuatorLimits(), rate_hz: float = OBSERVATION_RATE_HZ) -> None:
+                 limits: ActuatorLimits = ActuatorLimits(), rate_hz: float | None = None) -> None:
         self.desired_pos_m = np.asarray(desired_pos_m, dtype=float)
         self.dt_ms = dt_ms
-        self.period_ms = max(dt_ms, 1000.0 / rate_hz)     # what request_observations asked for
+        # what request_observations asked for (default: every control sample)
+        self.period_ms = dt_ms if rate_hz is None else max(dt_ms, 1000.0 / rate_hz)
         self.truth = GroundTruthRecorder()
         self.saturation = SaturationMonitor(limits)
         self.infeasible = InfeasibilityWatch(print_fn)
@@ -169,11 +169,11 @@ class IterationObserver:
 
 
 def request_observations(link: VehicleLink, rate_hz: float, simulator: bool) -> list[str]:
-    """Ask the vehicle for what the observer reads, at ``rate_hz`` (OBSERVATION_RATE_HZ, or the control
-    rate if lower): rotor outputs (and on a simulator its ground truth). Not at the control rate: in
-    lockstep every message per step costs the plant a pack and the ground station a parse (two more
-    took the demo from x30 to x24). A vehicle that refuses one is not an error: the report then says
-    nothing about it. Returns the warnings (one line each) for what was refused."""
+    """Ask the vehicle for what the observer reads, at ``rate_hz`` (the control rate: the true error is
+    then the max over every sample, as the measured one is; at 20 Hz it missed peaks by 1 %, and saved
+    only a few per cent of lockstep speed): rotor outputs (and on a simulator its ground truth). A
+    vehicle that refuses one is not an error: the report then says nothing about it. Returns the
+    warnings (one line each) for what was refused."""
     wanted = [mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW]
     if simulator:
         wanted = [mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS, mavlink.MAVLINK_MSG_ID_DEBUG_VECT]
