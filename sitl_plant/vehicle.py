@@ -15,7 +15,6 @@ Simulation time is an integer count of physics ticks since boot.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -31,6 +30,7 @@ from sitl_plant.params import OS4, QuadParams
 from sitl_plant.attitude_learning import PlantAttitudeLearning
 from sitl_plant.params_table import GAIN_PARAMS, ParamTable
 from sitl_plant.personality import Personality
+from sitl_plant.reported import Reported, StatusText
 from sitl_plant.physics import simulate_rotor_commands
 from sitl_plant.setpoints import AttitudeSetpoint, ThrustSemantics
 
@@ -42,26 +42,6 @@ STREAM_GAP_S = 0.5        # a setpoint stream with a gap longer than this restar
 LANDED_DISARM_S = 1.0     # LAND: disarm after this long on the ground
 BATT_FULL_V, BATT_EMPTY_V, BATT_CELLS = 4.2, 3.5, 4
 IDLE_CURRENT_A, CURRENT_PER_N_A = 0.5, 1.5
-
-
-@dataclass(frozen=True)
-class StatusText:
-    """A message for the GCS (MAV_SEVERITY_*, text <= 50 chars preferred)."""
-
-    severity: int
-    text: str
-
-
-@dataclass(frozen=True)
-class Reported:
-    """The state as telemetry reports it at one tick (with measurement noise if configured)."""
-
-    tick: int
-    pos_ned_m: np.ndarray
-    vel_ned_m_s: np.ndarray
-    euler_rad: np.ndarray
-    q_wxyz: np.ndarray
-    omega_frd_rad_s: np.ndarray
 
 
 class Vehicle:
