@@ -29,6 +29,7 @@ from protocol.types import VehicleState
 
 from ..link import VehicleLink
 from ..link.connection import mavlink
+from ..link.listening import subscribe
 
 FAILSAFE_STATES = (mavlink.MAV_STATE_CRITICAL, mavlink.MAV_STATE_EMERGENCY)
 CRASH_WORDS = ("crash", "flip", "potential thrust loss")
@@ -73,11 +74,7 @@ class SafetyMonitor:
         self.enabled = False
         self.seen_armed = False          # heartbeats lag (1 Hz): judge disarm / mode only after seeing ours
         self.seen_mode = False
-        link.listeners.append(self._on_message)
-
-    def close(self) -> None:
-        if self._on_message in self.link.listeners:
-            self.link.listeners.remove(self._on_message)
+        self.close = subscribe(link, self._on_message)      # stops listening
 
     def _on_message(self, msg: Any) -> None:
         kind = msg.get_type()

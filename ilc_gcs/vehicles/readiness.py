@@ -28,6 +28,7 @@ from typing import Any, Callable
 
 from ..link import CommandRefused, LinkError, VehicleLink
 from ..link.connection import mavlink
+from ..link.listening import subscribe
 
 PREARM_BIT = mavlink.MAV_SYS_STATUS_PREARM_CHECK
 EKF_POS_FLAGS = mavlink.EKF_POS_HORIZ_ABS | mavlink.EKF_POS_VERT_ABS
@@ -64,11 +65,7 @@ class ReadinessWatch:
         self.home: Any = None
         self.position_times: deque[float] = deque(maxlen=max(64, opts.min_position_msgs))
         self.prearm_texts: list[str] = []
-        link.listeners.append(self._on_message)
-
-    def close(self) -> None:
-        if self._on_message in self.link.listeners:
-            self.link.listeners.remove(self._on_message)
+        self.close = subscribe(link, self._on_message)      # stops listening
 
     def _on_message(self, msg: Any) -> None:
         kind = msg.get_type()

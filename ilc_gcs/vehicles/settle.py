@@ -28,6 +28,7 @@ from numpy.typing import NDArray
 from protocol.types import VehicleState
 
 from ..link import LinkError, VehicleLink
+from ..link.listening import subscribe
 
 
 @dataclass(frozen=True)
@@ -56,7 +57,7 @@ def measure_rest_noise(link: VehicleLink, rest_s: float, timeout_s: float = 30.0
         if msg.get_type() == "LOCAL_POSITION_NED":       # type: ignore[attr-defined]
             m = msg
             seen.append((int(m.time_boot_ms), m.x, m.y, m.z, m.vx, m.vy, m.vz))  # type: ignore[attr-defined]
-    link.listeners.append(on_msg)
+    unsubscribe = subscribe(link, on_msg)
     try:
         deadline = time.monotonic() + timeout_s
         while not (len(seen) > 2 and seen[-1][0] - seen[0][0] >= rest_s * 1e3):
@@ -64,7 +65,7 @@ def measure_rest_noise(link: VehicleLink, rest_s: float, timeout_s: float = 30.0
                 break
             link.poll(0.05)
     finally:
-        link.listeners.remove(on_msg)
+        unsubscribe()
     if len(seen) < 3:
         raise LinkError(f"only {len(seen)} LOCAL_POSITION_NED within {timeout_s:g} s: cannot measure the vehicle's noise")
     a = np.array(seen, dtype=float)
