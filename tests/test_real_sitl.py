@@ -22,6 +22,7 @@ from __future__ import annotations
 import importlib.util
 import json
 import math
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -172,6 +173,24 @@ def test_ardupilot_loss_of_control_aborts_on_tilt_before_the_ground(ardupilot_x5
     assert min(-d for d in downs[-200:]) > 0.5, "the vehicle came within 0.5 m of the ground before the abort"
 
 
+def test_ardupilot_identify_at_the_start_chooses_gains_from_it_x5(ardupilot_x5: Any, tmp_path: Path) -> None:
+    """``--identify``: three bounded roll doublets in hover after arming (safety monitor on), the gains
+    chosen from their median instead of the profile default, then the take-off flies (one iteration:
+    what is checked here is the identification, learning is the other tests')."""
+    rc, out, err, report = fly(ardupilot_x5, tmp_path, "takeoff", 1, ["--identify"])
+    assert rc == 0 and report["exit_status"] == 0, f"exit {rc}: {report['reason']}\n{out[-3000:]}\n{err[-2000:]}"
+    fits = re.findall(r"identified: delay (\d+) ms, bandwidth ([\d.]+) rad/s", out)
+    assert len(fits) == 3, out[-3000:]
+    delays_ms, bws = sorted(float(d) for d, _ in fits), sorted(float(b) for _, b in fits)
+    # ArduCopter's attitude loop, as measured by the script (48-60 ms, 6.3-6.6 rad/s): not our plant's 4 ms
+    assert 25.0 <= delays_ms[1] <= 100.0 and 3.0 <= bws[1] <= 12.0, fits
+    tuning = report["tuning"]
+    assert tuning["source"] == "identified, median of 3"
+    assert round(tuning["delay_s"] * 1e3) == delays_ms[1] and abs(tuning["bandwidth_rad_s"] - bws[1]) <= 0.051
+    assert abs(tuning["phase_margin_deg"] - 40.0) < 0.5          # the gains re-chosen for the identified response
+    assert len(report["iterations"]) == 1 and not report["iterations"][0]["aborted"]
+
+
 def test_ardupilot_learns_takeoff_in_real_time(ardupilot_x1: Any, tmp_path: Path) -> None:
     """Speedup 1, started together with the SITL (about 50 s until its EKF gives a position)."""
     rc, out, err, report = fly(ardupilot_x1, tmp_path, "takeoff")
@@ -203,13 +222,33 @@ def test_calibrated_plant_predicts_arducopter(ardupilot_takeoff: tuple[int, str,
 
 
 # ----- PX4 -----
-def test_px4_started_together_learns_takeoff_x4(px4_x4: Any, tmp_path: Path) -> None:
-    rc, out, err, report = fly(px4_x4, tmp_path, "takeoff")
-    assert "readiness: position estimate flowing" in out and "arming refused" not in err
-    assert "attitude response: delay 115 ms" in out
+def assert_px4_learns(rc: int, out: str, err: str, report: dict[str, Any]) -> None:
+    """PX4 SIH: the fly-back on PX4's own position controller and the settle against the noise it shows in
+    that hover; then the learning targets, an abort recorded as an expected failure with its figures."""
+    assert "fly-back: the vehicle's own position controller" in out and "noise in hover:" in out, out[-3000:]
+    assert "online estimator: none" in out
     assert rc in (0, 1), f"exit {rc}: {report['reason']}\n{out[-3000:]}\n{err[-2000:]}"
     if rc == 1:
         e = ", ".join(f"{v * 1e3:.0f}" for v in max_errors(report))
         pytest.xfail(f"measured: aborted after {len(report['iterations'])} iteration(s) [{e} mm]: {report['reason'][:300]} "
-                     "(PX4 SIH's estimate wanders by decimetres in hover: docs/real_autopilots.md)")
+                     "(PX4 SIH's simulated GPS drifts by decimetres, its estimate and the vehicle with it: "
+                     "docs/real_autopilots.md)")
     assert_learns(rc, out, err, report)
+
+
+@pytest.fixture(scope="module")
+def px4_takeoff(px4_x4: Any, tmp_path_factory: pytest.TempPathFactory) -> tuple[int, str, str, dict[str, Any]]:
+    return fly(px4_x4, tmp_path_factory.mktemp("px4_takeoff"), "takeoff")
+
+
+def test_px4_started_together_learns_takeoff_x4(px4_takeoff: tuple[int, str, str, dict[str, Any]]) -> None:
+    rc, out, err, report = px4_takeoff
+    assert "readiness: position estimate flowing" in out and "arming refused" not in err
+    assert "attitude response: delay 115 ms" in out
+    assert_px4_learns(rc, out, err, report)
+
+
+@pytest.mark.parametrize("mission", ["xy", "landing"])
+def test_px4_learns_x4(px4_x4: Any, px4_takeoff: tuple[int, str, str, dict[str, Any]], tmp_path: Path, mission: str) -> None:
+    """After the take-off (the SITL started together with it), on the same SITL boot."""
+    assert_px4_learns(*fly(px4_x4, tmp_path, mission))

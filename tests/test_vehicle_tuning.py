@@ -9,7 +9,7 @@ import pytest
 from ilc_gcs.vehicles.base import SettleCriterion
 from ilc_gcs.vehicles.gains import PROFILE_RESPONSES, choose_gains, margins
 from ilc_gcs.vehicles.identify import AttitudeResponse, fit_response, simulate
-from ilc_gcs.vehicles.settle import SettleJudge, VehicleNoise
+from ilc_gcs.vehicles.settle import SettleJudge, VehicleNoise, hover_noise
 from protocol.types import VehicleState
 from sitl_plant.command_shaping import AttitudeCommandShaper
 
@@ -40,6 +40,30 @@ def test_settle_tolerances_scale_with_the_measured_noise_per_axis() -> None:
     c = SettleCriterion().scaled(noise)
     assert c.position_tols_m() == pytest.approx((0.06, 0.003, 0.003))       # 3 sigma, floors 3 mm
     assert c.speed_tol_m_s > 0.01
+
+
+
+def test_settle_widens_to_the_noise_of_a_held_hover_where_it_exceeds_the_rest_noise() -> None:
+    """PX4 SIH: its estimate, held at a target by PX4's own controller, strays by decimetres (simulated
+    GPS drift). A hover wandering +-0.2 m north at 0.1 Hz, still on the other axes: the north
+    tolerance becomes 3 x its rms about the target, the others keep theirs, the speed tolerance
+    grows to 3 x the rms speed of the settle windows."""
+    target = np.array([0.0, 0.0, -2.0])
+    t = np.arange(1000) * DT
+    north = 0.2 * np.sin(2 * math.pi * 0.1 * t)
+    states = [_state(i, float(n), 0.0) for i, n in enumerate(north)]
+    hover = hover_noise(states, target, 1.0, DT)
+    assert hover.position_rms_m[0] == pytest.approx(0.2 / math.sqrt(2), rel=0.02)
+    assert hover.position_rms_m[1:] == pytest.approx((0.0, 0.0), abs=1e-12)
+    # rms of the 1 s window slopes of 0.2 sin(0.2 pi t): about 0.2 * 0.2 pi / sqrt(2)
+    assert hover.speed_rms_m_s == pytest.approx(0.2 * 0.2 * math.pi / math.sqrt(2), rel=0.05)
+    rest = SettleCriterion(hold_s=1.0).scaled(VehicleNoise((0.01, 0.01, 0.02), (0.0,) * 3, (0.0,) * 3, 500, 5.0))
+    wide = rest.widened(hover)
+    assert wide.position_tols_m()[0] == pytest.approx(3 * hover.position_rms_m[0])
+    assert wide.position_tols_m()[1:] == rest.position_tols_m()[1:]
+    assert wide.speed_tol_m_s == pytest.approx(3 * hover.speed_rms_m_s)
+    with pytest.raises(ValueError, match="shorter than two settle windows"):
+        hover_noise(states[:150], target, 1.0, DT)
 
 
 def test_identification_recovers_delay_and_bandwidth() -> None:

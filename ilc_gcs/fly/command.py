@@ -202,7 +202,7 @@ def _fly_connected(args: argparse.Namespace, plan: FlyPlan, memory: FlyMemory | 
             lcfg, tuned = base_lcfg, None
             response = default_response(profile.name)
             if response is not None:
-                lcfg, tuned = tune(base_lcfg, cfg, response, lambda s: print(s, flush=True))
+                lcfg, tuned = tune(base_lcfg, cfg, response, lambda s: print(s, flush=True), profile.name)
             user_sink = on_iteration
 
             def build(lcfg_: LearnerConfig) -> tuple[QuadLearner, IterationSink | None]:
@@ -228,7 +228,7 @@ def _fly_connected(args: argparse.Namespace, plan: FlyPlan, memory: FlyMemory | 
                 assert isinstance(profile, Px4Profile) and runner.stepper is not None
                 profile.identify_if_asked(runner.stepper, runner.initial_ned_m, runner.yaw_rad)
                 assert profile.response is not None
-                lcfg, tuned = tune(base_lcfg, cfg, profile.response, lambda s: print(s, flush=True))
+                lcfg, tuned = tune(base_lcfg, cfg, profile.response, lambda s: print(s, flush=True), profile.name)
                 runner.learner, runner.on_iteration = build(lcfg)
 
             if args.identify and isinstance(profile, Px4Profile):

@@ -58,9 +58,14 @@ def profile_report(profile: Any) -> dict[str, Any]:
     if noise is not None:
         out["rest_noise"] = {"position_sd_m": list(noise.position_sd_m), "velocity_mean_m_s": list(noise.velocity_mean_m_s),
                              "velocity_sd_m_s": list(noise.velocity_sd_m_s), "samples": noise.samples}
+    hover = getattr(profile, "hover_noise", None)
+    if hover is not None:
+        out["hover_noise"] = {"position_rms_m": list(hover.position_rms_m), "speed_rms_m_s": hover.speed_rms_m_s,
+                              "tilt_rms_deg": float(np.degrees(hover.tilt_rms_rad)), "samples": hover.samples}
     settle = getattr(profile, "settle", None)
     if settle is not None:
-        out["settle"] = {"position_tol_m": settle.position_tol_m, "speed_tol_m_s": settle.speed_tol_m_s,
+        out["settle"] = {"position_tol_m": settle.position_tol_m, "axis_tol_m": list(settle.position_tols_m()),
+                         "speed_tol_m_s": settle.speed_tol_m_s,
                          "tilt_tol_deg": float(np.degrees(settle.tilt_tol_rad)), "hold_s": settle.hold_s}
     return out
 

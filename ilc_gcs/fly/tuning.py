@@ -18,6 +18,12 @@ from ..vehicles.identify import AttitudeResponse
 
 DEFAULT_PHASE_MARGIN_DEG = 40.0
 DEFAULT_KP_OVER_KD = 0.5
+# The online estimator per profile where its default does not fit the vehicle. PX4 SIH's reported velocity
+# and position disagree by decimetres per second for seconds (its simulated GPS drifts, the EKF's position
+# follows it, its velocity does not): a Kalman filter that fuses them as one consistent state turned that
+# into thrust at 0 and 1 (take-off at x4: e_z 1.5-2.0 m in 3 of 10 iterations, xy: the height floor in
+# iteration 1); on the raw estimate 0.06-0.18 m (docs/real_autopilots.md). [estimation] kind wins.
+PROFILE_ESTIMATOR_KIND: dict[str, str] = {"px4": "none"}
 
 
 def default_response(profile_name: str) -> AttitudeResponse | None:
@@ -26,8 +32,9 @@ def default_response(profile_name: str) -> AttitudeResponse | None:
 
 
 def tune(lcfg: LearnerConfig, cfg: GcsConfig, response: AttitudeResponse,
-         print_fn: Callable[[str], None] = print) -> tuple[LearnerConfig, ChosenGains]:
-    """``lcfg`` with the gains chosen for ``response``, except where the config file sets them."""
+         print_fn: Callable[[str], None] = print, profile_name: str | None = None) -> tuple[LearnerConfig, ChosenGains]:
+    """``lcfg`` with the gains chosen for ``response`` (and the online estimator of PROFILE_ESTIMATOR_KIND
+    for ``profile_name``), except where the config file sets them."""
     chosen = choose_gains(response, lcfg.dt_s, cfg.get("learner", "phase_margin_deg", DEFAULT_PHASE_MARGIN_DEG),
                           cfg.get("learner", "kp_over_kd_xy", DEFAULT_KP_OVER_KD), base_leads=lcfg.leads)
     kp, kd = list(lcfg.gains.kp_xyz), list(lcfg.gains.kd_xyz)
@@ -36,6 +43,9 @@ def tune(lcfg: LearnerConfig, cfg: GcsConfig, response: AttitudeResponse,
     if not cfg.has("gains", "kd_xyz"):
         kd[0] = kd[1] = chosen.kd_xy
     out = replace(lcfg, gains=OuterGains(tuple(kp), tuple(kd)))      # type: ignore[arg-type]
+    if profile_name in PROFILE_ESTIMATOR_KIND and not cfg.has("estimation", "kind"):
+        out = replace(out, estimation=replace(out.estimation, kind=PROFILE_ESTIMATOR_KIND[profile_name]))
+        print_fn(f"online estimator: {out.estimation.kind} (the {profile_name} profile's default)")
     if not cfg.has("learner", "schedule_s_max"):
         out = replace(out, schedule_s_max=chosen.schedule_s_max)
     if not cfg.has("learner", "qfilter_hz"):

@@ -73,6 +73,8 @@ class ArduPilotProfile(Px4Profile):
     default_settle = SettleCriterion(position_tol_m=0.006, timeout_s=45.0)
     velocity_bias_tau_s = None              # a steady bias: the settle windows' estimate is enough
     setpoint_modes = frozenset({prof.COPTER_MODE_GUIDED_NOGPS})
+    position_targets_if_capable = False     # GUIDED_NOGPS takes attitude targets only
+    hover_noise_s = 0.0                     # its estimate holds within millimetres: the floors above
 
     def __init__(self, settle: SettleCriterion | None = None, hold_gains: HoldGains = HoldGains(),
                  readiness: ReadinessOptions = ReadinessOptions(),

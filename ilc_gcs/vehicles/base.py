@@ -15,7 +15,7 @@ from protocol.types import VehicleState
 from ..link import Stepper, VehicleLink
 
 if TYPE_CHECKING:
-    from .settle import VehicleNoise
+    from .settle import HoverNoise, VehicleNoise
 
 
 @dataclass(frozen=True)
@@ -74,6 +74,13 @@ class SettleCriterion:
         n = max(3.0, self.hold_s * 100.0)
         speed = max(self.speed_tol_m_s, self.k_sigma * max(noise.position_sd_m) * math.sqrt(12.0 / n) / self.hold_s)
         return replace(self, axis_tol_m=axis, speed_tol_m_s=speed)  # type: ignore[arg-type]
+
+    def widened(self, hover: "HoverNoise") -> "SettleCriterion":
+        """Tolerances raised to k sigma of what the vehicle's estimate does in a held hover (settle.HoverNoise),
+        where that is more than at rest (PX4 SIH: its simulated GPS drifts, the estimate with it)."""
+        axis = tuple(max(t, self.k_sigma * r) for t, r in zip(self.position_tols_m(), hover.position_rms_m))
+        return replace(self, axis_tol_m=axis, speed_tol_m_s=max(self.speed_tol_m_s, self.k_sigma * hover.speed_rms_m_s),  # type: ignore[arg-type]
+                       tilt_tol_rad=max(self.tilt_tol_rad, self.k_sigma * hover.tilt_rms_rad))
 
     def describe(self) -> str:
         pos = "/".join(f"{t * 1e3:.1f}" for t in self.position_tols_m())

@@ -155,11 +155,17 @@ class VehicleClockStepper:
 
     def step(self, roll_rad: float, pitch_rad: float, yaw_rad: float,
              rates_frd_rad_s: tuple[float, float, float] | None, thrust_norm: float) -> VehicleState:
+        return self.step_with(lambda: self.link.send_attitude_target(roll_rad, pitch_rad, yaw_rad, rates_frd_rad_s,
+                                                                     thrust_norm))
+
+    def step_with(self, send: Callable[[], None]) -> VehicleState:
+        """One control period whose setpoint ``send()`` puts on the link (an attitude target, or a position
+        target for a fly-back on the vehicle's own position controller); the state at the next stamp."""
         link = self.link
         if self._anchor_ms is None:
             self.anchor()
         assert self._anchor_ms is not None
-        link.send_attitude_target(roll_rad, pitch_rad, yaw_rad, rates_frd_rad_s, thrust_norm)
+        send()
         self.steps += 1
         self._n += 1
         target = self._anchor_ms + self._n * self.dt_ms

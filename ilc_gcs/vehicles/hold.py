@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -89,24 +90,32 @@ def hold_at(stepper: Stepper, thrust: ThrustModel, target_ned_m: NDArray[np.floa
     return state
 
 
-def fly_back(stepper: Stepper, thrust: ThrustModel, target_ned_m: NDArray[np.float64], yaw_rad: float,
-             criterion: SettleCriterion, gains: HoldGains = HoldGains()) -> tuple[VehicleState, SettleJudge]:
-    """Fly to target_ned_m and settle there against ``criterion`` (settle.SettleJudge); returns the
-    state and the judge (its ``last`` window holds the velocity bias); LinkError after the timeout,
-    naming the failing test and the values observed."""
+def settle_by(stepper: Stepper, target_ned_m: NDArray[np.float64], criterion: SettleCriterion,
+              step_toward: Callable[[VehicleState], VehicleState]) -> tuple[VehicleState, SettleJudge]:
+    """Step with ``step_toward(state)`` (one control period toward target_ned_m) until a window passes
+    ``criterion`` (settle.SettleJudge); returns the state and the judge (its ``last`` window holds the
+    velocity bias); LinkError after the timeout, naming the failing test and the values observed."""
     state = stepper.current()
     judge = SettleJudge(criterion.position_tols_m(), criterion.speed_tol_m_s, criterion.tilt_tol_rad,
                         criterion.hold_s, stepper.dt_s)
-    integral = np.zeros(3)
     target = np.asarray(target_ned_m, dtype=float)
     deadline = time.monotonic() + criterion.timeout_s
-    max_steps = int(math.ceil(criterion.timeout_s / stepper.dt_s))
-    for _ in range(max_steps):
+    for _ in range(int(math.ceil(criterion.timeout_s / stepper.dt_s))):
         if judge.feed(state, target):
             return state, judge
         if time.monotonic() > deadline:
             break
-        roll, pitch, a = hold_command(state, target_ned_m, yaw_rad, gains, thrust.gravity_m_s2, integral, stepper.dt_s)
-        state = stepper.step(roll, pitch, yaw_rad, None, thrust.normalized(a))
+        state = step_toward(state)
     raise LinkError(f"did not settle at the initial state {np.round(target, 3).tolist()} (NED) within "
                     f"{criterion.timeout_s:g} s: {judge.failure()} (criterion: {criterion.describe()})")
+
+
+def fly_back(stepper: Stepper, thrust: ThrustModel, target_ned_m: NDArray[np.float64], yaw_rad: float,
+             criterion: SettleCriterion, gains: HoldGains = HoldGains()) -> tuple[VehicleState, SettleJudge]:
+    """Fly to target_ned_m on our cascade (attitude + thrust setpoints) and settle there (settle_by)."""
+    integral = np.zeros(3)
+
+    def toward(state: VehicleState) -> VehicleState:
+        roll, pitch, a = hold_command(state, target_ned_m, yaw_rad, gains, thrust.gravity_m_s2, integral, stepper.dt_s)
+        return stepper.step(roll, pitch, yaw_rad, None, thrust.normalized(a))
+    return settle_by(stepper, target_ned_m, criterion, toward)

@@ -21,9 +21,12 @@ from .base import SettleCriterion, ThrustModel
 from .clocked import VehicleClockStepper
 from .hold import HoldGains, fly_back, hold_at
 from .identify import AttitudeResponse, identify_attitude
-from .settle import VehicleNoise, measure_rest_noise
+from .position_hold import fly_back_on_position, hold_on_position, takes_position_targets
+from .settle import HoverNoise, SettleJudge, VehicleNoise, hover_noise, measure_rest_noise
 from .readiness import ReadinessOptions, arm_with_retries, wait_until_ready
 
+APPROACH_M = 0.5          # the hover-noise measurement starts once within this of the target on every axis ...
+SETTLE_IN_S = 3.0         # ... and held there this long (vehicle time)
 PRESTREAM_S = 1.5          # PX4 wants > 1 s of setpoints at >= 2 Hz before OFFBOARD / arming
 MODE_CONFIRM_S = 3.0
 ARM_ACK_TIMEOUT_S = 3.0    # per try: a real autopilot runs its arming checks before it ACKs
@@ -89,6 +92,12 @@ class Px4Profile:
     # its reported velocity and position disagree by up to 0.4 m/s for seconds in hover: track the bias
     velocity_bias_tau_s: float | None = 2.0
     setpoint_modes = frozenset({prof.PX4_CUSTOM_MODE_OFFBOARD})    # heartbeat custom_mode while we fly (safety)
+    # fly back and hover on PX4's own position controller where the vehicle takes position targets
+    # (position_hold.py); our cascade (hold.py) otherwise
+    position_targets_if_capable = True
+    # PX4 SIH's simulated GPS drifts (a correlated random walk): its estimate, held by its own controller,
+    # strays by decimetres in hover, far more than at rest. Seconds of hover measured before the first settle.
+    hover_noise_s = 10.0
 
     def __init__(self, settle: SettleCriterion | None = None, hold_gains: HoldGains = HoldGains(),
                  readiness: ReadinessOptions = ReadinessOptions(),
@@ -101,12 +110,27 @@ class Px4Profile:
         self.noise: VehicleNoise | None = None
         self.identify = False                      # --identify: measure the attitude response after arming
         self.response: AttitudeResponse | None = None
+        self.position_targets = False              # set by prepare(): fly-backs on the vehicle's position controller
+        self.hover_noise: HoverNoise | None = None
 
     def prepare(self, link: VehicleLink, control_rate_hz: float) -> None:
         self.thrust = ThrustModel(link.require_param(prof.HOVER_THRUST_PARAM["px4"]))
         set_message_intervals(link, control_rate_hz)
         wait_until_ready(link, self.readiness, self.print).close()
         self.calibrate_settle(link)
+        self.check_position_targets(link)
+
+    def check_position_targets(self, link: VehicleLink) -> None:
+        """Fly-backs on the vehicle's own position controller if it says it takes position targets."""
+        self.position_targets = self.position_targets_if_capable and takes_position_targets(link)
+        self.print("fly-back: " + ("the vehicle's own position controller (SET_POSITION_TARGET_LOCAL_NED)"
+                                   if self.position_targets else "attitude and thrust setpoints (our position hold)"))
+
+    def _fly_back(self, stepper: Stepper, initial_ned_m: NDArray[np.float64], yaw_rad: float) -> tuple[VehicleState, SettleJudge]:
+        if self.position_targets and isinstance(stepper, VehicleClockStepper):
+            self.calibrate_in_hover(stepper, initial_ned_m, yaw_rad)
+            return fly_back_on_position(stepper, initial_ned_m, yaw_rad, self.settle)
+        return fly_back(stepper, self.thrust, initial_ned_m, yaw_rad, self.settle, self.hold_gains)
 
     def calibrate_settle(self, link: VehicleLink) -> None:
         """Measure the noise at rest (settle.rest_s of vehicle time) and scale the settle criterion to it."""
@@ -131,6 +155,27 @@ class Px4Profile:
         px4_set_mode(link, prof.PX4_MAIN_MODE_OFFBOARD)
         confirm_mode(link, {prof.PX4_CUSTOM_MODE_OFFBOARD}, "OFFBOARD", stepper, (self.thrust, here, yaw_rad))
 
+    def calibrate_in_hover(self, stepper: VehicleClockStepper, initial_ned_m: NDArray[np.float64], yaw_rad: float) -> None:
+        """Once, before the first settle: hover_noise_s held at the initial state on the vehicle's own
+        position controller; the settle criterion widened to k sigma of what the estimate did there."""
+        if self.hover_noise is not None or self.hover_noise_s <= 0:
+            return
+        target = np.asarray(initial_ned_m, dtype=float)
+        for _ in range(int(math.ceil(self.settle.timeout_s / stepper.dt_s))):
+            state = hold_on_position(stepper, target, yaw_rad, stepper.dt_s)
+            if np.all(np.abs(position_ned(state) - target) <= APPROACH_M):
+                break
+        else:
+            raise LinkError(f"did not come within {APPROACH_M:g} m of the initial state {np.round(target, 3).tolist()} "
+                            f"(NED) in {self.settle.timeout_s:g} s of vehicle time (last {np.round(position_ned(state), 3).tolist()})")
+        hold_on_position(stepper, target, yaw_rad, SETTLE_IN_S)
+        states = [hold_on_position(stepper, target, yaw_rad, stepper.dt_s)
+                  for _ in range(int(round(self.hover_noise_s / stepper.dt_s)))]
+        self.hover_noise = hover_noise(states, target, self.settle.hold_s, stepper.dt_s)
+        self.settle = self.settle.widened(self.hover_noise)
+        self.print(f"noise in hover: {self.hover_noise.describe()}")
+        self.print(f"settle criterion (k = {self.settle.k_sigma:g} sigma of the hover noise where above): {self.settle.describe()}")
+
     def start(self, link: VehicleLink, stepper: Stepper, initial_ned_m: NDArray[np.float64], yaw_rad: float) -> None:
         here = position_ned(stepper.current())
         hold_at(stepper, self.thrust, here, yaw_rad, PRESTREAM_S, self.hold_gains)
@@ -146,7 +191,7 @@ class Px4Profile:
             return
         fits = []
         for _ in range(repeats):
-            fly_back(stepper, self.thrust, initial_ned_m, yaw_rad, self.settle, self.hold_gains)
+            self._fly_back(stepper, initial_ned_m, yaw_rad)
             fits.append(identify_attitude(stepper, self.thrust, initial_ned_m, yaw_rad))
             self.print(f"identified: {fits[-1].describe()}")
         delays = sorted(f.delay_s for f in fits)
@@ -155,8 +200,10 @@ class Px4Profile:
 
     def to_initial_state(self, link: VehicleLink, stepper: Stepper, initial_ned_m: NDArray[np.float64],
                          yaw_rad: float) -> VehicleState:
-        state, judge = fly_back(stepper, self.thrust, initial_ned_m, yaw_rad, self.settle, self.hold_gains)
-        if isinstance(stepper, VehicleClockStepper) and judge.last is not None:
+        state, judge = self._fly_back(stepper, initial_ned_m, yaw_rad)
+        # the settle window's residual bias, where the stepper does not track it continuously (ArduCopter's is
+        # steady); on PX4 SIH a 1 s window's residual is the GPS drift's noise (+-0.3 m/s measured), not a bias
+        if isinstance(stepper, VehicleClockStepper) and judge.last is not None and stepper.bias_tau_s is None:
             residual = judge.last.significant_bias()     # what the reported velocity still says beyond the position
             if any(residual):
                 stepper.velocity_bias_ned_m_s = tuple(float(b + r) for b, r in zip(stepper.velocity_bias_ned_m_s, residual))
@@ -172,6 +219,9 @@ class Px4Profile:
 
     def hover(self, link: VehicleLink, stepper: Stepper, duration_s: float) -> None:
         state = stepper.current()
+        if self.position_targets and isinstance(stepper, VehicleClockStepper):
+            hold_on_position(stepper, position_ned(state), state.yaw_rad, duration_s)
+            return
         hold_at(stepper, self.thrust, position_ned(state), state.yaw_rad, duration_s, self.hold_gains)
 
     def stop(self, link: VehicleLink, stepper: Stepper | None, land: bool) -> None:

@@ -158,3 +158,35 @@ class SettleJudge:
         if st.tilt_rad > t:
             out.append(f"tilt {math.degrees(st.tilt_rad):.2f} deg > {math.degrees(t):.2f} deg")
         return ("best window: " + ", ".join(out)) if out else "no window passed all tests at once"
+
+
+@dataclass(frozen=True)
+class HoverNoise:
+    """How far the vehicle's estimate strays in a hover held at a target (its own position controller):
+    per-axis rms of position minus target (N, E, D), rms of the hold_s-window speed from position, rms tilt."""
+
+    position_rms_m: tuple[float, float, float]
+    speed_rms_m_s: float
+    tilt_rms_rad: float
+    samples: int
+    duration_s: float
+
+    def describe(self) -> str:
+        pos = ", ".join(f"{x * 100:.1f}" for x in self.position_rms_m)
+        return (f"position rms about the target ({pos}) cm (N, E, D), speed from position over the settle window "
+                f"rms {self.speed_rms_m_s * 100:.1f} cm/s, tilt rms {math.degrees(self.tilt_rms_rad):.2f} deg "
+                f"({self.samples} samples over {self.duration_s:.1f} s)")
+
+
+def hover_noise(states: list[VehicleState], target_ned_m: NDArray[np.float64], hold_s: float, dt_s: float) -> HoverNoise:
+    """HoverNoise of ``states`` (one control period apart) held at ``target_ned_m``."""
+    n = max(2, int(math.ceil(hold_s / dt_s)))
+    if len(states) < 2 * n:
+        raise ValueError(f"a hover of {len(states)} samples is shorter than two settle windows ({2 * n})")
+    pos = np.array([[s.north_m, s.east_m, s.down_m] for s in states])
+    rms = np.sqrt(np.mean((pos - np.asarray(target_ned_m, dtype=float)) ** 2, axis=0))
+    t = np.arange(n) * dt_s
+    speeds = [float(np.linalg.norm(_slope(t, pos[i:i + n])[0])) for i in range(0, len(pos) - n + 1, max(1, n // 4))]
+    tilt = np.array([max(abs(s.roll_rad), abs(s.pitch_rad)) for s in states])
+    return HoverNoise(tuple(float(r) for r in rms), float(np.sqrt(np.mean(np.square(speeds)))),  # type: ignore[arg-type]
+                      float(np.sqrt(np.mean(tilt ** 2))), len(states), len(states) * dt_s)
