@@ -19,7 +19,7 @@ def build_parser() -> argparse.ArgumentParser:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
     add_fly_parser(sub)
-    from ilc_gcs.memory_cli import add_memory_parser, add_watch_parser
+    from ilc_gcs.memory.cli import add_memory_parser, add_watch_parser
     add_memory_parser(sub)
     add_watch_parser(sub)
     return parser

@@ -20,3 +20,7 @@ class RecordVersionError(RecordError):
 
 class RecordSchemaError(RecordError):
     """Well-framed but invalid content: missing fields, wrong lengths, non-finite values."""
+
+
+class RecordSignatureError(RecordError):
+    """A record that is unsigned, signed with another key, or whose signature does not verify."""

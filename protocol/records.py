@@ -56,7 +56,7 @@ _F8 = np.dtype("<f8")
 # in N and u4 in rad^2/s^2 (torque = (l u2, l u3, d u4), ERRATA item 5; ilc_gcs.learning.attitude).
 # A producer whose channel means something else must say so: the ground station's u1 is specific
 # thrust (m/s^2, hover = g, the thesis's (b/m) u1) and its records carry explicit units for every
-# channel (ilc_gcs.fly.memory_sync.CHANNEL_UNITS).
+# channel (ilc_gcs.memory.sync.CHANNEL_UNITS).
 KNOWN_UNITS = {"t_s": "s", "u1": "rad^2/s^2", "u2": "N", "u3": "N", "u4": "rad^2/s^2",
                "ux": "1", "uy": "1", "dux": "1/s", "duy": "1/s"}
 _SUFFIX_UNITS = (("_rad_s", "rad/s"), ("_m_s2", "m/s^2"), ("_m_s", "m/s"), ("_deg", "deg"), ("_rad", "rad"),

@@ -28,9 +28,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ilc_gcs.memory_client import MemoryClient
-from ilc_gcs.store import MemoryStore
-from ilc_gcs.zenoh_session import ZenohOptions, free_tcp_endpoint, open_session
+from ilc_gcs.memory.client import MemoryClient
+from ilc_gcs.memory.store import MemoryStore
+from protocol.zenoh_config import ZenohOptions, free_tcp_endpoint, open_session
 from protocol.records import RECORD_ENCODING, IterationRecord, decode_record, encode_record
 from protocol.summary import IterationSummary
 from protocol.zenoh_keys import iteration_key
@@ -118,7 +118,7 @@ def main() -> int:
     ep = free_tcp_endpoint()
     proc = None
     if not args.embedded:
-        proc = subprocess.Popen([sys.executable, "-m", "ilc_gcs.store.cli", "--root", str(root), "--zenoh-listen", ep],
+        proc = subprocess.Popen([sys.executable, "-m", "ilc_gcs.memory.store.cli", "--root", str(root), "--zenoh-listen", ep],
                                 stdout=subprocess.PIPE, text=True)
         assert proc.stdout is not None and "ready" in proc.stdout.readline()
     try:

@@ -5,9 +5,10 @@ import argparse
 import sys
 
 from protocol.signing import SigningOptions
+from protocol.zenoh_config import add_zenoh_arguments, options_from_args
 from sitl_plant.config import AUTOPILOTS, CLOCKS, DEFAULT_OUTS, DISTURBANCES, PlantConfig
 from sitl_plant.personality import CALIBRATIONS, Calibration
-from sitl_plant.zenoh_link import ZenohOptions
+from sitl_plant.zenoh_link import PlantZenohOptions
 
 DEFAULT_NOISE_POS_M, DEFAULT_NOISE_ATT_RAD = 0.005, 0.001
 
@@ -81,12 +82,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="with --signing-key: act on no unsigned frame (default: accept them, logged once)")
     sg.add_argument("--signing-state", metavar="FILE",
                     help="where signing timestamps survive a restart (default: KEY_FILE.state)")
-    z = p.add_argument_group("Zenoh telemetry (off unless an endpoint or config is given)")
-    z.add_argument("--zenoh-connect", action="append", default=[], metavar="ENDPOINT",
-                   help="connect to a Zenoh router or peer, e.g. tcp/127.0.0.1:7447 (repeatable)")
-    z.add_argument("--zenoh-listen", action="append", default=[], metavar="ENDPOINT",
-                   help="listen for Zenoh peers, e.g. tcp/127.0.0.1:7448 (repeatable)")
-    z.add_argument("--zenoh-config", metavar="FILE.json5", help="a Zenoh session config file")
+    add_zenoh_arguments(p, "Zenoh telemetry (off unless an endpoint or config is given)", listen_default="none")
+    z = p.add_argument_group("Zenoh vehicle")
     z.add_argument("--vehicle-id", help="vehicle name in the telemetry key (default: sys<sysid>)")
     z.add_argument("--telemetry-hz", type=float, default=20.0, help="state telemetry rate on Zenoh")
     z.add_argument("--learn-mission", default="mission",
@@ -122,8 +119,8 @@ def config_from_args(args: argparse.Namespace) -> PlantConfig:
         seed=args.seed, learn_attitude=args.learn_attitude, learn_duration_s=args.learn_duration_s, param_overrides=tuple(args.param),
         epoch_unix_s=args.epoch_unix_s, max_wall_s=args.max_wall_s,
         signing=SigningOptions(args.signing_key, args.require_signing, args.signing_state),
-        zenoh=ZenohOptions(tuple(args.zenoh_connect), tuple(args.zenoh_listen), args.zenoh_config, args.vehicle_id,
-                           args.telemetry_hz, args.learn_mission),
+        zenoh=PlantZenohOptions.from_session(options_from_args(args), args.vehicle_id, args.telemetry_hz,
+                                             args.learn_mission),
         attitude_delay_s=cal.attitude_delay_s if args.attitude_delay_ms is None else args.attitude_delay_ms * 1e-3,
         attitude_bandwidth_rad_s=cal.attitude_bandwidth_rad_s if args.attitude_bandwidth_rad_s is None
         else args.attitude_bandwidth_rad_s,

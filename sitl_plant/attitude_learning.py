@@ -2,11 +2,15 @@
 iteration reset, the eq. 4.78 laws' stored input fed to the 1 kHz loop at each control sample."""
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ilc_gcs.learning.attitude_learner import AttitudeLearner
 from ilc_gcs.learning.memory import IterationMemory
 from protocol import mavlink_profile as prof
+from protocol.records import IterationRecord
+from protocol.summary import IterationSummary
 from sitl_plant.params_table import ParamTable
 
 
@@ -45,6 +49,22 @@ class PlantAttitudeLearning:
         """The memory of the run committed at the last reset, once (for the Zenoh record)."""
         memory, self.committed = self.committed, None
         return memory
+
+    def record(self, memory: IterationMemory, vehicle_id: str, mission: str) -> IterationRecord:
+        """The attitude memory after iteration k (eq. 4.78 on u2..u4) as a ``protocol`` record: stored
+        inputs u2, u3 (N) and u4 (rad^2/s^2), the angle and angle-rate errors it learned from."""
+        names = ("phi", "theta", "psi")
+        errors = {f"e_{n}_rad": memory.e[:, j] for j, n in enumerate(names)}
+        errors.update({f"de_{n}_rad_s": memory.de[:, j] for j, n in enumerate(names)})
+        peak_deg = [float(np.degrees(np.max(np.abs(memory.e[:, j])))) for j in range(3)]
+        summary = IterationSummary(memory.k, math.nan, math.nan, math.nan, *peak_deg,
+                                   sim_time_s=float(memory.t_s[-1]), wall_time_s=0.0)
+        return IterationRecord(
+            vehicle_id=vehicle_id, mission=mission, k=memory.k, law="pd_on", gains=self.gains(),
+            schedule={"name": "const", "factor": memory.schedule_factor}, t_s=memory.t_s,
+            inputs={ch: memory.u[:, j] for j, ch in enumerate(memory.channels)}, errors=errors, summary=summary,
+            mission_params={"source": "sitl-plant --learn-attitude"},
+            vehicle_params={"loop": "attitude, eq. 4.78"}, loop="attitude")
 
     def discard(self) -> str | None:
         """The iteration was aborted: drop what it recorded. Returns the announcement, if any."""

@@ -5,7 +5,7 @@ import math
 from dataclasses import dataclass, field
 
 from protocol.signing import SigningOptions
-from sitl_plant.zenoh_link import ZenohOptions
+from sitl_plant.zenoh_link import PlantZenohOptions
 
 AUTOPILOTS = ("generic", "px4", "ardupilot")
 CLOCKS = ("realtime", "lockstep")
@@ -41,7 +41,7 @@ class PlantConfig:
     epoch_unix_s: float | None = None
     heartbeat_hz: float = 1.0
     max_wall_s: float | None = None
-    zenoh: ZenohOptions = field(default_factory=ZenohOptions)
+    zenoh: PlantZenohOptions = field(default_factory=PlantZenohOptions)
     signing: SigningOptions = field(default_factory=SigningOptions)
     # a real autopilot's attitude response and estimator on top of ours (command_shaping.py; --calibrated)
     attitude_delay_s: float = 0.0

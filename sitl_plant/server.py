@@ -129,7 +129,7 @@ class PlantServer:
         learning = self.vehicle.learning
         committed = learning.take_committed() if learning is not None else None
         if committed is not None and self.telemetry is not None:
-            self.telemetry.put_attitude_memory(committed, learning.gains())
+            self.telemetry.put_record(learning.record(committed, self.telemetry.vehicle_id, self.telemetry.mission))
         t0_ms = self.vehicle.t_us // 1000
         self.vehicle.outbox.append(StatusText(mavlink.MAV_SEVERITY_INFO,
                                               f"{prof.RESET_STATUSTEXT_PREFIX}: t=0 at boot {t0_ms} ms"))

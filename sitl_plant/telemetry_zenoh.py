@@ -4,11 +4,10 @@ The plant calls ``offer`` / ``offer_state`` from its physics loop; that only swa
 under a lock (no I/O, no encoding), so the plant never blocks on the network. A daemon thread
 encodes the newest sample and puts it on ``mavilc/<vehicle>/telemetry/state`` with congestion
 control DROP at ``rate_hz``; samples in between are skipped, not queued.
-Imports only ``protocol`` and ``zenoh`` (the plant must not depend on the ground station).
+Imports only ``protocol`` and ``zenoh``; the session is opened with ``protocol.zenoh_config``.
 """
 from __future__ import annotations
 
-import json
 import threading
 import time
 from dataclasses import asdict, is_dataclass
@@ -20,23 +19,6 @@ from protocol.records import JSON_ENCODING
 from protocol.telemetry import TelemetrySample, encode_telemetry
 from protocol.types import AttitudeThrustTarget, VehicleState
 from protocol.zenoh_keys import telemetry_key, validate_chunk
-
-
-def plant_zenoh_config(connect: Sequence[str] = (), listen: Sequence[str] = (),
-                       config_file: str | None = None) -> zenoh.Config:
-    """Loopback peer with multicast scouting off (or ``config_file``), as the ground station uses."""
-    if config_file is not None:
-        cfg = zenoh.Config.from_file(config_file)
-        if connect:
-            cfg.insert_json5("connect/endpoints", json.dumps(list(connect)))
-        return cfg
-    cfg = zenoh.Config()
-    # a listener-less peer behind a router is not routed to; a client is (see ilc_gcs.zenoh_session)
-    cfg.insert_json5("mode", '"client"' if connect and not listen else '"peer"')
-    cfg.insert_json5("scouting/multicast/enabled", "false")
-    cfg.insert_json5("listen/endpoints", json.dumps(list(listen)))
-    cfg.insert_json5("connect/endpoints", json.dumps(list(connect)))
-    return cfg
 
 
 class TelemetryPublisher:

@@ -17,11 +17,11 @@ import numpy as np
 import pytest
 
 from gcs_process import gcs_command, max_errors, read_report, start_plant, stop
-from ilc_gcs.fly.memory_sync import RecordContext
+from ilc_gcs.memory.sync import RecordContext
 from ilc_gcs.learning.memory import IterationMemory
 from ilc_gcs.learning.quad_learner import CHANNELS
-from ilc_gcs.store import DiskStore
-from ilc_gcs.zenoh_session import ZenohOptions, free_tcp_endpoint, open_session
+from ilc_gcs.memory.store import DiskStore
+from protocol.zenoh_config import ZenohOptions, free_tcp_endpoint, open_session
 from memory_process import PLANT, fly, received_by_plant, stored_files, stored_records
 from plant_process import free_udp_port
 from protocol.records import _frame, _header, encode_record

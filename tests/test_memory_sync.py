@@ -1,4 +1,4 @@
-"""IterationMemory <-> IterationRecord (ilc_gcs.fly.memory_sync): exact round trip, warm start, refusals.
+"""IterationMemory <-> IterationRecord (ilc_gcs.memory.sync): exact round trip, warm start, refusals.
 
 The memory comes from a real learner flown in process (take-off, eq. 5.2 disturbance), so the
 schedule state, the errors and the clipped inputs are what the ground station really stores.
@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ilc_gcs.fly.memory_sync import (
+from ilc_gcs.memory.sync import (
     CHANNEL_UNITS, MemoryMismatchError, RecordContext, memory_from_record, warm_memory_from_record,
 )
 from ilc_gcs.fly.mission import place_mission
@@ -107,7 +107,7 @@ def test_records_that_do_not_fit_are_refused_with_the_reason() -> None:
 
 
 def test_resume_is_refused_on_another_trajectory_with_the_same_grid() -> None:
-    from ilc_gcs.fly.memory_sync import check_same_trajectory, trajectory_digest
+    from ilc_gcs.memory.sync import check_same_trajectory, trajectory_digest
     from ilc_gcs.missions.base import time_grid
 
     t = time_grid(5.0, 0.01)

@@ -7,7 +7,7 @@ import sys
 from plant_process import PlantProcess
 from protocol import mavlink_profile as prof
 from test_zenoh_session import Proc, start_router
-from ilc_gcs.zenoh_session import free_tcp_endpoint
+from protocol.zenoh_config import free_tcp_endpoint
 
 
 def test_plant_telemetry_reaches_watch_through_a_router() -> None:
@@ -20,7 +20,7 @@ def test_plant_telemetry_reaches_watch_through_a_router() -> None:
         with PlantProcess(plant_args) as plant:
             ack = plant.command(prof.CMD_ITERATION_RESET, 3.0, 4.0, -5.0, 0.0, 1.0)
             assert ack.result == 0
-            watch = Proc([sys.executable, "-m", "ilc_gcs.memory_cli", "watch", "--no-summaries", "--count", "10",
+            watch = Proc([sys.executable, "-m", "ilc_gcs.memory.cli", "watch", "--no-summaries", "--count", "10",
                           "--duration", "20", "--vehicle", "os4a", "--zenoh-listen", "none", "--zenoh-connect", ep],
                          "watch")
             assert watch.p.wait(timeout=30) == 0, watch.err_lines
@@ -44,8 +44,8 @@ def test_plant_puts_its_attitude_memory_after_each_committed_iteration(tmp_path)
     ``attitude`` iteration record, which a separate store keeps (issue 5: 'so does the plant')."""
     import numpy as np
 
-    from ilc_gcs.memory_client import MemoryClient
-    from ilc_gcs.zenoh_session import open_session
+    from ilc_gcs.memory.client import MemoryClient
+    from protocol.zenoh_config import open_session
     from test_plant_flight import HOVER, lockstep_step, reset
     from test_zenoh_session import client_options, start_store
 

@@ -11,9 +11,9 @@ from pathlib import Path
 
 import pytest
 
-from ilc_gcs.memory_client import MemoryClient
-from ilc_gcs.store import DiskStore
-from ilc_gcs.zenoh_session import free_tcp_endpoint, open_session
+from ilc_gcs.memory.client import MemoryClient
+from ilc_gcs.memory.store import DiskStore
+from protocol.zenoh_config import free_tcp_endpoint, open_session
 from protocol.records import (
     RECORD_ENCODING, RecordCorruptError, RecordTruncatedError, decode_record, encode_record, encode_summary,
 )
@@ -25,10 +25,10 @@ from test_zenoh_session import Proc, client_options, start_router, start_store
 
 PUBLISHER = """
 import sys, time, math
-import zenoh
-from sitl_plant.telemetry_zenoh import TelemetryPublisher, plant_zenoh_config
+from sitl_plant.telemetry_zenoh import TelemetryPublisher
 from protocol.types import AttitudeThrustTarget, VehicleState
-session = zenoh.open(plant_zenoh_config(connect=[sys.argv[1]]))
+from protocol.zenoh_config import ZenohOptions, open_session
+session = open_session(ZenohOptions(listen=("none",), connect=(sys.argv[1],))).session
 pub = TelemetryPublisher(session, "quad7", rate_hz=40.0).start()
 print("publishing", flush=True)
 t0 = time.monotonic()
@@ -108,9 +108,9 @@ def test_plant_store_gcs_and_viewer_through_a_router(tmp_path: Path) -> None:
         procs.append(start_store(tmp_path, connect=ep))
         procs.append(Proc([sys.executable, "-c", PUBLISHER, ep], "plant-telemetry"))
         procs[-1].wait_line("publishing")
-        tele = Proc([sys.executable, "-m", "ilc_gcs.memory_cli", "watch", "--no-summaries", "--count", "5",
+        tele = Proc([sys.executable, "-m", "ilc_gcs.memory.cli", "watch", "--no-summaries", "--count", "5",
                      "--duration", "20", "--vehicle", "quad7", "--zenoh-listen", "none", "--zenoh-connect", ep], "watch")
-        summ = Proc([sys.executable, "-m", "ilc_gcs.memory_cli", "watch", "--no-telemetry", "--count", "1",
+        summ = Proc([sys.executable, "-m", "ilc_gcs.memory.cli", "watch", "--no-telemetry", "--count", "1",
                      "--duration", "20", "--zenoh-listen", "none", "--zenoh-connect", ep], "watch-summary")
         procs += [tele, summ]
         with open_session(client_options(ep)) as s:       # the ground station
@@ -129,7 +129,7 @@ def test_plant_store_gcs_and_viewer_through_a_router(tmp_path: Path) -> None:
         assert times == sorted(times) and times[-1] > times[0]
         assert all("omega 200.0 201.0 202.0 203.0 rad/s" in line and "roll_rad=0.01" in line for line in tele.lines)
         # the memory CLI, as yet another process behind the router
-        ls = Proc([sys.executable, "-m", "ilc_gcs.memory_cli", "memory", "ls", "quad1/square", "--timeout", "10",
+        ls = Proc([sys.executable, "-m", "ilc_gcs.memory.cli", "memory", "ls", "quad1/square", "--timeout", "10",
                    "--zenoh-listen", "none", "--zenoh-connect", ep], "memory-ls")
         procs.append(ls)
         assert ls.wait_done(timeout_s=20) == 0, ls.err_lines
@@ -140,8 +140,8 @@ def test_plant_store_gcs_and_viewer_through_a_router(tmp_path: Path) -> None:
 
 
 def test_memory_cli_on_a_store_directory(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from ilc_gcs.memory_cli import main
-    from ilc_gcs.store import DiskStore
+    from ilc_gcs.memory.cli import main
+    from ilc_gcs.memory.store import DiskStore
     disk = DiskStore(tmp_path / "store")
     for k in range(3):
         disk.put(iteration_key("quad1", "square", k), encode_record(make_record(k=k, seed=k)))
@@ -194,7 +194,7 @@ def test_watch_process_survives_malformed_samples_and_prints_the_next_valid_one(
         ],
     }
     with open_session() as s:
-        watcher = Proc([sys.executable, "-m", "ilc_gcs.memory_cli", "watch", "--vehicle", "quadw", "--count", "2",
+        watcher = Proc([sys.executable, "-m", "ilc_gcs.memory.cli", "watch", "--vehicle", "quadw", "--count", "2",
                         "--duration", "30", "--zenoh-listen", "none", "--zenoh-connect", s.listen[0]], "watch")
         try:
             reasons = [why for payloads in bad.values() for _, why in payloads]

@@ -14,9 +14,8 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from ilc_gcs.zenoh_session import (
-    ZenohConfigError, ZenohOptions, build_config, free_tcp_endpoint, open_router, open_session,
-)
+from ilc_gcs.memory.router import open_router
+from protocol.zenoh_config import ZenohConfigError, ZenohOptions, build_config, free_tcp_endpoint, open_session
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -75,7 +74,7 @@ class Proc:
 
 
 def start_store(root: Path, listen: str | None = None, connect: str | None = None) -> Proc:
-    args = [sys.executable, "-m", "ilc_gcs.store.cli", "--root", str(root)]
+    args = [sys.executable, "-m", "ilc_gcs.memory.store.cli", "--root", str(root)]
     args += ["--zenoh-listen", listen] if listen else ["--zenoh-listen", "none"]
     if connect:
         args += ["--zenoh-connect", connect]
@@ -90,7 +89,7 @@ def start_router(listen: str) -> Proc:
         proc = Proc(["zenohd", "--listen", listen, "--no-multicast-scouting"], "zenohd")
         _wait_port(listen)
         return proc
-    proc = Proc([sys.executable, "-m", "ilc_gcs.zenoh_session", "--listen", listen], "router")
+    proc = Proc([sys.executable, "-m", "ilc_gcs.memory.router", "--listen", listen], "router")
     proc.wait_line("listening on")
     return proc
 

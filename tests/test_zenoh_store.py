@@ -9,10 +9,10 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from ilc_gcs.memory_client import MemoryClient, MemoryUnavailableError, RecordNotFoundError
-from ilc_gcs.store import DiskStore, MemoryStore
-from ilc_gcs.store.disk import REJECTED_MAXLEN
-from ilc_gcs.zenoh_session import open_session
+from ilc_gcs.memory.client import MemoryClient, MemoryUnavailableError, RecordNotFoundError
+from ilc_gcs.memory.store import DiskStore, MemoryStore
+from ilc_gcs.memory.store.disk import REJECTED_MAXLEN
+from protocol.zenoh_config import open_session
 from protocol.records import (
     RECORD_ENCODING, RecordCorruptError, RecordError, RecordTruncatedError, RecordVersionError, _frame, _header,
     encode_record,

@@ -6,8 +6,8 @@ import math
 import threading
 import time
 
-from ilc_gcs.watch import watch
-from ilc_gcs.zenoh_session import open_session
+from ilc_gcs.memory.watch import watch
+from protocol.zenoh_config import open_session
 from protocol.records import encode_summary
 from protocol.summary import IterationSummary
 from protocol.telemetry import decode_telemetry

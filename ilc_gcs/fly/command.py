@@ -26,7 +26,7 @@ from ..missions import MISSION_NAMES, TrajectoryFileError, UnknownMissionError, 
 from ..report.observers import IterationObserver, request_observations
 from ..vehicles import VEHICLE_CHOICES, Px4Profile, SettleCriterion, select_profile
 from .memory_link import FlyMemory, MemorySetupError, add_memory_arguments, record_context
-from .memory_sync import trajectory_digest
+from ..memory.sync import trajectory_digest
 from .mission import ShiftedTrajectory, place_mission, resolve_mission
 from .output import profile_report, save_memory, table_text, write_failure_report, write_plots, write_report
 from .runner import FlyRunner, IterationSink, SafetyOptions

@@ -36,17 +36,17 @@ import numpy as np
 from numpy.typing import NDArray
 
 from protocol.records import RecordError
+from protocol.zenoh_config import OpenedSession, ZenohConfigError, add_zenoh_arguments, open_session, options_from_args
 from protocol.zenoh_keys import (
     InvalidKeyError, iteration_key, latest_key, mission_prefix, parse_vehicle_mission, summary_key, validate_chunk,
 )
 
 from ..learning.memory import IterationMemory
-from ..memory_client import MemoryClient, MemoryClientError
-from ..store import MemoryStore
-from ..store.cli import DEFAULT_ROOT
-from ..zenoh_session import OpenedSession, ZenohConfigError, add_zenoh_arguments, open_session, options_from_args
-from .memory_sync import (MemoryMismatchError, RecordContext, check_same_trajectory, memory_from_record,
-                          trajectory_digest, warm_memory_from_record)
+from ..memory.client import MemoryClient, MemoryClientError
+from ..memory.store import MemoryStore
+from ..memory.store.cli import DEFAULT_ROOT
+from ..memory.sync import (MemoryMismatchError, RecordContext, check_same_trajectory, memory_from_record,
+                           trajectory_digest, warm_memory_from_record)
 from .runner import IterationAborted, IterationSink
 
 DEFAULT_TIMEOUT_S = 10.0

@@ -21,8 +21,9 @@ from pathlib import Path
 
 import zenoh
 
-from ilc_gcs.store.disk import REFUSED_ENCODING, DiskStore, Rejected, validate_payload
+from ilc_gcs.memory.store.disk import DiskStore, validate_payload
 from protocol.records import JSON_ENCODING, RECORD_ENCODING, RecordError
+from protocol.store_refusal import REFUSED_ENCODING, Rejected
 from protocol.zenoh_keys import STORE_KEY_EXPR, InvalidKeyError
 
 log = logging.getLogger("mavilc.store")

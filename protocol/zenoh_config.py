@@ -1,31 +1,31 @@
-"""Opening Zenoh sessions: an embedded loopback peer by default, a router deployment on request.
+"""Zenoh sessions for every mavilc process: one options class, one config builder, one argument group.
 
-Default: ``mode=peer``, multicast scouting off (nothing leaves loopback, safe for CI), listening on
+The plant, the ground station, ``mavilc-store`` and the tools open their sessions here. Default:
+``mode=peer``, multicast scouting off (nothing leaves loopback, safe for CI), listening on
 ``tcp/127.0.0.1:<port>`` (a free port unless given). ``--zenoh-connect tcp/HOST:7447`` adds
 endpoints to connect to (a router, or another peer); ``--zenoh-config FILE.json5`` replaces all of
-it by a Zenoh configuration file. A peer told not to listen (``--zenoh-listen none``) that connects
-somewhere runs as a Zenoh client, since peers route nothing to a listener-less peer. ``python -m ilc_gcs.zenoh_session --listen tcp/127.0.0.1:7447``
-runs a Python Zenoh router (what the tests start when zenohd is absent).
+it by a Zenoh configuration file (TLS, user/password: ``docs/zenoh.md``). A peer told not to listen
+(``--zenoh-listen none``) that connects somewhere runs as a Zenoh client, since peers route nothing
+to a listener-less peer (zenoh 1.x).
 """
 from __future__ import annotations
 
 import argparse
 import json
-import signal
 import socket
-import sys
-import threading
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal, Sequence
+from typing import Literal
 
 import zenoh
 
 Mode = Literal["peer", "router", "client"]
+NO_LISTENER = ("none",)
+_PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws", "unixsock-stream")
 
 
 class ZenohConfigError(ValueError):
-    """Bad session options: an unreadable config file or a malformed endpoint."""
+    """Bad session options: an unreadable config file, a malformed endpoint, a session Zenoh refused."""
 
 
 def free_tcp_port(host: str = "127.0.0.1") -> int:
@@ -35,16 +35,17 @@ def free_tcp_port(host: str = "127.0.0.1") -> int:
         return int(s.getsockname()[1])
 
 
-def free_tcp_endpoint(host: str = "127.0.0.1") -> str:
-    """A tcp/127.0.0.1:<port> endpoint on a port that is free now."""
-    return f"tcp/{host}:{free_tcp_port(host)}"
+def free_tcp_endpoint(host: str = "127.0.0.1", proto: str = "tcp") -> str:
+    """A ``<proto>/127.0.0.1:<port>`` endpoint on a TCP port that is free now (tcp or tls)."""
+    return f"{proto}/{host}:{free_tcp_port(host)}"
 
 
-def _check_endpoint(endpoint: str) -> str:
+def check_endpoint(endpoint: str) -> str:
+    """Return ``endpoint`` if it looks like ``proto/HOST:PORT``, else raise ``ZenohConfigError``."""
     proto, _, rest = endpoint.partition("/")
-    if proto not in ("tcp", "udp", "tls", "quic", "ws", "unixsock-stream") or not rest:
+    if proto not in _PROTOCOLS or not rest:
         raise ZenohConfigError(f"bad Zenoh endpoint {endpoint!r}: expected e.g. tcp/127.0.0.1:7447")
-    if proto in ("tcp", "udp", "tls", "quic", "ws"):
+    if proto != "unixsock-stream":
         host, sep, port = rest.rpartition(":")
         if not sep or not host or not port.split("#")[0].isdigit():
             raise ZenohConfigError(f"bad Zenoh endpoint {endpoint!r}: expected {proto}/HOST:PORT")
@@ -53,7 +54,7 @@ def _check_endpoint(endpoint: str) -> str:
 
 @dataclass(frozen=True)
 class ZenohOptions:
-    """How to open a session; the defaults give a loopback-only peer."""
+    """How to open a session; the defaults give a loopback-only peer on a free port."""
 
     mode: Mode = "peer"
     listen: tuple[str, ...] = ()          # empty: listen on tcp/127.0.0.1:<free port>; ("none",): no listener
@@ -64,13 +65,19 @@ class ZenohOptions:
         if self.mode not in ("peer", "router", "client"):
             raise ZenohConfigError(f"unknown Zenoh mode {self.mode!r}")
         for ep in self.connect:
-            _check_endpoint(ep)
+            check_endpoint(ep)
         for ep in self.listen:
             if ep != "none":
-                _check_endpoint(ep)
+                check_endpoint(ep)
+
+    @property
+    def explicit(self) -> bool:
+        """True if an endpoint or a config file was given (the plant's Zenoh side is off otherwise)."""
+        return bool(self.connect or self.listen or self.config_file)
 
     def resolved_listen(self) -> tuple[str, ...]:
-        if self.listen == ("none",) or self.mode == "client":
+        """The endpoints to listen on: none, the given ones, or one free loopback port."""
+        if self.listen == NO_LISTENER or self.mode == "client":
             return ()
         return self.listen or (free_tcp_endpoint(),)
 
@@ -111,6 +118,7 @@ class OpenedSession:
     listen: tuple[str, ...]
 
     def close(self) -> None:
+        """Close the session (idempotent)."""
         if not self.session.is_closed():
             self.session.close()
 
@@ -130,48 +138,21 @@ def open_session(options: ZenohOptions | None = None) -> OpenedSession:
         raise ZenohConfigError(f"cannot open Zenoh session: {exc}") from exc
 
 
-def open_router(listen: str) -> OpenedSession:
-    """A Python Zenoh router listening on ``listen`` (for tests and single-machine deployments)."""
-    return open_session(ZenohOptions(mode="router", listen=(_check_endpoint(listen),)))
-
-
-def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
+def add_zenoh_arguments(parser: argparse.ArgumentParser, title: str = "zenoh",
+                        listen_default: str = "tcp/127.0.0.1:<free port>") -> None:
     """``--zenoh-connect``, ``--zenoh-listen``, ``--zenoh-config``, ``--zenoh-mode`` on any command."""
-    g = parser.add_argument_group("zenoh")
+    g = parser.add_argument_group(title)
     g.add_argument("--zenoh-connect", action="append", default=[], metavar="ENDPOINT",
-                   help="connect to this endpoint (a router, e.g. tcp/HOST:7447); repeatable")
+                   help="connect to this endpoint (a router, e.g. tcp/HOST:7447 or tls/HOST:7447); repeatable")
     g.add_argument("--zenoh-listen", action="append", default=[], metavar="ENDPOINT",
-                   help="listen on this endpoint (default tcp/127.0.0.1:<free port>; 'none' for no listener)")
+                   help=f"listen on this endpoint (default {listen_default}; 'none' for no listener); repeatable")
     g.add_argument("--zenoh-config", type=Path, default=None, metavar="FILE.json5",
-                   help="Zenoh configuration file; replaces the loopback defaults")
+                   help="Zenoh configuration file (TLS, user/password: docs/zenoh.md); replaces the loopback defaults")
     g.add_argument("--zenoh-mode", choices=("peer", "client", "router"), default="peer",
                    help="Zenoh node mode (default peer)")
 
 
 def options_from_args(args: argparse.Namespace) -> ZenohOptions:
-    """Session options from the parsed --zenoh-* arguments."""
+    """Session options from the parsed --zenoh-* arguments (``ZenohConfigError`` if malformed)."""
     return ZenohOptions(mode=args.zenoh_mode, listen=tuple(args.zenoh_listen),
                         connect=tuple(args.zenoh_connect), config_file=args.zenoh_config)
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Run a Zenoh router until SIGINT/SIGTERM."""
-    p = argparse.ArgumentParser(prog="python -m ilc_gcs.zenoh_session", description=main.__doc__)
-    p.add_argument("--listen", default="tcp/127.0.0.1:7447", help="router endpoint (default tcp/127.0.0.1:7447)")
-    args = p.parse_args(argv)
-    stop = threading.Event()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, lambda *_: stop.set())
-    try:
-        router = open_router(args.listen)
-    except ZenohConfigError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    print(f"zenoh router {router.session.zid()} listening on {args.listen}", flush=True)
-    with router:
-        stop.wait()
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

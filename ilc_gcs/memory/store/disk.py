@@ -7,24 +7,22 @@ sees either the previous file or the complete new one, never a partial one.
 """
 from __future__ import annotations
 
-import json
 import logging
 import os
 import threading
 from collections import deque
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
 
 import zenoh
 
 from protocol.records import RecordError, RecordSchemaError, decode_record, decode_summary
+from protocol.store_refusal import Rejected
 from protocol.zenoh_keys import ROOT, InvalidKeyError, MemoryKey, parse_memory_key
 
 log = logging.getLogger("mavilc.store")
 TMP_SUFFIX = ".tmp"
 REJECTED_MAXLEN = 256          # how many refusals the store remembers (newest first out of the deque's end)
-REFUSED_ENCODING = "application/json;mavilc.store.refused"   # Zenoh encoding of a refusal error reply
 
 
 def validate_payload(key: str, payload: bytes) -> MemoryKey:
@@ -48,35 +46,6 @@ def _fsync_dir(path: Path) -> None:
         os.fsync(fd)
     finally:
         os.close(fd)
-
-
-@dataclass(frozen=True)
-class Rejected:
-    """A payload or file the store refused, and why (kept for the operator and the tests).
-
-    ``kind`` is the name of the exception that refused it (``RecordCorruptError``, ``OSError`` ...).
-    """
-
-    key: str
-    reason: str
-    kind: str = "RecordError"
-
-    def error_payload(self) -> bytes:
-        """The body of the error reply to a query for this key (encoding ``REFUSED_ENCODING``)."""
-        return json.dumps({"error": "refused", "key": self.key, "kind": self.kind, "reason": self.reason},
-                          sort_keys=True).encode()
-
-    @classmethod
-    def from_error_payload(cls, payload: bytes) -> "Rejected":
-        """Parse ``error_payload()``; raise ``ValueError`` if it is not one."""
-        try:
-            d = json.loads(payload)
-        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise ValueError(f"not a store refusal: {exc}") from exc
-        if not isinstance(d, dict) or d.get("error") != "refused" or not all(
-                isinstance(d.get(name), str) for name in ("key", "kind", "reason")):
-            raise ValueError(f"not a store refusal: {payload[:120]!r}")
-        return cls(d["key"], d["reason"], d["kind"])
 
 
 class DiskStore:

@@ -6,7 +6,7 @@ those exact bytes back, so once it returns the record is on disk. ``latest`` the
 the last completed iteration. Every record fetched is fully validated (checksum, version, lengths,
 finite values, key matches content); a bad one raises a ``RecordError`` naming the key, it is
 never returned. When the store refused the stored file of a key (``mavilc-store`` answers with an
-error reply, see ``ilc_gcs.store.service``), ``latest`` / ``get`` raise the ``RecordError``
+error reply, see ``ilc_gcs.memory.store.service``, ``protocol.store_refusal``), ``latest`` / ``get`` raise the ``RecordError``
 subclass of the store's reason instead of reporting "no memory".
 """
 from __future__ import annotations
@@ -16,11 +16,10 @@ from typing import Callable
 
 import zenoh
 
-from ilc_gcs.store.disk import REFUSED_ENCODING, Rejected
 from protocol.records import (
-    JSON_ENCODING, RECORD_ENCODING, IterationRecord, RecordCorruptError, RecordError, RecordSchemaError,
-    RecordTruncatedError, RecordVersionError, decode_record, encode_record, encode_summary,
+    JSON_ENCODING, RECORD_ENCODING, IterationRecord, RecordError, decode_record, encode_record, encode_summary,
 )
+from protocol.store_refusal import REFUSED_ENCODING, Rejected
 from protocol.summary import IterationSummary
 from protocol.zenoh_keys import (
     InvalidKeyError, iteration_key, iterations_selector, latest_key, mission_prefix, missions_selector,
@@ -46,21 +45,8 @@ class RecordNotFoundError(MemoryClientError, LookupError):
     """The store answered but holds no record at that key."""
 
 
-_REFUSAL_ERRORS: dict[str, type[RecordError]] = {
-    cls.__name__: cls for cls in (RecordTruncatedError, RecordCorruptError, RecordVersionError, RecordSchemaError)}
-
-
 def _rewrap(exc: RecordError, key: str) -> RecordError:
     return type(exc)(f"{key}: {exc}")
-
-
-def refusal_error(refused: Rejected) -> RecordError:
-    """The ``RecordError`` subclass for a store's refusal of a stored file (I/O errors: corrupt)."""
-    if refused.kind in _REFUSAL_ERRORS:
-        cls = _REFUSAL_ERRORS[refused.kind]
-    else:            # a plain RecordError (key does not match content) is schema; OSError etc. corrupt
-        cls = RecordSchemaError if refused.kind == "RecordError" else RecordCorruptError
-    return cls(f"{refused.key}: the store refused its file: {refused.reason}")
 
 
 class MemoryClient:
@@ -117,7 +103,7 @@ class MemoryClient:
         if not samples:
             for r in refused:
                 if r.key == key:
-                    raise refusal_error(r)
+                    raise r.error()
             return None
         return self._decode(key, samples[-1].payload.to_bytes())
 

@@ -15,9 +15,9 @@ from typing import Iterator
 
 import numpy as np
 
-from ilc_gcs.memory_client import MemoryClient, MemoryClientError
-from ilc_gcs.watch import watch
-from ilc_gcs.zenoh_session import ZenohConfigError, add_zenoh_arguments, open_session, options_from_args
+from ilc_gcs.memory.client import MemoryClient, MemoryClientError
+from ilc_gcs.memory.watch import watch
+from protocol.zenoh_config import ZenohConfigError, add_zenoh_arguments, open_session, options_from_args
 from protocol.records import IterationRecord, RecordError, encode_record
 from protocol.zenoh_keys import InvalidKeyError, parse_vehicle_mission
 
@@ -27,7 +27,7 @@ def _client(args: argparse.Namespace) -> Iterator[MemoryClient]:
     with open_session(options_from_args(args)) as opened:
         store = None
         if getattr(args, "store_root", None) is not None:
-            from ilc_gcs.store import MemoryStore
+            from ilc_gcs.memory.store import MemoryStore
             store = MemoryStore(opened.session, args.store_root).start()
         try:
             yield MemoryClient(opened.session, timeout_s=args.timeout)
@@ -237,8 +237,8 @@ def add_watch_parser(subparsers: argparse._SubParsersAction) -> argparse.Argumen
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Standalone ``python -m ilc_gcs.memory_cli memory ...|watch ...`` (same as under ``ilc-gcs``)."""
-    p = argparse.ArgumentParser(prog="python -m ilc_gcs.memory_cli", description=__doc__)
+    """Standalone ``python -m ilc_gcs.memory.cli memory ...|watch ...`` (same as under ``ilc-gcs``)."""
+    p = argparse.ArgumentParser(prog="python -m ilc_gcs.memory.cli", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
     add_memory_parser(sub)
     add_watch_parser(sub)

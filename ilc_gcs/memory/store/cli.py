@@ -9,8 +9,8 @@ import threading
 from pathlib import Path
 from typing import Sequence
 
-from ilc_gcs.store.service import MemoryStore
-from ilc_gcs.zenoh_session import ZenohConfigError, add_zenoh_arguments, open_session, options_from_args
+from ilc_gcs.memory.store.service import MemoryStore
+from protocol.zenoh_config import ZenohConfigError, add_zenoh_arguments, open_session, options_from_args
 from protocol.zenoh_keys import STORE_KEY_EXPR
 
 DEFAULT_ROOT = Path.home() / ".local" / "share" / "mavilc" / "store"
