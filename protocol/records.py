@@ -1,15 +1,20 @@
 """Payload schemas carried over Zenoh: the iteration record (binary) and small JSON payloads.
 
-Iteration record, schema version 1, all integers little-endian::
+Iteration record, schema version 2, all integers little-endian::
 
     0   4s  magic b"MVIL"
-    4   u16 schema version
-    6   u16 flags (0)
+    4   u16 schema version (1 or 2)
+    6   u16 flags: bit 0 = signed (version 2 only; version 1 records are always unsigned)
     8   u32 header length H (UTF-8 JSON, space-padded so the data starts 8-byte aligned)
     12  u32 data length D
     16  H   header: identity, law, gains, schedule, summary, parameters, units, array table
     16+H D  arrays: raw float64 little-endian, one after another, in the order of the table
+    ..  40  signed only: 8-byte key id (SHA-256(key)[:8]) + HMAC-SHA256(key, every byte before the HMAC)
     ..  32  SHA-256 of every byte before it
+
+The SHA-256 proves integrity; the HMAC with the fleet key (``--memory-key``, the key-file rules
+of ``protocol.signing``) proves a key holder wrote it (``verify_record``; docs/zenoh.md says why
+HMAC and not Ed25519). A version 1 record reads as ``"unsigned"``.
 
 No pickle: the header is JSON and the arrays are raw IEEE-754 doubles, so any language can read it.
 JSON payloads (summary, telemetry) are ``{"schema", "version", "units", "body", "crc32"}`` envelopes
@@ -18,6 +23,7 @@ whose CRC32 covers the canonical (sorted, compact) JSON of ``body``.
 from __future__ import annotations
 
 import hashlib
+import hmac
 import json
 import math
 import re
@@ -29,25 +35,44 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from protocol.json_payloads import (JSON_ENCODING, SUMMARY_SCHEMA, SUMMARY_UNITS, _summary_from_json,
-                                    _summary_to_json, decode_json_payload, decode_summary, encode_json_payload,
-                                    encode_summary)
-from protocol.record_errors import (RecordCorruptError, RecordError, RecordSchemaError, RecordTruncatedError,
-                                    RecordVersionError)
+from protocol.json_payloads import (
+    JSON_ENCODING,
+    SUMMARY_SCHEMA,
+    SUMMARY_UNITS,
+    _summary_from_json,
+    _summary_to_json,
+    decode_json_payload,
+    decode_summary,
+    encode_json_payload,
+    encode_summary,
+)
+from protocol.record_errors import (
+    RecordCorruptError,
+    RecordError,
+    RecordSchemaError,
+    RecordSignatureError,
+    RecordTruncatedError,
+    RecordVersionError,
+)
 from protocol.summary import IterationSummary
 from protocol.zenoh_keys import LOOPS, validate_chunk
 
 __all__ = ["IterationRecord", "encode_record", "decode_record", "unit_for", "KNOWN_UNITS", "RECORD_ENCODING",
            "JSON_ENCODING", "RecordError", "RecordTruncatedError", "RecordCorruptError", "RecordVersionError",
-           "RecordSchemaError", "encode_json_payload", "decode_json_payload", "encode_summary", "decode_summary",
+           "RecordSchemaError", "RecordSignatureError", "verify_record", "record_signer", "key_id",
+           "encode_json_payload", "decode_json_payload", "encode_summary", "decode_summary",
            "SUMMARY_SCHEMA", "SUMMARY_UNITS"]
 
 RECORD_MAGIC = b"MVIL"
-RECORD_SCHEMA_VERSION = 1
-KNOWN_RECORD_VERSIONS = frozenset({1})
+RECORD_SCHEMA_VERSION = 2
+KNOWN_RECORD_VERSIONS = frozenset({1, 2})
+FLAG_SIGNED = 0x0001
+UNSIGNED = "unsigned"
 RECORD_ENCODING = "application/x-mavilc-iteration-record"   # Zenoh encoding of record payloads
 _PREFIX = struct.Struct("<4sHHII")
 _DIGEST_LEN = 32
+_KEY_ID_LEN = 8
+_SIGNATURE_LEN = _KEY_ID_LEN + 32
 _F8 = np.dtype("<f8")
 
 # Default units, used only when a producer gives none (decoding always uses the units in the record).
@@ -210,18 +235,77 @@ def _header(record: IterationRecord) -> tuple[dict[str, Any], list[NDArray[np.fl
     return header, arrays
 
 
-def _frame(header: dict[str, Any], arrays: list[NDArray[np.float64]], version: int) -> bytes:
+def key_id(key: bytes) -> bytes:
+    """The 8-byte id of a fleet key a signed record names (SHA-256 of the key, truncated): says which
+    key signed it without revealing the key."""
+    return hashlib.sha256(key).digest()[:_KEY_ID_LEN]
+
+
+def _frame(header: dict[str, Any], arrays: list[NDArray[np.float64]], version: int, key: bytes | None = None) -> bytes:
     head = json.dumps(header, sort_keys=True, separators=(",", ":"), allow_nan=False).encode()
     head += b" " * (-(len(head) + _PREFIX.size) % 8)
     data = b"".join(np.ascontiguousarray(a, dtype=_F8).tobytes() for a in arrays)
-    body = _PREFIX.pack(RECORD_MAGIC, version, 0, len(head), len(data)) + head + data
+    flags = 0 if key is None else FLAG_SIGNED
+    body = _PREFIX.pack(RECORD_MAGIC, version, flags, len(head), len(data)) + head + data
+    if key is not None:
+        body += key_id(key)
+        body += hmac.new(key, body, hashlib.sha256).digest()
     return body + hashlib.sha256(body).digest()
 
 
-def encode_record(record: IterationRecord) -> bytes:
-    """Serialize a record (deterministic: the same record always gives the same bytes)."""
+def encode_record(record: IterationRecord, key: bytes | None = None) -> bytes:
+    """Serialize a record (deterministic: the same record and key always give the same bytes);
+    with a fleet ``key``, signed (HMAC-SHA256, schema version 2)."""
+    if key is not None and record.schema_version < 2:
+        raise RecordVersionError("a version 1 record cannot be signed: re-create it with schema_version 2")
     header, arrays = _header(record)
-    return _frame(header, arrays, record.schema_version)
+    return _frame(header, arrays, record.schema_version, key)
+
+
+def _split(buf: bytes) -> tuple[bytes, bytes | None, int, int]:
+    """Check framing and SHA-256: (bytes the HMAC covers, the 40-byte signature block or None, H, D)."""
+    if len(buf) < _PREFIX.size:
+        raise RecordTruncatedError(f"record truncated: {len(buf)} bytes, the fixed prefix alone is {_PREFIX.size}")
+    magic, version, flags, head_len, data_len = _PREFIX.unpack_from(buf)
+    if magic != RECORD_MAGIC:
+        raise RecordCorruptError(f"not an iteration record: magic {magic!r}, expected {RECORD_MAGIC!r}")
+    signed = version >= 2 and bool(flags & FLAG_SIGNED)
+    end = _PREFIX.size + head_len + data_len
+    total = end + (_SIGNATURE_LEN if signed else 0) + _DIGEST_LEN
+    if len(buf) < total:
+        raise RecordTruncatedError(f"record truncated: {len(buf)} of {total} bytes")
+    if len(buf) > total:
+        raise RecordCorruptError(f"record corrupt: {len(buf) - total} trailing bytes after the checksum")
+    if hashlib.sha256(buf[:-_DIGEST_LEN]).digest() != buf[-_DIGEST_LEN:]:
+        raise RecordCorruptError("record corrupt: SHA-256 checksum mismatch")
+    if version not in KNOWN_RECORD_VERSIONS:
+        raise RecordVersionError(
+            f"record has schema version {version}; this build reads {sorted(KNOWN_RECORD_VERSIONS)}")
+    if version >= 2 and flags & ~FLAG_SIGNED:
+        raise RecordCorruptError(f"record corrupt: unknown flags {flags:#06x}")
+    return buf[:end], (buf[end:end + _SIGNATURE_LEN] if signed else None), head_len, data_len
+
+
+def record_signer(payload: bytes | bytearray | memoryview) -> str:
+    """``"unsigned"``, or ``"hmac-sha256 key <id hex>"`` (framing and SHA-256 checked, not the HMAC)."""
+    _, signature, _, _ = _split(bytes(payload))
+    return UNSIGNED if signature is None else f"hmac-sha256 key {signature[:_KEY_ID_LEN].hex()}"
+
+
+def verify_record(payload: bytes | bytearray | memoryview, key: bytes) -> IterationRecord:
+    """Decode a record and check it was signed with the fleet ``key``; ``RecordSignatureError`` if it is
+    unsigned, names another key, or its HMAC does not verify (forged or altered)."""
+    buf = bytes(payload)
+    body, signature, _, _ = _split(buf)
+    if signature is None:
+        raise RecordSignatureError("record is unsigned; --memory-key accepts only records signed with the fleet key")
+    if signature[:_KEY_ID_LEN] != key_id(key):
+        raise RecordSignatureError(f"record is signed with another key (key id {signature[:_KEY_ID_LEN].hex()}, "
+                                   f"the fleet key's is {key_id(key).hex()})")
+    expected = hmac.new(key, body + signature[:_KEY_ID_LEN], hashlib.sha256).digest()
+    if not hmac.compare_digest(expected, signature[_KEY_ID_LEN:]):
+        raise RecordSignatureError("record signature does not verify: forged or altered")
+    return decode_record(buf)
 
 
 def _field(header: dict[str, Any], name: str, kind: type | tuple[type, ...]) -> Any:
@@ -236,22 +320,8 @@ def _field(header: dict[str, Any], name: str, kind: type | tuple[type, ...]) -> 
 def decode_record(payload: bytes | bytearray | memoryview) -> IterationRecord:
     """Parse and fully validate a record; raise a ``RecordError`` subclass, never return bad data."""
     buf = bytes(payload)
-    if len(buf) < _PREFIX.size:
-        raise RecordTruncatedError(f"record truncated: {len(buf)} bytes, the fixed prefix alone is {_PREFIX.size}")
-    magic, version, _flags, head_len, data_len = _PREFIX.unpack_from(buf)
-    if magic != RECORD_MAGIC:
-        raise RecordCorruptError(f"not an iteration record: magic {magic!r}, expected {RECORD_MAGIC!r}")
-    total = _PREFIX.size + head_len + data_len + _DIGEST_LEN
-    if len(buf) < total:
-        raise RecordTruncatedError(f"record truncated: {len(buf)} of {total} bytes")
-    if len(buf) > total:
-        raise RecordCorruptError(f"record corrupt: {len(buf) - total} trailing bytes after the checksum")
-    body, digest = buf[:-_DIGEST_LEN], buf[-_DIGEST_LEN:]
-    if hashlib.sha256(body).digest() != digest:
-        raise RecordCorruptError("record corrupt: SHA-256 checksum mismatch")
-    if version not in KNOWN_RECORD_VERSIONS:
-        raise RecordVersionError(
-            f"record has schema version {version}; this build reads {sorted(KNOWN_RECORD_VERSIONS)}")
+    body, _, head_len, _ = _split(buf)
+    version = _PREFIX.unpack_from(buf)[1]
     try:
         header = json.loads(body[_PREFIX.size:_PREFIX.size + head_len])
     except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:

@@ -9,8 +9,14 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 
-from protocol.record_errors import (RecordCorruptError, RecordError, RecordSchemaError, RecordSignatureError,
-                                    RecordTruncatedError, RecordVersionError)
+from protocol.record_errors import (
+    RecordCorruptError,
+    RecordError,
+    RecordSchemaError,
+    RecordSignatureError,
+    RecordTruncatedError,
+    RecordVersionError,
+)
 
 REFUSED_ENCODING = "application/json;mavilc.store.refused"   # Zenoh encoding of a refusal error reply
 _REFUSAL_ERRORS: dict[str, type[RecordError]] = {

@@ -120,7 +120,7 @@ class OpenedSession:
     def close(self) -> None:
         """Close the session (idempotent)."""
         if not self.session.is_closed():
-            self.session.close()
+            self.session.close()  # type: ignore[no-untyped-call]  # zenoh's stub leaves Session.close untyped
 
     def __enter__(self) -> "OpenedSession":
         return self

@@ -5,6 +5,7 @@ import argparse
 import sys
 
 from protocol.signing import SigningOptions
+from protocol.memory_key import add_memory_key_argument
 from protocol.zenoh_config import add_zenoh_arguments, options_from_args
 from sitl_plant.config import AUTOPILOTS, CLOCKS, DEFAULT_OUTS, DISTURBANCES, PlantConfig
 from sitl_plant.personality import CALIBRATIONS, Calibration
@@ -84,6 +85,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="where signing timestamps survive a restart (default: KEY_FILE.state)")
     add_zenoh_arguments(p, "Zenoh telemetry (off unless an endpoint or config is given)", listen_default="none")
     z = p.add_argument_group("Zenoh vehicle")
+    add_memory_key_argument(z)
     z.add_argument("--vehicle-id", help="vehicle name in the telemetry key (default: sys<sysid>)")
     z.add_argument("--telemetry-hz", type=float, default=20.0, help="state telemetry rate on Zenoh")
     z.add_argument("--learn-mission", default="mission",
@@ -120,7 +122,7 @@ def config_from_args(args: argparse.Namespace) -> PlantConfig:
         epoch_unix_s=args.epoch_unix_s, max_wall_s=args.max_wall_s,
         signing=SigningOptions(args.signing_key, args.require_signing, args.signing_state),
         zenoh=PlantZenohOptions.from_session(options_from_args(args), args.vehicle_id, args.telemetry_hz,
-                                             args.learn_mission),
+                                             args.learn_mission, args.memory_key),
         attitude_delay_s=cal.attitude_delay_s if args.attitude_delay_ms is None else args.attitude_delay_ms * 1e-3,
         attitude_bandwidth_rad_s=cal.attitude_bandwidth_rad_s if args.attitude_bandwidth_rad_s is None
         else args.attitude_bandwidth_rad_s,

@@ -9,9 +9,11 @@ to ``sys<sysid>``, the same default the ground station uses for its memory keys.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from pathlib import Path
 
 import zenoh
 
+from protocol.memory_key import load_memory_key
 from protocol.records import RECORD_ENCODING, IterationRecord, encode_record
 from protocol.zenoh_config import NO_LISTENER, ZenohOptions, open_session
 from protocol.zenoh_keys import iteration_key, latest_key, validate_chunk
@@ -26,14 +28,14 @@ class PlantZenohOptions:
     vehicle_id: str | None = None
     telemetry_hz: float = 20.0
     learn_mission: str = "mission"       # the mission name of the attitude-memory keys
+    memory_key_path: Path | None = None  # --memory-key: sign the attitude records with the fleet key
 
     @classmethod
     def from_session(cls, session: ZenohOptions, vehicle_id: str | None, telemetry_hz: float,
-                     learn_mission: str) -> "PlantZenohOptions":
+                     learn_mission: str, memory_key_path: Path | None = None) -> "PlantZenohOptions":
         """Zenoh on only if an endpoint or config was given; no listener unless one was."""
-        if not session.explicit:
-            return cls(None, vehicle_id, telemetry_hz, learn_mission)
-        return cls(replace(session, listen=session.listen or NO_LISTENER), vehicle_id, telemetry_hz, learn_mission)
+        on = replace(session, listen=session.listen or NO_LISTENER) if session.explicit else None
+        return cls(on, vehicle_id, telemetry_hz, learn_mission, memory_key_path)
 
     @property
     def enabled(self) -> bool:
@@ -51,15 +53,17 @@ class PlantTelemetry:
 
     def __init__(self, options: PlantZenohOptions, sysid: int) -> None:
         if options.session is None:
-            raise ValueError("PlantTelemetry needs Zenoh session options (--zenoh-connect/--zenoh-listen/--zenoh-config)")
+            raise ValueError("PlantTelemetry needs Zenoh options: --zenoh-connect, --zenoh-listen or --zenoh-config")
         self.vehicle_id = validate_chunk(options.vehicle_name(sysid), "vehicle id")
         self.mission = validate_chunk(options.learn_mission, "mission name")
+        self._fleet_key = load_memory_key(options.memory_key_path)
         self._opened = open_session(options.session)
         self.publisher = TelemetryPublisher(self._opened.session, self.vehicle_id, options.telemetry_hz).start()
 
     def put_record(self, record: IterationRecord) -> None:
-        """Put ``.../<mission>/attitude/iter/<k>`` then ``.../attitude/latest`` (what a store keeps)."""
-        payload = encode_record(record)
+        """Put ``.../<mission>/attitude/iter/<k>`` then ``.../attitude/latest`` (what a store keeps), signed
+        with the fleet key if one was given."""
+        payload = encode_record(record, self._fleet_key)
         for key in (iteration_key(record.vehicle_id, record.mission, record.k, record.loop),
                     latest_key(record.vehicle_id, record.mission, record.loop)):
             self._opened.session.put(key, payload, encoding=RECORD_ENCODING,

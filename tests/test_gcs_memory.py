@@ -145,11 +145,11 @@ def _corrupt(path: Path) -> str:
     return "SHA-256 checksum mismatch"
 
 
-def _version_2(path: Path) -> str:
+def _version_3(path: Path) -> str:
     from protocol.records import decode_record
     header, arrays = _header(decode_record(path.read_bytes()))
-    path.write_bytes(_frame(header, arrays, 2))                   # well framed, checksum right, version 2
-    return "record has schema version 2"
+    path.write_bytes(_frame(header, arrays, 3))                   # well framed, checksum right, version 3
+    return "record has schema version 3"
 
 
 @pytest.mark.parametrize("case", ["corrupt", "version", "unfit", "no-store", "external-corrupt"])
@@ -161,7 +161,7 @@ def test_bad_memory_is_refused_and_nothing_is_armed(tmp_path: Path, case: str) -
     if case == "corrupt":
         needle = _corrupt(root / key)
     elif case == "version":
-        needle = _version_2(root / key)
+        needle = _version_3(root / key)
     elif case == "unfit":                                         # the circle lasts 20 s: 2001 samples
         args = ["--mission", "circle", "--vehicle-id", "q2", "--store-root", str(root),
                 "--warm-start-from", "q1/takeoff"]

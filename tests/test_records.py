@@ -102,7 +102,7 @@ def test_unknown_version_is_refused_even_with_a_valid_checksum() -> None:
     with pytest.raises(RecordVersionError, match="schema version 7"):
         decode_record(data)
     with pytest.raises(RecordVersionError):
-        IterationRecord(**{**_fields(make_record()), "schema_version": 2})
+        IterationRecord(**{**_fields(make_record()), "schema_version": 3})
 
 
 def _reframe(mutate) -> bytes:  # type: ignore[no-untyped-def]

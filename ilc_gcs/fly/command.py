@@ -25,8 +25,8 @@ from ..link import LinkError, LinkOptions, VehicleLink
 from ..missions import MISSION_NAMES, TrajectoryFileError, UnknownMissionError, get_mission, sample_on_grid
 from ..report.observers import IterationObserver, request_observations
 from ..vehicles import VEHICLE_CHOICES, Px4Profile, SettleCriterion, select_profile
-from .memory_link import FlyMemory, MemorySetupError, add_memory_arguments, record_context
-from ..memory.sync import trajectory_digest
+from .memory_link import FlyMemory, MemorySetupError, add_memory_arguments, record_context, refuse_out_of_limits
+from ..memory.sync import InputLimits, trajectory_digest
 from .mission import ShiftedTrajectory, place_mission, resolve_mission
 from .output import profile_report, save_memory, table_text, write_failure_report, write_plots, write_report
 from .runner import FlyRunner, IterationSink, SafetyOptions
@@ -199,6 +199,8 @@ def _fly_connected(args: argparse.Namespace, plan: FlyPlan, memory: FlyMemory | 
             print(f"vehicle profile {profile.name}{' (lockstep)' if profile.lockstep else ''}, hover thrust "
                   f"{profile.thrust.hover_thrust_norm:.4f}, control rate {rate:g} Hz", flush=True)
             base_lcfg = _learner_config(args, cfg, profile.thrust.max_specific_thrust_m_s2)
+            refuse_out_of_limits(initial_memory, InputLimits(profile.thrust.max_specific_thrust_m_s2,
+                                                             safety.max_tilt_deg))      # nothing armed yet
             lcfg, tuned = base_lcfg, None
             response = default_response(profile.name)
             if response is not None:

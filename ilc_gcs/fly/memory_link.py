@@ -35,18 +35,34 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from protocol.memory_key import SigningKeyError, add_memory_key_argument, load_memory_key
 from protocol.records import RecordError
 from protocol.zenoh_config import OpenedSession, ZenohConfigError, add_zenoh_arguments, open_session, options_from_args
 from protocol.zenoh_keys import (
-    InvalidKeyError, iteration_key, latest_key, mission_prefix, parse_vehicle_mission, summary_key, validate_chunk,
+    InvalidKeyError,
+    iteration_key,
+    latest_key,
+    mission_prefix,
+    parse_vehicle_mission,
+    summary_key,
+    validate_chunk,
 )
 
 from ..learning.memory import IterationMemory
 from ..memory.client import MemoryClient, MemoryClientError
 from ..memory.store import MemoryStore
 from ..memory.store.cli import DEFAULT_ROOT
-from ..memory.sync import (MemoryMismatchError, RecordContext, check_same_trajectory, memory_from_record,
-                           trajectory_digest, warm_memory_from_record)
+from ..memory.sync import (
+    InputLimits,
+    MemoryLimitError,
+    MemoryMismatchError,
+    RecordContext,
+    check_input_limits,
+    check_same_trajectory,
+    memory_from_record,
+    trajectory_digest,
+    warm_memory_from_record,
+)
 from .runner import IterationAborted, IterationSink
 
 DEFAULT_TIMEOUT_S = 10.0
@@ -74,7 +90,8 @@ def _vehicle_mission(text: str) -> tuple[str, str]:
 def add_memory_arguments(parser: argparse.ArgumentParser) -> None:
     """--vehicle-id, --resume | --warm-start-from, --store-root | --no-store | --no-memory, --zenoh-*."""
     g = parser.add_argument_group("iteration memory (Zenoh)")
-    g.add_argument("--vehicle-id", type=_chunk, help="vehicle name in the memory keys (default: sys<MAVLink system id>)")
+    g.add_argument("--vehicle-id", type=_chunk,
+                   help="vehicle name in the memory keys (default: sys<MAVLink system id>)")
     start = g.add_mutually_exclusive_group()
     start.add_argument("--resume", action="store_true",
                        help="continue the mission after its last stored iteration (none stored: start at 1)")
@@ -88,6 +105,7 @@ def add_memory_arguments(parser: argparse.ArgumentParser) -> None:
     where.add_argument("--no-store", action="store_true",
                        help="no embedded store: use mavilc-store or a zenohd storage reached through Zenoh")
     where.add_argument("--no-memory", action="store_true", help="keep no iteration memory (no Zenoh session)")
+    add_memory_key_argument(g)
     g.add_argument("--memory-timeout", type=float, default=DEFAULT_TIMEOUT_S,
                    help=f"seconds to wait for the store to answer / confirm a record (default {DEFAULT_TIMEOUT_S:g})")
     add_zenoh_arguments(parser)
@@ -126,15 +144,27 @@ def record_context(vehicle_id: str, mission: str, learner: Any, lcfg: Any, profi
     return RecordContext(vehicle_id, mission, lcfg.law, gains, schedule, mission_params, vehicle_params)
 
 
+def refuse_out_of_limits(memory: IterationMemory | None, limits: InputLimits) -> None:
+    """Before arming, with or without a key: ``MemorySetupError`` if the starting memory's learned inputs exceed
+    the vehicle's limits (``check_input_limits``)."""
+    if memory is None:
+        return
+    try:
+        check_input_limits(memory, limits)
+    except MemoryLimitError as exc:
+        raise MemorySetupError(f"refusing the memory: {exc}") from exc
+
+
 class FlyMemory:
     """The ground station's Zenoh session, its embedded store (if any) and the memory client."""
 
-    def __init__(self, opened: OpenedSession, store: MemoryStore | None, args: argparse.Namespace) -> None:
+    def __init__(self, opened: OpenedSession, store: MemoryStore | None, args: argparse.Namespace,
+                 fleet_key: bytes | None = None) -> None:
         self.opened = opened
         self.store = store
         self.args = args
         self.timeout_s = float(args.memory_timeout)
-        self.client = MemoryClient(opened.session, timeout_s=self.timeout_s)
+        self.client = MemoryClient(opened.session, timeout_s=self.timeout_s, fleet_key=fleet_key)
         self.vehicle_id = ""
         self.mission = ""
 
@@ -148,23 +178,25 @@ class FlyMemory:
         if not (math.isfinite(args.memory_timeout) and args.memory_timeout > 0):
             raise MemorySetupError(f"--memory-timeout must be > 0, got {args.memory_timeout}")
         try:
+            fleet_key = load_memory_key(args.memory_key)
             opened = open_session(options_from_args(args))
-        except ZenohConfigError as exc:
+        except (ZenohConfigError, SigningKeyError) as exc:
             raise MemorySetupError(str(exc)) from exc
         store = None
         try:
             if not args.no_store:
                 root = args.store_root if args.store_root is not None else DEFAULT_ROOT
-                store = MemoryStore(opened.session, root).start()
+                store = MemoryStore(opened.session, root, fleet_key=fleet_key).start()
                 where = f"embedded store at {root} ({len(store.disk.keys())} keys)"
             else:
                 where = "external store through Zenoh"
         except OSError as exc:
             opened.close()
             raise MemorySetupError(f"cannot open the store directory: {exc}") from exc
-        print(f"memory: {where}; zenoh {','.join(opened.listen) or 'no listener'}"
+        signed = "records signed with the fleet key, unsigned refused" if fleet_key else "records unsigned"
+        print(f"memory: {where}; {signed}; zenoh {','.join(opened.listen) or 'no listener'}"
               f"{' -> ' + ','.join(args.zenoh_connect) if args.zenoh_connect else ''}", flush=True)
-        return cls(opened, store, args)
+        return cls(opened, store, args, fleet_key)
 
     def close(self) -> None:
         if self.store is not None:
@@ -179,7 +211,8 @@ class FlyMemory:
 
     # ----- before flying -----
     def initial_memory(self, system_id: int, mission: str, t_s: NDArray[np.float64],
-                       channels: tuple[str, ...], law: str, trajectory_sha256: str | None = None) -> IterationMemory | None:
+                       channels: tuple[str, ...], law: str,
+                       trajectory_sha256: str | None = None) -> IterationMemory | None:
         """Resume / warm start / fresh, as the options say; raise ``MemorySetupError`` to refuse."""
         self.vehicle_id = self.args.vehicle_id or f"sys{int(system_id)}"
         self.mission = mission_key_name(mission)

@@ -17,20 +17,22 @@ import numpy as np
 
 from ilc_gcs.memory.client import MemoryClient, MemoryClientError
 from ilc_gcs.memory.watch import watch
-from protocol.zenoh_config import ZenohConfigError, add_zenoh_arguments, open_session, options_from_args
+from protocol.memory_key import SigningKeyError, add_memory_key_argument, load_memory_key
 from protocol.records import IterationRecord, RecordError, encode_record
+from protocol.zenoh_config import ZenohConfigError, add_zenoh_arguments, open_session, options_from_args
 from protocol.zenoh_keys import InvalidKeyError, parse_vehicle_mission
 
 
 @contextlib.contextmanager
 def _client(args: argparse.Namespace) -> Iterator[MemoryClient]:
+    fleet_key = load_memory_key(args.memory_key)
     with open_session(options_from_args(args)) as opened:
         store = None
         if getattr(args, "store_root", None) is not None:
             from ilc_gcs.memory.store import MemoryStore
-            store = MemoryStore(opened.session, args.store_root).start()
+            store = MemoryStore(opened.session, args.store_root, fleet_key=fleet_key).start()
         try:
-            yield MemoryClient(opened.session, timeout_s=args.timeout)
+            yield MemoryClient(opened.session, timeout_s=args.timeout, fleet_key=fleet_key)
         finally:
             if store is not None:
                 store.close()
@@ -163,7 +165,7 @@ def _run(handler):  # type: ignore[no-untyped-def]
         try:
             with _client(args) as client:
                 return handler(args, client)
-        except (MemoryClientError, RecordError, ZenohConfigError) as exc:
+        except (MemoryClientError, RecordError, ZenohConfigError, SigningKeyError) as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2
     return run
@@ -177,6 +179,7 @@ def _common(p: argparse.ArgumentParser, target_required: bool) -> None:
     p.add_argument("--timeout", type=float, default=2.0, help="seconds to wait for the store (default 2)")
     p.add_argument("--store-root", type=Path, default=None, metavar="DIR",
                    help="serve this store directory from an embedded store instead of a running one")
+    add_memory_key_argument(p)
     add_zenoh_arguments(p)
 
 
@@ -186,7 +189,8 @@ def add_memory_parser(subparsers: argparse._SubParsersAction) -> argparse.Argume
                                 description="Inspect the iteration memory kept by the store.")
     sub = mem.add_subparsers(dest="memory_command", required=True)
     ls = sub.add_parser("ls", help="list missions, or the iterations of one mission",
-                        description="Without a target: every vehicle/mission with memory. With one: a line per iteration.")
+                        description="Without a target: every vehicle/mission with memory. "
+                                    "With one: a line per iteration.")
     _common(ls, target_required=False)
     ls.add_argument("--vehicle", default=None, help="only missions of this vehicle")
     ls.set_defaults(func=_run(cmd_ls))

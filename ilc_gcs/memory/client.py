@@ -6,7 +6,8 @@ those exact bytes back, so once it returns the record is on disk. ``latest`` the
 the last completed iteration. Every record fetched is fully validated (checksum, version, lengths,
 finite values, key matches content); a bad one raises a ``RecordError`` naming the key, it is
 never returned. When the store refused the stored file of a key (``mavilc-store`` answers with an
-error reply, see ``ilc_gcs.memory.store.service``, ``protocol.store_refusal``), ``latest`` / ``get`` raise the ``RecordError``
+error reply, see ``ilc_gcs.memory.store.service``, ``protocol.store_refusal``), ``latest`` / ``get``
+raise the ``RecordError``
 subclass of the store's reason instead of reporting "no memory".
 """
 from __future__ import annotations
@@ -17,13 +18,26 @@ from typing import Callable
 import zenoh
 
 from protocol.records import (
-    JSON_ENCODING, RECORD_ENCODING, IterationRecord, RecordError, decode_record, encode_record, encode_summary,
+    JSON_ENCODING,
+    RECORD_ENCODING,
+    IterationRecord,
+    RecordError,
+    decode_record,
+    encode_record,
+    encode_summary,
+    verify_record,
 )
 from protocol.store_refusal import REFUSED_ENCODING, Rejected
 from protocol.summary import IterationSummary
 from protocol.zenoh_keys import (
-    InvalidKeyError, iteration_key, iterations_selector, latest_key, mission_prefix, missions_selector,
-    parse_memory_key, summary_key,
+    InvalidKeyError,
+    iteration_key,
+    iterations_selector,
+    latest_key,
+    mission_prefix,
+    missions_selector,
+    parse_memory_key,
+    summary_key,
 )
 
 DEFAULT_TIMEOUT_S = 2.0
@@ -50,12 +64,17 @@ def _rewrap(exc: RecordError, key: str) -> RecordError:
 
 
 class MemoryClient:
-    """Put and fetch ``IterationRecord``s through any Zenoh storage on ``mavilc/**/ilc/**``."""
+    """Put and fetch ``IterationRecord``s through any Zenoh storage on ``mavilc/**/ilc/**``.
 
-    def __init__(self, session: zenoh.Session, timeout_s: float = DEFAULT_TIMEOUT_S) -> None:
+    With a ``fleet_key`` every record put is signed with it and every record fetched must be
+    (``RecordSignatureError`` otherwise, naming the key)."""
+
+    def __init__(self, session: zenoh.Session, timeout_s: float = DEFAULT_TIMEOUT_S,
+                 fleet_key: bytes | None = None) -> None:
         if timeout_s <= 0:
             raise ValueError(f"timeout_s must be > 0, got {timeout_s}")
         self.session = session
+        self.fleet_key = fleet_key
         self.timeout_s = float(timeout_s)
 
     def _wait(self, matching: Callable[[], bool], what: str, timeout_s: float) -> None:
@@ -112,10 +131,9 @@ class MemoryClient:
         _, refused = self._query_all(f"{mission_prefix(vehicle, mission)}/**", timeout_s, "keys_only=true")
         return sorted(refused, key=lambda r: r.key)
 
-    @staticmethod
-    def _decode(key: str, payload: bytes) -> IterationRecord:
+    def _decode(self, key: str, payload: bytes) -> IterationRecord:
         try:
-            record = decode_record(payload)
+            record = decode_record(payload) if self.fleet_key is None else verify_record(payload, self.fleet_key)
         except RecordError as exc:
             raise _rewrap(exc, key) from exc
         mk = parse_memory_key(key)
@@ -132,7 +150,7 @@ class MemoryClient:
         record is durable; raise ``MemoryTimeoutError`` otherwise.
         """
         t = self.timeout_s if timeout_s is None else timeout_s
-        payload = encode_record(record)
+        payload = encode_record(record, self.fleet_key)
         ikey = iteration_key(record.vehicle_id, record.mission, record.k, record.loop)
         keys = [ikey] if record.summary.aborted else [ikey, latest_key(record.vehicle_id, record.mission, record.loop)]
         with self.session.declare_publisher(ikey, encoding=RECORD_ENCODING) as pub:

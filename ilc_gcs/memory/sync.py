@@ -16,7 +16,6 @@ A record of the position loop holds, on the memory's grid ``t_s``:
 from __future__ import annotations
 
 import hashlib
-
 import math
 import time
 from dataclasses import dataclass
@@ -42,6 +41,44 @@ CHANNEL_UNITS: dict[str, tuple[str, str, str]] = {
 
 class MemoryMismatchError(ValueError):
     """A valid record that cannot be used here: other channels, units, grid or loop."""
+
+
+class MemoryLimitError(MemoryMismatchError):
+    """Learned inputs the vehicle cannot fly: thrust outside [0, 1] of its maximum or tilt beyond the bound."""
+
+
+@dataclass(frozen=True)
+class InputLimits:
+    """What a learned input may ask of the vehicle: its maximum specific thrust (g / hover thrust) and the
+    configured tilt bound (``[safety] max_tilt_deg``)."""
+
+    max_specific_thrust_m_s2: float
+    max_tilt_deg: float
+
+
+def check_input_limits(memory: IterationMemory, limits: InputLimits) -> None:
+    """Refuse (``MemoryLimitError``) a memory whose stored u1 is outside [0, 1] of the maximum thrust or whose
+    (u_x, u_y) tilt the thrust beyond the bound. Eqs. 4.81-4.82 give u_x^2 + u_y^2 = sin^2 of the total tilt
+    (heading-independent, and never less than |roll| or |pitch|), so the tilt is asin(|(u_x, u_y)|)."""
+    cols = {ch: memory.u[:, c] for c, ch in enumerate(memory.channels)}
+    where = f"the memory after iteration {memory.k}"
+    if "u1" in cols:
+        thrust = cols["u1"] / limits.max_specific_thrust_m_s2
+        bad = np.flatnonzero((thrust < 0.0) | (thrust > 1.0))
+        if bad.size:
+            i = int(bad[np.argmax(np.abs(thrust[bad] - 0.5))])
+            raise MemoryLimitError(f"{where} asks for thrust {thrust[i]:.3f} of the maximum "
+                                   f"at t = {memory.t_s[i]:.2f} s "
+                                   f"(u1 = {cols['u1'][i]:.3f} m/s^2, maximum {limits.max_specific_thrust_m_s2:.3f}); "
+                                   f"allowed [0, 1] ({bad.size} sample(s) outside)")
+    if "ux" in cols and "uy" in cols:
+        tilt_deg = np.degrees(np.arcsin(np.minimum(np.hypot(cols["ux"], cols["uy"]), 1.0)))
+        i = int(np.argmax(tilt_deg))
+        if tilt_deg[i] > limits.max_tilt_deg:
+            n = int(np.count_nonzero(tilt_deg > limits.max_tilt_deg))
+            raise MemoryLimitError(f"{where} asks for a tilt of {tilt_deg[i]:.1f} deg at t = {memory.t_s[i]:.2f} s "
+                                   f"(u_x {cols['ux'][i]:.3f}, u_y {cols['uy'][i]:.3f}); the bound is "
+                                   f"{limits.max_tilt_deg:g} deg ({n} sample(s) beyond)")
 
 
 def error_name(channel: str) -> str:

@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Sequence
 
 from ilc_gcs.memory.store.service import MemoryStore
+from protocol.memory_key import SigningKeyError, add_memory_key_argument, load_memory_key
 from protocol.zenoh_config import ZenohConfigError, add_zenoh_arguments, open_session, options_from_args
 from protocol.zenoh_keys import STORE_KEY_EXPR
 
@@ -25,6 +26,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--root", type=Path, default=DEFAULT_ROOT, help=f"storage directory (default {DEFAULT_ROOT})")
     p.add_argument("--key-expr", default=STORE_KEY_EXPR, help=f"key expression to store (default {STORE_KEY_EXPR})")
     p.add_argument("-v", "--verbose", action="store_true", help="log every stored key")
+    add_memory_key_argument(p)
     add_zenoh_arguments(p)
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO, stream=sys.stderr,
@@ -33,13 +35,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     try:
+        fleet_key = load_memory_key(args.memory_key)
         opened = open_session(options_from_args(args))
-    except ZenohConfigError as exc:
+    except (ZenohConfigError, SigningKeyError) as exc:
         print(f"mavilc-store: {exc}", file=sys.stderr)
         return 2
-    with opened, MemoryStore(opened.session, args.root, args.key_expr) as store:
+    with opened, MemoryStore(opened.session, args.root, args.key_expr, fleet_key) as store:
         print(f"mavilc-store ready root={args.root} keys={len(store.disk.keys())} "
-              f"listen={','.join(opened.listen) or '-'}", flush=True)
+              f"listen={','.join(opened.listen) or '-'} records={'signed only' if fleet_key else 'any'}", flush=True)
         stop.wait()
     return 0
 

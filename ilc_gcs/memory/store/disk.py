@@ -16,7 +16,7 @@ from typing import Iterator
 
 import zenoh
 
-from protocol.records import RecordError, RecordSchemaError, decode_record, decode_summary
+from protocol.records import RecordError, RecordSchemaError, decode_record, decode_summary, verify_record
 from protocol.store_refusal import Rejected
 from protocol.zenoh_keys import ROOT, InvalidKeyError, MemoryKey, parse_memory_key
 
@@ -25,15 +25,16 @@ TMP_SUFFIX = ".tmp"
 REJECTED_MAXLEN = 256          # how many refusals the store remembers (newest first out of the deque's end)
 
 
-def validate_payload(key: str, payload: bytes) -> MemoryKey:
-    """Parse ``key`` and check ``payload`` fits it; raise ``InvalidKeyError`` or ``RecordError``."""
+def validate_payload(key: str, payload: bytes, fleet_key: bytes | None = None) -> MemoryKey:
+    """Parse ``key`` and check ``payload`` fits it; raise ``InvalidKeyError`` or ``RecordError``.
+    With a ``fleet_key`` a record must be signed with it (``RecordSignatureError``); summaries are not records."""
     mk = parse_memory_key(key)
     if mk.kind == "summary":
         vehicle, mission, _ = decode_summary(payload)
         if (vehicle, mission) != (mk.vehicle, mk.mission):
             raise RecordSchemaError(f"summary for {vehicle}/{mission} put on key {key}")
         return mk
-    rec = decode_record(payload)
+    rec = decode_record(payload) if fleet_key is None else verify_record(payload, fleet_key)
     if (rec.vehicle_id, rec.mission, rec.loop) != (mk.vehicle, mk.mission, mk.loop) or (
             mk.kind == "iteration" and rec.k != mk.k):
         raise RecordSchemaError(f"record of {rec.vehicle_id}/{rec.mission} {rec.loop} k={rec.k} put on key {key}")
@@ -56,8 +57,10 @@ class DiskStore:
     later put or delete replaced: queries for those keys get an error reply, not silence.
     """
 
-    def __init__(self, root: Path | str, rejected_maxlen: int = REJECTED_MAXLEN) -> None:
+    def __init__(self, root: Path | str, rejected_maxlen: int = REJECTED_MAXLEN,
+                 fleet_key: bytes | None = None) -> None:
         self.root = Path(root)
+        self.fleet_key = fleet_key
         self.root.mkdir(parents=True, exist_ok=True)
         self._lock = threading.Lock()
         self._keys: set[str] = set()
@@ -96,7 +99,7 @@ class DiskStore:
                     self.reject(key, exc)
                     continue
                 try:
-                    validate_payload(key, path.read_bytes())
+                    validate_payload(key, path.read_bytes(), self.fleet_key)
                 except (RecordError, OSError) as exc:
                     log.warning("skipping %s: %s (queries for %s get an error reply)", path, exc, key)
                     refused[key] = self.reject(key, exc, "I/O error: " if isinstance(exc, OSError) else "")

@@ -4,8 +4,9 @@ Like a zenohd storage it subscribes to puts and deletes on its key expression an
 with the stored value of every matching key, so ``mavilc/q1/ilc/square/latest``,
 ``.../iter/7`` and ``.../iter/*`` (the list) need no special protocol and zenohd with a storage
 backend can take its place. Unlike a plain storage it checks each payload (checksum, version, key
-matches content) before it writes it, so a bad record is refused at the door, and it honours the
-``keys_only=true`` selector parameter (empty payloads) so listing a mission stays cheap.
+matches content, and with a fleet key the record's signature) before it writes it, so a bad record
+is refused at the door, and it honours the ``keys_only=true`` selector parameter (empty payloads)
+so listing a mission stays cheap.
 
 A stored file that fails the checks at start-up is not served; a query whose key expression
 matches its key gets an error reply instead (``query.reply_err``, encoding ``REFUSED_ENCODING``,
@@ -37,9 +38,10 @@ def encoding_for(key: str) -> str:
 class MemoryStore:
     """Durable Zenoh storage of iteration memory; embed it (start/close) or run ``mavilc-store``."""
 
-    def __init__(self, session: zenoh.Session, root: Path | str, key_expr: str = STORE_KEY_EXPR) -> None:
+    def __init__(self, session: zenoh.Session, root: Path | str, key_expr: str = STORE_KEY_EXPR,
+                 fleet_key: bytes | None = None) -> None:
         self.session = session
-        self.disk = DiskStore(root)
+        self.disk = DiskStore(root, fleet_key=fleet_key)
         self.key_expr = key_expr
         self._sub: zenoh.Subscriber | None = None
         self._queryable: zenoh.Queryable | None = None
@@ -78,7 +80,7 @@ class MemoryStore:
                 self.disk.delete(key)
                 return
             payload = sample.payload.to_bytes()
-            validate_payload(key, payload)
+            validate_payload(key, payload, self.disk.fleet_key)
             with self._lock:              # one writer at a time; readers see complete files
                 self.disk.put(key, payload)
                 self.stored_count += 1
