@@ -1,6 +1,6 @@
 """Frames and units: the one place where the thesis's Z-up model meets MAVLink's NED/FRD.
 
-Convention (pinned by physical tests in ``tests/test_frames.py``):
+Convention (pinned by physical tests in ``tests/test_physics.py`` and ``tests/test_plant_flight.py``):
 
 * Thesis world axes (eq. 3.7, 4.74): X = North, Y = East, Z = Up (= -Down).
   With that mapping the thesis angles phi, theta, psi are exactly MAVLink's
@@ -83,3 +83,14 @@ def euler_rates_from_body_rates(
     dpitch = q_rad_s * cr - r_rad_s * sr
     dyaw = (q_rad_s * sr + r_rad_s * cr) / cp
     return droll, dpitch, dyaw
+
+
+def wrap_pi(angle_rad: float) -> float:
+    """The angle in [-pi, pi) (the yaw error of eq. 4.78 and of the heading learner)."""
+    return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def rotate_to_heading(north: float, east: float, yaw_rad: float) -> tuple[float, float]:
+    """A horizontal NED vector (or the thesis's X-Y, X = north) in the frame turned by yaw: (forward, right)."""
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    return c * north + s * east, -s * north + c * east

@@ -53,7 +53,7 @@ _F8 = np.dtype("<f8")
 # Default units, used only when a producer gives none (decoding always uses the units in the record).
 # ux, uy (eq. 4.79) are dimensionless direction components, dux, duy their time derivatives.
 # u1..u4 default to the thesis model's units: u1 a sum of Omega^2 (eq. 4.77, ERRATA item 6), u2, u3
-# in N and u4 in rad^2/s^2 (torque = (l u2, l u3, d u4), ERRATA item 5; ilc_gcs.learning.attitude).
+# in N and u4 in rad^2/s^2 (torque = (l u2, l u3, d u4), ERRATA item 5; sitl_plant/attitude_law.py).
 # A producer whose channel means something else must say so: the ground station's u1 is specific
 # thrust (m/s^2, hover = g, the thesis's (b/m) u1) and its records carry explicit units for every
 # channel (ilc_gcs.fly.memory_sync.CHANNEL_UNITS).

@@ -1,7 +1,7 @@
 """The plant's own attitude loop (eq. 4.78) closed at every physics tick, and its Python face.
 
 Per tick: ZYX Euler angles and Euler rates from the state, eq. 4.78 for (phi, theta, psi) via
-``ilc_gcs.learning.attitude`` (torque = (l u2, l u3, d u4), ERRATA items 1 and 5), the mixer of
+``sitl_plant.attitude_law`` (torque = (l u2, l u3, d u4), ERRATA items 1 and 5), the mixer of
 sitl_plant/mixer.py with the setpoint's collective thrust, then one RK4 step with the rotor
 commands held. One numba call per ``advance()``.
 """
@@ -14,9 +14,9 @@ import numpy as np
 from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
-from ilc_gcs.learning.attitude import attitude_virtual_inputs, virtual_inputs_to_torque_frd
 from protocol.frames import euler_rates_from_body_rates, euler_to_quaternion, quaternion_to_euler
 from protocol.types import AttitudeThrustTarget, VehicleState
+from sitl_plant.attitude_law import attitude_virtual_inputs, virtual_inputs_to_torque_frd
 from sitl_plant.disturbances import Disturbance, NoDisturbance
 from sitl_plant.mixer import mix_into
 from sitl_plant.params import OS4, QuadParams

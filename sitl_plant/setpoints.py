@@ -15,8 +15,10 @@ from protocol.frames import euler_rates_from_body_rates, quaternion_norm_error, 
 
 
 @dataclass(frozen=True)
-class AttitudeSetpoint:
-    """What is tracked: attitude (rad), Euler rates (rad/s) and either thrust or a climb rate."""
+class DecodedTarget:
+    """A validated SET_ATTITUDE_TARGET as the vehicle keeps it: attitude (rad), Euler rates (rad/s)
+    and either thrust or a climb rate. Each control period the vehicle turns it into the attitude
+    loop's one setpoint type, ``sitl_plant.inner_loop.AttitudeSetpoint``."""
 
     q: tuple[float, float, float, float]
     roll_rad: float
@@ -30,10 +32,10 @@ class AttitudeSetpoint:
     integrate_rates: bool
 
     @staticmethod
-    def level(yaw_rad: float, thrust_norm: float) -> "AttitudeSetpoint":
+    def level(yaw_rad: float, thrust_norm: float) -> "DecodedTarget":
         """Level attitude at this yaw, no rates."""
         cy, sy = math.cos(yaw_rad / 2), math.sin(yaw_rad / 2)
-        return AttitudeSetpoint((cy, 0.0, 0.0, sy), 0.0, 0.0, yaw_rad, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
+        return DecodedTarget((cy, 0.0, 0.0, sy), 0.0, 0.0, yaw_rad, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
                                 thrust_norm, None, prof.TYPEMASK_BODY_RATES_IGNORE, False)
 
 
@@ -56,8 +58,8 @@ class SetpointError(ValueError):
     """An invalid SET_ATTITUDE_TARGET; the message says why."""
 
 
-def decode_set_attitude_target(msg: object, own_sysid: int, previous: AttitudeSetpoint,
-                               semantics: ThrustSemantics) -> AttitudeSetpoint:
+def decode_set_attitude_target(msg: object, own_sysid: int, previous: DecodedTarget,
+                               semantics: ThrustSemantics) -> DecodedTarget:
     """Validate and decode; raises SetpointError (the caller keeps ``previous``)."""
     target = int(msg.target_system)  # type: ignore[attr-defined]
     if target not in (0, own_sysid):
@@ -101,5 +103,5 @@ def decode_set_attitude_target(msg: object, own_sysid: int, previous: AttitudeSe
         climb = semantics.climb_rate_m_s(thrust) if semantics.climb_rate else None
     else:
         thrust_norm, climb = previous.thrust_norm, previous.climb_rate_m_s
-    return AttitudeSetpoint(q_out, roll, pitch, yaw, body, euler_rates, thrust_norm, climb, mask,  # type: ignore[arg-type]
+    return DecodedTarget(q_out, roll, pitch, yaw, body, euler_rates, thrust_norm, climb, mask,  # type: ignore[arg-type]
                             integrate_rates=not use_att and any(rate_used))

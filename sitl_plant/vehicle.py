@@ -15,6 +15,7 @@ Simulation time is an integer count of physics ticks since boot.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 
@@ -32,7 +33,7 @@ from sitl_plant.params_table import GAIN_PARAMS, ParamTable
 from sitl_plant.personality import Personality
 from sitl_plant.reported import Reported, StatusText
 from sitl_plant.physics import simulate_rotor_commands
-from sitl_plant.setpoints import AttitudeSetpoint, ThrustSemantics
+from sitl_plant.setpoints import DecodedTarget, ThrustSemantics
 
 K_ALT_1_S = 1.5           # altitude error -> vertical speed command
 K_VZ_1_S = 4.0            # vertical speed error -> vertical acceleration
@@ -58,7 +59,7 @@ class Vehicle:
         self.mode = pers.mode_by_name(pers.initial_mode)
         self.failsafe = SetpointFailsafe()
         self.outbox: list[StatusText] = []
-        self.setpoint = AttitudeSetpoint.level(0.0, 0.0)
+        self.setpoint = DecodedTarget.level(0.0, 0.0)
         self.setpoint_count = 0
         self.stream_start_us: int | None = None
         self.last_setpoint_us: int | None = None
@@ -114,10 +115,9 @@ class Vehicle:
         self.on_ground = pos_ned_m[2] >= -GROUND_EPS_M
         self.hold_z_m, self.hold_yaw_rad = pos_ned_m[2], yaw_rad
         thrust = self.quad.hover_thrust_fraction if hover else 0.0
-        self.setpoint = AttitudeSetpoint.level(yaw_rad, thrust)
+        self.setpoint = DecodedTarget.level(yaw_rad, thrust)
         if self.pers.thrust_is_climb_rate_by_default and not self._thrust_is_thrust():
-            self.setpoint = AttitudeSetpoint(self.setpoint.q, 0.0, 0.0, yaw_rad, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
-                                             0.5, 0.0, prof.TYPEMASK_BODY_RATES_IGNORE, False)
+            self.setpoint = replace(self.setpoint, thrust_norm=0.5, climb_rate_m_s=0.0)
         self.tracked_thrust_norm = thrust
         self.thrust_cmd_n = thrust * self.quad.max_total_thrust_n
 
@@ -177,7 +177,7 @@ class Vehicle:
             return 0.0
         return (self.last_setpoint_us - self.stream_start_us) * 1e-6
 
-    def accept_setpoint(self, sp: AttitudeSetpoint) -> None:
+    def accept_setpoint(self, sp: DecodedTarget) -> None:
         """A validated SET_ATTITUDE_TARGET."""
         t = self.t_us
         if self.last_setpoint_us is None or (t - self.last_setpoint_us) * 1e-6 > STREAM_GAP_S:
@@ -270,8 +270,7 @@ class Vehicle:
             if sp.integrate_rates:
                 r, p, y = (sp.roll_rad + sp.euler_rates_rad_s[0] * dt_s, sp.pitch_rad + sp.euler_rates_rad_s[1] * dt_s,
                            sp.yaw_rad + sp.euler_rates_rad_s[2] * dt_s)
-                self.setpoint = AttitudeSetpoint(sp.q, r, p, y, sp.body_rates_rad_s, sp.euler_rates_rad_s,
-                                                 sp.thrust_norm, sp.climb_rate_m_s, sp.type_mask, True)
+                self.setpoint = replace(sp, roll_rad=r, pitch_rad=p, yaw_rad=y)
                 sp = self.setpoint
             if sp.climb_rate_m_s is not None:
                 thrust_n = self._vertical_thrust_n(-sp.climb_rate_m_s)

@@ -1,7 +1,10 @@
 """The folder layout is the architecture: check the dependency rules and the style rules in code.
 
 - protocol/ imports neither sitl_plant nor ilc_gcs (it is the contract both sides import);
-- sitl_plant/ imports from ilc_gcs only the plain library ilc_gcs.learning (never link/process code);
+- sitl_plant/ imports from ilc_gcs only its optional attitude learning (ilc_gcs.learning's
+  AttitudeLearner and IterationMemory); its attitude controller is its own (sitl_plant/attitude_law.py);
+- ilc_gcs/ imports sitl_plant only in ilc_gcs/runner/ (the in-process runner flies our plant in-process),
+  and the ground station's flight path (ilc-gcs fly) loads neither sitl_plant nor numba;
 - ilc_gcs.learning imports no link, process or transport code (no pymavlink, no zenoh);
 - every public module-level function and class has a docstring (as python-control checks);
 - no module is far over the 400-line guideline.
@@ -9,12 +12,17 @@
 from __future__ import annotations
 
 import ast
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("protocol", "sitl_plant", "ilc_gcs")
+# the one sanctioned crossing from the plant into the ground station's library: --learn-attitude
+PLANT_MAY_IMPORT_FROM_GCS = ("ilc_gcs.learning.attitude_learner", "ilc_gcs.learning.memory")
+GCS_MAY_IMPORT_PLANT_UNDER = ROOT / "ilc_gcs" / "runner"
 
 
 def _modules(package: str) -> list[Path]:
@@ -46,9 +54,25 @@ def test_protocol_depends_on_neither_side(path):
 
 
 @pytest.mark.parametrize("path", _modules("sitl_plant"), ids=lambda p: p.name)
-def test_plant_uses_only_the_plain_learning_library(path):
-    bad = {m for m in _imports(path) if m.startswith("ilc_gcs") and not m.startswith("ilc_gcs.learning")}
+def test_plant_imports_from_the_ground_station_only_its_attitude_learning(path):
+    bad = {m for m in _imports(path)
+           if m.split(".")[0] == "ilc_gcs" and m not in PLANT_MAY_IMPORT_FROM_GCS}
     assert not bad, f"{path.name} imports ground-station code {bad}"
+
+
+@pytest.mark.parametrize("path", _modules("ilc_gcs"), ids=lambda p: str(p.relative_to(ROOT)))
+def test_ground_station_imports_the_plant_only_in_its_runner(path):
+    if GCS_MAY_IMPORT_PLANT_UNDER in path.parents:
+        return
+    bad = {m for m in _imports(path) if m.split(".")[0] in ("sitl_plant", "numba")}
+    assert not bad, f"{path.relative_to(ROOT)} imports {bad}"
+
+
+def test_flying_loads_neither_the_plant_nor_numba():
+    code = ("import sys, ilc_gcs.cli, ilc_gcs.fly.runner, ilc_gcs.fly.command; "
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in ('sitl_plant', 'numba')))")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120, check=True)
+    assert out.stdout.strip() == "[]", out.stdout
 
 
 @pytest.mark.parametrize("path", _modules("ilc_gcs/learning"), ids=lambda p: p.name)

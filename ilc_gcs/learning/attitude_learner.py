@@ -19,6 +19,8 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from protocol.frames import wrap_pi
+
 from .laws import PDILC, LawConfig, gains_for_law
 from .memory import IterationMemory
 from .qfilter import QFilter
@@ -83,7 +85,7 @@ class AttitudeLearner:
         """``step`` from desired and measured (roll, pitch, yaw) and their Euler rates; the yaw
         error is wrapped to [-pi, pi) (eq. 4.78's errors, as the plant's inner loop sees them)."""
         angle_err = np.asarray(angles_d_rad, dtype=float) - np.asarray(angles_rad, dtype=float)
-        angle_err[2] = (angle_err[2] + math.pi) % (2 * math.pi) - math.pi
+        angle_err[2] = wrap_pi(float(angle_err[2]))
         rate_err = np.asarray(rates_d_rad_s, dtype=float) - np.asarray(rates_rad_s, dtype=float)
         return self.step(i, angle_err, rate_err)
 

@@ -24,6 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from protocol.frames import wrap_pi
+
 from .qfilter import QFilter
 
 
@@ -42,11 +44,6 @@ class HeadingSettings:
             raise ValueError(f"heading lead_samples must be >= 0, got {self.lead_samples}")
         if not (math.isfinite(self.max_offset_rad) and self.max_offset_rad > 0):
             raise ValueError(f"heading max_offset_rad must be > 0, got {self.max_offset_rad}")
-
-
-def wrap_pi(angle_rad: float) -> float:
-    """The angle in [-pi, pi)."""
-    return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
 
 
 class HeadingLearner:

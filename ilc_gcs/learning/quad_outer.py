@@ -14,6 +14,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from protocol.frames import rotate_to_heading
+
 LIM_U = 0.95
 
 
@@ -37,11 +39,10 @@ def _clamp(v: float, lim: float) -> float:
 def to_heading_frame(ux: float, uy: float, dux: float, duy: float, yaw_rad: float,
                      yaw_rate_rad_s: float) -> tuple[float, float, float, float]:
     """(u_x, u_y) and their rates from the thesis frame into the frame turned by yaw (and its rate)."""
-    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
-    uxh = c * ux + s * uy
-    uyh = -s * ux + c * uy
-    duxh = c * dux + s * duy + yaw_rate_rad_s * uyh
-    duyh = -s * dux + c * duy - yaw_rate_rad_s * uxh
+    uxh, uyh = rotate_to_heading(ux, uy, yaw_rad)
+    dux_turned, duy_turned = rotate_to_heading(dux, duy, yaw_rad)
+    duxh = dux_turned + yaw_rate_rad_s * uyh
+    duyh = duy_turned - yaw_rate_rad_s * uxh
     return uxh, uyh, duxh, duyh
 
 

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from protocol.frames import rotate_to_heading
 from protocol.types import VehicleState
 
 from ..link import LinkError, Stepper
@@ -68,8 +69,7 @@ def hold_command(state: VehicleState, target_ned_m: NDArray[np.float64], yaw_rad
         integral += np.where(near, err * dt_s, 0.0)
         np.clip(integral, -gains.max_integral_m_s, gains.max_integral_m_s, out=integral)
         a = a + ki * integral
-    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
-    a_fwd, a_right = c * a[0] + s * a[1], -s * a[0] + c * a[1]
+    a_fwd, a_right = rotate_to_heading(float(a[0]), float(a[1]), yaw_rad)
     lim = gains.max_tilt_rad
     pitch = min(max(-math.atan2(a_fwd, gravity_m_s2), -lim), lim)
     roll = min(max(math.atan2(a_right, gravity_m_s2), -lim), lim)

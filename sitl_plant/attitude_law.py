@@ -1,4 +1,4 @@
-"""Inner attitude laws u2..u4 (eq. 4.78), written once for the in-process runner and the plant.
+"""The plant's attitude control law u2..u4 (eq. 4.78) and its torque mapping, as numba kernels.
 
 The law gives the virtual inputs of eq. 4.75::
 
@@ -8,13 +8,19 @@ and the angular accelerations they ask for are ``a11 u2``, ``a22 u3`` and ``a33 
 a11 = l/Ix, a22 = l/Iy, a33 = d/Iz (ERRATA item 1). In physical units that is the body torque
 ``tau = (l u2, l u3, d u4)``: u2, u3 in newtons, u4 in rad^2/s^2 (ERRATA item 5).
 
-The functions are numba ``njit`` so that the plant can call them from its compiled 1 kHz loop;
-they are plain Python callables too.
+The functions are numba ``njit`` so that the plant's compiled 1 kHz loop (sitl_plant/inner_loop.py,
+which the in-process runner also flies) can call them; they are plain Python callables too. The
+yaw error is wrapped by ``protocol.frames.wrap_pi``, the one wrap the plant's attitude learning
+(ilc_gcs/learning/attitude_learner.py) uses too.
 """
 from __future__ import annotations
 
 import numpy as np
 from numba import njit
+
+from protocol.frames import wrap_pi
+
+_wrap_pi = njit(cache=True)(wrap_pi)
 
 
 @njit(cache=True)
@@ -36,7 +42,7 @@ def attitude_virtual_inputs(
     for j in range(3):
         err = angles_d_rad[j] - angles_rad[j]
         if j == 2:
-            err = (err + np.pi) % (2.0 * np.pi) - np.pi
+            err = _wrap_pi(err)
         out_u[j] = stored_u[j] + kp[j] * err + kd[j] * (rates_d_rad_s[j] - rates_rad_s[j])
 
 
