@@ -71,12 +71,3 @@ class PlantConfig:
             raise ValueError("--attitude-delay-ms and --attitude-bandwidth-rad-s must be >= 0")
         if min(self.noise_pos_m, self.noise_att_rad, self.noise_vel_m_s, self.disturbance_level) < 0:
             raise ValueError("--noise and --disturbance-level must be >= 0")
-
-    @property
-    def ticks_per_control(self) -> int:
-        """Physics ticks per control period (10 at 100 Hz control, 1 kHz physics)."""
-        return int(round(self.physics_rate_hz / self.control_rate_hz))
-
-    @property
-    def physics_dt_s(self) -> float:
-        return 1.0 / self.physics_rate_hz

@@ -12,19 +12,17 @@ from __future__ import annotations
 import signal
 import threading
 import time
+import traceback
+from typing import Any
 
 from protocol import mavlink_profile as prof
 from protocol.lockstep import wait_readable
 from sitl_plant.clock import RealtimeClock
-from sitl_plant.commands import handle_command
 from sitl_plant.config import PlantConfig
-from sitl_plant.ftp import nak_payload
-from sitl_plant.link import Link, Links, mavlink
-from sitl_plant.offboard import ModeRefusal
-from sitl_plant.lockstep_gate import answer_current_state, setpoint_steps
-from sitl_plant.params_table import STREAM_PARAMS, ParamError, ParamTable, build_specs
+from sitl_plant.handlers import MessageHandlers
+from sitl_plant.link import Link, Links, log_line, mavlink
+from sitl_plant.params_table import STREAM_PARAMS, ParamTable, build_specs
 from sitl_plant.personality import personality
-from sitl_plant.setpoints import SetpointError, decode_set_attitude_target
 from sitl_plant.streams import StreamSchedule
 from sitl_plant.telemetry import BUILDERS, TelemetryContext, home_position
 from sitl_plant.vehicle import StatusText, Vehicle
@@ -33,7 +31,8 @@ from sitl_plant.zenoh_link import PlantTelemetry
 
 CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
                 | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT)
-REJECT_TEXT_MIN_US = 100_000        # at most one STATUSTEXT per 0.1 s (sim) for rejected setpoints
+# what a message's content can raise as we read it (UnicodeDecodeError is a ValueError): reported by name
+DECODE_ERRORS = (ValueError, OverflowError)
 LOCKSTEP_EPOCH_UNIX_US = 1_700_000_000_000_000
 
 
@@ -60,7 +59,9 @@ class PlantServer:
         self.ctx = TelemetryContext(self.vehicle, cfg.home_lat_deg, cfg.home_lon_deg, cfg.home_alt_m, epoch_us)
         self.telemetry = PlantTelemetry(cfg.zenoh, cfg.sysid) if cfg.zenoh.enabled else None
         self.running = True
-        self._last_reject_us = -REJECT_TEXT_MIN_US
+        self.lockstep = cfg.clock == "lockstep"
+        self.handlers = MessageHandlers(self)
+        self._bugs_logged: set[tuple[str, str, str, int | None]] = set()
 
     def _make_params(self) -> ParamTable:
         """The parameter table at boot: defaults of this personality, then the --param overrides."""
@@ -95,7 +96,8 @@ class PlantServer:
     def message_now(self, name: str) -> object:
         return BUILDERS[name](self.ctx)
 
-    def _flush_outbox(self) -> None:
+    def flush_outbox(self) -> None:
+        """Send the vehicle's announcements as STATUSTEXT."""
         box = self.vehicle.outbox
         while box:
             st: StatusText = box.pop(0)
@@ -117,7 +119,7 @@ class PlantServer:
         """One control period, then announcements and the telemetry due."""
         ticks = int(round(self.cfg.physics_rate_hz / self.params.get(prof.PARAM_CTRL_RATE_HZ)))
         self.vehicle.step(ticks)
-        self._flush_outbox()
+        self.flush_outbox()
         self._publish_due()
         if self.telemetry is not None:
             self.telemetry.offer(self.vehicle)
@@ -136,156 +138,36 @@ class PlantServer:
         return t0_ms
 
     # ----- incoming -----
-    def _for_us(self, msg: object) -> bool:
-        ts = getattr(msg, "target_system", 0)
-        tc = getattr(msg, "target_component", 0)
-        return ts in (0, self.cfg.sysid) and tc in (0, prof.AUTOPILOT_COMPONENT_ID)
+    def handle(self, link: Link, msg: Any) -> None:
+        """Dispatch one received message (sitl_plant/handlers.py); bad content gets STATUSTEXT / a failed ACK."""
+        self.handlers.dispatch(link, msg)
 
-    def _param_value(self, link: Link, index: int) -> None:
-        name, value = self.params.by_index(index)
-        link.send(mavlink.MAVLink_param_value_message(name.encode(), value, mavlink.MAV_PARAM_TYPE_REAL32,
-                                                      len(self.params), index))
-
-    def _param_set(self, link: Link, msg: object) -> None:
-        name = msg.param_id.rstrip("\x00") if isinstance(msg.param_id, str) else msg.param_id.decode()  # type: ignore[attr-defined]
-        if name not in self.params:
-            self.statustext(mavlink.MAV_SEVERITY_WARNING, f"PARAM_SET: unknown parameter {name}")
-            return
-        old = self.params.get(name)
-        try:
-            value = self.params.set(name, float(msg.param_value))  # type: ignore[attr-defined]
-            if name == prof.PARAM_CTRL_RATE_HZ:
-                ratio = self.cfg.physics_rate_hz / value
-                if abs(ratio - round(ratio)) > 1e-9:
-                    self.params.set(name, old)
-                    raise ParamError(f"{name}: physics rate must be a multiple of it")
-            if name in STREAM_PARAMS:
-                for s in self.streams.values():
-                    s.set_default_rate(STREAM_PARAMS[name], value)
-            if self.params.spec(name).applies == "reset" and value != old:
-                self.statustext(mavlink.MAV_SEVERITY_INFO, f"{name} takes effect at the next reset")
-        except ParamError as exc:
-            self.statustext(mavlink.MAV_SEVERITY_WARNING, f"PARAM_SET: {exc}")
-        self._param_value(link, self.params.index_of(name))
-
-    def _setpoint(self, msg: object) -> bool:
-        """Returns whether the message counts as a lockstep tick (addressed to us)."""
-        v = self.vehicle
-        try:
-            sp = decode_set_attitude_target(msg, self.cfg.sysid, v.setpoint, v.thrust_semantics())
-        except SetpointError as exc:
-            if v.t_us - self._last_reject_us >= REJECT_TEXT_MIN_US:
-                self._last_reject_us = v.t_us
-                self.statustext(mavlink.MAV_SEVERITY_WARNING, f"Setpoint rejected: {exc}")
-            return msg.target_system in (0, self.cfg.sysid)  # type: ignore[attr-defined]
-        v.accept_setpoint(sp)
-        return True
-
-    def handle(self, link: Link, msg: object, lockstep: bool) -> None:
-        """Dispatch one received message; bad content gets STATUSTEXT / a failed ACK, never an exception."""
-        kind = msg.get_type()  # type: ignore[attr-defined]
-        if kind == "SET_ATTITUDE_TARGET":
-            if lockstep and self._for_us(msg) and not setpoint_steps(msg, self.vehicle.t_us,
-                                                                     self.params.get(prof.PARAM_CTRL_RATE_HZ)):
-                answer_current_state(link, self.ctx)     # a duplicate or resend: the state, not a second step
-                return
-            if self._setpoint(msg) and lockstep:
-                self.step()
-            return
-        if kind in ("COMMAND_LONG", "COMMAND_INT"):
-            if not self._for_us(msg):
-                return
-            m = msg
-            if kind == "COMMAND_LONG":
-                p = (m.param1, m.param2, m.param3, m.param4, m.param5, m.param6, m.param7)  # type: ignore[attr-defined]
-            else:
-                p = (m.param1, m.param2, m.param3, m.param4, float(m.x), float(m.y), m.z)  # type: ignore[attr-defined]
-            res = handle_command(self, link, self.streams[id(link)], m.command, tuple(float(x) for x in p))  # type: ignore[attr-defined,arg-type]
-            link.send(mavlink.MAVLink_command_ack_message(m.command, res.result, 0, res.result_param2,  # type: ignore[attr-defined]
-                                                          m.get_srcSystem(), m.get_srcComponent()))  # type: ignore[attr-defined]
-            for follow in res.followups:
-                link.send(follow)
-            if res.reason:
-                self.statustext(mavlink.MAV_SEVERITY_WARNING, res.reason)
-            self._flush_outbox()
-            return
-        if kind == "SET_MODE":
-            if msg.target_system not in (0, self.cfg.sysid):  # type: ignore[attr-defined]
-                return
-            mode = self.pers.mode_by_custom(msg.custom_mode)  # type: ignore[attr-defined]
-            if mode is None or not msg.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:  # type: ignore[attr-defined]
-                refusal: ModeRefusal | None = ModeRefusal(f"Mode {msg.custom_mode} not supported by {self.pers.key}")  # type: ignore[attr-defined]
-            else:
-                refusal = self.vehicle.set_mode(mode)
-            link.send(mavlink.MAVLink_command_ack_message(mavlink.MAVLINK_MSG_ID_SET_MODE,
-                                                          mavlink.MAV_RESULT_ACCEPTED if refusal is None else refusal.result))
-            if refusal is not None:
-                self.statustext(mavlink.MAV_SEVERITY_WARNING, refusal.reason)
-            return
-        if kind == "SETUP_SIGNING":
-            if self._for_us(msg):
-                refused = self.links.setup_signing(msg)
-                self.statustext(mavlink.MAV_SEVERITY_WARNING if refused else mavlink.MAV_SEVERITY_INFO,
-                                refused or "Signing key changed")
-            return
-        if kind == "PARAM_REQUEST_LIST":
-            if self._for_us(msg):
-                for i in range(len(self.params)):
-                    self._param_value(link, i)
-            return
-        if kind == "PARAM_REQUEST_READ":
-            if not self._for_us(msg):
-                return
-            try:
-                if msg.param_index >= 0:  # type: ignore[attr-defined]
-                    idx = msg.param_index  # type: ignore[attr-defined]
-                    self.params.by_index(idx)
-                else:
-                    raw = msg.param_id  # type: ignore[attr-defined]
-                    idx = self.params.index_of(raw.rstrip("\x00") if isinstance(raw, str) else raw.decode())
-                self._param_value(link, idx)
-            except ParamError as exc:
-                self.statustext(mavlink.MAV_SEVERITY_WARNING, f"PARAM_REQUEST_READ: {exc}")
-            return
-        if kind == "PARAM_SET":
-            if self._for_us(msg):
-                self._param_set(link, msg)
-            return
-        if kind == "REQUEST_DATA_STREAM":
-            if self._for_us(msg):
-                self.streams[id(link)].request_data_stream(msg.req_stream_id, msg.req_message_rate,  # type: ignore[attr-defined]
-                                                           bool(msg.start_stop))  # type: ignore[attr-defined]
-            return
-        if kind == "TIMESYNC":
-            if msg.tc1 == 0:  # type: ignore[attr-defined]
-                link.send(mavlink.MAVLink_timesync_message(self.vehicle.t_us * 1000, msg.ts1))  # type: ignore[attr-defined]
-            return
-        if kind == "PING":
-            if msg.target_system == 0:  # type: ignore[attr-defined]
-                link.send(mavlink.MAVLink_ping_message(msg.time_usec, msg.seq, msg.get_srcSystem(),  # type: ignore[attr-defined]
-                                                       msg.get_srcComponent()))  # type: ignore[attr-defined]
-            return
-        if kind == "FILE_TRANSFER_PROTOCOL":
-            if msg.target_system in (0, self.cfg.sysid):  # type: ignore[attr-defined]
-                reply = nak_payload(bytes(msg.payload))  # type: ignore[attr-defined]
-                if reply is not None:
-                    link.send(mavlink.MAVLink_file_transfer_protocol_message(0, msg.get_srcSystem(),  # type: ignore[attr-defined]
-                                                                             msg.get_srcComponent(), reply))  # type: ignore[attr-defined]
-            return
-        if kind == "MISSION_REQUEST_LIST":
-            if self._for_us(msg):
-                link.send(mavlink.MAVLink_mission_count_message(msg.get_srcSystem(), msg.get_srcComponent(), 0,  # type: ignore[attr-defined]
-                                                                msg.mission_type))  # type: ignore[attr-defined]
-            return
-
-    def _receive_all(self, lockstep: bool) -> None:
+    def _receive_all(self) -> None:
         for lk in self.links.links:
             for msg in lk.receive():
                 try:
-                    self.handle(lk, msg, lockstep)
-                except (ValueError, TypeError, AttributeError, UnicodeDecodeError, OverflowError, RuntimeError) as exc:
-                    # a bad message (or a bug it exposes) is reported; the autopilot keeps flying
-                    self.statustext(mavlink.MAV_SEVERITY_ERROR, f"Bad {msg.get_type()}: {type(exc).__name__}")  # type: ignore[attr-defined]
+                    self.handle(lk, msg)
+                except DECODE_ERRORS as exc:
+                    # content pymavlink decoded but we cannot read (a bad number or text): reported, flying on
+                    self.statustext(mavlink.MAV_SEVERITY_ERROR, f"Bad {msg.get_type()}: {type(exc).__name__}")
+                except Exception as exc:  # noqa: BLE001  # the loop's boundary: a bug must not stop the autopilot
+                    self._report_bug(lk, msg, exc)
+
+    def _report_bug(self, link: Link, msg: Any, exc: Exception) -> None:
+        """A handler failed on a message for a reason other than its content: a bug. Its traceback goes
+        to the log once per (message type, exception type, place); the GCS gets STATUSTEXT and, for a
+        command, COMMAND_ACK MAV_RESULT_FAILED; the loop keeps running."""
+        kind = msg.get_type()
+        frame = traceback.extract_tb(exc.__traceback__)[-1]
+        key = (kind, type(exc).__name__, frame.filename, frame.lineno)
+        if key not in self._bugs_logged:
+            self._bugs_logged.add(key)
+            log_line(f"error handling {kind} (logged once):\n"
+                     + "".join(traceback.format_exception(type(exc), exc, exc.__traceback__)).rstrip())
+        if kind in ("COMMAND_LONG", "COMMAND_INT"):
+            link.send(mavlink.MAVLink_command_ack_message(msg.command, mavlink.MAV_RESULT_FAILED, 0, 0,
+                                                          msg.get_srcSystem(), msg.get_srcComponent()))
+        self.statustext(mavlink.MAV_SEVERITY_ERROR, f"Bad {kind}: {type(exc).__name__}")
 
     # ----- loop -----
     def _heartbeats(self, stop: threading.Event) -> None:
@@ -304,7 +186,7 @@ class PlantServer:
         signal.signal(signal.SIGTERM, stop)
         signal.signal(signal.SIGINT, stop)
         deadline = None if self.cfg.max_wall_s is None else time.monotonic() + self.cfg.max_wall_s
-        lockstep = self.cfg.clock == "lockstep"
+        lockstep = self.lockstep
         clock = None if lockstep else RealtimeClock(self.cfg.speed)
         stop_heartbeats = threading.Event()
         heartbeats = threading.Thread(target=self._heartbeats, args=(stop_heartbeats,), name="heartbeat", daemon=True)
@@ -316,17 +198,12 @@ class PlantServer:
                 else:
                     assert clock is not None
                     ctrl_us = int(round(1e6 / self.params.get(prof.PARAM_CTRL_RATE_HZ)))
-                    n = 0
-                    while self.vehicle.t_us + ctrl_us <= clock.target_us():
+                    for _ in range(clock.due_periods(self.vehicle.t_us, ctrl_us)):
                         self.step()
-                        n += 1
-                        if n >= 50:
-                            clock.slip_to(self.vehicle.t_us)
-                            break
                     wait = clock.wall_until(self.vehicle.t_us + ctrl_us)
                 readable = wait_readable(self.links.fds(), min(wait, 0.5))
                 if readable:
-                    self._receive_all(lockstep)
+                    self._receive_all()
         finally:
             stop_heartbeats.set()
             heartbeats.join(timeout=2.0)

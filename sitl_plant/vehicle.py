@@ -60,7 +60,6 @@ class Vehicle:
         self.failsafe = SetpointFailsafe()
         self.outbox: list[StatusText] = []
         self.setpoint = DecodedTarget.level(0.0, 0.0)
-        self.setpoint_count = 0
         self.stream_start_us: int | None = None
         self.last_setpoint_us: int | None = None
         self.hold_z_m, self.hold_yaw_rad = 0.0, 0.0
@@ -184,7 +183,6 @@ class Vehicle:
             self.stream_start_us = t
         self.last_setpoint_us = t
         self.setpoint = sp
-        self.setpoint_count += 1
         ev = self.failsafe.setpoint_received(t)
         if ev is not None:
             self._announce_failsafe(ev)
