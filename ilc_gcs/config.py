@@ -27,6 +27,9 @@ keys, wrong types and bad values are errors that name the file, section and key:
     heading_gain = 0.0        # yaw feed-forward learned from the ground station (0 = off; take-off: 2)
     heading_lead_samples = 20
     heading_max_offset_rad = 0.5
+    feedback_learning = 1.0   # fraction of the online feedback stored for the next iteration (1: eqs. 4.79-4.85)
+    learning_kp_xyz = [0.0, 0.0, 0.0]  # learning gains apart from [gains] (offline PD on e_k(t+L); 1/s^2, 1/s)
+    learning_kd_xyz = [0.0, 0.0, 0.0]
 
     phase_margin_deg = 40.0   # real vehicles (px4, ardupilot): xy gains, SPD cap, Q-filter and leads
     kp_over_kd_xy = 0.5       # are chosen from the attitude response for this margin (vehicles/gains.py),
@@ -117,7 +120,8 @@ SCHEMA: dict[str, dict[str, str]] = {
                 "learning_gain": NUM_AUTO, "min_learning_gain": NUM, "forgetting": NUM,
                 "thrust_headroom": NUM, "max_tilt_rate_rad_s": NUM, "height_first": BOOL,
                 "noisy_schedule_s_max": NUM, "heading_gain": NUM, "heading_lead_samples": INT,
-                "heading_max_offset_rad": NUM, "phase_margin_deg": NUM, "kp_over_kd_xy": NUM},
+                "heading_max_offset_rad": NUM, "phase_margin_deg": NUM, "kp_over_kd_xy": NUM,
+                "feedback_learning": NUM, "learning_kp_xyz": VEC3, "learning_kd_xyz": VEC3},
     "estimation": {"kind": STR, "position_noise_m": NUM_AUTO, "velocity_noise_m_s": NUM_AUTO, "noise_floor_m": NUM,
                    "velocity_noise_floor_m_s": NUM, "accel_noise_m_s2": NUM, "bias_walk_m_s2": NUM},
     "gains": {"kp_xyz": VEC3, "kd_xyz": VEC3},

@@ -20,7 +20,7 @@ from ..config import (ConfigError, GcsConfig, estimation_settings, heading_setti
                       load_config)
 from ..learning.laws import LAW_NAMES
 from ..learning.memory import IterationMemory
-from ..learning.quad_learner import CHANNELS, LearnerConfig, OuterGains, QuadLearner
+from ..learning.quad_learner import CHANNELS, LearnerConfig, LearningGains, OuterGains, QuadLearner
 from ..link import LinkError, LinkOptions, VehicleLink
 from ..missions import MISSION_NAMES, TrajectoryFileError, UnknownMissionError, get_mission, sample_on_grid
 from ..report.observers import IterationObserver, request_observations
@@ -89,7 +89,10 @@ def _learner_config(args: argparse.Namespace, cfg: GcsConfig, max_specific_thrus
         schedule=cfg.get("learner", "schedule", d.schedule),
         schedule_s_max=cfg.get("learner", "schedule_s_max", d.schedule_s_max),
         schedule_error_threshold_m=cfg.get("learner", "schedule_error_threshold_m", d.schedule_error_threshold_m),
-        gains=gains, qfilter_hz=q if q else None, lead_samples=cfg.get("learner", "lead_samples", d.lead_samples),
+        gains=gains, learning=LearningGains(cfg.get("learner", "learning_kp_xyz", d.learning.kp_xyz),
+                                            cfg.get("learner", "learning_kd_xyz", d.learning.kd_xyz)),
+        feedback_learning=cfg.get("learner", "feedback_learning", d.feedback_learning),
+        qfilter_hz=q if q else None, lead_samples=cfg.get("learner", "lead_samples", d.lead_samples),
         max_specific_thrust_m_s2=max_specific_thrust_m_s2,
         thrust_headroom=cfg.get("learner", "thrust_headroom", d.thrust_headroom),
         max_tilt_rate_rad_s=cfg.get("learner", "max_tilt_rate_rad_s", d.max_tilt_rate_rad_s),

@@ -11,7 +11,7 @@ The law knows nothing of the plant: channels are just columns.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -81,6 +81,7 @@ class LawConfig:
     u_min: tuple[float, ...] | None = None
     u_max: tuple[float, ...] | None = None
     lead_samples: int | tuple[int, ...] = 0     # one for all channels, or one per channel
+    filter_offline: bool = False                # Q-filter the offline terms before applying them (noisy e_k)
 
 
 class PDILC:
@@ -140,7 +141,10 @@ class PDILC:
         idx = np.minimum(rows + self._leads[None, :], n - 1)      # e_k(t + L), held at the end
         cols = np.arange(m)[None, :]
         e_prev, de_prev = mem.e[idx, cols], mem.de[idx, cols]
-        self._offline_ff = mem.u + e_prev * self._kp_off + de_prev * self._kd_off
+        offline = e_prev * self._kp_off + de_prev * self._kd_off
+        if self.config.filter_offline and self.config.qfilter is not None:
+            offline = self.config.qfilter.apply(offline)
+        self._offline_ff = mem.u + offline
         return self._factor
 
     def limit_factor(self, s_max: float) -> float:
@@ -217,6 +221,5 @@ def make_law(law: str, kp: list[float] | NDArray[np.float64], kd: list[float] | 
     config = config or LawConfig()
     if law.startswith("spd") and (schedule is not None or isinstance(config.schedule, ConstantSchedule)):
         sched = schedule if (schedule is not None and not isinstance(schedule, str)) else make_schedule(schedule or "k")
-        config = LawConfig(schedule=sched, qfilter=config.qfilter, u_min=config.u_min, u_max=config.u_max,
-                           lead_samples=config.lead_samples)
+        config = replace(config, schedule=sched)
     return PDILC(gains, memory, config)

@@ -24,7 +24,7 @@ and the summaries' errors are the estimate's (the plant's ground truth gives the
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -36,6 +36,8 @@ from protocol.types import AttitudeThrustTarget, VehicleState
 from ..estimation.iteration import IterationEstimator, IterationSettings
 from ..estimation.kalman import EstimatorSettings, StateEstimator, accel_command_thesis
 from ..estimation.noise import NoiseEstimate, NoiseMeter
+from ..estimation.probe import noise_power
+from .gains import LearningGains, OuterGains, per_channel
 from .heading import HeadingLearner, HeadingSettings
 from .laws import LawConfig, PDILC, make_law
 from .learner import IterationOutcome
@@ -47,25 +49,6 @@ from .quad_outer import LIM_U, desired_attitude
 CHANNELS = ("u1", "ux", "uy", "dux", "duy")
 NOISE_UPDATE_SAMPLES = 20         # how often (samples) the noise estimate re-tunes the online filter
 MIN_TILT_SINE = 0.1               # height first never takes x-y authority below this (about 6 deg)
-NOISE_PROBE_SEED = 20120          # the noise_power probe's seed (any fixed value)
-
-
-@dataclass(frozen=True)
-class OuterGains:
-    """Outer-loop gains on (x, y, z): the first three of eq. 5.1's six, K_don separately.
-
-    Defaults suit a 100 Hz sampled link (ERRATA, 'continuous-time gains versus a sampled link'):
-    Kd_z = 3 keeps g T Kd_z well inside the zero-order-hold stability bound of 2.
-    """
-
-    kp_xyz: tuple[float, float, float] = (2.0, 2.0, 12.0)
-    kd_xyz: tuple[float, float, float] = (2.0, 2.0, 3.0)
-
-    def __post_init__(self) -> None:
-        if len(self.kp_xyz) != 3 or len(self.kd_xyz) != 3:
-            raise ValueError(f"outer gains need 3 entries each (x, y, z), got {len(self.kp_xyz)} and {len(self.kd_xyz)}")
-        if not all(math.isfinite(v) and v >= 0 for v in (*self.kp_xyz, *self.kd_xyz)):
-            raise ValueError("outer gains must be finite and >= 0")
 
 
 @dataclass(frozen=True)
@@ -99,6 +82,13 @@ class LearnerConfig:
     noise (the online gain multiplies the noise it feeds back, and the filter's lag eats into the
     sampled loop's margin: at s = 3 the circle with 5 mm noise ran away in iteration 3, at 2 it did not).
 
+    ``feedback_learning``: the fraction (dimensionless, [0, 1]) of the online feedback applied in an
+    iteration that is stored for the next: 1 is the thesis's online law (eqs. 4.79-4.85: the feedback
+    gains are the learning gains); 0 makes the feedback only feedback, and the learning then comes
+    from ``learning`` alone. ``learning``: learning gains apart from the feedback gains
+    (:class:`LearningGains`), so that a vehicle whose attitude delay caps its feedback gains (phase
+    margin, vehicles/gains.py) can still learn at its own rate.
+
     ``estimation``: the online state estimator (ilc_gcs.estimation.kalman); ``iteration``: the
     learning gain from the data and forgetting (ilc_gcs.estimation.iteration); ``heading``: the yaw
     feed-forward learned from the ground station (ilc_gcs.learning.heading).
@@ -110,6 +100,8 @@ class LearnerConfig:
     schedule_s_max: float = 3.0
     schedule_error_threshold_m: float = 2e-3
     gains: OuterGains = field(default_factory=OuterGains)
+    learning: LearningGains = field(default_factory=LearningGains)
+    feedback_learning: float = 1.0
     qfilter_hz: float | None = 10.0
     lead_samples: int | tuple[int, int, int, int, int] = (1, 2, 2, 2, 2)
     gravity_m_s2: float = 9.81
@@ -133,6 +125,8 @@ class LearnerConfig:
         if not (math.isfinite(self.max_specific_thrust_m_s2) and self.max_specific_thrust_m_s2 > self.gravity_m_s2):
             raise ValueError(f"max_specific_thrust_m_s2 must exceed g = {self.gravity_m_s2} (a vehicle that can hover),"
                              f" got {self.max_specific_thrust_m_s2}")
+        if not (0.0 <= self.feedback_learning <= 1.0):
+            raise ValueError(f"feedback_learning must lie in [0, 1], got {self.feedback_learning}")
         if not (0.0 <= self.thrust_headroom < 1.0):
             raise ValueError(f"thrust_headroom must lie in [0, 1), got {self.thrust_headroom}")
         for name in ("max_tilt_rate_rad_s", "noisy_schedule_s_max"):
@@ -171,18 +165,22 @@ class QuadLearner:
             memory = IterationMemory.zeros(t, CHANNELS)
             memory.u[:, 0] = g                      # iteration 1 feedforward: hover everywhere
         memory.check_compatible(t, CHANNELS)
-        kx, ky, kz = self.config.gains.kp_xyz
-        dx, dy, dz = self.config.gains.kd_xyz
-        kp = [g * kz, kx, ky, kx, ky]
-        kd = [g * dz, dx, dy, dx, dy]
+        kp, kd = per_channel(self.config.gains.kp_xyz, self.config.gains.kd_xyz, g)
+        lkp, lkd = self.config.learning.per_channel(g)
         qf = QFilter(self.config.qfilter_hz, self.config.control_rate_hz) if self.config.qfilter_hz else None
         big = self.config.thrust_limit_m_s2
         du = self.config.max_tilt_rate_rad_s
         cfg = LawConfig(qfilter=qf, lead_samples=self.config.leads,
-                        u_min=(0.0, -0.95, -0.95, -du, -du), u_max=(big, 0.95, 0.95, du, du))
+                        u_min=(0.0, -0.95, -0.95, -du, -du), u_max=(big, 0.95, 0.95, du, du),
+                        filter_offline=any(lkp) or any(lkd))
         schedule = make_schedule(self.config.schedule, self.config.schedule_s_max,
                                  self.config.schedule_error_threshold_m) if self.config.law.startswith("spd") else None
-        self._law: PDILC = make_law(self.config.law, kp, kd, memory, cfg, schedule=schedule)
+        law = make_law(self.config.law, kp, kd, memory, cfg, schedule=schedule)
+        if any(lkp) or any(lkd):
+            gains = replace(law.gains, kp_off=tuple(np.add(law.gains.kp_off, lkp)),
+                            kd_off=tuple(np.add(law.gains.kd_off, lkd)))
+            law = PDILC(gains, memory, law.config)
+        self._law: PDILC = law
         self._pos = np.zeros((n, 3))
         self._ang = np.zeros((n, 3))
         self._prev_e_vel: NDArray[np.float64] | None = None
@@ -317,8 +315,9 @@ class QuadLearner:
         n = fb.shape[0]
         rows = np.arange(n)
         table = self._ff.copy()
+        share = self.config.feedback_learning
         for c, lead in enumerate(self.config.leads):
-            table[:, c] += fb[np.minimum(rows + lead, n - 1), c]
+            table[:, c] += share * fb[np.minimum(rows + lead, n - 1), c]
         for i in range(n):
             self._law.record(i, self._e[i], self._de[i], table[i])
 
@@ -351,33 +350,10 @@ class QuadLearner:
         self._active = False
 
     def noise_power(self, factor: float) -> NDArray[np.float64]:
-        """Per channel, the mean square of the Q-filtered feedback that measurement noise alone causes:
-        white noise of the estimated level run through the estimator and the law's online gains
-        (seeded: a pure function of the estimate). Zero when the estimator sees no noise."""
-        n, m = self._ff.shape
-        cfg = self.config
-        if self.noise is None or cfg.estimation.kind == "none":
-            return np.zeros(m)
-        probe = StateEstimator(cfg.estimation, cfg.dt_s)
-        probe.set_noise(self.noise)
-        if not probe.filtering:
-            return np.zeros(m)
-        rng = np.random.default_rng(NOISE_PROBE_SEED)
-        sp = np.asarray(self.noise.position_m if cfg.estimation.position_noise_m is None
-                        else (cfg.estimation.position_noise_m,) * 3)
-        sv = np.asarray(self.noise.velocity_m_s if cfg.estimation.velocity_noise_m_s is None
-                        else (cfg.estimation.velocity_noise_m_s,) * 3)
-        probe.begin()
-        zero = np.zeros(3)
-        probe.update(zero, zero)
-        ep, ev = np.zeros((n, 3)), np.zeros((n, 3))
-        for i in range(n):
-            ep[i], ev[i] = probe.update(rng.normal(0.0, 1.0, 3) * sp, rng.normal(0.0, 1.0, 3) * sv)
-        ea = np.vstack([np.zeros((1, 3)), np.diff(ev, axis=0) / cfg.dt_s])
-        e = np.column_stack([ep[:, 2], ep[:, 0], ep[:, 1], ev[:, 0], ev[:, 1]])
-        de = np.column_stack([ev[:, 2], ev[:, 0], ev[:, 1], ea[:, 0], ea[:, 1]])
-        law = self._law
-        fb = factor * (e * np.asarray(law.gains.kp_on) + de * np.asarray(law.gains.kd_on))
-        if law.config.qfilter is not None:
-            fb = law.config.qfilter.apply(fb)
-        return np.asarray(np.mean(fb ** 2, axis=0))
+        """Per channel, the mean square of the stored correction that measurement noise alone causes
+        (ilc_gcs.estimation.probe); zero when the estimator sees no noise."""
+        cfg, g = self.config, self._law.gains
+        n = self._ff.shape[0]
+        return noise_power(cfg.estimation, self.noise, cfg.dt_s, n, cfg.feedback_learning * np.asarray(g.kp_on),
+                           cfg.feedback_learning * np.asarray(g.kd_on), np.asarray(g.kp_off), np.asarray(g.kd_off),
+                           factor, self._law.config.qfilter)
