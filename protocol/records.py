@@ -53,10 +53,10 @@ _F8 = np.dtype("<f8")
 # Default units, used only when a producer gives none (decoding always uses the units in the record).
 # ux, uy (eq. 4.79) are dimensionless direction components, dux, duy their time derivatives.
 # u1..u4 default to the thesis model's units: u1 a sum of Omega^2 (eq. 4.77, ERRATA item 6), u2, u3
-# in N and u4 in rad^2/s^2 (torque = (l u2, l u3, d u4), ERRATA item 5; ilc_gcs.learning.attitude).
+# in N and u4 in rad^2/s^2 (torque = (l u2, l u3, d u4), ERRATA item 5; sitl_plant/attitude_law.py).
 # A producer whose channel means something else must say so: the ground station's u1 is specific
 # thrust (m/s^2, hover = g, the thesis's (b/m) u1) and its records carry explicit units for every
-# channel (ilc_gcs.fly.memory_sync.CHANNEL_UNITS).
+# channel (ilc_gcs.memory.sync.CHANNEL_UNITS).
 KNOWN_UNITS = {"t_s": "s", "u1": "rad^2/s^2", "u2": "N", "u3": "N", "u4": "rad^2/s^2",
                "ux": "1", "uy": "1", "dux": "1/s", "duy": "1/s"}
 _SUFFIX_UNITS = (("_rad_s", "rad/s"), ("_m_s2", "m/s^2"), ("_m_s", "m/s"), ("_deg", "deg"), ("_rad", "rad"),
