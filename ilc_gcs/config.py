@@ -24,8 +24,8 @@ keys, wrong types and bad values are errors that name the file, section and key:
     max_tilt_rate_rad_s = 3.0 # largest roll/pitch rate commanded, bound of the stored du_x, du_y
     height_first = true       # tilt bounded by the thrust the z channel leaves (sin tilt <= sqrt(1 - (u1/T)^2))
     noisy_schedule_s_max = 2.0  # cap of the SPD factor s(k) while measurement noise is seen
-    heading_gain = 0.0        # yaw feed-forward learned from the ground station (0 = off; take-off: 2)
-    heading_lead_samples = 20
+    heading_gain = 0.0        # yaw feed-forward learned from the ground station (0 = off; take-off, landing: 6)
+    heading_lead_samples = 100  # 1 s at 100 Hz: the OS4's yaw loop is slow (Kd/Kp = 1.5 s)
     heading_max_offset_rad = 0.5
     feedback_learning = 1.0   # fraction of the online feedback stored for the next iteration (1: eqs. 4.79-4.85)
     learning_kp_xyz = [0.0, 0.0, 0.0]  # learning gains apart from [gains] (offline PD on e_k(t+L); 1/s^2, 1/s)

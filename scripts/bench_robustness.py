@@ -40,7 +40,7 @@ class Scenario:
 
 
 MISSIONS = ("takeoff", "landing", "xy", "xy_long", "circle")
-HEADING = "[learner]\nheading_gain = 2.0\n"
+HEADING = "[learner]\nheading_gain = 6.0\n"
 SCENARIOS: tuple[Scenario, ...] = (
     *(Scenario(f"clean {m}", tuple(EQ52), m, 9) for m in MISSIONS),
     *(Scenario(f"noise {m}", (*EQ52, *NOISE), m, 50) for m in MISSIONS),
@@ -49,7 +49,8 @@ SCENARIOS: tuple[Scenario, ...] = (
     *(Scenario(f"mass +30% {m}", (*EQ52, *HEAVY), m, 15) for m in MISSIONS),
     Scenario("mass +15% xy", (*EQ52, "--param", "MDL_MASS_KG=0.598"), "xy", 9),
     Scenario("mass +30% half dist. xy", ("--disturbance", "repetitive", "--disturbance-level", "0.5", *HEAVY), "xy", 9),
-    Scenario("heading takeoff (heading_gain 2)", tuple(EQ52), "takeoff", 9, HEADING),
+    Scenario("heading takeoff (heading_gain 6)", tuple(EQ52), "takeoff", 9, HEADING),
+    Scenario("heading landing (heading_gain 6)", tuple(EQ52), "landing", 9, HEADING),
 )
 
 

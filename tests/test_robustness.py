@@ -127,20 +127,13 @@ def test_heavier_vehicle_where_feasible_below_1_mm_by_iteration_5(tmp_path: Path
 
 
 def test_heading_learned_from_the_ground_station(tmp_path: Path) -> None:
-    """With [learner] heading_gain = 2 the take-off's heading error falls from 6.86 deg iteration
-    after iteration, and the position still learns below 1 mm by iteration 5."""
-    its, _ = fly(tmp_path, EQ52, "takeoff", 6, config="[learner]\nheading_gain = 2.0\n")
+    """With [learner] heading_gain = 6 (lead 1 s) the take-off's heading error falls from 6.86 deg
+    iteration after iteration, below 0.5 deg by iteration 5, and the position still learns below
+    1 mm by iteration 5."""
+    its, _ = fly(tmp_path, EQ52, "takeoff", 6, config="[learner]\nheading_gain = 6.0\n")
     psi = [it["psi_deg"] for it in its]
-    assert psi[0] > 6.0 and all(psi[k + 1] < psi[k] for k in range(5)) and psi[5] < 1.0, psi
+    assert psi[0] > 6.0 and all(psi[k + 1] < psi[k] for k in range(5)) and psi[4] < 0.5, psi
     assert true_errors(its)[4] < 1e-3
-
-
-@pytest.mark.xfail(strict=True, reason="measured: |psi| 6.86, 4.40, 2.56, 1.59, 1.07 deg at iterations 1-5 with"
-                   " heading_gain 2 (0.82 at 6); the OS4's yaw loop (Kd/Kp = 1.5 s, drag-torque authority) needs"
-                   " about 4 rad of feed-forward per rad of error, and higher gains oscillate")
-def test_heading_below_half_a_degree_by_iteration_5(tmp_path: Path) -> None:
-    its, _ = fly(tmp_path, EQ52, "takeoff", 5, config="[learner]\nheading_gain = 2.0\n")
-    assert its[4]["psi_deg"] < 0.5
 
 
 def test_clean_true_error_equals_measured(tmp_path: Path) -> None:

@@ -10,11 +10,16 @@ psi_d(t), and after each iteration learns, P-type with a lead L and the zero-pha
 
 with the feed-forward's own rate added to the commanded yaw rate. gamma = 0 turns it off. The OS4's yaw
 loop is soft (Kd / Kp = 1.5 s) and its authority is the rotors' drag torque, which the mixer gives
-last: a radian of w removes only about a quarter radian of heading error on the take-off, so
-gamma > 1 learns faster there, but on the circle (36.7 deg of yaw, beyond ``max_offset_rad``) a
-gamma of 2 raised the x-y error at iteration 5 above 1 mm and even gamma = 1 raised it tenfold (to
-0.76 mm). So it is off by default (gamma = 0, the clean results unchanged) and turned on per mission
-(``[learner] heading_gain``); docs/gcs_gains.md, "Heading", has the figures.
+last: the heading answers an offset about a second late, so the lead is L = 100 samples (1 s at
+100 Hz; at 20 samples gamma = 2 reached 1.07 deg at iteration 5 and gamma >= 3 oscillated), and a
+radian of w removes only part of a radian of error, so gamma > 1. Measured in process, take-off
+(landing alike), |psi| at iterations 1-5: gamma 6, L 100: 6.86, 2.16, 0.47, 0.21, 0.17 deg, then
+down to 0.10 at 15, the position error unchanged (1.9e-5 m from iteration 5); gamma 5 and 7 also
+reach 0.2 deg by 5; gamma 10 or L = 150 at gamma 8 oscillate. On xy it stays at 1.7 deg; on
+xy_long and the circle (26 and 37 deg of yaw, beyond ``max_offset_rad``) it makes both yaw and
+position worse (circle: 72 deg in iteration 3, 15 mm). So it is off by default (gamma = 0, the clean
+results unchanged) and turned on per mission (``[learner] heading_gain``); docs/gcs_gains.md,
+"Heading", has the figures.
 """
 from __future__ import annotations
 
@@ -34,7 +39,7 @@ class HeadingSettings:
     """``gain`` gamma (dimensionless, 0 = off); ``lead_samples`` L; ``max_offset_rad`` bounds w."""
 
     gain: float = 0.0
-    lead_samples: int = 20
+    lead_samples: int = 100
     max_offset_rad: float = 0.5
 
     def __post_init__(self) -> None:
