@@ -5,7 +5,7 @@ import math
 from dataclasses import dataclass, field
 
 from protocol.signing import SigningOptions
-from sitl_plant.zenoh_link import ZenohOptions
+from sitl_plant.zenoh_link import PlantZenohOptions
 
 AUTOPILOTS = ("generic", "px4", "ardupilot")
 CLOCKS = ("realtime", "lockstep")
@@ -41,7 +41,7 @@ class PlantConfig:
     epoch_unix_s: float | None = None
     heartbeat_hz: float = 1.0
     max_wall_s: float | None = None
-    zenoh: ZenohOptions = field(default_factory=ZenohOptions)
+    zenoh: PlantZenohOptions = field(default_factory=PlantZenohOptions)
     signing: SigningOptions = field(default_factory=SigningOptions)
     # a real autopilot's attitude response and estimator on top of ours (command_shaping.py; --calibrated)
     attitude_delay_s: float = 0.0
@@ -71,12 +71,3 @@ class PlantConfig:
             raise ValueError("--attitude-delay-ms and --attitude-bandwidth-rad-s must be >= 0")
         if min(self.noise_pos_m, self.noise_att_rad, self.noise_vel_m_s, self.disturbance_level) < 0:
             raise ValueError("--noise and --disturbance-level must be >= 0")
-
-    @property
-    def ticks_per_control(self) -> int:
-        """Physics ticks per control period (10 at 100 Hz control, 1 kHz physics)."""
-        return int(round(self.physics_rate_hz / self.control_rate_hz))
-
-    @property
-    def physics_dt_s(self) -> float:
-        return 1.0 / self.physics_rate_hz

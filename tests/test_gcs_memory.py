@@ -17,11 +17,11 @@ import numpy as np
 import pytest
 
 from gcs_process import gcs_command, max_errors, read_report, start_plant, stop
-from ilc_gcs.fly.memory_sync import RecordContext
+from ilc_gcs.memory.sync import RecordContext
 from ilc_gcs.learning.memory import IterationMemory
 from ilc_gcs.learning.quad_learner import CHANNELS
-from ilc_gcs.store import DiskStore
-from ilc_gcs.zenoh_session import ZenohOptions, free_tcp_endpoint, open_session
+from ilc_gcs.memory.store import DiskStore
+from protocol.zenoh_config import ZenohOptions, free_tcp_endpoint, open_session
 from memory_process import PLANT, fly, received_by_plant, stored_files, stored_records
 from plant_process import free_udp_port
 from protocol.records import _frame, _header, encode_record
@@ -145,11 +145,11 @@ def _corrupt(path: Path) -> str:
     return "SHA-256 checksum mismatch"
 
 
-def _version_2(path: Path) -> str:
+def _version_3(path: Path) -> str:
     from protocol.records import decode_record
     header, arrays = _header(decode_record(path.read_bytes()))
-    path.write_bytes(_frame(header, arrays, 2))                   # well framed, checksum right, version 2
-    return "record has schema version 2"
+    path.write_bytes(_frame(header, arrays, 3))                   # well framed, checksum right, version 3
+    return "record has schema version 3"
 
 
 @pytest.mark.parametrize("case", ["corrupt", "version", "unfit", "no-store", "external-corrupt"])
@@ -161,7 +161,7 @@ def test_bad_memory_is_refused_and_nothing_is_armed(tmp_path: Path, case: str) -
     if case == "corrupt":
         needle = _corrupt(root / key)
     elif case == "version":
-        needle = _version_2(root / key)
+        needle = _version_3(root / key)
     elif case == "unfit":                                         # the circle lasts 20 s: 2001 samples
         args = ["--mission", "circle", "--vehicle-id", "q2", "--store-root", str(root),
                 "--warm-start-from", "q1/takeoff"]
