@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from pymavlink.dialects.v20 import common as mavlink
+
 STAGE_NONE = 0
 STAGE_HOLD = 1
 STAGE_LAND = 2
@@ -20,6 +22,11 @@ class FailsafeEvent:
 
     stage: int
     text: str
+
+    @property
+    def severity(self) -> int:
+        """MAV_SEVERITY of the announcement: a failsafe warns, clearing it informs."""
+        return mavlink.MAV_SEVERITY_WARNING if self.stage else mavlink.MAV_SEVERITY_INFO
 
 
 class SetpointFailsafe:

@@ -117,8 +117,7 @@ class PlantServer:
 
     def step(self) -> None:
         """One control period, then announcements and the telemetry due."""
-        ticks = int(round(self.cfg.physics_rate_hz / self.params.get(prof.PARAM_CTRL_RATE_HZ)))
-        self.vehicle.step(ticks)
+        self.vehicle.step(self.vehicle.control_ticks)
         self.flush_outbox()
         self._publish_due()
         if self.telemetry is not None:

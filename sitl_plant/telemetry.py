@@ -15,7 +15,6 @@ from sitl_plant.link import mavlink
 from sitl_plant.vehicle import Vehicle
 
 EARTH_RADIUS_M = 6378137.0
-MAV_STATE_STANDBY, MAV_STATE_ACTIVE = 3, 4
 # SYS_STATUS sensor bits: gyro, accel, mag, baro, GPS, rate control, attitude, yaw, z/alt, xy,
 # motor outputs, battery, prearm check.
 _SENSORS = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
@@ -102,13 +101,18 @@ def actuator_output_status(c: TelemetryContext) -> object:
     return mavlink.MAVLink_actuator_output_status_message(c.v.t_us, 4, _rotor_fraction(c) + [0.0] * 28)
 
 
+def _battery_current_ca(c: TelemetryContext) -> int:
+    """The battery current now, in MAVLink's cA."""
+    return int(c.v.battery.current_a(c.v.armed, c.v.thrust_cmd_n) * 100)
+
+
 def sys_status(c: TelemetryContext) -> object:
     """SYS_STATUS (1): sensors present/enabled/healthy (prearm ok), battery. Like ArduPilot, bits of
     absent subsystems (e.g. geofence) read healthy, so GCSs do not report a breach."""
-    v = c.v
+    b = c.v.battery
     return mavlink.MAVLink_sys_status_message(
-        _SENSORS, _SENSORS, _SENSORS | mavlink.MAV_SYS_STATUS_GEOFENCE, 200, int(v.battery_voltage_v() * 1000), int(v.battery_current_a() * 100),
-        v.battery_remaining_pct(), 0, 0, 0, 0, 0, 0)
+        _SENSORS, _SENSORS, _SENSORS | mavlink.MAV_SYS_STATUS_GEOFENCE, 200, int(b.voltage_v() * 1000),
+        _battery_current_ca(c), b.remaining_pct(), 0, 0, 0, 0, 0, 0)
 
 
 def extended_sys_state(c: TelemetryContext) -> object:
@@ -118,11 +122,12 @@ def extended_sys_state(c: TelemetryContext) -> object:
 
 def battery_status(c: TelemetryContext) -> object:
     """BATTERY_STATUS (147): a 4S LiPo discharged by the commanded thrust."""
-    v = c.v
-    cell_mv = int(v.battery_voltage_v() / 4 * 1000)
+    b = c.v.battery
+    cell_mv = int(b.voltage_v() / b.model.cells * 1000)
     return mavlink.MAVLink_battery_status_message(
-        0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO, 2500, [cell_mv] * 4 + [65535] * 6,
-        int(v.battery_current_a() * 100), int(v.consumed_mah), -1, v.battery_remaining_pct())
+        0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO, 2500,
+        [cell_mv] * b.model.cells + [65535] * (10 - b.model.cells),
+        _battery_current_ca(c), int(b.consumed_mah), -1, b.remaining_pct())
 
 
 def system_time(c: TelemetryContext) -> object:

@@ -1,7 +1,10 @@
-"""The simulated vehicle: arming, modes, setpoint tracking, failsafe, ground contact, battery.
+"""The simulated vehicle: what its attitude loop tracks in each mode, and the parts that make it an autopilot.
 
 Physics and the attitude loop (eq. 4.78 at the physics rate, through the mixer) are
-``sitl_plant.inner_loop.AttitudeControlledPlant``; this module decides what it tracks:
+``sitl_plant.inner_loop.AttitudeControlledPlant``. The parts, one job each: modes and arming
+(sitl_plant/modes.py), the setpoint-loss failsafe (failsafe.py), ground contact (ground.py), the
+battery (battery.py), the announcements and reported state (reported.py), the optional attitude
+learning (attitude_learning.py). This module decides what the attitude loop tracks:
 
 * setpoint modes (OFFBOARD, GUIDED_NOGPS): the last valid SET_ATTITUDE_TARGET;
 * hold (HOLD, ALT_HOLD, ..., or the failsafe's first stage): level, yaw held, altitude held;
@@ -19,30 +22,31 @@ from dataclasses import replace
 
 import numpy as np
 
+from pymavlink.dialects.v20 import common as mavlink
+
 from protocol import mavlink_profile as prof
 from protocol.frames import euler_to_quaternion
+from sitl_plant.attitude_learning import PlantAttitudeLearning
+from sitl_plant.battery import Battery
 from sitl_plant.command_shaping import AttitudeCommandShaper
 from sitl_plant.config import DISTURBANCES, PlantConfig
 from sitl_plant.disturbances import MeasurementNoise, iteration_seed, make_disturbance
 from sitl_plant.failsafe import STAGE_HOLD, STAGE_LAND, FailsafeEvent, SetpointFailsafe
-from sitl_plant.offboard import ModeRefusal, SetpointSignal, offboard_refusal, offboard_signal_present
+from sitl_plant.ground import GroundContact, on_the_ground
 from sitl_plant.inner_loop import AttitudeControlledPlant, AttitudeGains
+from sitl_plant.modes import ModesAndArming
+from sitl_plant.offboard import ModeRefusal
 from sitl_plant.params import OS4, QuadParams
-from sitl_plant.attitude_learning import PlantAttitudeLearning
 from sitl_plant.params_table import GAIN_PARAMS, ParamTable
 from sitl_plant.personality import Personality
-from sitl_plant.reported import Reported, StatusText
 from sitl_plant.physics import simulate_rotor_commands
+from sitl_plant.reported import Reported, StatusText
 from sitl_plant.setpoints import DecodedTarget, ThrustSemantics
 
 K_ALT_1_S = 1.5           # altitude error -> vertical speed command
 K_VZ_1_S = 4.0            # vertical speed error -> vertical acceleration
 MAX_HOLD_VZ_M_S = 2.0
-GROUND_EPS_M = 1e-3
-STREAM_GAP_S = 0.5        # a setpoint stream with a gap longer than this restarts (PX4: >= 2 Hz)
 LANDED_DISARM_S = 1.0     # LAND: disarm after this long on the ground
-BATT_FULL_V, BATT_EMPTY_V, BATT_CELLS = 4.2, 3.5, 4
-IDLE_CURRENT_A, CURRENT_PER_N_A = 0.5, 1.5
 
 
 class Vehicle:
@@ -55,20 +59,15 @@ class Vehicle:
             raise ValueError("physics rate must give an integer tick in microseconds")
         self.tick = 0
         self.mission_start_us = 0
-        self.armed = False
-        self.mode = pers.mode_by_name(pers.initial_mode)
+        self.modes = ModesAndArming(pers, params)
         self.failsafe = SetpointFailsafe()
+        self.ground = GroundContact()
+        self.battery = Battery(params)
         self.outbox: list[StatusText] = []
         self.setpoint = DecodedTarget.level(0.0, 0.0)
-        self.stream_start_us: int | None = None
-        self.last_setpoint_us: int | None = None
         self.hold_z_m, self.hold_yaw_rad = 0.0, 0.0
-        self.on_ground = True
-        self.ground_since_us = 0
-        self.consumed_mah = 0.0
         self.thrust_cmd_n = 0.0
         self.tracked_thrust_norm = 0.0
-        self._at_rest = False
         self.learning = PlantAttitudeLearning(cfg.learn_duration_s, params) if cfg.learn_attitude else None
         self.resets = 0          # iteration resets so far: seeds the random disturbance and noise
         bias = np.asarray(cfg.velocity_bias_ned_m_s, dtype=float)
@@ -85,7 +84,23 @@ class Vehicle:
 
     @property
     def mission_t_s(self) -> float:
+        """Simulation time since the last iteration reset (s)."""
         return (self.t_us - self.mission_start_us) * 1e-6
+
+    @property
+    def control_ticks(self) -> int:
+        """Physics ticks per control period (PLT_CTRL_HZ; 10 at 100 Hz control, 1 kHz physics)."""
+        return int(round(self.cfg.physics_rate_hz / self.params.get(prof.PARAM_CTRL_RATE_HZ)))
+
+    @property
+    def armed(self) -> bool:
+        """Armed (the modes-and-arming part's state)."""
+        return self.modes.armed
+
+    @property
+    def mode(self) -> prof.ModeSpec:
+        """The flight mode (the modes-and-arming part's state)."""
+        return self.modes.mode
 
     # ----- construction and reset -----
     def _build_plant(self) -> None:
@@ -110,8 +125,8 @@ class Vehicle:
     def _place(self, pos_ned_m: tuple[float, float, float], yaw_rad: float, hover: bool) -> None:
         self.shaper.reset()
         self.plant.reset(pos_ned_m=pos_ned_m, euler_rad=(0.0, 0.0, yaw_rad), t_s=self.mission_t_s)
-        self.motors_on = hover
-        self.on_ground = pos_ned_m[2] >= -GROUND_EPS_M
+        self.modes.motors_on = hover
+        self.ground.place(pos_ned_m[2])
         self.hold_z_m, self.hold_yaw_rad = pos_ned_m[2], yaw_rad
         thrust = self.quad.hover_thrust_fraction if hover else 0.0
         self.setpoint = DecodedTarget.level(yaw_rad, thrust)
@@ -128,30 +143,29 @@ class Vehicle:
             raise ValueError("reset pose must be finite")
         if pos_ned_m[2] > 0:
             raise ValueError("reset down must be <= 0 (NED z = 0 is the ground)")
-        if not hover and pos_ned_m[2] < -GROUND_EPS_M:
+        if not hover and not on_the_ground(pos_ned_m[2]):
             raise ValueError("a disarmed reset must be on the ground (down = 0)")
         self.resets += 1
         self._build_plant()
         if self.learning is not None:
-            self.outbox.append(StatusText(6, self.learning.next_iteration(forget)))
+            self.outbox.append(StatusText(mavlink.MAV_SEVERITY_INFO, self.learning.next_iteration(forget)))
         self.mission_start_us = self.t_us
         self._place(pos_ned_m, yaw_rad, hover)
-        self.armed = hover
+        self.modes.armed = hover
         self.failsafe.restart(self.t_us)
-        self.last_setpoint_us = None
-        self.stream_start_us = None
-        self.ground_since_us = self.t_us
+        self.modes.forget_setpoints()
+        self.ground.touched_down_at(self.t_us)
 
     def discard_learning_iteration(self) -> None:
         """MAV_CMD_USER_2 or a setpoint-loss failsafe: drop what the attitude learning recorded in
         this iteration (the next reset starts it again without committing)."""
         text = self.learning.discard() if self.learning is not None else None
         if text:
-            self.outbox.append(StatusText(6, text))
+            self.outbox.append(StatusText(mavlink.MAV_SEVERITY_INFO, text))
 
     def _learned_feedforward(self, cmd: tuple[float, ...]) -> tuple[float, float, float]:
         """The attitude learning's stored input for this control sample (setpoint mode only)."""
-        if self.learning is None or self.mode.behaviour != prof.MODE_CLASS_SETPOINT or self.failsafe.stage:
+        if self.learning is None or not self.modes.in_setpoint_mode() or self.failsafe.stage:
             return (0.0, 0.0, 0.0)
         ctrl_us = int(round(1e6 / self.params.get(prof.PARAM_CTRL_RATE_HZ)))
         i = (self.t_us - self.mission_start_us) // ctrl_us
@@ -164,84 +178,67 @@ class Vehicle:
         return bool(int(self.params.get(prof.PARAM_GUID_OPTIONS)) & prof.GUID_OPTIONS_THRUST_AS_THRUST)
 
     def thrust_semantics(self) -> ThrustSemantics:
+        """How SET_ATTITUDE_TARGET's thrust reads now: thrust, or ArduCopter's climb rate."""
         if self._thrust_is_thrust():
             return ThrustSemantics(climb_rate=False)
         return ThrustSemantics(True, self.params.get("PILOT_SPEED_UP") / 100.0, self.params.get("PILOT_SPEED_DN") / 100.0)
 
-    def setpoint_stream_s(self) -> float:
-        """How long valid setpoints have streamed without a gap > STREAM_GAP_S (0 if not streaming)."""
-        if self.last_setpoint_us is None or self.stream_start_us is None:
-            return 0.0
-        if (self.t_us - self.last_setpoint_us) * 1e-6 > STREAM_GAP_S:
-            return 0.0
-        return (self.last_setpoint_us - self.stream_start_us) * 1e-6
-
     def accept_setpoint(self, sp: DecodedTarget) -> None:
         """A validated SET_ATTITUDE_TARGET."""
         t = self.t_us
-        if self.last_setpoint_us is None or (t - self.last_setpoint_us) * 1e-6 > STREAM_GAP_S:
-            self.stream_start_us = t
-        self.last_setpoint_us = t
+        self.modes.setpoint_received(t)
         self.setpoint = sp
         ev = self.failsafe.setpoint_received(t)
         if ev is not None:
             self._announce_failsafe(ev)
 
-    def setpoint_signal(self) -> SetpointSignal:
-        return SetpointSignal(self.t_us, self.last_setpoint_us, self.setpoint_stream_s())
-
     def set_mode(self, mode: prof.ModeSpec) -> ModeRefusal | None:
         """Switch mode; returns the refusal or None."""
-        if mode.behaviour == prof.MODE_CLASS_SETPOINT and self.pers.requires_setpoint_stream_for_setpoint_mode:
-            refusal = offboard_refusal(mode.name, self.armed, self.setpoint_signal(), self.params)
-            if refusal is not None:
-                return refusal
+        refusal = self.modes.mode_refusal(mode, self.t_us)
+        if refusal is not None:
+            return refusal
         if mode.behaviour == prof.MODE_CLASS_HOLD:
             self._capture_hold()
-        self.mode = mode
-        self.failsafe.restart(self.t_us if self.last_setpoint_us is None else max(self.last_setpoint_us, self.t_us))
+        self.modes.mode = mode
+        last = self.modes.last_setpoint_us
+        self.failsafe.restart(self.t_us if last is None else max(last, self.t_us))
         return None
 
     def arm(self, force: bool) -> str | None:
         """Arm; returns a refusal reason or None."""
-        if self.armed:
+        if self.modes.armed:
             return None
         if not force:
-            if self.mode.behaviour == prof.MODE_CLASS_LAND:
-                return f"Arming denied: {self.mode.name} mode"
-            if self.mode.behaviour == prof.MODE_CLASS_SETPOINT and self.pers.requires_setpoint_stream_for_setpoint_mode \
-                    and not offboard_signal_present(self.setpoint_signal(), self.params):
-                return "Arming denied: no offboard setpoint stream"
-            if self.battery_remaining_pct() <= 5:
-                return "Arming denied: battery empty"
-        self.armed = True
-        self.motors_on = True
-        self.ground_since_us = self.t_us
+            reason = self.modes.arm_refusal(self.t_us, self.battery.remaining_pct())
+            if reason is not None:
+                return reason
+        self.modes.set_armed(True)
+        self.ground.touched_down_at(self.t_us)
         self.failsafe.restart(self.t_us)
         self._capture_hold()
         return None
 
     def disarm(self, force: bool) -> str | None:
-        if not self.armed:
+        """Disarm; returns a refusal reason or None."""
+        if not self.modes.armed:
             return None
-        if not force and not self.on_ground:
-            return "Disarming denied: not landed"
-        self.armed = False
-        self.motors_on = False
-        return None
+        reason = self.modes.disarm_refusal(force, self.ground.on_ground)
+        if reason is None:
+            self.modes.set_armed(False)
+        return reason
 
     def _capture_hold(self) -> None:
         self.hold_z_m = float(self.plant.pos_ned_m[2])
         self.hold_yaw_rad = float(self.plant.euler_rad[2])
 
     def _announce_failsafe(self, ev: FailsafeEvent) -> None:
-        sev = 4 if ev.stage else 6   # MAV_SEVERITY_WARNING / INFO
-        self.outbox.append(StatusText(sev, ev.text))
+        """Say it, and act: hold where it is (the iteration is broken), or land."""
+        self.outbox.append(StatusText(ev.severity, ev.text))
         if ev.stage == STAGE_HOLD:
             self._capture_hold()
             self.discard_learning_iteration()     # setpoints stopped: this iteration is broken
         elif ev.stage == STAGE_LAND:
-            self.mode = self.pers.mode_by_name(self.pers.land_mode)
+            self.modes.mode = self.pers.mode_by_name(self.pers.land_mode)
 
     # ----- stepping -----
     def _vertical_thrust_n(self, vz_cmd_down_m_s: float) -> float:
@@ -296,50 +293,32 @@ class Vehicle:
             self.plant.advance_raw(*cmd, self._learned_feedforward(cmd), n_ticks)
         else:
             self.thrust_cmd_n = 0.0
-            if not self.on_ground:   # motors off in the air: it falls
+            if not self.ground.on_ground:   # motors off in the air: it falls
                 x = simulate_rotor_commands(self.plant.state, np.zeros(4), n_ticks, self.quad, self.cfg.physics_rate_hz)
                 self.plant.reset(pos_ned_m=x[0:3], vel_ned_m_s=x[3:6], q_wxyz=x[6:10], omega_frd_rad_s=x[10:13],
                                  t_s=self.plant.t_s + dt_s)
         self.tick += n_ticks
-        self._ground_contact()
-        self._battery(dt_s)
+        self.ground.update(self.plant, self.t_us, self.armed, self.modes.motors_on)
+        self.battery.drain(dt_s, self.armed, self.thrust_cmd_n)
         self._state_machine()
 
-    def _ground_contact(self) -> None:
-        pos = self.plant.pos_ned_m
-        was = self.on_ground
-        if pos[2] >= -GROUND_EPS_M and (pos[2] > 0 or self.plant.vel_ned_m_s[2] >= 0 or not self.motors_on):
-            if pos[2] > 0 or not was:
-                yaw = float(self.plant.euler_rad[2])
-                self.plant.reset(pos_ned_m=(pos[0], pos[1], 0.0), euler_rad=(0.0, 0.0, yaw), t_s=self.plant.t_s)
-            if not was:
-                self.ground_since_us = self.t_us
-            self.on_ground = True
-        else:
-            self.on_ground = False
-        if self.on_ground and not self.armed and not self._at_rest:   # disarmed on the ground: at rest
-            self.plant.reset(pos_ned_m=(pos[0], pos[1], 0.0), euler_rad=(0.0, 0.0, float(self.plant.euler_rad[2])),
-                             t_s=self.plant.t_s)
-            self._at_rest = True
-        if self.armed:
-            self._at_rest = False
-
     def _state_machine(self) -> None:
+        """After a step: the failsafe's stage, and disarming on the ground (landed, or DISARM_DELAY)."""
         t = self.t_us
-        active = self.armed and self.mode.behaviour == prof.MODE_CLASS_SETPOINT
+        active = self.armed and self.modes.in_setpoint_mode()
         ev = self.failsafe.update(t, active, self.params.get(prof.PARAM_FS_HOLD_S), self.params.get(prof.PARAM_FS_LAND_S))
         if ev is not None:
             self._announce_failsafe(ev)
-        if not (self.armed and self.on_ground):
+        if not (self.armed and self.ground.on_ground):
             return
-        on_ground_s = (t - self.ground_since_us) * 1e-6
+        on_ground_s = self.ground.on_ground_s(t)
         if self.mode.behaviour == prof.MODE_CLASS_LAND and on_ground_s >= LANDED_DISARM_S:
-            self.armed = self.motors_on = False
-            self.outbox.append(StatusText(6, "Landed, disarmed"))
+            self.modes.set_armed(False)
+            self.outbox.append(StatusText(mavlink.MAV_SEVERITY_INFO, "Landed, disarmed"))
         delay = self.params.get("DISARM_DELAY")
         if self.armed and delay > 0 and on_ground_s >= delay and self.thrust_cmd_n < self.quad.mass_kg * self.quad.gravity_m_s2:
-            self.armed = self.motors_on = False
-            self.outbox.append(StatusText(6, f"Auto-disarmed: on the ground for {delay:.0f} s"))
+            self.modes.set_armed(False)
+            self.outbox.append(StatusText(mavlink.MAV_SEVERITY_INFO, f"Auto-disarmed: on the ground for {delay:.0f} s"))
 
     # ----- telemetry helpers -----
     def reported(self) -> Reported:
@@ -361,27 +340,15 @@ class Vehicle:
         return r
 
     def landed_state(self) -> int:
-        """MAV_LANDED_STATE: 1 on ground, 2 in air, 4 landing."""
-        if self.on_ground:
-            return 1
-        return 4 if self.mode.behaviour == prof.MODE_CLASS_LAND else 2
-
-    def _battery(self, dt_s: float) -> None:
-        current = self.battery_current_a()
-        self.consumed_mah += current * dt_s / 3.6
-
-    def battery_current_a(self) -> float:
-        return IDLE_CURRENT_A + CURRENT_PER_N_A * self.thrust_cmd_n if self.armed else 0.1
-
-    def battery_remaining_pct(self) -> int:
-        cap = self.params.get("BATT_CAPACITY")
-        return int(max(0.0, min(100.0, 100.0 * (1.0 - self.consumed_mah / cap))))
-
-    def battery_voltage_v(self) -> float:
-        frac = self.battery_remaining_pct() / 100.0
-        return BATT_CELLS * (BATT_EMPTY_V + (BATT_FULL_V - BATT_EMPTY_V) * frac)
+        """MAV_LANDED_STATE: on the ground, landing (LAND mode in the air), or in the air."""
+        if self.ground.on_ground:
+            return mavlink.MAV_LANDED_STATE_ON_GROUND
+        if self.mode.behaviour == prof.MODE_CLASS_LAND:
+            return mavlink.MAV_LANDED_STATE_LANDING
+        return mavlink.MAV_LANDED_STATE_IN_AIR
 
     def rotor_omega_rad_s(self) -> np.ndarray:
-        if not self.motors_on or (not self.armed):
+        """The rotor speeds (zero with the motors off or disarmed)."""
+        if not self.modes.motors_on or (not self.armed):
             return np.zeros(4)
         return self.plant.rotor_omega_rad_s

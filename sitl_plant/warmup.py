@@ -12,7 +12,6 @@ from __future__ import annotations
 import time
 from typing import Callable
 
-from protocol import mavlink_profile as prof
 from sitl_plant.config import PlantConfig
 from sitl_plant.params_table import ParamTable
 from sitl_plant.personality import Personality
@@ -28,14 +27,14 @@ def warm_up(cfg: PlantConfig, pers: Personality, make_params: Callable[[], Param
     streams and clock are untouched."""
     start = time.perf_counter()
     params = make_params()
-    ticks = int(round(cfg.physics_rate_hz / params.get(prof.PARAM_CTRL_RATE_HZ)))
     scratch = Vehicle(cfg, pers, params)
+    ticks = scratch.control_ticks
     for _ in range(2):                       # the second reset commits the attitude learning's iteration
         scratch.iteration_reset((0.0, 0.0, WARMUP_DOWN_M), 0.0, hover=True)
         scratch.step(ticks)                  # hold mode: altitude-hold thrust through the attitude loop
-        scratch.mode = pers.mode_by_name(pers.setpoint_mode)
+        scratch.modes.mode = pers.mode_by_name(pers.setpoint_mode)
         scratch.step(ticks)                  # setpoint mode: the learned feed-forward path
-    scratch.armed = False
+    scratch.modes.armed = False              # motors still commanded on: the free-fall path
     scratch.step(ticks)                      # motors off in the air: free fall
     scratch.reported()                       # telemetry with measurement noise when configured
     return time.perf_counter() - start
