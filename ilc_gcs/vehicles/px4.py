@@ -6,6 +6,7 @@ run switches to AUTO.LAND (PX4 lands and disarms itself) or AUTO.LOITER (HOLD).
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from functools import partial
 from typing import Callable
 
@@ -27,6 +28,10 @@ from .readiness import ReadinessOptions, arm_with_retries, wait_until_ready
 
 APPROACH_M = 0.5          # the hover-noise measurement starts once within this of the target on every axis ...
 SETTLE_IN_S = 3.0         # ... and held there this long (vehicle time)
+# share of a settle window's residual velocity bias added to the bias in use: the whole of it over-corrected on
+# ArduCopter (the north bias alternated -1.05, -1.52, -1.05, ... cm/s between settles, the x error with it:
+# 10 mm and 1.5 mm in turn); the residual is about -2 (b - b*), so half of it lands on b*
+BIAS_STEP = 0.5
 PRESTREAM_S = 1.5          # PX4 wants > 1 s of setpoints at >= 2 Hz before OFFBOARD / arming
 MODE_CONFIRM_S = 3.0
 ARM_ACK_TIMEOUT_S = 3.0    # per try: a real autopilot runs its arming checks before it ACKs
@@ -98,6 +103,7 @@ class Px4Profile:
     # PX4 SIH's simulated GPS drifts (a correlated random walk): its estimate, held by its own controller,
     # strays by decimetres in hover, far more than at rest. Seconds of hover measured before the first settle.
     hover_noise_s = 10.0
+    vertical_floor_m: float | None = None  # the down axis's settle floor, if not the horizontal one (ArduPilot)
 
     def __init__(self, settle: SettleCriterion | None = None, hold_gains: HoldGains = HoldGains(),
                  readiness: ReadinessOptions = ReadinessOptions(),
@@ -138,6 +144,9 @@ class Px4Profile:
             return
         self.noise = measure_rest_noise(link, self.settle.rest_s, timeout_s=max(30.0, 3 * self.settle.rest_s))
         self.settle = self.settle.scaled(self.noise)
+        if self.vertical_floor_m is not None:
+            n, e, d = self.settle.position_tols_m()
+            self.settle = replace(self.settle, axis_tol_m=(n, e, max(self.vertical_floor_m, self.settle.k_sigma * self.noise.position_sd_m[2])))
         self.print(f"noise at rest: {self.noise.describe()}")
         self.print(f"settle criterion (k = {self.settle.k_sigma:g} sigma, floors as configured): {self.settle.describe()}")
 
@@ -206,7 +215,8 @@ class Px4Profile:
         if isinstance(stepper, VehicleClockStepper) and judge.last is not None and stepper.bias_tau_s is None:
             residual = judge.last.significant_bias()     # what the reported velocity still says beyond the position
             if any(residual):
-                stepper.velocity_bias_ned_m_s = tuple(float(b + r) for b, r in zip(stepper.velocity_bias_ned_m_s, residual))
+                stepper.velocity_bias_ned_m_s = tuple(float(b + BIAS_STEP * r)
+                                                      for b, r in zip(stepper.velocity_bias_ned_m_s, residual))
                 self.print("velocity bias removed from the reported velocity: ("
                            + ", ".join(f"{b * 100:.2f}" for b in stepper.velocity_bias_ned_m_s) + ") cm/s N, E, D")
         if isinstance(stepper, VehicleClockStepper):        # mission time 0 = the stamp of this state
