@@ -62,6 +62,7 @@ class PlantServer:
         self.lockstep = cfg.clock == "lockstep"
         self.handlers = MessageHandlers(self)
         self._bugs_logged: set[tuple[str, str, str, int | None]] = set()
+        self._heartbeat_armed = self.vehicle.armed
 
     def _make_params(self) -> ParamTable:
         """The parameter table at boot: defaults of this personality, then the --param overrides."""
@@ -77,7 +78,9 @@ class PlantServer:
         self.links.broadcast(mavlink.MAVLink_statustext_message(severity, text[:50].encode(), 0, 0))
 
     def heartbeat(self) -> None:
+        """HEARTBEAT: type, autopilot, mode, armed bit, MAV_STATE."""
         v = self.vehicle
+        self._heartbeat_armed = v.armed
         status = mavlink.MAV_STATE_ACTIVE if v.armed else mavlink.MAV_STATE_STANDBY
         if v.failsafe.stage:
             status = mavlink.MAV_STATE_CRITICAL
@@ -97,11 +100,14 @@ class PlantServer:
         return BUILDERS[name](self.ctx)
 
     def flush_outbox(self) -> None:
-        """Send the vehicle's announcements as STATUSTEXT."""
+        """Send the vehicle's announcements as STATUSTEXT, and a HEARTBEAT at once when it armed or
+        disarmed since the last one (a GCS reads arming from the heartbeat's armed bit)."""
         box = self.vehicle.outbox
         while box:
             st: StatusText = box.pop(0)
             self.statustext(st.severity, st.text)
+        if self.vehicle.armed != self._heartbeat_armed:
+            self.heartbeat()
 
     def _publish_due(self) -> None:
         t = self.vehicle.t_us

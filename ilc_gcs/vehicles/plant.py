@@ -158,11 +158,9 @@ class PlantProfile:
             copter_set_mode(link, mode)
         if not (land and self._lockstep and stepper is not None):
             return
-        landed = len(link.statustexts)
         heard = link.last_heartbeat_mono
         for _ in range(int(LAND_MAX_SIM_S / stepper.dt_s)):   # lockstep: time moves only with setpoints
             stepper.step(0.0, 0.0, 0.0, None, self.thrust.hover_thrust_norm)
-            if any("disarmed" in t for _, t in link.statustexts[landed:]) \
-                    or (link.last_heartbeat_mono != heard and not link.armed):   # the STATUSTEXT may be lost
+            if link.last_heartbeat_mono != heard and not link.armed:   # our plant beats at once when it disarms
                 return
         raise LinkError(f"the plant did not land within {LAND_MAX_SIM_S:g} s of simulated time")
