@@ -76,19 +76,20 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterable, TypeVar
 
 from .estimation import EstimatorSettings, IterationSettings
 from .learning.heading import HeadingSettings
 from .missions import Trajectory, TrajectoryFileError, load_trajectory, mission_from_toml_dict
 
+D = TypeVar("D")
+
 
 def estimation_settings(cfg: "GcsConfig") -> EstimatorSettings:
     """[estimation] over the defaults of EstimatorSettings."""
-    d = EstimatorSettings()
-    return EstimatorSettings(**{k: cfg.get("estimation", k, getattr(d, k)) for k in SCHEMA["estimation"]})
+    return cfg.overlay("estimation", EstimatorSettings(), SCHEMA["estimation"])
 
 
 def heading_settings(cfg: "GcsConfig") -> HeadingSettings:
@@ -101,9 +102,7 @@ def heading_settings(cfg: "GcsConfig") -> HeadingSettings:
 
 def iteration_settings(cfg: "GcsConfig") -> IterationSettings:
     """The iteration-domain keys of [learner] over the defaults of IterationSettings."""
-    d = IterationSettings()
-    keys = ("learning_gain", "min_learning_gain", "forgetting")
-    return IterationSettings(**{k: cfg.get("learner", k, getattr(d, k)) for k in keys})
+    return cfg.overlay("learner", IterationSettings(), ("learning_gain", "min_learning_gain", "forgetting"))
 
 
 class ConfigError(ValueError):
@@ -148,6 +147,10 @@ class GcsConfig:
             raise KeyError(f"config key [{section}] {key} is not in ilc_gcs.config.SCHEMA")
         values = self.sections[section] if section in self.sections else {}
         return values[key] if key in values else default
+
+    def overlay(self, section: str, defaults: D, keys: Iterable[str]) -> D:
+        """``defaults`` (a frozen dataclass) with the file's values of [section] ``keys`` (named as its fields)."""
+        return replace(defaults, **{k: self.get(section, k, getattr(defaults, k)) for k in keys})  # type: ignore[type-var]
 
     def has(self, section: str, key: str) -> bool:
         """Whether the file sets [section] key."""

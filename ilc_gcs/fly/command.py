@@ -12,7 +12,7 @@ import argparse
 import contextlib
 import math
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -84,30 +84,22 @@ def _learner_config(args: argparse.Namespace, cfg: GcsConfig, max_specific_thrus
         raise ValueError(f"unknown law {law!r}; choose spd, pd or one of {', '.join(LAW_NAMES)}")
     gains = OuterGains(cfg.get("gains", "kp_xyz", d.gains.kp_xyz), cfg.get("gains", "kd_xyz", d.gains.kd_xyz))
     q = cfg.get("learner", "qfilter_hz", d.qfilter_hz)
-    return LearnerConfig(
-        control_rate_hz=cfg.get("learner", "control_rate_hz", d.control_rate_hz), law=law,
-        schedule=cfg.get("learner", "schedule", d.schedule),
-        schedule_s_max=cfg.get("learner", "schedule_s_max", d.schedule_s_max),
-        schedule_error_threshold_m=cfg.get("learner", "schedule_error_threshold_m", d.schedule_error_threshold_m),
-        gains=gains, learning=LearningGains(cfg.get("learner", "learning_kp_xyz", d.learning.kp_xyz),
-                                            cfg.get("learner", "learning_kd_xyz", d.learning.kd_xyz)),
-        feedback_learning=cfg.get("learner", "feedback_learning", d.feedback_learning),
-        qfilter_hz=q if q else None, lead_samples=cfg.get("learner", "lead_samples", d.lead_samples),
-        max_specific_thrust_m_s2=max_specific_thrust_m_s2,
-        thrust_headroom=cfg.get("learner", "thrust_headroom", d.thrust_headroom),
-        max_tilt_rate_rad_s=cfg.get("learner", "max_tilt_rate_rad_s", d.max_tilt_rate_rad_s),
-        height_first=cfg.get("learner", "height_first", d.height_first),
-        noisy_schedule_s_max=cfg.get("learner", "noisy_schedule_s_max", d.noisy_schedule_s_max),
+    same_names = ("control_rate_hz", "schedule", "schedule_s_max", "schedule_error_threshold_m", "feedback_learning",
+                  "lead_samples", "thrust_headroom", "max_tilt_rate_rad_s", "height_first", "noisy_schedule_s_max")
+    return replace(
+        cfg.overlay("learner", d, same_names), law=law, gains=gains,
+        learning=LearningGains(cfg.get("learner", "learning_kp_xyz", d.learning.kp_xyz),
+                               cfg.get("learner", "learning_kd_xyz", d.learning.kd_xyz)),
+        qfilter_hz=q if q else None, max_specific_thrust_m_s2=max_specific_thrust_m_s2,
         estimation=estimation_settings(cfg), iteration=iteration_settings(cfg), heading=heading_settings(cfg))
 
 
 def _settle(cfg: GcsConfig, d: SettleCriterion = SettleCriterion()) -> SettleCriterion:
     """[settle] over the defaults ``d`` (a vehicle profile's own)."""
-    return SettleCriterion(cfg.get("settle", "position_tol_m", d.position_tol_m),
-                           cfg.get("settle", "speed_tol_m_s", d.speed_tol_m_s),
-                           math.radians(cfg.get("settle", "tilt_deg", math.degrees(d.tilt_tol_rad))),
-                           cfg.get("settle", "hold_s", d.hold_s), cfg.get("settle", "timeout_s", d.timeout_s),
-                           cfg.get("settle", "k_sigma", d.k_sigma), cfg.get("settle", "rest_s", d.rest_s))
+    same_names = ("position_tol_m", "speed_tol_m_s", "hold_s", "timeout_s", "k_sigma", "rest_s")
+    return replace(cfg.overlay("settle", d, same_names),
+                   tilt_tol_rad=math.radians(cfg.get("settle", "tilt_deg", math.degrees(d.tilt_tol_rad))),
+                   axis_tol_m=None)      # the per-axis tolerances come from scaled(), at each settle
 
 
 def _origin(args: argparse.Namespace, cfg: GcsConfig) -> float | str:
