@@ -3,6 +3,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+from numpy.typing import NDArray
+
 
 @dataclass(frozen=True)
 class VehicleState:
@@ -21,6 +24,14 @@ class VehicleState:
     rollspeed_rad_s: float
     pitchspeed_rad_s: float
     yawspeed_rad_s: float
+
+    def pos_ned_m(self) -> NDArray[np.float64]:
+        """(north, east, down) in m, as an array."""
+        return np.array([self.north_m, self.east_m, self.down_m])
+
+    def vel_ned_m_s(self) -> NDArray[np.float64]:
+        """(vn, ve, vd) in m/s, as an array."""
+        return np.array([self.vn_m_s, self.ve_m_s, self.vd_m_s])
 
 
 @dataclass(frozen=True)

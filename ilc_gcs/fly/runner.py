@@ -109,7 +109,7 @@ class FlyRunner:
         """Stream the mission; fills rec (N, 6: thesis position, angles) and returns samples flown."""
         learner, thrust, monitor = self.learner, self.profile.thrust, self.monitor
         for i in range(len(learner.grid_t_s)):
-            pos = ned_to_thesis_position(np.array([state.north_m, state.east_m, state.down_m]))
+            pos = ned_to_thesis_position(state.pos_ned_m())
             rec[i, :3] = pos
             rec[i, 3:] = (state.roll_rad, state.pitch_rad, state.yaw_rad)
             monitor.check(state)

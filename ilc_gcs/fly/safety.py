@@ -139,7 +139,7 @@ class SafetyMonitor:
         """The position-error bound at mission time t_s."""
         if not self.enabled:
             return
-        pos = np.array([state.north_m, state.east_m, state.down_m])
+        pos = state.pos_ned_m()
         err = float(np.max(np.abs(np.asarray(desired_ned_m) - pos)))
         bound = self.bound_m(state)
         if not err <= bound:

@@ -244,11 +244,11 @@ class QuadLearner:
         """The attitude+thrust target for grid sample i, from the state measured at t_i."""
         if not self._active:
             raise RuntimeError("begin_iteration() must be called before setpoint()")
-        pos = ned_to_thesis_position(np.array([state.north_m, state.east_m, state.down_m]))
+        pos = ned_to_thesis_position(state.pos_ned_m())
         # eqs. 4.81/4.82 take Euler-angle rates; ATTITUDE reports FRD body rates
         droll, dpitch, dyaw = euler_rates_from_body_rates(state.roll_rad, state.pitch_rad, state.rollspeed_rad_s,
                                                      state.pitchspeed_rad_s, state.yawspeed_rad_s)
-        vel = ned_to_thesis_position(np.array([state.vn_m_s, state.ve_m_s, state.vd_m_s]))
+        vel = ned_to_thesis_position(state.vel_ned_m_s())
         meas_pos, meas_vel = pos, vel
         pos, vel = self._estimator.update(pos, vel)
         d = self._des

@@ -55,8 +55,8 @@ def hold_command(state: VehicleState, target_ned_m: NDArray[np.float64], yaw_rad
                  dt_s: float = 0.0) -> tuple[float, float, float]:
     """(roll, pitch, specific thrust) that pull the vehicle toward target_ned_m and stop it there.
     ``integral`` (NED, m s) is updated in place by dt_s of position error (inside the zone), if given."""
-    pos = np.array([state.north_m, state.east_m, state.down_m])
-    vel = np.array([state.vn_m_s, state.ve_m_s, state.vd_m_s])
+    pos = state.pos_ned_m()
+    vel = state.vel_ned_m_s()
     err = np.asarray(target_ned_m) - pos
     kp = np.array([gains.kp_xy_1_s, gains.kp_xy_1_s, gains.kp_z_1_s])
     kv = np.array([gains.kv_xy_1_s, gains.kv_xy_1_s, gains.kv_z_1_s])

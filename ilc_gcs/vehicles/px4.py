@@ -51,7 +51,7 @@ def arm(link: VehicleLink) -> None:
 
 def position_ned(state: VehicleState) -> NDArray[np.float64]:
     """The reported position as an NED array (m)."""
-    return np.array([state.north_m, state.east_m, state.down_m])
+    return state.pos_ned_m()
 
 
 def px4_set_mode(link: VehicleLink, main_mode: int, sub_mode: int = 0) -> None:

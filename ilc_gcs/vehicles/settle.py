@@ -118,8 +118,8 @@ class SettleJudge:
 
     def stats(self, target_ned_m: NDArray[np.float64]) -> WindowStats:
         w = list(self.window)
-        pos = np.array([[s.north_m, s.east_m, s.down_m] for s in w])
-        vel = np.array([[s.vn_m_s, s.ve_m_s, s.vd_m_s] for s in w])
+        pos = np.array([s.pos_ned_m() for s in w])
+        vel = np.array([s.vel_ned_m_s() for s in w])
         t = np.arange(len(w)) * self.dt_s               # the stepper's samples are one period apart (vehicle time)
         slope, slope_se = _slope(t, pos)                 # least-squares speed from position, per axis
         tilt = max(max(abs(s.roll_rad), abs(s.pitch_rad)) for s in w)
