@@ -183,7 +183,7 @@ def hover_noise(states: list[VehicleState], target_ned_m: NDArray[np.float64], h
     n = max(2, int(math.ceil(hold_s / dt_s)))
     if len(states) < 2 * n:
         raise ValueError(f"a hover of {len(states)} samples is shorter than two settle windows ({2 * n})")
-    pos = np.array([[s.north_m, s.east_m, s.down_m] for s in states])
+    pos = np.array([s.pos_ned_m() for s in states])
     rms = np.sqrt(np.mean((pos - np.asarray(target_ned_m, dtype=float)) ** 2, axis=0))
     t = np.arange(n) * dt_s
     speeds = [float(np.linalg.norm(_slope(t, pos[i:i + n])[0])) for i in range(0, len(pos) - n + 1, max(1, n // 4))]
