@@ -147,6 +147,11 @@ class PlantServer:
         """Dispatch one received message (sitl_plant/handlers.py); bad content gets STATUSTEXT / a failed ACK."""
         self.handlers.dispatch(link, msg)
 
+    def poll(self, timeout_s: float) -> None:
+        """Wait at most timeout_s for a datagram on any link, then handle all that arrived."""
+        if wait_readable(self.links.fds(), timeout_s):
+            self._receive_all()
+
     def _receive_all(self) -> None:
         for lk in self.links.links:
             for msg in lk.receive():
@@ -206,9 +211,7 @@ class PlantServer:
                     for _ in range(clock.due_periods(self.vehicle.t_us, ctrl_us)):
                         self.step()
                     wait = clock.wall_until(self.vehicle.t_us + ctrl_us)
-                readable = wait_readable(self.links.fds(), min(wait, 0.5))
-                if readable:
-                    self._receive_all()
+                self.poll(min(wait, 0.5))
         finally:
             stop_heartbeats.set()
             heartbeats.join(timeout=2.0)
