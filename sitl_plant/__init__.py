@@ -1,0 +1,1 @@
+"""sitl_plant: a simulated quadrotor autopilot that speaks MAVLink 2 like PX4 or ArduCopter SITL (README: Architecture)."""

@@ -1,4 +1,4 @@
-"""Setpoint-loss failsafe, in simulation time.
+"""The setpoint-loss failsafe: when a vehicle whose setpoints stopped levels and holds, then lands (simulation time).
 
 In a setpoint mode, armed: no valid SET_ATTITUDE_TARGET for ``hold_s`` (PLT_FS_HOLD_S, default
 0.5 s) -> level and hold altitude; for ``land_s`` (PLT_FS_LAND_S, default 5 s, counted from the

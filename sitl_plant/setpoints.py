@@ -1,4 +1,4 @@
-"""SET_ATTITUDE_TARGET validation and decoding into what the plant's attitude loop tracks.
+"""SET_ATTITUDE_TARGET validation and decoding into the target the vehicle tracks (``DecodedTarget``).
 
 q (w, x, y, z) rotates LOCAL_NED into BODY_FRD; it becomes ZYX roll, pitch, yaw
 (protocol/frames.py). Body rates (FRD) become Euler-angle rates at the setpoint attitude, the
