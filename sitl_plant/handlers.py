@@ -121,11 +121,11 @@ class MessageHandlers:
         """COMMAND_INT: x, y (integers on the wire) and z as params 5-7."""
         self._command(link, msg, (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z))
 
-    def _command(self, link: Link, msg: Any, p: tuple[float, ...]) -> None:
+    def _command(self, link: Link, msg: Any, p: tuple[float, float, float, float, float, float, float]) -> None:
         """Execute, ACK, send what the command answers with, and say why it was refused."""
         srv = self.srv
-        params = tuple(float(x) for x in p)
-        res = handle_command(srv, link, srv.streams[id(link)], msg.command, params)  # type: ignore[arg-type]  # 7 floats
+        p1, p2, p3, p4, p5, p6, p7 = (float(x) for x in p)
+        res = handle_command(srv, srv.streams[id(link)], msg.command, (p1, p2, p3, p4, p5, p6, p7))
         link.send(mavlink.MAVLink_command_ack_message(msg.command, res.result, 0, res.result_param2,
                                                       msg.get_srcSystem(), msg.get_srcComponent()))
         for follow in res.followups:
