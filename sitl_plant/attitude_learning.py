@@ -11,7 +11,7 @@ from ilc_gcs.learning.memory import IterationMemory
 from protocol import mavlink_profile as prof
 from protocol.records import IterationRecord
 from protocol.summary import IterationSummary
-from sitl_plant.params_table import ParamTable
+from sitl_plant.params_table import ParamTable, attitude_gains
 
 
 class PlantAttitudeLearning:
@@ -24,16 +24,11 @@ class PlantAttitudeLearning:
         self.iteration = 0
         self.committed: IterationMemory | None = None    # the memory after the last committed run
 
-    def _gains(self) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
-        g = self.params
-        return ((g.get("ATT_KP_ROLL"), g.get("ATT_KP_PITCH"), g.get("ATT_KP_YAW")),
-                (g.get("ATT_KD_ROLL"), g.get("ATT_KD_PITCH"), g.get("ATT_KD_YAW")))
-
     def next_iteration(self, forget: bool) -> str:
         """At a reset: commit the finished run (the samples it recorded), start the next one.
         ``forget``: start over from an empty memory. Returns the announcement."""
         if self.learner is None or forget:
-            kp, kd = self._gains()
+            kp, kd = attitude_gains(self.params)
             self.learner = AttitudeLearner(self.duration_s, self.params.get(prof.PARAM_CTRL_RATE_HZ), kp, kd)
         elif self.learner.end_iteration():
             self.committed = self.learner.memory.copy()
@@ -42,7 +37,7 @@ class PlantAttitudeLearning:
 
     def gains(self) -> dict[str, list[float]]:
         """The eq. 4.78 gains the memory was learned with, as a record stores them."""
-        kp, kd = self._gains()
+        kp, kd = attitude_gains(self.params)
         return {"kp_on": list(kp), "kd_on": list(kd)}
 
     def take_committed(self) -> IterationMemory | None:

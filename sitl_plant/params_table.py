@@ -116,6 +116,12 @@ def build_specs(cfg: PlantConfig, quad: QuadParams, stream_defaults_hz: dict[str
     return specs
 
 
+def attitude_gains(params: "ParamTable") -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """Eq. 4.78's gains (Kp4..6, Kd4..6) on (roll, pitch, yaw) from the ATT_* parameters."""
+    return ((params.get("ATT_KP_ROLL"), params.get("ATT_KP_PITCH"), params.get("ATT_KP_YAW")),
+            (params.get("ATT_KD_ROLL"), params.get("ATT_KD_PITCH"), params.get("ATT_KD_YAW")))
+
+
 class ParamTable:
     """Ordered parameter values with index and name lookup."""
 

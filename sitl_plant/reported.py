@@ -1,9 +1,14 @@
-"""What the simulated vehicle hands to its telemetry and its ground station: announcements and the reported state."""
+"""What the simulated vehicle hands to its telemetry and its ground station: announcements and the reported state (with noise)."""
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
+
+from protocol.frames import euler_to_quaternion
+from sitl_plant.disturbances import MeasurementNoise
+from sitl_plant.inner_loop import AttitudeControlledPlant
 
 
 @dataclass(frozen=True)
@@ -24,3 +29,31 @@ class Reported:
     euler_rad: np.ndarray
     q_wxyz: np.ndarray
     omega_frd_rad_s: np.ndarray
+
+
+class StateReporter:
+    """The state as telemetry reports it: measurement noise drawn once per tick (every message of a
+    tick reports the same draw) and, with --calibrated, a real EKF's velocity bias."""
+
+    def __init__(self, noise: MeasurementNoise, velocity_bias_ned_m_s: ArrayLike) -> None:
+        self._noise = noise.generator() if noise.active else None
+        bias = np.asarray(velocity_bias_ned_m_s, dtype=float)
+        self._velocity_bias = bias if bias.any() else None
+        self._last: Reported | None = None
+
+    def at(self, tick: int, plant: AttitudeControlledPlant) -> Reported:
+        """What is reported at this tick of this plant."""
+        r = self._last
+        if r is not None and r.tick == tick:
+            return r
+        pos, vel, euler, q = plant.pos_ned_m, plant.vel_ned_m_s, plant.euler_rad, plant.q_wxyz
+        if self._noise is not None:
+            pos = self._noise.position_ned_m(pos)
+            euler = self._noise.euler_rad(euler)
+            q = np.array(euler_to_quaternion(*(float(v) for v in euler)))
+            vel = self._noise.velocity_ned_m_s(vel)
+        if self._velocity_bias is not None:                          # --calibrated: the EKF's bias
+            vel = vel + self._velocity_bias
+        r = Reported(tick, pos, vel, euler, q, plant.omega_frd_rad_s)
+        self._last = r
+        return r

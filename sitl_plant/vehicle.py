@@ -10,9 +10,8 @@ learning (attitude_learning.py). This module decides what the attitude loop trac
 * hold (HOLD, ALT_HOLD, ..., or the failsafe's first stage): level, yaw held, altitude held;
 * land: level, descend at LAND_SPEED, disarm once on the ground.
 
-Altitude hold, land and ArduCopter's climb-rate thrust share one vertical-speed loop:
-a_down = K_V (vz_cmd - vz), thrust = m (g - a_down) / (cos(roll) cos(pitch)).
-NED z = 0 is the ground: the vehicle never goes below it.
+Altitude hold, land and ArduCopter's climb-rate thrust share one vertical-speed loop
+(sitl_plant/altitude_hold.py). NED z = 0 is the ground: the vehicle never goes below it.
 Simulation time is an integer count of physics ticks since boot.
 """
 from __future__ import annotations
@@ -25,7 +24,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from protocol import mavlink_profile as prof
-from protocol.frames import euler_to_quaternion
+from sitl_plant.altitude_hold import AltitudeHold, vertical_thrust_n
 from sitl_plant.attitude_learning import PlantAttitudeLearning
 from sitl_plant.battery import Battery
 from sitl_plant.command_shaping import AttitudeCommandShaper
@@ -37,15 +36,12 @@ from sitl_plant.inner_loop import AttitudeControlledPlant, AttitudeGains
 from sitl_plant.modes import ModesAndArming
 from sitl_plant.offboard import ModeRefusal
 from sitl_plant.params import OS4, QuadParams
-from sitl_plant.params_table import GAIN_PARAMS, ParamTable
+from sitl_plant.params_table import ParamTable, attitude_gains
 from sitl_plant.personality import Personality
 from sitl_plant.physics import simulate_rotor_commands
-from sitl_plant.reported import Reported, StatusText
+from sitl_plant.reported import Reported, StateReporter, StatusText
 from sitl_plant.setpoints import DecodedTarget, ThrustSemantics
 
-K_ALT_1_S = 1.5           # altitude error -> vertical speed command
-K_VZ_1_S = 4.0            # vertical speed error -> vertical acceleration
-MAX_HOLD_VZ_M_S = 2.0
 LANDED_DISARM_S = 1.0     # LAND: disarm after this long on the ground
 
 
@@ -65,13 +61,11 @@ class Vehicle:
         self.battery = Battery(params)
         self.outbox: list[StatusText] = []
         self.setpoint = DecodedTarget.level(0.0, 0.0)
-        self.hold_z_m, self.hold_yaw_rad = 0.0, 0.0
+        self.hold = AltitudeHold()
         self.thrust_cmd_n = 0.0
         self.tracked_thrust_norm = 0.0
         self.learning = PlantAttitudeLearning(cfg.learn_duration_s, params) if cfg.learn_attitude else None
         self.resets = 0          # iteration resets so far: seeds the random disturbance and noise
-        bias = np.asarray(cfg.velocity_bias_ned_m_s, dtype=float)
-        self._velocity_bias = bias if bias.any() else None
         self.shaper = AttitudeCommandShaper(cfg.attitude_delay_s, cfg.attitude_bandwidth_rad_s, 1.0 / cfg.control_rate_hz)
         self._build_plant()
         self._place((0.0, 0.0, 0.0), 0.0, hover=False)
@@ -106,10 +100,8 @@ class Vehicle:
     def _build_plant(self) -> None:
         self.quad: QuadParams = self.params.quad_params(OS4)
         g = self.params
-        gains = AttitudeGains(kp=(g.get("ATT_KP_ROLL"), g.get("ATT_KP_PITCH"), g.get("ATT_KP_YAW")),
-                              kd=(g.get("ATT_KD_ROLL"), g.get("ATT_KD_PITCH"), g.get("ATT_KD_YAW")))
-        assert set(GAIN_PARAMS) == {"ATT_KP_ROLL", "ATT_KP_PITCH", "ATT_KP_YAW", "ATT_KD_ROLL", "ATT_KD_PITCH",
-                                    "ATT_KD_YAW"}
+        kp, kd = attitude_gains(g)
+        gains = AttitudeGains(kp=kp, kd=kd)
         kind = DISTURBANCES[int(g.get("DIST_MODE"))]
         # random disturbance and noise differ between iterations (that is what makes them non-repetitive)
         # yet repeat from run to run: the seed is (--seed, number of resets so far)
@@ -117,8 +109,7 @@ class Vehicle:
         self.plant = AttitudeControlledPlant(self.quad, gains, self.cfg.physics_rate_hz,
                                              make_disturbance(kind, g.get("DIST_LEVEL"), seed))
         noise = MeasurementNoise(g.get("NOISE_POS_M"), g.get("NOISE_ATT_RAD"), seed, g.get("NOISE_VEL_M_S"))
-        self._noise = noise.generator() if noise.active else None
-        self._reported: Reported | None = None
+        self.reporter = StateReporter(noise, self.cfg.velocity_bias_ned_m_s)
         self.params.set(prof.PARAM_MAX_THRUST_N, self.quad.max_total_thrust_n, force=True)
         self.params.set(prof.HOVER_THRUST_PARAM[self.cfg.autopilot], self.quad.hover_thrust_fraction, force=True)
 
@@ -127,7 +118,7 @@ class Vehicle:
         self.plant.reset(pos_ned_m=pos_ned_m, euler_rad=(0.0, 0.0, yaw_rad), t_s=self.mission_t_s)
         self.modes.motors_on = hover
         self.ground.place(pos_ned_m[2])
-        self.hold_z_m, self.hold_yaw_rad = pos_ned_m[2], yaw_rad
+        self.hold.set(pos_ned_m[2], yaw_rad)
         thrust = self.quad.hover_thrust_fraction if hover else 0.0
         self.setpoint = DecodedTarget.level(yaw_rad, thrust)
         if self.pers.thrust_is_climb_rate_by_default and not self._thrust_is_thrust():
@@ -198,7 +189,7 @@ class Vehicle:
         if refusal is not None:
             return refusal
         if mode.behaviour == prof.MODE_CLASS_HOLD:
-            self._capture_hold()
+            self.hold.capture(self.plant)
         self.modes.mode = mode
         last = self.modes.last_setpoint_us
         self.failsafe.restart(self.t_us if last is None else max(last, self.t_us))
@@ -215,7 +206,7 @@ class Vehicle:
         self.modes.set_armed(True)
         self.ground.touched_down_at(self.t_us)
         self.failsafe.restart(self.t_us)
-        self._capture_hold()
+        self.hold.capture(self.plant)
         return None
 
     def disarm(self, force: bool) -> str | None:
@@ -227,34 +218,16 @@ class Vehicle:
             self.modes.set_armed(False)
         return reason
 
-    def _capture_hold(self) -> None:
-        self.hold_z_m = float(self.plant.pos_ned_m[2])
-        self.hold_yaw_rad = float(self.plant.euler_rad[2])
-
     def _announce_failsafe(self, ev: FailsafeEvent) -> None:
         """Say it, and act: hold where it is (the iteration is broken), or land."""
         self.outbox.append(StatusText(ev.severity, ev.text))
         if ev.stage == STAGE_HOLD:
-            self._capture_hold()
+            self.hold.capture(self.plant)
             self.discard_learning_iteration()     # setpoints stopped: this iteration is broken
         elif ev.stage == STAGE_LAND:
             self.modes.mode = self.pers.mode_by_name(self.pers.land_mode)
 
     # ----- stepping -----
-    def _vertical_thrust_n(self, vz_cmd_down_m_s: float) -> float:
-        """Collective thrust for a climb-rate command, boosted by the actual tilt (as ArduPilot's
-        angle boost does): levelling from a bank keeps the lift until the vehicle is level."""
-        vz = float(self.plant.vel_ned_m_s[2])
-        a_down = K_VZ_1_S * (vz_cmd_down_m_s - vz)
-        roll, pitch, _ = self.plant.euler_rad
-        tilt = max(0.5, math.cos(roll) * math.cos(pitch))
-        thrust = self.quad.mass_kg * (self.quad.gravity_m_s2 - a_down) / tilt
-        return min(max(thrust, 0.0), self.quad.max_total_thrust_n)
-
-    def _hold_vz_cmd(self) -> float:
-        z = float(self.plant.pos_ned_m[2])
-        return max(-MAX_HOLD_VZ_M_S, min(MAX_HOLD_VZ_M_S, K_ALT_1_S * (self.hold_z_m - z)))
-
     def _command(self, dt_s: float) -> tuple[float, float, float, float, float, float, float]:
         """(roll, pitch, yaw, droll, dpitch, dyaw, thrust_n) for this control period."""
         behaviour = self.mode.behaviour
@@ -268,8 +241,8 @@ class Vehicle:
                 self.setpoint = replace(sp, roll_rad=r, pitch_rad=p, yaw_rad=y)
                 sp = self.setpoint
             if sp.climb_rate_m_s is not None:
-                thrust_n = self._vertical_thrust_n(-sp.climb_rate_m_s)
-                self.hold_z_m = float(self.plant.pos_ned_m[2])
+                thrust_n = vertical_thrust_n(self.plant, self.quad, -sp.climb_rate_m_s)
+                self.hold.z_m = float(self.plant.pos_ned_m[2])
             else:
                 thrust_n = sp.thrust_norm * self.quad.max_total_thrust_n
             if self.shaper.active:          # --calibrated: a real autopilot's attitude response
@@ -280,8 +253,8 @@ class Vehicle:
         if behaviour == prof.MODE_CLASS_LAND:
             vz_cmd = self.params.get("LAND_SPEED")
         else:
-            vz_cmd = self._hold_vz_cmd()
-        return (0.0, 0.0, self.hold_yaw_rad, 0.0, 0.0, 0.0, self._vertical_thrust_n(vz_cmd))
+            vz_cmd = self.hold.vz_cmd_down_m_s(self.plant)
+        return (0.0, 0.0, self.hold.yaw_rad, 0.0, 0.0, 0.0, vertical_thrust_n(self.plant, self.quad, vz_cmd))
 
     def step(self, n_ticks: int) -> None:
         """Advance simulation by n_ticks physics ticks (one control period normally)."""
@@ -323,21 +296,7 @@ class Vehicle:
     # ----- telemetry helpers -----
     def reported(self) -> Reported:
         """Reported state at this tick (noise drawn once per tick, shared by all messages)."""
-        r = self._reported
-        if r is not None and r.tick == self.tick:
-            return r
-        p = self.plant
-        pos, vel, euler, q = p.pos_ned_m, p.vel_ned_m_s, p.euler_rad, p.q_wxyz
-        if self._noise is not None:
-            pos = self._noise.position_ned_m(pos)
-            euler = self._noise.euler_rad(euler)
-            q = np.array(euler_to_quaternion(*(float(v) for v in euler)))
-            vel = self._noise.velocity_ned_m_s(vel)
-        if self._velocity_bias is not None:                          # --calibrated: the EKF's bias
-            vel = vel + self._velocity_bias
-        r = Reported(self.tick, pos, vel, euler, q, p.omega_frd_rad_s)
-        self._reported = r
-        return r
+        return self.reporter.at(self.tick, self.plant)
 
     def landed_state(self) -> int:
         """MAV_LANDED_STATE: on the ground, landing (LAND mode in the air), or in the air."""
