@@ -24,3 +24,8 @@ class RecordSchemaError(RecordError):
 
 class RecordSignatureError(RecordError):
     """A record that is unsigned, signed with another key, or whose signature does not verify."""
+
+
+ERRORS_BY_NAME: dict[str, type[RecordError]] = {
+    cls.__name__: cls for cls in (RecordTruncatedError, RecordCorruptError, RecordVersionError, RecordSchemaError,
+                                  RecordSignatureError)}

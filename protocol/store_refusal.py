@@ -9,19 +9,9 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 
-from protocol.record_errors import (
-    RecordCorruptError,
-    RecordError,
-    RecordSchemaError,
-    RecordSignatureError,
-    RecordTruncatedError,
-    RecordVersionError,
-)
+from protocol.record_errors import ERRORS_BY_NAME, RecordCorruptError, RecordError, RecordSchemaError
 
 REFUSED_ENCODING = "application/json;mavilc.store.refused"   # Zenoh encoding of a refusal error reply
-_REFUSAL_ERRORS: dict[str, type[RecordError]] = {
-    cls.__name__: cls for cls in (RecordTruncatedError, RecordCorruptError, RecordVersionError, RecordSchemaError,
-                                  RecordSignatureError)}
 
 
 @dataclass(frozen=True)
@@ -54,8 +44,8 @@ class Rejected:
 
     def error(self) -> RecordError:
         """The ``RecordError`` subclass for this refusal (a plain RecordError: schema; I/O errors: corrupt)."""
-        if self.kind in _REFUSAL_ERRORS:
-            cls = _REFUSAL_ERRORS[self.kind]
+        if self.kind in ERRORS_BY_NAME:
+            cls = ERRORS_BY_NAME[self.kind]
         else:
             cls = RecordSchemaError if self.kind == "RecordError" else RecordCorruptError
         return cls(f"{self.key}: the store refused its file: {self.reason}")

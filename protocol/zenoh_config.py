@@ -15,7 +15,7 @@ import json
 import socket
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import zenoh
 
@@ -108,6 +108,19 @@ def build_config(options: ZenohOptions) -> tuple[zenoh.Config, tuple[str, ...]]:
     cfg.insert_json5("listen/endpoints", json.dumps(list(listen)))
     cfg.insert_json5("connect/endpoints", json.dumps(list(options.connect)))
     return cfg, listen
+
+
+def has_match(entity: Any) -> bool:
+    """True once a publisher has a matching subscriber, or a querier a matching queryable (zenoh 1.x's
+    ``matching_status.matching``; the package's stub types ``matching_status`` as a bool, it is an object)."""
+    return bool(entity.matching_status.matching)
+
+
+def undeclare(*entities: Any) -> None:
+    """Undeclare zenoh publishers, subscribers, queryables (skipping None); their stub leaves it untyped."""
+    for entity in entities:
+        if entity is not None:
+            entity.undeclare()
 
 
 @dataclass

@@ -57,7 +57,7 @@ class PlantAttitudeLearning:
         errors = {f"e_{n}_rad": memory.e[:, j] for j, n in enumerate(names)}
         errors.update({f"de_{n}_rad_s": memory.de[:, j] for j, n in enumerate(names)})
         peak_deg = [float(np.degrees(np.max(np.abs(memory.e[:, j])))) for j in range(3)]
-        summary = IterationSummary(memory.k, math.nan, math.nan, math.nan, *peak_deg,
+        summary = IterationSummary(memory.k, math.nan, math.nan, math.nan, peak_deg[0], peak_deg[1], peak_deg[2],
                                    sim_time_s=float(memory.t_s[-1]), wall_time_s=0.0)
         return IterationRecord(
             vehicle_id=vehicle_id, mission=mission, k=memory.k, law="pd_on", gains=self.gains(),

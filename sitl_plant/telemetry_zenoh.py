@@ -11,13 +11,14 @@ from __future__ import annotations
 import threading
 import time
 from dataclasses import asdict, is_dataclass
-from typing import Mapping, Sequence
+from typing import Any, Mapping, Sequence
 
 import zenoh
 
 from protocol.records import JSON_ENCODING
 from protocol.telemetry import TelemetrySample, encode_telemetry
 from protocol.types import AttitudeThrustTarget, VehicleState
+from protocol.zenoh_config import undeclare
 from protocol.zenoh_keys import telemetry_key, validate_chunk
 
 
@@ -32,7 +33,7 @@ class TelemetryPublisher:
         self.key = telemetry_key(vehicle_id)
         self._session = session
         self._lock = threading.Lock()
-        self._pending: TelemetrySample | dict | None = None
+        self._pending: dict[str, Any] | None = None
         self._seq = 0
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -52,8 +53,7 @@ class TelemetryPublisher:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
-        if self._publisher is not None:
-            self._publisher.undeclare()
+        undeclare(self._publisher)
         self._thread = self._publisher = None
 
     def __enter__(self) -> "TelemetryPublisher":
@@ -79,10 +79,10 @@ class TelemetryPublisher:
         self.offer(state.t_s, (state.north_m, state.east_m, state.down_m), (state.vn_m_s, state.ve_m_s, state.vd_m_s),
                    (state.roll_rad, state.pitch_rad, state.yaw_rad), rotor_omega_rad_s, setpoint)
 
-    def _take(self) -> dict | None:
+    def _take(self) -> dict[str, Any] | None:
         with self._lock:
             raw, self._pending = self._pending, None
-        return raw  # type: ignore[return-value]
+        return raw
 
     def _run(self) -> None:
         period = 1.0 / self.rate_hz

@@ -3,10 +3,13 @@ processes, each knowing only the router's endpoint."""
 from __future__ import annotations
 
 import sys
+import time
 
+import pytest
 from plant_process import PlantProcess
-from protocol import mavlink_profile as prof
 from test_zenoh_session import Proc, start_router
+
+from protocol import mavlink_profile as prof
 from protocol.zenoh_config import free_tcp_endpoint
 
 
@@ -41,20 +44,30 @@ def test_plant_telemetry_reaches_watch_through_a_router() -> None:
 
 def test_plant_puts_its_attitude_memory_after_each_committed_iteration(tmp_path) -> None:
     """--learn-attitude with Zenoh: each reset commits the finished run and puts it as an
-    ``attitude`` iteration record, which a separate store keeps (issue 5: 'so does the plant')."""
-    import numpy as np
+    ``attitude`` iteration record, which a separate store keeps (issue 5: 'so does the plant'),
+    signed with the fleet key (--memory-key; issue 12)."""
+    import os
 
-    from ilc_gcs.memory.client import MemoryClient
-    from protocol.zenoh_config import open_session
+    import numpy as np
     from test_plant_flight import HOVER, lockstep_step, reset
     from test_zenoh_session import client_options, start_store
 
+    from ilc_gcs.memory.client import MemoryClient
+    from protocol.records import RecordSignatureError
+    from protocol.signing import passphrase_key
+    from protocol.zenoh_config import open_session
+
+    key_file = tmp_path / "fleet.key"
+    key_file.write_text("a fleet passphrase")
+    os.chmod(key_file, 0o600)
+    fleet_key = passphrase_key("a fleet passphrase")
     ep = free_tcp_endpoint()
     router = start_router(ep)
     store = start_store(tmp_path / "store", connect=ep)
     try:
         args = ["--autopilot", "generic", "--clock", "lockstep", "--learn-attitude", "--learn-duration-s", "0.5",
-                "--disturbance", "repetitive", "--zenoh-connect", ep, "--vehicle-id", "os4b", "--learn-mission", "hop"]
+                "--disturbance", "repetitive", "--zenoh-connect", ep, "--vehicle-id", "os4b", "--learn-mission", "hop",
+                "--memory-key", str(key_file)]
         with PlantProcess(args) as plant:
             plant.command(176, 1, prof.COPTER_MODE_GUIDED_NOGPS)
             t_ms = 0
@@ -63,9 +76,20 @@ def test_plant_puts_its_attitude_memory_after_each_committed_iteration(tmp_path)
                 for _ in range(51):
                     t_ms, _ = lockstep_step(plant, 0.0, 0.0, 0.0, HOVER, t_ms)
             with open_session(client_options(ep)) as s:
-                client = MemoryClient(s.session, timeout_s=10.0)
-                latest = client.latest("os4b", "hop", loop="attitude")
+                client = MemoryClient(s.session, timeout_s=10.0, fleet_key=fleet_key)
+                # the plant does not wait for the store, which writes each put with fsync as it comes
+                # (on a loaded machine after the last reset): ask until both are kept, bounded
+                deadline = time.monotonic() + 20.0
+                while True:
+                    latest = client.latest("os4b", "hop", loop="attitude")
+                    ks = client.list("os4b", "hop", loop="attitude")
+                    kept = latest is not None and latest.k == 2 and ks == [1, 2]
+                    if kept or time.monotonic() > deadline:
+                        break
+                    time.sleep(0.05)
                 first = client.get("os4b", "hop", 1, loop="attitude")
+                with pytest.raises(RecordSignatureError, match="another key"):
+                    MemoryClient(s.session, timeout_s=10.0, fleet_key=bytes(32)).latest("os4b", "hop", loop="attitude")
     finally:
         store.kill()
         router.kill()

@@ -11,9 +11,10 @@ import contextlib
 import json
 import sys
 from pathlib import Path
-from typing import Iterator
+from typing import Any, Callable, Iterator, TypeAlias
 
 import numpy as np
+from numpy.typing import NDArray
 
 from ilc_gcs.memory.client import MemoryClient, MemoryClientError
 from ilc_gcs.memory.watch import watch
@@ -21,6 +22,9 @@ from protocol.memory_key import SigningKeyError, add_memory_key_argument, load_m
 from protocol.records import IterationRecord, RecordError, encode_record
 from protocol.zenoh_config import ZenohConfigError, add_zenoh_arguments, open_session, options_from_args
 from protocol.zenoh_keys import InvalidKeyError, parse_vehicle_mission
+
+Handler = Callable[[argparse.Namespace, MemoryClient], int]
+Subparsers: TypeAlias = "argparse._SubParsersAction[argparse.ArgumentParser]"   # subscriptable for mypy only
 
 
 @contextlib.contextmanager
@@ -76,8 +80,8 @@ def cmd_ls(args: argparse.Namespace, client: MemoryClient) -> int:
     return 1 if bad else 0
 
 
-def _describe(rec: IterationRecord) -> dict:
-    def stats(a: np.ndarray) -> dict:
+def _describe(rec: IterationRecord) -> dict[str, Any]:
+    def stats(a: NDArray[np.float64]) -> dict[str, float]:
         return {"min": float(a.min()), "max": float(a.max()), "max_abs": float(np.abs(a).max())}
     return {
         "vehicle_id": rec.vehicle_id, "mission": rec.mission, "loop": rec.loop, "k": rec.k, "law": rec.law,
@@ -98,7 +102,7 @@ def cmd_show(args: argparse.Namespace, client: MemoryClient) -> int:
 def export_record(rec: IterationRecord, path: Path, fmt: str) -> None:
     """Write a record as npz (arrays + metadata JSON, no pickle), csv, json or the raw record bytes."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    channels = {"t_s": rec.t_s, **rec.inputs, **rec.errors}
+    channels: dict[str, Any] = {"t_s": rec.t_s, **rec.inputs, **rec.errors}
     if fmt == "npz":
         np.savez(path, metadata_json=np.array(json.dumps(_describe(rec))), **channels)
     elif fmt == "csv":
@@ -160,11 +164,11 @@ def cmd_plot(args: argparse.Namespace, client: MemoryClient) -> int:
 FORMATS = ("npz", "csv", "json", "raw")
 
 
-def _run(handler):  # type: ignore[no-untyped-def]
+def _run(handler: Handler) -> Callable[[argparse.Namespace], int]:
     def run(args: argparse.Namespace) -> int:
         try:
             with _client(args) as client:
-                return handler(args, client)
+                return int(handler(args, client))
         except (MemoryClientError, RecordError, ZenohConfigError, SigningKeyError) as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2
@@ -183,7 +187,19 @@ def _common(p: argparse.ArgumentParser, target_required: bool) -> None:
     add_zenoh_arguments(p)
 
 
-def add_memory_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+def _record_command(sub: Subparsers, name: str, help_: str, handler: Handler,
+                    out_help: str | None = None,
+                    k_help: str = "iteration (default: latest)") -> argparse.ArgumentParser:
+    p = sub.add_parser(name, help=help_)
+    _common(p, target_required=True)
+    p.add_argument("--k", type=int, default=None, help=k_help)
+    if out_help is not None:
+        p.add_argument("--out", type=Path, required=True, help=out_help)
+    p.set_defaults(func=_run(handler))
+    return p
+
+
+def add_memory_parser(subparsers: Subparsers) -> argparse.ArgumentParser:
     """Register ``memory ls|show|export|plot`` on an ``ilc-gcs`` subparsers object."""
     mem = subparsers.add_parser("memory", help="inspect iteration memory stored over Zenoh",
                                 description="Inspect the iteration memory kept by the store.")
@@ -194,21 +210,11 @@ def add_memory_parser(subparsers: argparse._SubParsersAction) -> argparse.Argume
     _common(ls, target_required=False)
     ls.add_argument("--vehicle", default=None, help="only missions of this vehicle")
     ls.set_defaults(func=_run(cmd_ls))
-    show = sub.add_parser("show", help="print one record's metadata and channel ranges as JSON")
-    _common(show, target_required=True)
-    show.add_argument("--k", type=int, default=None, help="iteration (default: latest)")
-    show.set_defaults(func=_run(cmd_show))
-    exp = sub.add_parser("export", help="write one record to npz/csv/json/raw")
-    _common(exp, target_required=True)
-    exp.add_argument("--k", type=int, default=None, help="iteration (default: latest)")
-    exp.add_argument("--out", type=Path, required=True, help="output file")
+    _record_command(sub, "show", "print one record's metadata and channel ranges as JSON", cmd_show)
+    exp = _record_command(sub, "export", "write one record to npz/csv/json/raw", cmd_export, "output file")
     exp.add_argument("--format", choices=FORMATS, default=None, help="default: from the file suffix, else npz")
-    exp.set_defaults(func=_run(cmd_export))
-    plot = sub.add_parser("plot", help="PNG of error convergence over k and one record's errors and inputs")
-    _common(plot, target_required=True)
-    plot.add_argument("--k", type=int, default=None, help="iteration to plot in detail (default: latest)")
-    plot.add_argument("--out", type=Path, required=True, help="output PNG")
-    plot.set_defaults(func=_run(cmd_plot))
+    _record_command(sub, "plot", "PNG of error convergence over k and one record's errors and inputs", cmd_plot,
+                    "output PNG", "iteration to plot in detail (default: latest)")
     return mem
 
 
@@ -225,7 +231,7 @@ def cmd_watch(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_watch_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+def add_watch_parser(subparsers: Subparsers) -> argparse.ArgumentParser:
     """Register ``watch`` on an ``ilc-gcs`` subparsers object."""
     w = subparsers.add_parser("watch", help="print live telemetry and iteration summaries from Zenoh",
                               description="Print telemetry and iteration-summary lines as they arrive.")

@@ -12,6 +12,7 @@ subclass of the store's reason instead of reporting "no memory".
 """
 from __future__ import annotations
 
+import builtins
 import time
 from typing import Callable
 
@@ -29,6 +30,7 @@ from protocol.records import (
 )
 from protocol.store_refusal import REFUSED_ENCODING, Rejected
 from protocol.summary import IterationSummary
+from protocol.zenoh_config import has_match
 from protocol.zenoh_keys import (
     InvalidKeyError,
     iteration_key,
@@ -89,7 +91,7 @@ class MemoryClient:
     def wait_for_store(self, key: str, timeout_s: float | None = None) -> None:
         """Block until a queryable answers ``key`` (else ``MemoryUnavailableError``)."""
         with self.session.declare_querier(key) as querier:
-            self._wait(lambda: querier.matching_status.matching, f"answers queries on {key}",
+            self._wait(lambda: has_match(querier), f"answers queries on {key}",
                        self.timeout_s if timeout_s is None else timeout_s)
 
     def _query(self, key: str, timeout_s: float | None, parameters: str | None = None) -> list[zenoh.Sample]:
@@ -101,13 +103,16 @@ class MemoryClient:
         t = self.timeout_s if timeout_s is None else timeout_s
         samples, refused = [], []
         with self.session.declare_querier(key, timeout=t) as querier:
-            self._wait(lambda: querier.matching_status.matching, f"answers queries on {key}", t)
+            self._wait(lambda: has_match(querier), f"answers queries on {key}", t)
             for reply in querier.get(parameters=parameters):
                 if reply.ok is not None:
                     samples.append(reply.ok)
                     continue
-                body = reply.err.payload.to_bytes()
-                if str(reply.err.encoding) == REFUSED_ENCODING:
+                err = reply.err
+                if err is None:
+                    raise MemoryClientError(f"store reply to {key} is neither a sample nor an error")
+                body = err.payload.to_bytes()
+                if str(err.encoding) == REFUSED_ENCODING:
                     try:
                         refused.append(Rejected.from_error_payload(body))
                         continue
@@ -154,7 +159,7 @@ class MemoryClient:
         ikey = iteration_key(record.vehicle_id, record.mission, record.k, record.loop)
         keys = [ikey] if record.summary.aborted else [ikey, latest_key(record.vehicle_id, record.mission, record.loop)]
         with self.session.declare_publisher(ikey, encoding=RECORD_ENCODING) as pub:
-            self._wait(lambda: pub.matching_status.matching, f"subscribes to {ikey}", t)
+            self._wait(lambda: has_match(pub), f"subscribes to {ikey}", t)
         self._put(keys, payload)
         if confirm:
             deadline = time.monotonic() + t
@@ -199,7 +204,8 @@ class MemoryClient:
             raise RecordNotFoundError(f"no record stored at {key}")
         return record
 
-    def list(self, vehicle: str, mission: str, loop: str = "position", timeout_s: float | None = None) -> list[int]:
+    def list(self, vehicle: str, mission: str, loop: str = "position",
+             timeout_s: float | None = None) -> builtins.list[int]:
         """Iteration indices stored for a mission, ascending (keys only: payloads are not checked)."""
         ks = set()
         for s in self._query(iterations_selector(vehicle, mission, loop), timeout_s, "keys_only=true"):
@@ -211,7 +217,7 @@ class MemoryClient:
                 ks.add(mk.k)
         return sorted(ks)
 
-    def missions(self, vehicle: str | None = None, timeout_s: float | None = None) -> list[tuple[str, str]]:
+    def missions(self, vehicle: str | None = None, timeout_s: float | None = None) -> builtins.list[tuple[str, str]]:
         """(vehicle, mission) pairs that have a latest record, sorted."""
         out = set()
         for s in self._query(missions_selector(vehicle), timeout_s, "keys_only=true"):

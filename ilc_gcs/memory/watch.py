@@ -10,6 +10,7 @@ import zenoh
 
 from protocol.records import RecordError, decode_summary
 from protocol.telemetry import decode_telemetry
+from protocol.zenoh_config import undeclare
 from protocol.zenoh_keys import summary_selector, telemetry_selector
 
 
@@ -65,6 +66,5 @@ def watch(session: zenoh.Session, vehicle: str | None = None, duration_s: float 
             print(line, file=out, flush=True)
             printed += 1
     finally:
-        for sub in subs:
-            sub.undeclare()
+        undeclare(*subs)
     return printed

@@ -25,6 +25,7 @@ import zenoh
 from ilc_gcs.memory.store.disk import DiskStore, validate_payload
 from protocol.records import JSON_ENCODING, RECORD_ENCODING, RecordError
 from protocol.store_refusal import REFUSED_ENCODING, Rejected
+from protocol.zenoh_config import undeclare
 from protocol.zenoh_keys import STORE_KEY_EXPR, InvalidKeyError
 
 log = logging.getLogger("mavilc.store")
@@ -43,8 +44,8 @@ class MemoryStore:
         self.session = session
         self.disk = DiskStore(root, fleet_key=fleet_key)
         self.key_expr = key_expr
-        self._sub: zenoh.Subscriber | None = None
-        self._queryable: zenoh.Queryable | None = None
+        self._sub: zenoh.Subscriber[None] | None = None
+        self._queryable: zenoh.Queryable[None] | None = None
         self._lock = threading.Lock()
         self.stored_count = 0
 
@@ -62,9 +63,7 @@ class MemoryStore:
         return self
 
     def close(self) -> None:
-        for entity in (self._sub, self._queryable):
-            if entity is not None:
-                entity.undeclare()
+        undeclare(self._sub, self._queryable)
         self._sub = self._queryable = None
 
     def __enter__(self) -> "MemoryStore":
