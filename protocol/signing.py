@@ -6,7 +6,7 @@ the same passphrase works in MAVProxy and here. A key file that its group or oth
 write is refused, as ssh refuses a private key (chmod 600).
 
 Signing is set up with pymavlink's own ``mavfile.setup_signing``. Its signature check is replaced
-on the parser (:meth:`SigningGuard.check_signature`) for two reasons: pymavlink records a stream's
+(:meth:`SigningGuard.check_signature`, called by protocol.mavlink_io.Parser) for two reasons: pymavlink records a stream's
 timestamp before it checks the hash, so one forged frame with a future timestamp would lock out the
 real sender; and the rejections are counted here by reason: ``unsigned``, ``bad signature``,
 ``old timestamp`` (a replay, or a timestamp not newer than the stream's last), ``unknown link`` (a
@@ -111,16 +111,14 @@ class SigningGuard:
 
     # ----- setup -----
     def install(self, conn: Any, link_id: int) -> None:
-        """pymavlink's setup_signing on ``conn`` (a mavfile), then this guard's check on its parser
-        (one guard may serve several links: counters and the state file are shared)."""
+        """pymavlink's setup_signing on ``conn`` (a mavfile) and the kept stream timestamps; the endpoint
+        checks frames with :meth:`check_signature` (protocol.mavlink_io.Parser). One guard may serve
+        several links: counters and the state file are shared."""
         streams, ts = self._load_state()
         conn.setup_signing(self.key, sign_outgoing=True, allow_unsigned_callback=self.allow_unsigned,
                            initial_timestamp=max(now_ticks(), ts + 1), link_id=link_id)
-        mav = conn.mav
-        mav.signing.stream_timestamps.update(streams)
-        # an instance attribute: the parser's decode() calls it instead of pymavlink's own check
-        mav.check_signature = lambda buf, src, comp: self.check_signature(mav, buf, src, comp)
-        self._mavs.append(mav)
+        conn.mav.signing.stream_timestamps.update(streams)
+        self._mavs.append(conn.mav)
 
     # ----- receiving -----
     def check_signature(self, mav: Any, msgbuf: bytearray, src_system: int, src_component: int) -> bool:

@@ -8,7 +8,10 @@ Prints, in one run:
    at the control rate;
 3. the ratio of the two;
 4. the end-to-end lockstep speed of ``ilc-gcs fly`` (the demo's take-off, SPD, eq. 5.2) against a
-   sitl-plant process, as simulated time / wall time and as steps/s beside the ping-pong floor;
+   sitl-plant process, as simulated time / wall time and as steps/s beside the ping-pong floor, and
+   the CPU (process time, user + system) each side spends per control step: the difference between
+   a run of ``--fly-iterations`` and one of 1 iteration, over the difference in steps (start-up,
+   imports and kernel loading cancel out; load on the machine affects it less than wall speed);
 5. items 1 and 4 again with one CPU hog (``python -c 'while 1: pass'``) running, as on a busy machine;
 6. the lockstep steps/s again with MAVLink 2 signing on both sides (``--signing-key`` on the plant
    with ``--require-signing``, the client signing with pymavlink), and what signing costs.
@@ -19,29 +22,27 @@ import argparse
 import contextlib
 import os
 import re
+import resource
 import select
 import socket
 import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from typing import Iterator
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink import mavutil  # noqa: E402
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from protocol import mavlink_profile as prof
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests"))
 from plant_process import PlantProcess, free_udp_port  # noqa: E402
 
-from protocol import mavlink_profile as prof  # noqa: E402
-
-mavlink = mavutil.mavlink
-
 ECHO_SERVER = r"""
-import os, socket, sys
-os.environ["MAVLINK20"] = "1"
-from pymavlink import mavutil
-mav = mavutil.mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+import socket, sys
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
 s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
 s.bind(("127.0.0.1", int(sys.argv[1])))
 s.settimeout(10)
@@ -54,7 +55,7 @@ while True:
     for m in mav.parse_buffer(data) or []:
         if m.get_type() == "SET_ATTITUDE_TARGET":
             t += 10
-            s.sendto(mavutil.mavlink.MAVLink_attitude_message(t, 0, 0, 0, 0, 0, 0).pack(mav), addr)
+            s.sendto(mavlink.MAVLink_attitude_message(t, 0, 0, 0, 0, 0, 0).pack(mav), addr)
 """
 
 
@@ -128,23 +129,54 @@ def lockstep(n: int, autopilot: str, extra: list[str], key: bytes | None = None)
 FLY_SPEED = re.compile(r"simulated ([0-9.]+) s in ([0-9.]+) s wall")
 
 
-def fly_speed(iterations: int) -> float:
-    """Simulated / wall time of ``ilc-gcs fly`` (take-off, SPD) against a lockstep plant process."""
+@dataclass(frozen=True)
+class FlyRun:
+    """One ``ilc-gcs fly`` run against a lockstep plant: times and each process's CPU (user + system)."""
+
+    sim_s: float
+    wall_s: float
+    gcs_cpu_s: float
+    plant_cpu_s: float
+
+
+def _children_cpu_s() -> float:
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
+
+
+def fly_run(iterations: int) -> FlyRun:
+    """``ilc-gcs fly`` (take-off, SPD) against a lockstep plant process; the CPU of each, read from
+    the rusage of reaped children (the GCS is reaped first, then the plant)."""
     port = free_udp_port()
     plant = subprocess.Popen([sys.executable, "-m", "sitl_plant", "--out", f"udpout:127.0.0.1:{port}",
                               "--clock", "lockstep", "--disturbance", "repetitive", "--max-wall-s", "600"],
                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
+        before = _children_cpu_s()
         out = subprocess.run([sys.executable, "-m", "ilc_gcs.cli", "fly", "--connect", f"udpin:127.0.0.1:{port}",
                               "--mission", "takeoff", "--law", "spd", "--iterations", str(iterations), "--no-memory"],
                              capture_output=True, text=True, timeout=600)
+        gcs_cpu = _children_cpu_s() - before
     finally:
         plant.terminate()
+        before = _children_cpu_s()
         plant.wait(timeout=10)
+        plant_cpu = _children_cpu_s() - before
     m = FLY_SPEED.search(out.stdout)
     if out.returncode != 0 or m is None:
         raise RuntimeError(f"ilc-gcs fly failed ({out.returncode}): {out.stderr[-500:]}")
-    return float(m.group(1)) / float(m.group(2))
+    return FlyRun(float(m.group(1)), float(m.group(2)), gcs_cpu, plant_cpu)
+
+
+def fly_speed(iterations: int, rate_hz: float) -> tuple[float, float, float]:
+    """Simulated / wall time of ``iterations``, and the CPU us per step of the GCS and the plant
+    (the runs of ``iterations`` and of 1 iteration differenced)."""
+    one, many = fly_run(1), fly_run(iterations)
+    steps = (many.sim_s - one.sim_s) * rate_hz
+    if steps <= 0:
+        raise RuntimeError("--fly-iterations must be > 1 to separate the per-step CPU from start-up")
+    return (many.sim_s / many.wall_s, 1e6 * (many.gcs_cpu_s - one.gcs_cpu_s) / steps,
+            1e6 * (many.plant_cpu_s - one.plant_cpu_s) / steps)
 
 
 @contextlib.contextmanager
@@ -184,10 +216,11 @@ def main(argv: list[str] | None = None) -> int:
         label = "one CPU hog" if hog else "quiet"
         with cpu_hog(hog):
             floor = ping_pong(args.n) if hog else pp
-            x = fly_speed(args.fly_iterations)
+            x, gcs_us, plant_us = fly_speed(args.fly_iterations, args.rate_hz)
         print(f"ilc-gcs fly lockstep, {label}: x{x:.1f} real time = {x * args.rate_hz:6.0f} steps/s; "
               f"ping-pong floor {floor:6.0f}/s; ratio {x * args.rate_hz / floor:.2f} "
-              f"(targets: >= 0.60 quiet, >= x20 with the hog)")
+              f"(targets: >= 0.60 quiet, >= x20 with the hog); CPU per step: ground station {gcs_us:.0f} us, "
+              f"plant {plant_us:.0f} us")
     signed = lockstep(args.n, args.autopilot, extra, key=os.urandom(32))
     print(f"lockstep plant with MAVLink 2 signing (required, both sides): {signed:8.0f} steps/s "
           f"= {signed / args.rate_hz:.1f}x real time; signing costs {100 * (1 - signed / ls):.1f} % (target < 15 %)")

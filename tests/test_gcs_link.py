@@ -11,10 +11,7 @@ from __future__ import annotations
 
 import json
 import math
-import select
-import socket
 import subprocess
-import threading
 import time
 from pathlib import Path
 from typing import Any, Callable
@@ -25,6 +22,7 @@ import pytest
 from gcs_process import gcs_command, start_plant, stop
 from plant_process import free_udp_port, mavlink, mavutil
 from protocol import mavlink_profile as prof
+from udp_relay import UdpRelay
 
 from ilc_gcs.link import LinkOptions, RealtimeStepper, StateAssembler, StatusLog, TelemetryError, VehicleLink
 
@@ -119,47 +117,17 @@ class NanVelocity(Fault):
         return out
 
 
-class Relay(threading.Thread):
-    """Plant (``--out udpout:127.0.0.1:<port>``) <-> relay <-> GCS (``udpin:127.0.0.1:<gcs_port>``)."""
+class FaultPolicy:
+    """A Fault as a udp_relay policy: every datagram parsed, watched, and passed on as the fault says."""
 
-    def __init__(self, gcs_port: int, fault: Fault) -> None:
-        super().__init__(daemon=True)
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", 0))
-        self.port = int(self.sock.getsockname()[1])
-        self.gcs = ("127.0.0.1", gcs_port)
-        self.plant: tuple[str, int] | None = None
+    def __init__(self, fault: Fault) -> None:
         self.fault = fault
-        self.forwarded = 0
-        self._closing = threading.Event()
 
-    def run(self) -> None:
-        while not self._closing.is_set():
-            if not select.select([self.sock], [], [], 0.1)[0]:
-                continue
-            data, addr = self.sock.recvfrom(65535)
-            if addr == self.gcs:
-                direction, dest = "to_plant", self.plant
-            else:
-                self.plant = addr
-                direction, dest = "to_gcs", self.gcs
-            if dest is None:
-                continue
-            msgs = [m for m in (mavlink.MAVLink(None).parse_buffer(data) or []) if m.get_type() != "BAD_DATA"]
-            self.fault.watch(direction, msgs)
-            out = self.fault.apply(direction, data, msgs)
-            if out is None:
-                continue
-            try:
-                self.sock.sendto(out, dest)
-                self.forwarded += 1
-            except OSError:
-                pass
-
-    def close(self) -> None:
-        self._closing.set()
-        self.join(timeout=5)
-        self.sock.close()
+    def route(self, direction: str, data: bytes) -> list[tuple[float, bytes]]:
+        msgs = [m for m in (mavlink.MAVLink(None).parse_buffer(data) or []) if m.get_type() != "BAD_DATA"]
+        self.fault.watch(direction, msgs)
+        out = self.fault.apply(direction, data, msgs)
+        return [] if out is None else [(0.0, out)]
 
 
 # ----- running plant + GCS -----
@@ -182,7 +150,7 @@ def fly_through(tmp_path: Path, fault: Fault | None, gcs_args: list[str], side_p
                 after: Callable[[], Any] | None = None) -> tuple[subprocess.CompletedProcess[str], Any]:
     """Plant -> (relay with ``fault``) -> GCS; returns the GCS's result and ``after()`` run before the plant stops."""
     gcs_port = free_udp_port()
-    relay = Relay(gcs_port, fault) if fault is not None else None
+    relay = UdpRelay(gcs_port, FaultPolicy(fault)) if fault is not None else None
     if relay is not None:
         relay.start()
     side = ["--out", f"udpin:127.0.0.1:{side_port}"] if side_port is not None else []

@@ -19,7 +19,7 @@ from typing import Any
 import pytest
 
 from gcs_process import gcs_command, max_errors, start_plant, stop
-from lossy_relay import LinkFaults, LossyRelay
+from udp_relay import LinkFaults, LossyPolicy, UdpRelay
 from plant_process import free_udp_port
 
 LOCKSTEP = ["--autopilot", "px4", "--clock", "lockstep", "--disturbance", "repetitive"]
@@ -31,7 +31,8 @@ LOSSY_LINK_TOML = "[link]\nrequest_tries = 8\n"
 def _fly(tmp: Path, plant_args: list[str], gcs_args: list[str], faults: LinkFaults | None, seed: int,
          timeout_s: float) -> tuple[subprocess.CompletedProcess[str], dict[str, int]]:
     gcs_port = free_udp_port()
-    relay = LossyRelay(gcs_port, faults, seed) if faults is not None else None
+    policy = LossyPolicy(faults, seed) if faults is not None else None
+    relay = UdpRelay(gcs_port, policy) if policy is not None else None
     if relay is not None:
         relay.start()
     plant = start_plant(relay.port if relay is not None else gcs_port, plant_args, max_wall_s=timeout_s + 30)
@@ -42,7 +43,7 @@ def _fly(tmp: Path, plant_args: list[str], gcs_args: list[str], faults: LinkFaul
         stop(plant)
         if relay is not None:
             relay.close()
-    return proc, (dict(relay.counts) if relay is not None else {})
+    return proc, ({**relay.counts, **policy.counts} if relay is not None and policy is not None else {})
 
 
 def _table(stdout: str) -> list[str]:

@@ -15,11 +15,9 @@ import json
 import os
 import random
 import re
-import select
 import socket
 import subprocess
 import sys
-import threading
 from pathlib import Path
 from typing import Any
 
@@ -29,6 +27,7 @@ from gcs_process import gcs_command, stop
 from plant_process import free_udp_port, mavlink
 from protocol import mavlink_profile as prof
 from protocol.signing import SigningKeyError, load_signing_key, now_ticks, passphrase_key
+from udp_relay import TO_GCS, UdpRelay
 
 pytestmark = pytest.mark.timeout(300)
 PLANT = ["--autopilot", "px4", "--clock", "lockstep", "--disturbance", "repetitive"]
@@ -135,39 +134,19 @@ class Attacker:
         return out
 
 
-class AttackRelay(threading.Thread):
-    """Plant <-> relay <-> GCS; after each datagram forwarded to the plant, one injected from the same socket."""
+class AttackPolicy:
+    """A udp_relay policy: after each datagram forwarded to the plant, one from the attacker (same socket)."""
 
-    def __init__(self, gcs_port: int, attacker: Attacker) -> None:
-        super().__init__(daemon=True)
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", 0))
-        self.port = int(self.sock.getsockname()[1])
-        self.gcs = ("127.0.0.1", gcs_port)
-        self.plant: tuple[str, int] | None = None
+    def __init__(self, attacker: Attacker) -> None:
         self.attacker = attacker
-        self._closing = threading.Event()
 
-    def run(self) -> None:
-        while not self._closing.is_set():
-            if not select.select([self.sock], [], [], 0.05)[0]:
-                continue
-            data, addr = self.sock.recvfrom(65535)
-            if addr != self.gcs:
-                self.plant = addr
-                self.sock.sendto(data, self.gcs)
-                continue
-            if self.plant is None:
-                continue
-            self.sock.sendto(data, self.plant)
-            self.attacker.capture(data)
-            if self.attacker.frames < ATTACK_FRAMES:
-                self.sock.sendto(self.attacker.datagram(), self.plant)
-
-    def close(self) -> None:
-        self._closing.set()
-        self.join(timeout=5)
-        self.sock.close()
+    def route(self, direction: str, data: bytes) -> list[tuple[float, bytes]]:
+        if direction == TO_GCS:
+            return [(0.0, data)]
+        self.attacker.capture(data)
+        if self.attacker.frames < ATTACK_FRAMES:
+            return [(0.0, data), (0.0, self.attacker.datagram())]
+        return [(0.0, data)]
 
 
 def _table(stdout: str) -> list[str]:
@@ -180,7 +159,7 @@ def _table(stdout: str) -> list[str]:
 def _run(plant_args: list[str], gcs_args: list[str], attacker: Attacker | None,
          tmp: Path) -> tuple[subprocess.CompletedProcess[str], str]:
     gcs_port = free_udp_port()
-    relay = AttackRelay(gcs_port, attacker) if attacker is not None else None
+    relay = UdpRelay(gcs_port, AttackPolicy(attacker)) if attacker is not None else None
     port = relay.port if relay is not None else gcs_port
     if relay is not None:
         relay.start()

@@ -2,7 +2,7 @@
 
 Each try waits ``LinkOptions.command_timeout_s`` (``[link] request_timeout_s``); a request is tried
 ``LinkOptions.command_retries`` times (``[link] request_tries``, default 3). COMMAND_LONG retries
-live with the commands (connection.VehicleLink.command).
+live with the commands (commands.Commands.command).
 """
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING, Any, Callable
 from .errors import LinkError
 
 if TYPE_CHECKING:
-    from .connection import LinkOptions
+    from .options import LinkOptions
     from .state import StateAssembler
 
 MAV_PARAM_TYPE_REAL32 = 9
@@ -20,11 +20,11 @@ ATTITUDE_ID, LOCAL_POSITION_NED_ID = 30, 32       # MAVLINK_MSG_ID_*
 
 
 class Requests:
-    """Mixed into VehicleLink: needs its options, params, conn, target ids, poll and request_message."""
+    """Mixed into VehicleLink: needs its options, params, packer, target ids, poll and request_message."""
 
     options: "LinkOptions"
     params: dict[str, float]
-    conn: Any
+    mav: Any
     target_system: int | None
     target_component: int
     state: "StateAssembler"
@@ -43,7 +43,7 @@ class Requests:
         wait_s = self.options.command_timeout_s if timeout_s is None else timeout_s
         self.params.pop(name, None)
         for _ in range(self._tries(retries)):
-            self.conn.mav.param_request_read_send(self.target_system or 0, self.target_component, name.encode(), -1)
+            self.mav.param_request_read_send(self.target_system or 0, self.target_component, name.encode(), -1)
             deadline = time.monotonic() + wait_s
             while name not in self.params and time.monotonic() < deadline:
                 self.poll(0.05)
@@ -64,7 +64,7 @@ class Requests:
         tries = self._tries(retries)
         for _ in range(tries):
             self.params.pop(name, None)
-            self.conn.mav.param_set_send(self.target_system or 0, self.target_component, name.encode(), float(value),
+            self.mav.param_set_send(self.target_system or 0, self.target_component, name.encode(), float(value),
                                          MAV_PARAM_TYPE_REAL32)
             deadline = time.monotonic() + wait_s
             while name not in self.params and time.monotonic() < deadline:
