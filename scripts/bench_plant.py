@@ -46,6 +46,7 @@ mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
 s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
 s.bind(("127.0.0.1", int(sys.argv[1])))
 s.settimeout(10)
+print("ready", flush=True)
 t = 0
 while True:
     try:
@@ -87,9 +88,11 @@ class RawClient:
 def ping_pong(n: int) -> float:
     """Exchanges per second between two pymavlink processes."""
     port = free_udp_port()
-    proc = subprocess.Popen([sys.executable, "-c", ECHO_SERVER, str(port)])
+    proc = subprocess.Popen([sys.executable, "-c", ECHO_SERVER, str(port)], stdout=subprocess.PIPE, text=True)
     try:
-        time.sleep(0.5)
+        assert proc.stdout is not None
+        if proc.stdout.readline().strip() != "ready":     # bound: on a busy machine a fixed sleep was too short
+            raise RuntimeError("the ping-pong echo server did not start")
         return _exchanges_per_s(RawClient(port), n, 0.5)
     finally:
         proc.terminate()
