@@ -24,9 +24,12 @@ keys, wrong types and bad values are errors that name the file, section and key:
     max_tilt_rate_rad_s = 3.0 # largest roll/pitch rate commanded, bound of the stored du_x, du_y
     height_first = true       # tilt bounded by the thrust the z channel leaves (sin tilt <= sqrt(1 - (u1/T)^2))
     noisy_schedule_s_max = 2.0  # cap of the SPD factor s(k) while measurement noise is seen
-    heading_gain = 0.0        # yaw feed-forward learned from the ground station (0 = off; take-off: 2)
-    heading_lead_samples = 20
+    heading_gain = 0.0        # yaw feed-forward learned from the ground station (0 = off; take-off, landing: 6)
+    heading_lead_samples = 100  # 1 s at 100 Hz: the OS4's yaw loop is slow (Kd/Kp = 1.5 s)
     heading_max_offset_rad = 0.5
+    feedback_learning = 1.0   # fraction of the online feedback stored for the next iteration (1: eqs. 4.79-4.85)
+    learning_kp_xyz = [0.0, 0.0, 0.0]  # learning gains apart from [gains] (offline PD on e_k(t+L); 1/s^2, 1/s)
+    learning_kd_xyz = [0.0, 0.0, 0.0]
 
     phase_margin_deg = 40.0   # real vehicles (px4, ardupilot): xy gains, SPD cap, Q-filter and leads
     kp_over_kd_xy = 0.5       # are chosen from the attitude response for this margin (vehicles/gains.py),
@@ -73,19 +76,20 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterable, TypeVar
 
 from .estimation import EstimatorSettings, IterationSettings
 from .learning.heading import HeadingSettings
 from .missions import Trajectory, TrajectoryFileError, load_trajectory, mission_from_toml_dict
 
+D = TypeVar("D")
+
 
 def estimation_settings(cfg: "GcsConfig") -> EstimatorSettings:
     """[estimation] over the defaults of EstimatorSettings."""
-    d = EstimatorSettings()
-    return EstimatorSettings(**{k: cfg.get("estimation", k, getattr(d, k)) for k in SCHEMA["estimation"]})
+    return cfg.overlay("estimation", EstimatorSettings(), SCHEMA["estimation"])
 
 
 def heading_settings(cfg: "GcsConfig") -> HeadingSettings:
@@ -98,9 +102,7 @@ def heading_settings(cfg: "GcsConfig") -> HeadingSettings:
 
 def iteration_settings(cfg: "GcsConfig") -> IterationSettings:
     """The iteration-domain keys of [learner] over the defaults of IterationSettings."""
-    d = IterationSettings()
-    keys = ("learning_gain", "min_learning_gain", "forgetting")
-    return IterationSettings(**{k: cfg.get("learner", k, getattr(d, k)) for k in keys})
+    return cfg.overlay("learner", IterationSettings(), ("learning_gain", "min_learning_gain", "forgetting"))
 
 
 class ConfigError(ValueError):
@@ -117,7 +119,8 @@ SCHEMA: dict[str, dict[str, str]] = {
                 "learning_gain": NUM_AUTO, "min_learning_gain": NUM, "forgetting": NUM,
                 "thrust_headroom": NUM, "max_tilt_rate_rad_s": NUM, "height_first": BOOL,
                 "noisy_schedule_s_max": NUM, "heading_gain": NUM, "heading_lead_samples": INT,
-                "heading_max_offset_rad": NUM, "phase_margin_deg": NUM, "kp_over_kd_xy": NUM},
+                "heading_max_offset_rad": NUM, "phase_margin_deg": NUM, "kp_over_kd_xy": NUM,
+                "feedback_learning": NUM, "learning_kp_xyz": VEC3, "learning_kd_xyz": VEC3},
     "estimation": {"kind": STR, "position_noise_m": NUM_AUTO, "velocity_noise_m_s": NUM_AUTO, "noise_floor_m": NUM,
                    "velocity_noise_floor_m_s": NUM, "accel_noise_m_s2": NUM, "bias_walk_m_s2": NUM},
     "gains": {"kp_xyz": VEC3, "kd_xyz": VEC3},
@@ -144,6 +147,10 @@ class GcsConfig:
             raise KeyError(f"config key [{section}] {key} is not in ilc_gcs.config.SCHEMA")
         values = self.sections[section] if section in self.sections else {}
         return values[key] if key in values else default
+
+    def overlay(self, section: str, defaults: D, keys: Iterable[str]) -> D:
+        """``defaults`` (a frozen dataclass) with the file's values of [section] ``keys`` (named as its fields)."""
+        return replace(defaults, **{k: self.get(section, k, getattr(defaults, k)) for k in keys})  # type: ignore[type-var]
 
     def has(self, section: str, key: str) -> bool:
         """Whether the file sets [section] key."""

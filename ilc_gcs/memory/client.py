@@ -6,7 +6,8 @@ those exact bytes back, so once it returns the record is on disk. ``latest`` the
 the last completed iteration. Every record fetched is fully validated (checksum, version, lengths,
 finite values, key matches content); a bad one raises a ``RecordError`` naming the key, it is
 never returned. When the store refused the stored file of a key (``mavilc-store`` answers with an
-error reply, see ``ilc_gcs.store.service``), ``latest`` / ``get`` raise the ``RecordError``
+error reply, see ``ilc_gcs.memory.store.service``, ``protocol.store_refusal``), ``latest`` / ``get``
+raise the ``RecordError``
 subclass of the store's reason instead of reporting "no memory".
 """
 from __future__ import annotations
@@ -16,15 +17,27 @@ from typing import Callable
 
 import zenoh
 
-from ilc_gcs.store.disk import REFUSED_ENCODING, Rejected
 from protocol.records import (
-    JSON_ENCODING, RECORD_ENCODING, IterationRecord, RecordCorruptError, RecordError, RecordSchemaError,
-    RecordTruncatedError, RecordVersionError, decode_record, encode_record, encode_summary,
+    JSON_ENCODING,
+    RECORD_ENCODING,
+    IterationRecord,
+    RecordError,
+    decode_record,
+    encode_record,
+    encode_summary,
+    verify_record,
 )
+from protocol.store_refusal import REFUSED_ENCODING, Rejected
 from protocol.summary import IterationSummary
 from protocol.zenoh_keys import (
-    InvalidKeyError, iteration_key, iterations_selector, latest_key, mission_prefix, missions_selector,
-    parse_memory_key, summary_key,
+    InvalidKeyError,
+    iteration_key,
+    iterations_selector,
+    latest_key,
+    mission_prefix,
+    missions_selector,
+    parse_memory_key,
+    summary_key,
 )
 
 DEFAULT_TIMEOUT_S = 2.0
@@ -46,30 +59,22 @@ class RecordNotFoundError(MemoryClientError, LookupError):
     """The store answered but holds no record at that key."""
 
 
-_REFUSAL_ERRORS: dict[str, type[RecordError]] = {
-    cls.__name__: cls for cls in (RecordTruncatedError, RecordCorruptError, RecordVersionError, RecordSchemaError)}
-
-
 def _rewrap(exc: RecordError, key: str) -> RecordError:
     return type(exc)(f"{key}: {exc}")
 
 
-def refusal_error(refused: Rejected) -> RecordError:
-    """The ``RecordError`` subclass for a store's refusal of a stored file (I/O errors: corrupt)."""
-    if refused.kind in _REFUSAL_ERRORS:
-        cls = _REFUSAL_ERRORS[refused.kind]
-    else:            # a plain RecordError (key does not match content) is schema; OSError etc. corrupt
-        cls = RecordSchemaError if refused.kind == "RecordError" else RecordCorruptError
-    return cls(f"{refused.key}: the store refused its file: {refused.reason}")
-
-
 class MemoryClient:
-    """Put and fetch ``IterationRecord``s through any Zenoh storage on ``mavilc/**/ilc/**``."""
+    """Put and fetch ``IterationRecord``s through any Zenoh storage on ``mavilc/**/ilc/**``.
 
-    def __init__(self, session: zenoh.Session, timeout_s: float = DEFAULT_TIMEOUT_S) -> None:
+    With a ``fleet_key`` every record put is signed with it and every record fetched must be
+    (``RecordSignatureError`` otherwise, naming the key)."""
+
+    def __init__(self, session: zenoh.Session, timeout_s: float = DEFAULT_TIMEOUT_S,
+                 fleet_key: bytes | None = None) -> None:
         if timeout_s <= 0:
             raise ValueError(f"timeout_s must be > 0, got {timeout_s}")
         self.session = session
+        self.fleet_key = fleet_key
         self.timeout_s = float(timeout_s)
 
     def _wait(self, matching: Callable[[], bool], what: str, timeout_s: float) -> None:
@@ -117,7 +122,7 @@ class MemoryClient:
         if not samples:
             for r in refused:
                 if r.key == key:
-                    raise refusal_error(r)
+                    raise r.error()
             return None
         return self._decode(key, samples[-1].payload.to_bytes())
 
@@ -126,10 +131,9 @@ class MemoryClient:
         _, refused = self._query_all(f"{mission_prefix(vehicle, mission)}/**", timeout_s, "keys_only=true")
         return sorted(refused, key=lambda r: r.key)
 
-    @staticmethod
-    def _decode(key: str, payload: bytes) -> IterationRecord:
+    def _decode(self, key: str, payload: bytes) -> IterationRecord:
         try:
-            record = decode_record(payload)
+            record = decode_record(payload) if self.fleet_key is None else verify_record(payload, self.fleet_key)
         except RecordError as exc:
             raise _rewrap(exc, key) from exc
         mk = parse_memory_key(key)
@@ -146,7 +150,7 @@ class MemoryClient:
         record is durable; raise ``MemoryTimeoutError`` otherwise.
         """
         t = self.timeout_s if timeout_s is None else timeout_s
-        payload = encode_record(record)
+        payload = encode_record(record, self.fleet_key)
         ikey = iteration_key(record.vehicle_id, record.mission, record.k, record.loop)
         keys = [ikey] if record.summary.aborted else [ikey, latest_key(record.vehicle_id, record.mission, record.loop)]
         with self.session.declare_publisher(ikey, encoding=RECORD_ENCODING) as pub:
