@@ -62,7 +62,7 @@ def takes_position_targets(link: VehicleLink, timeout_s: float = VERSION_TIMEOUT
 def send_position_target(link: VehicleLink, target_ned_m: NDArray[np.float64], yaw_rad: float) -> None:
     """SET_POSITION_TARGET_LOCAL_NED: position (NED, m) and yaw (rad) in MAV_FRAME_LOCAL_NED."""
     n, e, d = (float(v) for v in target_ned_m)
-    link.conn.mav.set_position_target_local_ned_send(
+    link.mav.set_position_target_local_ned_send(
         0, link.target_system or 0, link.target_component, mavlink.MAV_FRAME_LOCAL_NED, POSITION_AND_YAW_MASK,
         n, e, d, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, float(yaw_rad), 0.0)
 
