@@ -30,12 +30,14 @@ import numpy as np
 
 from ilc_gcs.memory.client import MemoryClient
 from ilc_gcs.memory.store import MemoryStore
-from protocol.zenoh_config import ZenohOptions, free_tcp_endpoint, open_session
-from protocol.records import RECORD_ENCODING, IterationRecord, decode_record, encode_record
+from protocol.records import RECORD_ENCODING, IterationRecord, decode_record, encode_record, verify_record
 from protocol.summary import IterationSummary
+from protocol.zenoh_config import ZenohOptions, free_tcp_endpoint, open_session
 from protocol.zenoh_keys import iteration_key
 
 import zenoh
+
+FLEET_KEY = bytes(range(32))            # a benchmark key (--memory-key reads a file)
 
 
 def make_record(k: int) -> IterationRecord:
@@ -130,9 +132,12 @@ def main() -> int:
             recs = [make_record(k) for k in range(args.reps)]
             payload = encode_record(recs[0])
             enc, dec, put, stored, query, resume = [], [], [], [], [], []
+            enc_signed, verify = [], []
             for rec in recs:
                 t0 = time.perf_counter(); data = encode_record(rec); enc.append(time.perf_counter() - t0)
                 t0 = time.perf_counter(); decode_record(data); dec.append(time.perf_counter() - t0)
+                t0 = time.perf_counter(); data = encode_record(rec, FLEET_KEY); enc_signed.append(time.perf_counter() - t0)
+                t0 = time.perf_counter(); verify_record(data, FLEET_KEY); verify.append(time.perf_counter() - t0)
                 t0 = time.perf_counter(); client.put_record(rec); stored.append(time.perf_counter() - t0)
             for rec in recs:
                 t0 = time.perf_counter()
@@ -162,6 +167,8 @@ def main() -> int:
           f"{args.reps} reps (median)")
     print(f"  encode  {ms(enc)}")
     print(f"  decode  {ms(dec)}")
+    print(f"  encode, signed (HMAC-SHA256)  {ms(enc_signed)}")
+    print(f"  decode, verified              {ms(verify)}")
     print(f"  put     {ms(put)}")
     print(f"  store   {ms(stored)}   (put iter+latest, fsync'ed, served back)")
     print(f"  query   {ms(query)}")
