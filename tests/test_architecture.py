@@ -109,3 +109,15 @@ def test_public_functions_and_classes_have_docstrings(path):
 def test_modules_stay_small(path):
     n = len(path.read_text().splitlines())
     assert n <= 450, f"{path.relative_to(ROOT)} has {n} lines; split it by responsibility"
+
+
+@pytest.mark.parametrize("path", [p for pkg in PACKAGES for p in _modules(pkg)], ids=lambda p: str(p.relative_to(ROOT)))
+def test_zenoh_sessions_are_configured_in_one_place(path):
+    """Issue 11: every process opens its Zenoh session through protocol/zenoh_config.py (one builder)."""
+    if path == ROOT / "protocol" / "zenoh_config.py":
+        return
+    calls = {f"{node.func.value.id}.{node.func.attr}" for node in ast.walk(ast.parse(path.read_text()))
+             if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)
+             and isinstance(node.func.value, ast.Name) and node.func.value.id == "zenoh"}
+    bad = calls & {"zenoh.Config", "zenoh.open"}
+    assert not bad, f"{path.relative_to(ROOT)} calls {bad}: use protocol.zenoh_config.open_session"

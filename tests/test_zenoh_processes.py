@@ -10,18 +10,23 @@ import zlib
 from pathlib import Path
 
 import pytest
+from test_records import make_record
+from test_zenoh_session import Proc, client_options, start_router, start_store
 
 from ilc_gcs.memory.client import MemoryClient
 from ilc_gcs.memory.store import DiskStore
-from protocol.zenoh_config import free_tcp_endpoint, open_session
 from protocol.records import (
-    RECORD_ENCODING, RecordCorruptError, RecordTruncatedError, decode_record, encode_record, encode_summary,
+    RECORD_ENCODING,
+    RecordCorruptError,
+    RecordTruncatedError,
+    decode_record,
+    encode_record,
+    encode_summary,
 )
 from protocol.summary import IterationSummary
 from protocol.telemetry import TelemetrySample, encode_telemetry
+from protocol.zenoh_config import free_tcp_endpoint, open_session
 from protocol.zenoh_keys import iteration_key, latest_key, summary_key, telemetry_key
-from test_records import make_record
-from test_zenoh_session import Proc, client_options, start_router, start_store
 
 PUBLISHER = """
 import sys, time, math
@@ -109,7 +114,8 @@ def test_plant_store_gcs_and_viewer_through_a_router(tmp_path: Path) -> None:
         procs.append(Proc([sys.executable, "-c", PUBLISHER, ep], "plant-telemetry"))
         procs[-1].wait_line("publishing")
         tele = Proc([sys.executable, "-m", "ilc_gcs.memory.cli", "watch", "--no-summaries", "--count", "5",
-                     "--duration", "20", "--vehicle", "quad7", "--zenoh-listen", "none", "--zenoh-connect", ep], "watch")
+                     "--duration", "20", "--vehicle", "quad7", "--zenoh-listen", "none", "--zenoh-connect", ep],
+                    "watch")
         summ = Proc([sys.executable, "-m", "ilc_gcs.memory.cli", "watch", "--no-telemetry", "--count", "1",
                      "--duration", "20", "--zenoh-listen", "none", "--zenoh-connect", ep], "watch-summary")
         procs += [tele, summ]
@@ -150,7 +156,16 @@ def test_memory_cli_on_a_store_directory(tmp_path: Path, capsys: pytest.CaptureF
     assert main(["memory", "ls", *common]) == 0
     assert "quad1/square  latest k=2  law=pd-pd" in capsys.readouterr().out
     assert main(["memory", "show", "quad1/square", "--k", "1", *common]) == 0
-    assert '"k": 1' in capsys.readouterr().out
+    shown = capsys.readouterr().out
+    assert '"k": 1' in shown and '"signature": "unsigned"' in shown
+    key_file = tmp_path / "fleet.key"                   # --memory-key: signed records shown, unsigned refused
+    key_file.write_bytes(bytes(range(32)))
+    key_file.chmod(0o600)
+    disk.put(latest_key("quad2", "square"), encode_record(make_record(k=2, vehicle="quad2"), bytes(range(32))))
+    assert main(["memory", "show", "quad2/square", "--memory-key", str(key_file), *common]) == 0
+    assert '"signature": "hmac-sha256 key ' in capsys.readouterr().out
+    assert main(["memory", "show", "quad1/square", "--memory-key", str(key_file), *common]) == 2
+    assert "the store refused its file: record is unsigned" in capsys.readouterr().err
     out = tmp_path / "k1.raw"
     assert main(["memory", "export", "quad1/square", "--k", "1", "--out", str(out), *common]) == 0
     assert decode_record(out.read_bytes()).k == 1 and out.read_bytes() == encode_record(make_record(k=1, seed=1))
@@ -185,7 +200,8 @@ def test_watch_process_survives_malformed_samples_and_prints_the_next_valid_one(
     summary_body = json.loads(good_summary)["body"]
     bad = {
         telemetry_key("quadw"): [
-            (_envelope("mavilc.telemetry.state", {**_tele_body("quadw", 1), "setpoint": [0.5]}), "setpoint must be an object"),
+            (_envelope("mavilc.telemetry.state", {**_tele_body("quadw", 1), "setpoint": [0.5]}),
+             "setpoint must be an object"),
             (_envelope("mavilc.telemetry.state", _tele_body("quadw", 2), nan_at='"t_s": 0.5'), "non-finite number NaN"),
         ],
         summary_key("quadw", "square"): [

@@ -21,7 +21,7 @@ from ilc_gcs.memory.watch import watch
 from protocol.memory_key import SigningKeyError, add_memory_key_argument, load_memory_key
 from protocol.records import IterationRecord, RecordError, encode_record
 from protocol.zenoh_config import ZenohConfigError, add_zenoh_arguments, open_session, options_from_args
-from protocol.zenoh_keys import InvalidKeyError, parse_vehicle_mission
+from protocol.zenoh_keys import InvalidKeyError, iteration_key, latest_key, parse_vehicle_mission
 
 Handler = Callable[[argparse.Namespace, MemoryClient], int]
 Subparsers: TypeAlias = "argparse._SubParsersAction[argparse.ArgumentParser]"   # subscriptable for mypy only
@@ -95,7 +95,10 @@ def _describe(rec: IterationRecord) -> dict[str, Any]:
 
 def cmd_show(args: argparse.Namespace, client: MemoryClient) -> int:
     """ilc-gcs memory show: one record's header and summary."""
-    print(json.dumps(_describe(_record(client, args)), indent=2))
+    rec = _record(client, args)
+    key = iteration_key(rec.vehicle_id, rec.mission, rec.k, rec.loop) if args.k is not None else \
+        latest_key(rec.vehicle_id, rec.mission, rec.loop)
+    print(json.dumps({**_describe(rec), "signature": client.signers[key]}, indent=2))
     return 0
 
 

@@ -26,6 +26,7 @@ from protocol.records import (
     decode_record,
     encode_record,
     encode_summary,
+    record_signer,
     verify_record,
 )
 from protocol.store_refusal import REFUSED_ENCODING, Rejected
@@ -77,6 +78,7 @@ class MemoryClient:
             raise ValueError(f"timeout_s must be > 0, got {timeout_s}")
         self.session = session
         self.fleet_key = fleet_key
+        self.signers: dict[str, str] = {}      # key -> "unsigned" / "hmac-sha256 key <id>" of the last record read
         self.timeout_s = float(timeout_s)
 
     def _wait(self, matching: Callable[[], bool], what: str, timeout_s: float) -> None:
@@ -139,6 +141,7 @@ class MemoryClient:
     def _decode(self, key: str, payload: bytes) -> IterationRecord:
         try:
             record = decode_record(payload) if self.fleet_key is None else verify_record(payload, self.fleet_key)
+            self.signers[key] = record_signer(payload)
         except RecordError as exc:
             raise _rewrap(exc, key) from exc
         mk = parse_memory_key(key)
