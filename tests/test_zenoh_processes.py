@@ -164,6 +164,10 @@ def test_memory_cli_on_a_store_directory(tmp_path: Path, capsys: pytest.CaptureF
     disk.put(latest_key("quad2", "square"), encode_record(make_record(k=2, vehicle="quad2"), bytes(range(32))))
     assert main(["memory", "show", "quad2/square", "--memory-key", str(key_file), *common]) == 0
     assert '"signature": "hmac-sha256 key ' in capsys.readouterr().out
+    signed_raw = tmp_path / "signed.raw"
+    assert main(["memory", "export", "quad2/square", "--out", str(signed_raw), "--memory-key", str(key_file),
+                 *common]) == 0
+    assert signed_raw.read_bytes() == disk.read(latest_key("quad2", "square"))      # the signature is kept
     assert main(["memory", "show", "quad1/square", "--memory-key", str(key_file), *common]) == 2
     assert "the store refused its file: record is unsigned" in capsys.readouterr().err
     out = tmp_path / "k1.raw"

@@ -102,8 +102,9 @@ def cmd_show(args: argparse.Namespace, client: MemoryClient) -> int:
     return 0
 
 
-def export_record(rec: IterationRecord, path: Path, fmt: str) -> None:
-    """Write a record as npz (arrays + metadata JSON, no pickle), csv, json or the raw record bytes."""
+def export_record(rec: IterationRecord, path: Path, fmt: str, fleet_key: bytes | None = None) -> None:
+    """Write a record as npz (arrays + metadata JSON, no pickle), csv, json or the raw record bytes
+    (signed again with ``fleet_key`` if given: the same bytes as the signed record fetched)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     channels: dict[str, Any] = {"t_s": rec.t_s, **rec.inputs, **rec.errors}
     if fmt == "npz":
@@ -116,7 +117,7 @@ def export_record(rec: IterationRecord, path: Path, fmt: str) -> None:
     elif fmt == "json":
         path.write_text(json.dumps({**_describe(rec), "arrays": {n: a.tolist() for n, a in channels.items()}}))
     elif fmt == "raw":
-        path.write_bytes(encode_record(rec))
+        path.write_bytes(encode_record(rec, fleet_key))
     else:
         raise ValueError(f"unknown export format {fmt!r}")
 
@@ -125,7 +126,7 @@ def cmd_export(args: argparse.Namespace, client: MemoryClient) -> int:
     """ilc-gcs memory export: a record's arrays to npz, csv, json or the raw bytes."""
     rec = _record(client, args)
     fmt = args.format or (args.out.suffix.lstrip(".") if args.out.suffix.lstrip(".") in FORMATS else "npz")
-    export_record(rec, args.out, fmt)
+    export_record(rec, args.out, fmt, client.fleet_key)
     print(f"wrote {args.out} ({fmt}, {rec.vehicle_id}/{rec.mission} k={rec.k})")
     return 0
 
