@@ -62,6 +62,7 @@ class PlantServer:
         self.lockstep = cfg.clock == "lockstep"
         self.handlers = MessageHandlers(self)
         self._bugs_logged: set[tuple[str, str, str, int | None]] = set()
+        self._heartbeat_armed = self.vehicle.armed
 
     def _make_params(self) -> ParamTable:
         """The parameter table at boot: defaults of this personality, then the --param overrides."""
@@ -77,7 +78,9 @@ class PlantServer:
         self.links.broadcast(mavlink.MAVLink_statustext_message(severity, text[:50].encode(), 0, 0))
 
     def heartbeat(self) -> None:
+        """HEARTBEAT: type, autopilot, mode, armed bit, MAV_STATE."""
         v = self.vehicle
+        self._heartbeat_armed = v.armed
         status = mavlink.MAV_STATE_ACTIVE if v.armed else mavlink.MAV_STATE_STANDBY
         if v.failsafe.stage:
             status = mavlink.MAV_STATE_CRITICAL
@@ -97,11 +100,14 @@ class PlantServer:
         return BUILDERS[name](self.ctx)
 
     def flush_outbox(self) -> None:
-        """Send the vehicle's announcements as STATUSTEXT."""
+        """Send the vehicle's announcements as STATUSTEXT, and a HEARTBEAT at once when it armed or
+        disarmed since the last one (a GCS reads arming from the heartbeat's armed bit)."""
         box = self.vehicle.outbox
         while box:
             st: StatusText = box.pop(0)
             self.statustext(st.severity, st.text)
+        if self.vehicle.armed != self._heartbeat_armed:
+            self.heartbeat()
 
     def _publish_due(self) -> None:
         t = self.vehicle.t_us
@@ -140,6 +146,11 @@ class PlantServer:
     def handle(self, link: Link, msg: Any) -> None:
         """Dispatch one received message (sitl_plant/handlers.py); bad content gets STATUSTEXT / a failed ACK."""
         self.handlers.dispatch(link, msg)
+
+    def poll(self, timeout_s: float) -> None:
+        """Wait at most timeout_s for a datagram on any link, then handle all that arrived."""
+        if wait_readable(self.links.fds(), timeout_s):
+            self._receive_all()
 
     def _receive_all(self) -> None:
         for lk in self.links.links:
@@ -200,9 +211,7 @@ class PlantServer:
                     for _ in range(clock.due_periods(self.vehicle.t_us, ctrl_us)):
                         self.step()
                     wait = clock.wall_until(self.vehicle.t_us + ctrl_us)
-                readable = wait_readable(self.links.fds(), min(wait, 0.5))
-                if readable:
-                    self._receive_all()
+                self.poll(min(wait, 0.5))
         finally:
             stop_heartbeats.set()
             heartbeats.join(timeout=2.0)
