@@ -75,9 +75,8 @@ class ArduPilotProfile(Px4Profile):
     setpoint_modes = frozenset({prof.COPTER_MODE_GUIDED_NOGPS})
     position_targets_if_capable = False     # GUIDED_NOGPS takes attitude targets only
     hover_noise_s = 0.0                     # its estimate holds within millimetres: the floors above
-    # its height holds to 0.1 mm at rest; with the 6 mm floor every take-off started 5.2 mm high (the error at
-    # t = 0, which no learning removes, against a target of 30 % of iteration 1's 21-24 mm)
-    vertical_floor_m = 0.002
+    # vertical_floor_m = 0.002 started the take-off 1.5 mm from the target instead of 5.2 mm, but two of 13
+    # runs with it aborted on the height floor in a fly-back (none of 5 without; cause not established): off
 
     def __init__(self, settle: SettleCriterion | None = None, hold_gains: HoldGains = HoldGains(),
                  readiness: ReadinessOptions = ReadinessOptions(),
