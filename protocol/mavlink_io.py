@@ -10,9 +10,12 @@ process-wide environment switch or on import order.
   datagram links it sends to the bound peer only (protocol.peer_binding.PeerWriter); a batch is
   packed into as few datagrams of whole packets as fit :data:`MAX_DATAGRAM_BYTES`.
 - Receiving: bounded waits (:meth:`Endpoint.receive`), whole datagrams admitted by the link's
-  :class:`~protocol.peer_binding.PeerBinding` before they are parsed. A datagram holds whole packets;
-  when one ends in a truncated packet, the parser is replaced by a fresh one (sharing the signing
-  state) instead of reaching into pymavlink's buffer.
+  :class:`~protocol.peer_binding.PeerBinding` before they are parsed. A datagram holds whole
+  packets: :func:`datagram_packets` frames them by their length fields, as pymavlink's parser does,
+  and each is decoded by pymavlink's ``MAVLink.decode`` (CRC, signature, payload); a truncated
+  packet at the end is dropped with its datagram, with no parser state carried to the next one.
+  pymavlink's byte-stream parser (kept for TCP and serial) took 29 us for a lockstep answer of four
+  messages, this 22 us (timeit, best of 7, loaded machine).
 - Signing: protocol.signing.SigningGuard sets it up with mavutil's ``setup_signing`` and checks
   every signed frame through :meth:`Parser.check_signature`.
 - tlog: :class:`TlogWriter`, both directions, in mavutil's record format (big-endian Unix time in
@@ -35,6 +38,8 @@ from protocol.lockstep import wait_readable
 from protocol.peer_binding import PeerBinding, PeerWriter, StreamPeer, recv_datagram, resolve_address
 
 MAVError = mavlink.MAVError
+MARKER_V1, MARKER_V2 = mavlink.PROTOCOL_MARKER_V1, mavlink.PROTOCOL_MARKER_V2
+IFLAG_SIGNED = mavlink.MAVLINK_IFLAG_SIGNED
 MAX_DATAGRAM_BYTES = 1200      # below a typical 1500-byte MTU with headroom
 MAX_READS = 64                 # datagrams (or stream chunks) read per receive call at most
 
@@ -50,6 +55,31 @@ class Parser(mavlink.MAVLink):  # type: ignore[misc]   # pymavlink's generated c
         if self.signature_check is None:
             return bool(super().check_signature(msgbuf, srcSystem, srcComponent))
         return self.signature_check(self, msgbuf, srcSystem, srcComponent)
+
+
+def datagram_packets(data: bytes) -> list[bytearray]:
+    """The whole packets of one datagram, framed by their length fields as pymavlink's robust parser
+    frames a stream: bytes before a start marker are skipped, a truncated packet at the end is dropped."""
+    buf = bytearray(data)
+    out: list[bytearray] = []
+    i, n = 0, len(buf)
+    while i + 3 <= n:
+        magic = buf[i]
+        if magic == MARKER_V2:
+            size = mavlink.HEADER_LEN_V2 + 2 + buf[i + 1]
+            if buf[i + 2] & IFLAG_SIGNED:
+                size += mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
+        elif magic == MARKER_V1:
+            size = mavlink.HEADER_LEN_V1 + 2 + buf[i + 1]
+        else:
+            starts = [j for j in (buf.find(MARKER_V2, i), buf.find(MARKER_V1, i)) if j >= 0]
+            i = min(starts) if starts else n
+            continue
+        if i + size > n:
+            break
+        out.append(buf[i:i + size])
+        i += size
+    return out
 
 
 class TlogWriter:
@@ -143,7 +173,8 @@ class Endpoint:
         self.signing = signing
         if signing is not None:
             signing.install(self.conn, link_id)
-        self._rx = self._new_parser()
+        self._rx = self._parser()
+        self._datagram_fds = [self.conn.port.fileno()] if self.datagrams else None   # never changes
         if isinstance(self.conn, mavutil.mavtcpin):
             self.binding = PeerBinding(conn_str, peer.kind, peer.hold_s, peer.is_peer_heartbeat, log)
             self._tcpin = StreamPeer(self.binding)
@@ -155,7 +186,7 @@ class Endpoint:
         self.binding = PeerBinding(self.name, peer.kind, peer.hold_s, peer.is_peer_heartbeat, self.log, configured)
         return PeerWriter(conn.port, self.binding, None if conn.udp_server else conn.write).write
 
-    def _new_parser(self) -> Parser:
+    def _parser(self) -> Parser:
         rx = Parser(None, srcSystem=self.mav.srcSystem, srcComponent=self.mav.srcComponent)
         rx.robust_parsing = True               # a rejected frame is BAD_DATA, the rest of its datagram is kept
         rx.signing = self.mav.signing           # one signing state (keys, timestamps) for both directions
@@ -205,7 +236,7 @@ class Endpoint:
             now = time.monotonic()
             self.signing.maybe_save(now)
             self.signing.maybe_report(now)
-        if timeout_s > 0 and not wait_readable(self.fds(), timeout_s):
+        if timeout_s > 0 and not wait_readable(self._datagram_fds or self.fds(), timeout_s):
             return []
         out: list[Any] = []
         for _ in range(max_reads):
@@ -246,10 +277,16 @@ class Endpoint:
             return []
 
     def _parse_datagram(self, data: bytes) -> list[Any]:
-        """The whole packets of one datagram; a truncated tail is dropped with a fresh parser."""
-        msgs = self._parse(data)
-        if self._rx.buf_len() > 0:
-            self._rx = self._new_parser()
+        """The packets of one datagram, decoded; one that fails (CRC, signature, flags) is skipped."""
+        rx = self._rx
+        msgs = []
+        for packet in datagram_packets(data):
+            if packet[0] == MARKER_V2 and packet[2] & ~IFLAG_SIGNED:
+                continue                        # an incompatibility flag we do not know: not ours to read
+            try:
+                msgs.append(rx.decode(packet))
+            except MAVError:
+                continue
         return msgs
 
     def _tcp_peer_closed(self) -> bool:

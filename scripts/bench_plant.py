@@ -4,14 +4,15 @@ Prints, in one run:
 1. the bare pymavlink ping-pong rate: a SET_ATTITUDE_TARGET out, an ATTITUDE back, between two
    processes on 127.0.0.1 (exchanges/s): the ceiling for any lockstep loop in Python;
 2. the lockstep control steps/s of a minimal setpoint loop against a real sitl-plant process
-   (one SET_ATTITUDE_TARGET, wait for the ATTITUDE of the new step), and the real-time factor
-   at the control rate;
+   (one SET_ATTITUDE_TARGET, wait for the ATTITUDE of the new step), the real-time factor
+   at the control rate, and the plant's CPU per step in it;
 3. the ratio of the two;
 4. the end-to-end lockstep speed of ``ilc-gcs fly`` (the demo's take-off, SPD, eq. 5.2) against a
    sitl-plant process, as simulated time / wall time and as steps/s beside the ping-pong floor, and
-   the CPU (process time, user + system) each side spends per control step: the difference between
-   a run of ``--fly-iterations`` and one of 1 iteration, over the difference in steps (start-up,
-   imports and kernel loading cancel out; load on the machine affects it less than wall speed);
+   the CPU (process time, user + system) per control step: the ground station's in its flight loop
+   and the plant's over the same spans (``FlyRunner._fly_iteration`` timed inside the ``ilc-gcs fly``
+   process: its own ``time.process_time``, the plant's ``/proc/PID/stat``, 10 ms ticks).
+   Load on the machine affects CPU per step less than wall speed;
 5. items 1 and 4 again with one CPU hog (``python -c 'while 1: pass'``) running, as on a busy machine;
 6. the lockstep steps/s again with MAVLink 2 signing on both sides (``--signing-key`` on the plant
    with ``--require-signing``, the client signing with pymavlink), and what signing costs.
@@ -22,7 +23,6 @@ import argparse
 import contextlib
 import os
 import re
-import resource
 import select
 import socket
 import subprocess
@@ -99,7 +99,10 @@ def ping_pong(n: int) -> float:
         proc.wait(timeout=5)
 
 
-def _exchanges_per_s(c: "RawClient", n: int, thrust: float, warmup: int = 50) -> float:
+WARMUP_STEPS = 50
+
+
+def _exchanges_per_s(c: "RawClient", n: int, thrust: float, warmup: int = WARMUP_STEPS) -> float:
     """Setpoint -> ATTITUDE round trips per second, after ``warmup`` untimed ones."""
     t_ms = 0
     for _ in range(warmup):
@@ -112,8 +115,9 @@ def _exchanges_per_s(c: "RawClient", n: int, thrust: float, warmup: int = 50) ->
     return n / (time.perf_counter() - t0)
 
 
-def lockstep(n: int, autopilot: str, extra: list[str], key: bytes | None = None) -> float:
-    """Control steps per second of a setpoint -> ATTITUDE loop against the lockstep plant (signed with ``key``)."""
+def lockstep(n: int, autopilot: str, extra: list[str], key: bytes | None = None) -> tuple[float, float]:
+    """Control steps per second of a setpoint -> ATTITUDE loop against the lockstep plant (signed with
+    ``key``), and the plant's CPU us per step in it."""
     args = ["--autopilot", autopilot, "--clock", "lockstep", *extra]
     with tempfile.TemporaryDirectory() as tmp:
         if key is not None:
@@ -126,60 +130,76 @@ def lockstep(n: int, autopilot: str, extra: list[str], key: bytes | None = None)
             # the plant is bound to this socket (docs/links.md): time the loop on it, with its parser
             c = RawClient(plant.port, plant.conn.port, plant.conn.mav)
             plant.drain()
-            return _exchanges_per_s(c, n, 0.523)
+            assert plant.proc is not None
+            before = process_cpu_s(plant.proc.pid)
+            rate = _exchanges_per_s(c, n, 0.523, warmup=WARMUP_STEPS)
+            return rate, 1e6 * (process_cpu_s(plant.proc.pid) - before) / (n + WARMUP_STEPS)
 
 
 FLY_SPEED = re.compile(r"simulated ([0-9.]+) s in ([0-9.]+) s wall")
 
 
+GCS_TIMED = r"""
+import os, sys, time
+from ilc_gcs import cli
+from ilc_gcs.fly.runner import FlyRunner
+plant_pid = int(sys.argv[1])
+def plant_cpu_s():
+    with open(f"/proc/{plant_pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+spent = [0.0, 0.0, 0]
+fly = FlyRunner._fly_iteration
+def timed(self, *args):
+    c0, p0 = time.process_time(), plant_cpu_s()
+    n = fly(self, *args)
+    spent[0] += time.process_time() - c0
+    spent[1] += plant_cpu_s() - p0
+    spent[2] += n
+    return n
+FlyRunner._fly_iteration = timed
+code = cli.main(sys.argv[2:])
+print(f"flight loop cpu {spent[0]:.6f} s, plant {spent[1]:.6f} s over {spent[2]} steps", flush=True)
+sys.exit(code)
+"""
+GCS_CPU = re.compile(r"flight loop cpu ([0-9.]+) s, plant ([0-9.]+) s over ([0-9]+) steps")
+
+
+def process_cpu_s(pid: int) -> float:
+    """User + system CPU of a running process (``/proc/PID/stat``, clock ticks; as GCS_TIMED reads it)."""
+    with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 @dataclass(frozen=True)
 class FlyRun:
-    """One ``ilc-gcs fly`` run against a lockstep plant: times and each process's CPU (user + system)."""
+    """One ``ilc-gcs fly`` run against a lockstep plant: its speed and each side's CPU per control step."""
 
-    sim_s: float
-    wall_s: float
-    gcs_cpu_s: float
-    plant_cpu_s: float
-
-
-def _children_cpu_s() -> float:
-    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return ru.ru_utime + ru.ru_stime
+    speed: float
+    gcs_cpu_us: float
+    plant_cpu_us: float
 
 
 def fly_run(iterations: int) -> FlyRun:
-    """``ilc-gcs fly`` (take-off, SPD) against a lockstep plant process; the CPU of each, read from
-    the rusage of reaped children (the GCS is reaped first, then the plant)."""
+    """``ilc-gcs fly`` (take-off, SPD) against a lockstep plant process."""
     port = free_udp_port()
     plant = subprocess.Popen([sys.executable, "-m", "sitl_plant", "--out", f"udpout:127.0.0.1:{port}",
                               "--clock", "lockstep", "--disturbance", "repetitive", "--max-wall-s", "600"],
                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        before = _children_cpu_s()
-        out = subprocess.run([sys.executable, "-m", "ilc_gcs.cli", "fly", "--connect", f"udpin:127.0.0.1:{port}",
-                              "--mission", "takeoff", "--law", "spd", "--iterations", str(iterations), "--no-memory"],
+        out = subprocess.run([sys.executable, "-c", GCS_TIMED, str(plant.pid), "fly", "--connect",
+                              f"udpin:127.0.0.1:{port}", "--mission", "takeoff", "--law", "spd",
+                              "--iterations", str(iterations), "--no-memory"],
                              capture_output=True, text=True, timeout=600)
-        gcs_cpu = _children_cpu_s() - before
     finally:
         plant.terminate()
-        before = _children_cpu_s()
         plant.wait(timeout=10)
-        plant_cpu = _children_cpu_s() - before
-    m = FLY_SPEED.search(out.stdout)
-    if out.returncode != 0 or m is None:
+    m, c = FLY_SPEED.search(out.stdout), GCS_CPU.search(out.stdout)
+    if out.returncode != 0 or m is None or c is None:
         raise RuntimeError(f"ilc-gcs fly failed ({out.returncode}): {out.stderr[-500:]}")
-    return FlyRun(float(m.group(1)), float(m.group(2)), gcs_cpu, plant_cpu)
-
-
-def fly_speed(iterations: int, rate_hz: float) -> tuple[float, float, float]:
-    """Simulated / wall time of ``iterations``, and the CPU us per step of the GCS and the plant
-    (the runs of ``iterations`` and of 1 iteration differenced)."""
-    one, many = fly_run(1), fly_run(iterations)
-    steps = (many.sim_s - one.sim_s) * rate_hz
-    if steps <= 0:
-        raise RuntimeError("--fly-iterations must be > 1 to separate the per-step CPU from start-up")
-    return (many.sim_s / many.wall_s, 1e6 * (many.gcs_cpu_s - one.gcs_cpu_s) / steps,
-            1e6 * (many.plant_cpu_s - one.plant_cpu_s) / steps)
+    steps = int(c.group(3))
+    return FlyRun(float(m.group(1)) / float(m.group(2)), 1e6 * float(c.group(1)) / steps, 1e6 * float(c.group(2)) / steps)
 
 
 @contextlib.contextmanager
@@ -211,20 +231,21 @@ def main(argv: list[str] | None = None) -> int:
         extra += ["--param", "SR_ATTITUDE=100"]
     pp = ping_pong(args.n)
     print(f"bare pymavlink ping-pong on loopback: {pp:8.0f} exchanges/s")
-    ls = lockstep(args.n, args.autopilot, extra)
+    ls, plant_us = lockstep(args.n, args.autopilot, extra)
     print(f"lockstep plant ({args.autopilot}, {args.rate_hz:g} Hz control, 1 kHz physics): {ls:8.0f} steps/s "
-          f"= {ls / args.rate_hz:.1f}x real time (target >= 30x)")
+          f"= {ls / args.rate_hz:.1f}x real time (target >= 30x); plant CPU {plant_us:.0f} us per step")
     print(f"ratio lockstep / ping-pong: {ls / pp:.2f}")
     for hog in (False, True):
         label = "one CPU hog" if hog else "quiet"
         with cpu_hog(hog):
             floor = ping_pong(args.n) if hog else pp
-            x, gcs_us, plant_us = fly_speed(args.fly_iterations, args.rate_hz)
+            run = fly_run(args.fly_iterations)
+        x = run.speed
         print(f"ilc-gcs fly lockstep, {label}: x{x:.1f} real time = {x * args.rate_hz:6.0f} steps/s; "
               f"ping-pong floor {floor:6.0f}/s; ratio {x * args.rate_hz / floor:.2f} "
-              f"(targets: >= 0.60 quiet, >= x20 with the hog); CPU per step: ground station {gcs_us:.0f} us, "
-              f"plant {plant_us:.0f} us")
-    signed = lockstep(args.n, args.autopilot, extra, key=os.urandom(32))
+              f"(targets: >= 0.60 quiet, >= x20 with the hog); CPU per step: ground station {run.gcs_cpu_us:.0f} us "
+              f"and plant {run.plant_cpu_us:.0f} us (in its flight loop)")
+    signed, _ = lockstep(args.n, args.autopilot, extra, key=os.urandom(32))
     print(f"lockstep plant with MAVLink 2 signing (required, both sides): {signed:8.0f} steps/s "
           f"= {signed / args.rate_hz:.1f}x real time; signing costs {100 * (1 - signed / ls):.1f} % (target < 15 %)")
     return 0

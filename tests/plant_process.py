@@ -12,9 +12,10 @@ import sys
 import time
 from typing import Any, Callable
 
-os.environ.setdefault("MAVLINK20", "1")
+os.environ.setdefault("MAVLINK20", "1")   # the tests' own mavutil clients speak MAVLink 2 (the product never reads it)
 from pymavlink import mavutil  # noqa: E402
 
+mavutil.set_dialect("ardupilotmega")      # so also when mavutil was imported first (protocol.mavlink_io imports it)
 mavlink = mavutil.mavlink
 GCS_SYSID = 255
 

@@ -196,6 +196,24 @@ class VehicleLink(Commands, Requests):
         self.check_alive()
         return msg
 
+    def pump(self, timeout_s: float) -> bool:
+        """Dispatch what is queued, or else what one read brings (waiting up to timeout_s): all of a
+        datagram's messages in one call, in order (the lockstep loop's receive); True if any came."""
+        self.send_gcs_heartbeat()
+        msgs = self._pending
+        if not msgs:
+            try:
+                msgs.extend(self.io.receive(max(0.0, timeout_s), max_reads=1))
+            except ConnectionRefusedError:
+                pass                    # ICMP from a peer that went away: the watchdog decides
+            except OSError as exc:
+                raise LinkError(f"link {self.options.connect}: {exc}") from None
+        came = bool(msgs)
+        while msgs:
+            self._dispatch(msgs.popleft())
+        self.check_alive()
+        return came
+
     def wait_for(self, predicate: Callable[[], bool], timeout_s: float, what: str) -> None:
         """Poll until predicate() holds; LinkError naming ``what`` after timeout_s."""
         deadline = time.monotonic() + timeout_s

@@ -83,12 +83,13 @@ class StateAssembler:
         if not self.has_both():
             raise RuntimeError("no ATTITUDE and LOCAL_POSITION_NED received yet")
         a, p = self.attitude, self.position
-        bad = [f"LOCAL_POSITION_NED.{b}" for b in _non_finite(p, POSITION_FIELDS)]
-        bad += [f"ATTITUDE.{b}" for b in _non_finite(a, ATTITUDE_FIELDS)]
-        if bad:
-            raise TelemetryError(f"non-finite telemetry at boot time {min(int(a.time_boot_ms), int(p.time_boot_ms))} ms: "
-                                 + ", ".join(bad))
+        values = (float(p.x), float(p.y), float(p.z), float(p.vx), float(p.vy), float(p.vz),
+                  float(a.roll), float(a.pitch), float(a.yaw), float(a.rollspeed), float(a.pitchspeed), float(a.yawspeed))
+        if not math.isfinite(sum(values)):      # a NaN or infinity makes the sum so (or a huge sum: checked too)
+            bad = [f"LOCAL_POSITION_NED.{b}" for b in _non_finite(p, POSITION_FIELDS)]
+            bad += [f"ATTITUDE.{b}" for b in _non_finite(a, ATTITUDE_FIELDS)]
+            if bad:
+                raise TelemetryError(f"non-finite telemetry at boot time "
+                                     f"{min(int(a.time_boot_ms), int(p.time_boot_ms))} ms: " + ", ".join(bad))
         t_s = (min(int(a.time_boot_ms), int(p.time_boot_ms)) - self.t0_ms) * 1e-3
-        return VehicleState(t_s, float(p.x), float(p.y), float(p.z), float(p.vx), float(p.vy), float(p.vz),
-                            float(a.roll), float(a.pitch), float(a.yaw),
-                            float(a.rollspeed), float(a.pitchspeed), float(a.yawspeed))
+        return VehicleState(t_s, *values)

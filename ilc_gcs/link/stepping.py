@@ -111,7 +111,7 @@ class LockstepStepper:
                 link.send_attitude_target(roll_rad, pitch_rad, yaw_rad, rates_frd_rad_s, thrust_norm, stamp)
                 self.resends += 1
                 resend_at = now + RESEND_S
-            link.poll(min(0.05, max(0.0, resend_at - now)))
+            link.pump(min(0.05, max(0.0, resend_at - now)))
         return st.state()
 
 

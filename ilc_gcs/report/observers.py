@@ -93,10 +93,10 @@ class SaturationMonitor:
     def feed(self, msg: Any) -> None:
         kind = msg.get_type()
         lim = self.limits
-        if kind == "ACTUATOR_OUTPUT_STATUS":
+        if kind == "ACTUATOR_OUTPUT_STATUS":        # every lockstep step: plain floats, no arrays
             self._normalized = True
-            out = np.asarray(msg.actuator[:lim.rotors], dtype=float)
-            sat = bool(np.any(out >= 1.0 - lim.fraction_margin) or np.any(out <= lim.fraction_margin))
+            hi, lo = 1.0 - lim.fraction_margin, lim.fraction_margin
+            sat = any(float(v) >= hi or float(v) <= lo for v in msg.actuator[:lim.rotors])
             self._put(int(msg.time_usec) // 1000, sat)
         elif kind == "SERVO_OUTPUT_RAW" and not self._normalized:
             pwm = np.array([getattr(msg, f"servo{i + 1}_raw") for i in range(lim.rotors)], dtype=float)
