@@ -47,7 +47,8 @@ def attitude_virtual_inputs(
 
 
 @njit(cache=True)
-def virtual_inputs_to_torque_frd(u: np.ndarray, arm_length_m: float, drag_coeff_nm_s2: float, out_tau: np.ndarray) -> None:
+def virtual_inputs_to_torque_frd(u: np.ndarray, arm_length_m: float, drag_coeff_nm_s2: float,
+                                 out_tau: np.ndarray) -> None:
     """Virtual inputs (u2, u3, u4) -> body torque (N m): (l u2, l u3, d u4), so that the angular
     accelerations are a11 u2, a22 u3, a33 u4 as in eq. 4.75."""
     out_tau[0] = arm_length_m * u[0]

@@ -142,8 +142,8 @@ class MessageHandlers:
             refusal: ModeRefusal | None = ModeRefusal(f"Mode {msg.custom_mode} not supported by {srv.pers.key}")
         else:
             refusal = srv.vehicle.set_mode(mode)
-        link.send(mavlink.MAVLink_command_ack_message(mavlink.MAVLINK_MSG_ID_SET_MODE,
-                                                      mavlink.MAV_RESULT_ACCEPTED if refusal is None else refusal.result))
+        result = mavlink.MAV_RESULT_ACCEPTED if refusal is None else refusal.result
+        link.send(mavlink.MAVLink_command_ack_message(mavlink.MAVLINK_MSG_ID_SET_MODE, result))
         if refusal is not None:
             srv.statustext(mavlink.MAV_SEVERITY_WARNING, refusal.reason)
 

@@ -60,7 +60,8 @@ class ModesAndArming:
         """Why arming (not forced) is refused now, or None."""
         if self.mode.behaviour == prof.MODE_CLASS_LAND:
             return f"Arming denied: {self.mode.name} mode"
-        if self._stream_rule_applies(self.mode) and not offboard_signal_present(self.setpoint_signal(t_us), self.params):
+        signal = self.setpoint_signal(t_us)
+        if self._stream_rule_applies(self.mode) and not offboard_signal_present(signal, self.params):
             return "Arming denied: no offboard setpoint stream"
         if battery_pct <= EMPTY_BATTERY_PCT:
             return "Arming denied: battery empty"

@@ -1,4 +1,4 @@
-"""What the simulated vehicle hands to its telemetry and its ground station: announcements and the reported state (with noise)."""
+"""What the simulated vehicle tells its ground station: announcements, and the reported state (with its noise)."""
 from __future__ import annotations
 
 from dataclasses import dataclass

@@ -23,9 +23,10 @@ from sitl_plant.handlers import MessageHandlers
 from sitl_plant.link import Link, Links, log_line, mavlink
 from sitl_plant.params_table import STREAM_PARAMS, ParamTable, build_specs
 from sitl_plant.personality import personality
+from sitl_plant.reported import StatusText
 from sitl_plant.streams import StreamSchedule
 from sitl_plant.telemetry import BUILDERS, TelemetryContext, home_position
-from sitl_plant.vehicle import StatusText, Vehicle
+from sitl_plant.vehicle import Vehicle
 from sitl_plant.warmup import warm_up
 from sitl_plant.zenoh_link import PlantTelemetry
 
@@ -135,7 +136,7 @@ class PlantServer:
         self.vehicle.iteration_reset((north_m, east_m, down_m), yaw_rad, hover, forget)
         learning = self.vehicle.learning
         committed = learning.take_committed() if learning is not None else None
-        if committed is not None and self.telemetry is not None:
+        if learning is not None and committed is not None and self.telemetry is not None:
             self.telemetry.put_record(learning.record(committed, self.telemetry.vehicle_id, self.telemetry.mission))
         t0_ms = self.vehicle.t_us // 1000
         self.vehicle.outbox.append(StatusText(mavlink.MAV_SEVERITY_INFO,

@@ -20,7 +20,6 @@ import math
 from dataclasses import replace
 
 import numpy as np
-
 from pymavlink.dialects.v20 import common as mavlink
 
 from protocol import mavlink_profile as prof
@@ -66,7 +65,8 @@ class Vehicle:
         self.tracked_thrust_norm = 0.0
         self.learning = PlantAttitudeLearning(cfg.learn_duration_s, params) if cfg.learn_attitude else None
         self.resets = 0          # iteration resets so far: seeds the random disturbance and noise
-        self.shaper = AttitudeCommandShaper(cfg.attitude_delay_s, cfg.attitude_bandwidth_rad_s, 1.0 / cfg.control_rate_hz)
+        self.shaper = AttitudeCommandShaper(cfg.attitude_delay_s, cfg.attitude_bandwidth_rad_s,
+                                            1.0 / cfg.control_rate_hz)
         self._build_plant()
         self._place((0.0, 0.0, 0.0), 0.0, hover=False)
 
@@ -172,7 +172,8 @@ class Vehicle:
         """How SET_ATTITUDE_TARGET's thrust reads now: thrust, or ArduCopter's climb rate."""
         if self._thrust_is_thrust():
             return ThrustSemantics(climb_rate=False)
-        return ThrustSemantics(True, self.params.get("PILOT_SPEED_UP") / 100.0, self.params.get("PILOT_SPEED_DN") / 100.0)
+        up_cm_s, down_cm_s = self.params.get("PILOT_SPEED_UP"), self.params.get("PILOT_SPEED_DN")
+        return ThrustSemantics(True, up_cm_s / 100.0, down_cm_s / 100.0)
 
     def accept_setpoint(self, sp: DecodedTarget) -> None:
         """A validated SET_ATTITUDE_TARGET."""
@@ -279,7 +280,8 @@ class Vehicle:
         """After a step: the failsafe's stage, and disarming on the ground (landed, or DISARM_DELAY)."""
         t = self.t_us
         active = self.armed and self.modes.in_setpoint_mode()
-        ev = self.failsafe.update(t, active, self.params.get(prof.PARAM_FS_HOLD_S), self.params.get(prof.PARAM_FS_LAND_S))
+        hold_s, land_s = self.params.get(prof.PARAM_FS_HOLD_S), self.params.get(prof.PARAM_FS_LAND_S)
+        ev = self.failsafe.update(t, active, hold_s, land_s)
         if ev is not None:
             self._announce_failsafe(ev)
         if not (self.armed and self.ground.on_ground):
@@ -289,7 +291,8 @@ class Vehicle:
             self.modes.set_armed(False)
             self.outbox.append(StatusText(mavlink.MAV_SEVERITY_INFO, "Landed, disarmed"))
         delay = self.params.get("DISARM_DELAY")
-        if self.armed and delay > 0 and on_ground_s >= delay and self.thrust_cmd_n < self.quad.mass_kg * self.quad.gravity_m_s2:
+        below_hover = self.thrust_cmd_n < self.quad.mass_kg * self.quad.gravity_m_s2
+        if self.armed and delay > 0 and on_ground_s >= delay and below_hover:
             self.modes.set_armed(False)
             self.outbox.append(StatusText(mavlink.MAV_SEVERITY_INFO, f"Auto-disarmed: on the ground for {delay:.0f} s"))
 
@@ -301,10 +304,10 @@ class Vehicle:
     def landed_state(self) -> int:
         """MAV_LANDED_STATE: on the ground, landing (LAND mode in the air), or in the air."""
         if self.ground.on_ground:
-            return mavlink.MAV_LANDED_STATE_ON_GROUND
+            return int(mavlink.MAV_LANDED_STATE_ON_GROUND)
         if self.mode.behaviour == prof.MODE_CLASS_LAND:
-            return mavlink.MAV_LANDED_STATE_LANDING
-        return mavlink.MAV_LANDED_STATE_IN_AIR
+            return int(mavlink.MAV_LANDED_STATE_LANDING)
+        return int(mavlink.MAV_LANDED_STATE_IN_AIR)
 
     def rotor_omega_rad_s(self) -> np.ndarray:
         """The rotor speeds (zero with the motors off or disarmed)."""

@@ -72,7 +72,8 @@ def test_ground_station_imports_the_plant_only_in_its_runner(path):
 def test_flying_loads_neither_the_plant_nor_numba():
     code = ("import sys, ilc_gcs.cli, ilc_gcs.fly.runner, ilc_gcs.fly.command; "
             "print(sorted(m for m in sys.modules if m.split('.')[0] in ('sitl_plant', 'numba')))")
-    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120, check=True)
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120,
+                         check=True)
     assert out.stdout.strip() == "[]", out.stdout
 
 
@@ -87,7 +88,8 @@ def test_learning_library_is_plain(path):
                          ids=lambda p: str(p.relative_to(ROOT)))
 def test_each_module_says_what_it_is_for(path):
     doc = ast.get_docstring(ast.parse(path.read_text()))
-    assert doc and len(doc.splitlines()[0].split()) >= 4, f"{path.relative_to(ROOT)}: no first docstring line saying what it is for"
+    assert doc and len(doc.splitlines()[0].split()) >= 4, \
+        f"{path.relative_to(ROOT)}: no first docstring line saying what it is for"
 
 
 def _public_undocumented(path: Path) -> list[str]:

@@ -7,8 +7,8 @@ import time
 from typing import Any
 
 import pytest
-
 from plant_process import GCS_SYSID, free_udp_port, mavlink, mavutil
+
 from sitl_plant.config import PlantConfig
 from sitl_plant.handlers import Addressing, Route
 from sitl_plant.server import PlantServer
