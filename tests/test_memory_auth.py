@@ -12,6 +12,7 @@ import struct
 import sys
 import time
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 import pytest
@@ -66,15 +67,19 @@ def _forged(kind: str) -> bytes:
     return body + hashlib.sha256(body).digest()
 
 
-def _put_as_second_peer(ep: str, keys: list[str], payload: bytes) -> None:
+def _put_as_second_peer(ep: str, keys: list[str], payload: bytes, arrived: Callable[[], bool]) -> None:
+    """Put ``payload`` on ``keys`` from a peer of our own until ``arrived()`` (bounded; puts are idempotent,
+    and the session stays open until then, so nothing is lost in a closing session)."""
     with open_session(ZenohOptions(listen=("none",), connect=(ep,))) as peer:
-        with peer.session.declare_publisher(keys[0]) as pub:
-            deadline = time.monotonic() + 30
-            while not pub.matching_status.matching:
-                assert time.monotonic() < deadline, "the store never subscribed"
-                time.sleep(0.02)
-        for key in keys:
-            peer.session.put(key, payload)
+        deadline = time.monotonic() + 30
+        next_put = 0.0
+        while not arrived():
+            assert time.monotonic() < deadline, f"the store never received the put on {keys}"
+            if time.monotonic() >= next_put:
+                for key in keys:
+                    peer.session.put(key, payload)
+                next_put = time.monotonic() + 1.0
+            time.sleep(0.05)
 
 
 def _fly_refused(tmp_path: Path, args: list[str]) -> tuple[str, str]:
@@ -100,11 +105,8 @@ def test_a_forged_record_put_by_a_second_peer_is_refused_and_nothing_is_armed(tm
     ep = free_tcp_endpoint()
     store = start_store(root, listen=ep)                 # a store without the key keeps what it is given
     try:
-        _put_as_second_peer(ep, [iteration_key("q1", "takeoff", 2), latest_key("q1", "takeoff")], _forged(kind))
-        deadline = time.monotonic() + 30
-        while latest_key("q1", "takeoff") not in stored_files(root):
-            assert time.monotonic() < deadline, "the store never stored the forged record"
-            time.sleep(0.05)
+        _put_as_second_peer(ep, [iteration_key("q1", "takeoff", 2), latest_key("q1", "takeoff")], _forged(kind),
+                            lambda: latest_key("q1", "takeoff") in stored_files(root))
         _, stderr = _fly_refused(tmp_path, ["--mission", "takeoff", "--vehicle-id", "q1", "--no-store", "--resume",
                                             "--zenoh-connect", ep, "--memory-key", str(_key_file(tmp_path))])
     finally:
@@ -122,11 +124,9 @@ def test_a_store_with_the_key_refuses_unsigned_puts_and_files(tmp_path: Path) ->
                   "--memory-key", str(_key_file(tmp_path))], "store")
     try:
         assert "records=signed only" in store.wait_line("mavilc-store ready", timeout_s=30)
-        _put_as_second_peer(ep, [iteration_key("q1", "takeoff", 1)], encode_record(_memory_record(1)))
-        deadline = time.monotonic() + 30
-        while not any("refused put on mavilc/q1/ilc/takeoff/iter/1" in line for line in store.err_lines):
-            assert time.monotonic() < deadline, store.err_lines
-            time.sleep(0.05)
+        _put_as_second_peer(ep, [iteration_key("q1", "takeoff", 1)], encode_record(_memory_record(1)),
+                            lambda: any("refused put on mavilc/q1/ilc/takeoff/iter/1" in line
+                                        for line in store.err_lines))
         assert iteration_key("q1", "takeoff", 1) not in stored_files(root)
         with open_session(ZenohOptions(listen=("none",), connect=(ep,))) as peer:
             client = MemoryClient(peer.session, timeout_s=10, fleet_key=FLEET_KEY)

@@ -122,8 +122,8 @@ def test_tls_and_password_router_carries_memory_and_telemetry_keeps_a_wrong_pass
                     MemoryClient(intruder.session, timeout_s=1.0).latest("q5", "takeoff")
                 intruder.session.put(latest_key("q5", "takeoff"), encode_record(_memory_record(7, vehicle="q5")))
                 intruder.session.put(latest_key("q6", "takeoff"), encode_record(_memory_record(7, vehicle="q6")))
-            # barrier: a put by the rightful client, confirmed, comes after the intruder's in time
-            MemoryClient(tool.session, timeout_s=10).put_record(_memory_record(2, vehicle="q5"))
+                # barrier, the intruder's session still open: a put by the rightful client, confirmed on disk
+                MemoryClient(tool.session, timeout_s=10).put_record(_memory_record(2, vehicle="q5"))
     finally:
         stop(plant)
         for p in reversed(procs):
