@@ -30,6 +30,10 @@ keys, wrong types and bad values are errors that name the file, section and key:
     feedback_learning = 1.0   # fraction of the online feedback stored for the next iteration (1: eqs. 4.79-4.85)
     learning_kp_xyz = [0.0, 0.0, 0.0]  # learning gains apart from [gains] (offline PD on e_k(t+L); 1/s^2, 1/s)
     learning_kd_xyz = [0.0, 0.0, 0.0]
+    repeat_tolerance = 0.25   # non-repeating share nu of the unexplained acceleration still called repeating
+    repeat_cutoff_hz = 2.0    # zero-phase low-pass on that acceleration before comparing iterations
+    nonrepeating_schedule_s_max = 1.0   # above the tolerance: cap of the SPD factor s(k)
+    nonrepeating_learning_gain = 0.5    # and of the iteration-domain gain (estimation/repeat.py)
 
     phase_margin_deg = 40.0   # real vehicles (px4, ardupilot): xy gains, SPD cap, Q-filter and leads
     kp_over_kd_xy = 0.5       # are chosen from the attitude response for this margin (vehicles/gains.py),
@@ -80,7 +84,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .estimation import EstimatorSettings, IterationSettings
+from .estimation import EstimatorSettings, IterationSettings, RepeatSettings
 from .learning.heading import HeadingSettings
 from .missions import Trajectory, TrajectoryFileError, load_trajectory, mission_from_toml_dict
 
@@ -97,6 +101,15 @@ def heading_settings(cfg: "GcsConfig") -> HeadingSettings:
     return HeadingSettings(cfg.get("learner", "heading_gain", d.gain),
                            cfg.get("learner", "heading_lead_samples", d.lead_samples),
                            cfg.get("learner", "heading_max_offset_rad", d.max_offset_rad))
+
+
+def repeat_settings(cfg: "GcsConfig") -> RepeatSettings:
+    """The repeat_* / nonrepeating_* keys of [learner] over the defaults of RepeatSettings."""
+    d = RepeatSettings()
+    return RepeatSettings(cfg.get("learner", "repeat_tolerance", d.tolerance),
+                          cfg.get("learner", "repeat_cutoff_hz", d.cutoff_hz),
+                          cfg.get("learner", "nonrepeating_schedule_s_max", d.schedule_s_max),
+                          cfg.get("learner", "nonrepeating_learning_gain", d.learning_gain))
 
 
 def iteration_settings(cfg: "GcsConfig") -> IterationSettings:
@@ -121,7 +134,9 @@ SCHEMA: dict[str, dict[str, str]] = {
                 "thrust_headroom": NUM, "max_tilt_rate_rad_s": NUM, "height_first": BOOL,
                 "noisy_schedule_s_max": NUM, "heading_gain": NUM, "heading_lead_samples": INT,
                 "heading_max_offset_rad": NUM, "phase_margin_deg": NUM, "kp_over_kd_xy": NUM,
-                "feedback_learning": NUM, "learning_kp_xyz": VEC3, "learning_kd_xyz": VEC3},
+                "feedback_learning": NUM, "learning_kp_xyz": VEC3, "learning_kd_xyz": VEC3,
+                "repeat_tolerance": NUM, "repeat_cutoff_hz": NUM, "nonrepeating_schedule_s_max": NUM,
+                "nonrepeating_learning_gain": NUM},
     "estimation": {"kind": STR, "position_noise_m": NUM_AUTO, "velocity_noise_m_s": NUM_AUTO, "noise_floor_m": NUM,
                    "velocity_noise_floor_m_s": NUM, "accel_noise_m_s2": NUM, "bias_walk_m_s2": NUM},
     "gains": {"kp_xyz": VEC3, "kd_xyz": VEC3},

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ilc_gcs.estimation import EstimatorSettings, IterationEstimator, IterationSettings, NoiseMeter, StateEstimator
+from ilc_gcs.estimation import (EstimatorSettings, IterationEstimator, IterationSettings, NoiseMeter, RepeatMeter,
+                                 RepeatSettings, StateEstimator)
 from ilc_gcs.estimation.kalman import AxisKalman, accel_command_thesis
 
 DT = 0.01
@@ -108,3 +109,34 @@ def test_iteration_settings_are_checked(kw: dict) -> None:
 def test_estimator_settings_are_checked(kw: dict) -> None:
     with pytest.raises(ValueError):
         EstimatorSettings(**kw)
+
+
+def test_repeat_meter_tells_a_repeating_disturbance_from_one_that_does_not() -> None:
+    """nu ~ 0 for the same unexplained acceleration every iteration (plus white noise, which the
+    zero-phase low-pass removes), ~ 1 for independent realizations."""
+    n, rate = 500, 100.0
+    t = np.arange(n) / rate
+    rng = np.random.default_rng(3)
+    same = np.column_stack([np.sin(2 * np.pi * t), np.cos(2 * np.pi * t), 1.0 + 2.0 * np.sin(2 * np.pi * t)])
+    meter = RepeatMeter(RepeatSettings(), rate)
+    assert meter.add(same + rng.normal(0, 0.05, (n, 3))) is None and meter.repeating
+    assert meter.add(same + rng.normal(0, 0.05, (n, 3))) < 0.01 and meter.repeating
+    knots = lambda: np.interp(t, np.arange(0, 5.1, 0.05), rng.uniform(-1, 1, 102))   # noqa: E731
+    other = RepeatMeter(RepeatSettings(), rate)
+    for _ in range(2):
+        other.add(np.column_stack([knots(), knots(), knots()]))
+    assert other.ratio is not None and other.ratio > 0.5 and not other.repeating
+
+
+def test_blend_gain_is_capped_when_the_disturbance_does_not_repeat() -> None:
+    u_ref = np.zeros((50, 1))
+    est = IterationEstimator(IterationSettings(), u_ref)
+    out = est.blend(u_ref, np.ones((50, 1)), np.zeros(1), max_gain=0.5)
+    assert np.allclose(out, 0.5)
+
+
+@pytest.mark.parametrize("kw", [{"tolerance": 0.0}, {"cutoff_hz": -1.0}, {"schedule_s_max": 0.0},
+                                {"learning_gain": 1.5}])
+def test_repeat_settings_are_checked(kw: dict) -> None:
+    with pytest.raises(ValueError):
+        RepeatSettings(**kw)

@@ -89,13 +89,22 @@ def test_random_disturbance_30_iterations(tmp_path: Path, mission: str) -> None:
     _random_claim(its)
 
 
-@pytest.mark.xfail(strict=True, reason="measured: xy 0.081 m at it. 1, then 0.4-2.2 m with the rotors saturated"
-                   " 30-54 % of each iteration (no abort); xy_long and circle abort (circle in iteration 1,"
-                   " on feedback alone): the learned tables chase the previous realization at up to 10 Hz")
-@pytest.mark.parametrize("mission", ["xy"])
+@pytest.mark.parametrize("mission", ["xy", "xy_long"])
 def test_random_disturbance_30_iterations_translations(tmp_path: Path, mission: str) -> None:
+    """The unexplained acceleration does not repeat (nu ~ 1, estimation/repeat.py): s(k) is capped at
+    1 and the iteration gain at 0.5 from iteration 3 (nu needs two iterations), so the rotors no
+    longer saturate chasing the last realization (before: xy 30-54 % of each iteration, 0.4-2.2 m)."""
     its, _ = fly(tmp_path, ["--clock", "lockstep", "--disturbance", "random"], mission, 30)
     _random_claim(its)
+    assert max(it["saturated_fraction"] for it in its[2:]) < 0.01
+
+
+@pytest.mark.xfail(strict=True, reason="measured: the circle under --disturbance random loses control in"
+                   " iteration 1 on feedback alone (170 m in process, rotors saturated 48 %): it needs up to 17.6"
+                   " of the OS4's 18.75 m/s^2 before any roll/pitch disturbance (infeasible at full eq. 5.2 too)")
+def test_random_disturbance_circle(tmp_path: Path) -> None:
+    its, _ = fly(tmp_path, ["--clock", "lockstep", "--disturbance", "random"], "circle", 3)
+    assert not any(it["aborted"] for it in its)
 
 
 def test_heavier_vehicle_take_off_is_reported_infeasible_and_does_not_grow(tmp_path: Path) -> None:

@@ -4,12 +4,14 @@
   position and velocity against the commanded acceleration, robust to outliers);
 * :mod:`.kalman`: an online Kalman filter per axis on position, velocity and an acceleration bias,
   at the control rate, its steady-state gain from scipy's discrete algebraic Riccati solver;
+* :mod:`.repeat`: whether the disturbance repeats (the unexplained acceleration, iteration to iteration);
 * :mod:`.iteration`: the iteration-domain estimate of the repeating input correction (after
   Mueller, Schoellig and D'Andrea 2012): the learning gain from the data, and forgetting.
 """
 from .iteration import IterationEstimator, IterationSettings
 from .kalman import AxisKalman, EstimatorSettings, StateEstimator
 from .noise import NoiseEstimate, NoiseMeter
+from .repeat import RepeatMeter, RepeatSettings
 
 __all__ = ["AxisKalman", "EstimatorSettings", "IterationEstimator", "IterationSettings", "NoiseEstimate",
-           "NoiseMeter", "StateEstimator"]
+           "NoiseMeter", "RepeatMeter", "RepeatSettings", "StateEstimator"]

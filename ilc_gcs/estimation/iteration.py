@@ -70,10 +70,12 @@ class IterationEstimator:
             k = np.where(S > 0, 1.0 - noise_power / np.where(S > 0, S, 1.0), 1.0)
         return np.where(noise_power > 0, np.clip(k, s.min_learning_gain, 1.0), 1.0)
 
-    def blend(self, u_k: NDArray[np.float64], c_k: NDArray[np.float64], noise_power: NDArray[np.float64]) -> NDArray[np.float64]:
-        """The new stored table from the old one and the plain law's (both (N, m))."""
+    def blend(self, u_k: NDArray[np.float64], c_k: NDArray[np.float64], noise_power: NDArray[np.float64],
+              max_gain: float = 1.0) -> NDArray[np.float64]:
+        """The new stored table from the old one and the plain law's (both (N, m)); the gain at most
+        ``max_gain`` (a disturbance that does not repeat, ilc_gcs.estimation.repeat)."""
         innovation = c_k - u_k
-        k = self.gains(innovation, noise_power)
+        k = np.minimum(self.gains(innovation, noise_power), max_gain)
         self.last_gains = k
         lam = 1.0 - self.settings.forgetting
         if lam == 1.0 and np.all(k == 1.0):

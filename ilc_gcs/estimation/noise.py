@@ -62,6 +62,11 @@ class NoiseMeter:
     def samples(self) -> int:
         return self._n
 
+    def residual_accel(self) -> NDArray[np.float64]:
+        """(n - 1, 3): the acceleration the command does not explain, (v_(i+1) - v_i) / T - a_i."""
+        n = self._n
+        return (self._v[1:n] - self._v[:n - 1]) / self.dt_s - self._a[:n - 1]
+
     def estimate(self) -> NoiseEstimate | None:
         """The estimate from the samples so far, or None before MIN_SAMPLES."""
         n, T = self._n, self.dt_s

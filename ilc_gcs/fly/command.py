@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from ..config import (ConfigError, GcsConfig, estimation_settings, heading_settings, iteration_settings,
-                      load_config)
+                      load_config, repeat_settings)
 from ..learning.laws import LAW_NAMES
 from ..learning.memory import IterationMemory
 from ..learning.quad_learner import CHANNELS, LearnerConfig, LearningGains, OuterGains, QuadLearner
@@ -98,7 +98,8 @@ def _learner_config(args: argparse.Namespace, cfg: GcsConfig, max_specific_thrus
         max_tilt_rate_rad_s=cfg.get("learner", "max_tilt_rate_rad_s", d.max_tilt_rate_rad_s),
         height_first=cfg.get("learner", "height_first", d.height_first),
         noisy_schedule_s_max=cfg.get("learner", "noisy_schedule_s_max", d.noisy_schedule_s_max),
-        estimation=estimation_settings(cfg), iteration=iteration_settings(cfg), heading=heading_settings(cfg))
+        estimation=estimation_settings(cfg), iteration=iteration_settings(cfg), heading=heading_settings(cfg),
+        repeat=repeat_settings(cfg))
 
 
 def _settle(cfg: GcsConfig, d: SettleCriterion = SettleCriterion()) -> SettleCriterion:

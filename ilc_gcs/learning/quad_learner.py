@@ -37,6 +37,7 @@ from ..estimation.iteration import IterationEstimator, IterationSettings
 from ..estimation.kalman import EstimatorSettings, StateEstimator, accel_command_thesis
 from ..estimation.noise import NoiseEstimate, NoiseMeter
 from ..estimation.probe import noise_power
+from ..estimation.repeat import RepeatMeter, RepeatSettings
 from .gains import LearningGains, OuterGains, per_channel
 from .heading import HeadingLearner, HeadingSettings
 from .laws import LawConfig, PDILC, make_law
@@ -91,7 +92,8 @@ class LearnerConfig:
 
     ``estimation``: the online state estimator (ilc_gcs.estimation.kalman); ``iteration``: the
     learning gain from the data and forgetting (ilc_gcs.estimation.iteration); ``heading``: the yaw
-    feed-forward learned from the ground station (ilc_gcs.learning.heading).
+    feed-forward learned from the ground station (ilc_gcs.learning.heading); ``repeat``: when the
+    disturbance does not repeat, s(k) is capped (ilc_gcs.estimation.repeat).
     """
 
     control_rate_hz: float = 100.0
@@ -115,6 +117,7 @@ class LearnerConfig:
     estimation: EstimatorSettings = field(default_factory=EstimatorSettings)
     iteration: IterationSettings = field(default_factory=IterationSettings)
     heading: HeadingSettings = field(default_factory=HeadingSettings)
+    repeat: RepeatSettings = field(default_factory=RepeatSettings)
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.control_rate_hz) and self.control_rate_hz > 0):
@@ -199,6 +202,7 @@ class QuadLearner:
         self._iteration = IterationEstimator(self.config.iteration, u_ref)
         self._u_before: NDArray[np.float64] | None = None
         self._heading = HeadingLearner(self.config.heading, n, dt, qf)
+        self._repeat = RepeatMeter(self.config.repeat, self.config.control_rate_hz)
 
     @property
     def grid_t_s(self) -> NDArray[np.float64]:
@@ -230,7 +234,14 @@ class QuadLearner:
         self._estimator.begin(self._des.pos_m[0])
         if self._estimator.filtering:
             self._law.limit_factor(self.config.noisy_schedule_s_max)
+        if not self._repeat.repeating:
+            self._law.limit_factor(self.config.repeat.schedule_s_max)
         return self._law.k_next
+
+    @property
+    def repeat_ratio(self) -> float | None:
+        """nu: the non-repeating share of the unexplained acceleration (ilc_gcs.estimation.repeat)."""
+        return self._repeat.ratio
 
     @property
     def estimator(self) -> StateEstimator:
@@ -338,9 +349,11 @@ class QuadLearner:
         est = self._meter.estimate()
         if est is not None:
             self.noise = est
+        self._repeat.add(self._meter.residual_accel())
+        cap = 1.0 if self._repeat.repeating else self.config.repeat.learning_gain
         assert self._u_before is not None
         power = self.noise_power(factor)
-        self.memory.u = self._iteration.blend(self._u_before, self.memory.u, power)
+        self.memory.u = self._iteration.blend(self._u_before, self.memory.u, power, cap)
         errors = {"e_x_m": err[:, 0].copy(), "e_y_m": err[:, 1].copy(), "e_z_m": err[:, 2].copy()}
         return IterationOutcome(summary, self.grid_t_s.copy(), self._pos.copy(), self._des.pos_m.copy(),
                                 self._ang.copy(), errors)
