@@ -15,7 +15,7 @@ import json
 import socket
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import zenoh
 
@@ -110,6 +110,19 @@ def build_config(options: ZenohOptions) -> tuple[zenoh.Config, tuple[str, ...]]:
     return cfg, listen
 
 
+def has_match(entity: Any) -> bool:
+    """True once a publisher has a matching subscriber, or a querier a matching queryable (zenoh 1.x's
+    ``matching_status.matching``; the package's stub types ``matching_status`` as a bool, it is an object)."""
+    return bool(entity.matching_status.matching)
+
+
+def undeclare(*entities: Any) -> None:
+    """Undeclare zenoh publishers, subscribers, queryables (skipping None); their stub leaves it untyped."""
+    for entity in entities:
+        if entity is not None:
+            entity.undeclare()
+
+
 @dataclass
 class OpenedSession:
     """A session plus the endpoints it listens on (so others can be told where to connect)."""
@@ -120,7 +133,7 @@ class OpenedSession:
     def close(self) -> None:
         """Close the session (idempotent)."""
         if not self.session.is_closed():
-            self.session.close()
+            self.session.close()  # type: ignore[no-untyped-call]  # zenoh's stub leaves Session.close untyped
 
     def __enter__(self) -> "OpenedSession":
         return self

@@ -1,4 +1,4 @@
-"""Setpoint-loss failsafe, in simulation time.
+"""The setpoint-loss failsafe: when a vehicle whose setpoints stopped levels and holds, then lands (simulation time).
 
 In a setpoint mode, armed: no valid SET_ATTITUDE_TARGET for ``hold_s`` (PLT_FS_HOLD_S, default
 0.5 s) -> level and hold altitude; for ``land_s`` (PLT_FS_LAND_S, default 5 s, counted from the
@@ -8,6 +8,8 @@ arrives in the hold stage clears it. Each transition is announced (the server se
 from __future__ import annotations
 
 from dataclasses import dataclass
+
+from pymavlink.dialects.v20 import common as mavlink
 
 STAGE_NONE = 0
 STAGE_HOLD = 1
@@ -20,6 +22,11 @@ class FailsafeEvent:
 
     stage: int
     text: str
+
+    @property
+    def severity(self) -> int:
+        """MAV_SEVERITY of the announcement: a failsafe warns, clearing it informs."""
+        return mavlink.MAV_SEVERITY_WARNING if self.stage else mavlink.MAV_SEVERITY_INFO
 
 
 class SetpointFailsafe:

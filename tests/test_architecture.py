@@ -6,6 +6,7 @@
 - ilc_gcs/ imports sitl_plant only in ilc_gcs/runner/ (the in-process runner flies our plant in-process),
   and the ground station's flight path (ilc-gcs fly) loads neither sitl_plant nor numba;
 - ilc_gcs.learning imports no link, process or transport code (no pymavlink, no zenoh);
+- each module of protocol/ and sitl_plant/ opens with a docstring line saying what it is for;
 - every public module-level function and class has a docstring (as python-control checks);
 - no module is far over the 400-line guideline.
 """
@@ -82,6 +83,13 @@ def test_learning_library_is_plain(path):
     assert not bad, f"{path.name} imports {bad}"
 
 
+@pytest.mark.parametrize("path", [p for pkg in ("protocol", "sitl_plant") for p in _modules(pkg)],
+                         ids=lambda p: str(p.relative_to(ROOT)))
+def test_each_module_says_what_it_is_for(path):
+    doc = ast.get_docstring(ast.parse(path.read_text()))
+    assert doc and len(doc.splitlines()[0].split()) >= 4, f"{path.relative_to(ROOT)}: no first docstring line saying what it is for"
+
+
 def _public_undocumented(path: Path) -> list[str]:
     tree = ast.parse(path.read_text())
     missing = []
@@ -101,3 +109,15 @@ def test_public_functions_and_classes_have_docstrings(path):
 def test_modules_stay_small(path):
     n = len(path.read_text().splitlines())
     assert n <= 450, f"{path.relative_to(ROOT)} has {n} lines; split it by responsibility"
+
+
+@pytest.mark.parametrize("path", [p for pkg in PACKAGES for p in _modules(pkg)], ids=lambda p: str(p.relative_to(ROOT)))
+def test_zenoh_sessions_are_configured_in_one_place(path):
+    """Issue 11: every process opens its Zenoh session through protocol/zenoh_config.py (one builder)."""
+    if path == ROOT / "protocol" / "zenoh_config.py":
+        return
+    calls = {f"{node.func.value.id}.{node.func.attr}" for node in ast.walk(ast.parse(path.read_text()))
+             if isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)
+             and isinstance(node.func.value, ast.Name) and node.func.value.id == "zenoh"}
+    bad = calls & {"zenoh.Config", "zenoh.open"}
+    assert not bad, f"{path.relative_to(ROOT)} calls {bad}: use protocol.zenoh_config.open_session"

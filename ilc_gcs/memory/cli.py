@@ -11,26 +11,32 @@ import contextlib
 import json
 import sys
 from pathlib import Path
-from typing import Iterator
+from typing import Any, Callable, Iterator, TypeAlias
 
 import numpy as np
+from numpy.typing import NDArray
 
 from ilc_gcs.memory.client import MemoryClient, MemoryClientError
 from ilc_gcs.memory.watch import watch
-from protocol.zenoh_config import ZenohConfigError, add_zenoh_arguments, open_session, options_from_args
+from protocol.memory_key import SigningKeyError, add_memory_key_argument, load_memory_key
 from protocol.records import IterationRecord, RecordError, encode_record
-from protocol.zenoh_keys import InvalidKeyError, parse_vehicle_mission
+from protocol.zenoh_config import ZenohConfigError, add_zenoh_arguments, open_session, options_from_args
+from protocol.zenoh_keys import InvalidKeyError, iteration_key, latest_key, parse_vehicle_mission
+
+Handler = Callable[[argparse.Namespace, MemoryClient], int]
+Subparsers: TypeAlias = "argparse._SubParsersAction[argparse.ArgumentParser]"   # subscriptable for mypy only
 
 
 @contextlib.contextmanager
 def _client(args: argparse.Namespace) -> Iterator[MemoryClient]:
+    fleet_key = load_memory_key(args.memory_key)
     with open_session(options_from_args(args)) as opened:
         store = None
         if getattr(args, "store_root", None) is not None:
             from ilc_gcs.memory.store import MemoryStore
-            store = MemoryStore(opened.session, args.store_root).start()
+            store = MemoryStore(opened.session, args.store_root, fleet_key=fleet_key).start()
         try:
-            yield MemoryClient(opened.session, timeout_s=args.timeout)
+            yield MemoryClient(opened.session, timeout_s=args.timeout, fleet_key=fleet_key)
         finally:
             if store is not None:
                 store.close()
@@ -74,8 +80,8 @@ def cmd_ls(args: argparse.Namespace, client: MemoryClient) -> int:
     return 1 if bad else 0
 
 
-def _describe(rec: IterationRecord) -> dict:
-    def stats(a: np.ndarray) -> dict:
+def _describe(rec: IterationRecord) -> dict[str, Any]:
+    def stats(a: NDArray[np.float64]) -> dict[str, float]:
         return {"min": float(a.min()), "max": float(a.max()), "max_abs": float(np.abs(a).max())}
     return {
         "vehicle_id": rec.vehicle_id, "mission": rec.mission, "loop": rec.loop, "k": rec.k, "law": rec.law,
@@ -89,14 +95,18 @@ def _describe(rec: IterationRecord) -> dict:
 
 def cmd_show(args: argparse.Namespace, client: MemoryClient) -> int:
     """ilc-gcs memory show: one record's header and summary."""
-    print(json.dumps(_describe(_record(client, args)), indent=2))
+    rec = _record(client, args)
+    key = iteration_key(rec.vehicle_id, rec.mission, rec.k, rec.loop) if args.k is not None else \
+        latest_key(rec.vehicle_id, rec.mission, rec.loop)
+    print(json.dumps({**_describe(rec), "signature": client.signers[key]}, indent=2))
     return 0
 
 
-def export_record(rec: IterationRecord, path: Path, fmt: str) -> None:
-    """Write a record as npz (arrays + metadata JSON, no pickle), csv, json or the raw record bytes."""
+def export_record(rec: IterationRecord, path: Path, fmt: str, fleet_key: bytes | None = None) -> None:
+    """Write a record as npz (arrays + metadata JSON, no pickle), csv, json or the raw record bytes
+    (signed again with ``fleet_key`` if given: the same bytes as the signed record fetched)."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    channels = {"t_s": rec.t_s, **rec.inputs, **rec.errors}
+    channels: dict[str, Any] = {"t_s": rec.t_s, **rec.inputs, **rec.errors}
     if fmt == "npz":
         np.savez(path, metadata_json=np.array(json.dumps(_describe(rec))), **channels)
     elif fmt == "csv":
@@ -107,7 +117,7 @@ def export_record(rec: IterationRecord, path: Path, fmt: str) -> None:
     elif fmt == "json":
         path.write_text(json.dumps({**_describe(rec), "arrays": {n: a.tolist() for n, a in channels.items()}}))
     elif fmt == "raw":
-        path.write_bytes(encode_record(rec))
+        path.write_bytes(encode_record(rec, fleet_key))
     else:
         raise ValueError(f"unknown export format {fmt!r}")
 
@@ -116,7 +126,7 @@ def cmd_export(args: argparse.Namespace, client: MemoryClient) -> int:
     """ilc-gcs memory export: a record's arrays to npz, csv, json or the raw bytes."""
     rec = _record(client, args)
     fmt = args.format or (args.out.suffix.lstrip(".") if args.out.suffix.lstrip(".") in FORMATS else "npz")
-    export_record(rec, args.out, fmt)
+    export_record(rec, args.out, fmt, client.fleet_key)
     print(f"wrote {args.out} ({fmt}, {rec.vehicle_id}/{rec.mission} k={rec.k})")
     return 0
 
@@ -158,12 +168,12 @@ def cmd_plot(args: argparse.Namespace, client: MemoryClient) -> int:
 FORMATS = ("npz", "csv", "json", "raw")
 
 
-def _run(handler):  # type: ignore[no-untyped-def]
+def _run(handler: Handler) -> Callable[[argparse.Namespace], int]:
     def run(args: argparse.Namespace) -> int:
         try:
             with _client(args) as client:
-                return handler(args, client)
-        except (MemoryClientError, RecordError, ZenohConfigError) as exc:
+                return int(handler(args, client))
+        except (MemoryClientError, RecordError, ZenohConfigError, SigningKeyError) as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2
     return run
@@ -177,34 +187,38 @@ def _common(p: argparse.ArgumentParser, target_required: bool) -> None:
     p.add_argument("--timeout", type=float, default=2.0, help="seconds to wait for the store (default 2)")
     p.add_argument("--store-root", type=Path, default=None, metavar="DIR",
                    help="serve this store directory from an embedded store instead of a running one")
+    add_memory_key_argument(p)
     add_zenoh_arguments(p)
 
 
-def add_memory_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+def _record_command(sub: Subparsers, name: str, help_: str, handler: Handler,
+                    out_help: str | None = None,
+                    k_help: str = "iteration (default: latest)") -> argparse.ArgumentParser:
+    p = sub.add_parser(name, help=help_)
+    _common(p, target_required=True)
+    p.add_argument("--k", type=int, default=None, help=k_help)
+    if out_help is not None:
+        p.add_argument("--out", type=Path, required=True, help=out_help)
+    p.set_defaults(func=_run(handler))
+    return p
+
+
+def add_memory_parser(subparsers: Subparsers) -> argparse.ArgumentParser:
     """Register ``memory ls|show|export|plot`` on an ``ilc-gcs`` subparsers object."""
     mem = subparsers.add_parser("memory", help="inspect iteration memory stored over Zenoh",
                                 description="Inspect the iteration memory kept by the store.")
     sub = mem.add_subparsers(dest="memory_command", required=True)
     ls = sub.add_parser("ls", help="list missions, or the iterations of one mission",
-                        description="Without a target: every vehicle/mission with memory. With one: a line per iteration.")
+                        description="Without a target: every vehicle/mission with memory. "
+                                    "With one: a line per iteration.")
     _common(ls, target_required=False)
     ls.add_argument("--vehicle", default=None, help="only missions of this vehicle")
     ls.set_defaults(func=_run(cmd_ls))
-    show = sub.add_parser("show", help="print one record's metadata and channel ranges as JSON")
-    _common(show, target_required=True)
-    show.add_argument("--k", type=int, default=None, help="iteration (default: latest)")
-    show.set_defaults(func=_run(cmd_show))
-    exp = sub.add_parser("export", help="write one record to npz/csv/json/raw")
-    _common(exp, target_required=True)
-    exp.add_argument("--k", type=int, default=None, help="iteration (default: latest)")
-    exp.add_argument("--out", type=Path, required=True, help="output file")
+    _record_command(sub, "show", "print one record's metadata and channel ranges as JSON", cmd_show)
+    exp = _record_command(sub, "export", "write one record to npz/csv/json/raw", cmd_export, "output file")
     exp.add_argument("--format", choices=FORMATS, default=None, help="default: from the file suffix, else npz")
-    exp.set_defaults(func=_run(cmd_export))
-    plot = sub.add_parser("plot", help="PNG of error convergence over k and one record's errors and inputs")
-    _common(plot, target_required=True)
-    plot.add_argument("--k", type=int, default=None, help="iteration to plot in detail (default: latest)")
-    plot.add_argument("--out", type=Path, required=True, help="output PNG")
-    plot.set_defaults(func=_run(cmd_plot))
+    _record_command(sub, "plot", "PNG of error convergence over k and one record's errors and inputs", cmd_plot,
+                    "output PNG", "iteration to plot in detail (default: latest)")
     return mem
 
 
@@ -221,7 +235,7 @@ def cmd_watch(args: argparse.Namespace) -> int:
     return 0
 
 
-def add_watch_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
+def add_watch_parser(subparsers: Subparsers) -> argparse.ArgumentParser:
     """Register ``watch`` on an ``ilc-gcs`` subparsers object."""
     w = subparsers.add_parser("watch", help="print live telemetry and iteration summaries from Zenoh",
                               description="Print telemetry and iteration-summary lines as they arrive.")

@@ -4,8 +4,9 @@ Like a zenohd storage it subscribes to puts and deletes on its key expression an
 with the stored value of every matching key, so ``mavilc/q1/ilc/square/latest``,
 ``.../iter/7`` and ``.../iter/*`` (the list) need no special protocol and zenohd with a storage
 backend can take its place. Unlike a plain storage it checks each payload (checksum, version, key
-matches content) before it writes it, so a bad record is refused at the door, and it honours the
-``keys_only=true`` selector parameter (empty payloads) so listing a mission stays cheap.
+matches content, and with a fleet key the record's signature) before it writes it, so a bad record
+is refused at the door, and it honours the ``keys_only=true`` selector parameter (empty payloads)
+so listing a mission stays cheap.
 
 A stored file that fails the checks at start-up is not served; a query whose key expression
 matches its key gets an error reply instead (``query.reply_err``, encoding ``REFUSED_ENCODING``,
@@ -24,6 +25,7 @@ import zenoh
 from ilc_gcs.memory.store.disk import DiskStore, validate_payload
 from protocol.records import JSON_ENCODING, RECORD_ENCODING, RecordError
 from protocol.store_refusal import REFUSED_ENCODING, Rejected
+from protocol.zenoh_config import undeclare
 from protocol.zenoh_keys import STORE_KEY_EXPR, InvalidKeyError
 
 log = logging.getLogger("mavilc.store")
@@ -37,12 +39,13 @@ def encoding_for(key: str) -> str:
 class MemoryStore:
     """Durable Zenoh storage of iteration memory; embed it (start/close) or run ``mavilc-store``."""
 
-    def __init__(self, session: zenoh.Session, root: Path | str, key_expr: str = STORE_KEY_EXPR) -> None:
+    def __init__(self, session: zenoh.Session, root: Path | str, key_expr: str = STORE_KEY_EXPR,
+                 fleet_key: bytes | None = None) -> None:
         self.session = session
-        self.disk = DiskStore(root)
+        self.disk = DiskStore(root, fleet_key=fleet_key)
         self.key_expr = key_expr
-        self._sub: zenoh.Subscriber | None = None
-        self._queryable: zenoh.Queryable | None = None
+        self._sub: zenoh.Subscriber[None] | None = None
+        self._queryable: zenoh.Queryable[None] | None = None
         self._lock = threading.Lock()
         self.stored_count = 0
 
@@ -60,9 +63,7 @@ class MemoryStore:
         return self
 
     def close(self) -> None:
-        for entity in (self._sub, self._queryable):
-            if entity is not None:
-                entity.undeclare()
+        undeclare(self._sub, self._queryable)
         self._sub = self._queryable = None
 
     def __enter__(self) -> "MemoryStore":
@@ -78,7 +79,7 @@ class MemoryStore:
                 self.disk.delete(key)
                 return
             payload = sample.payload.to_bytes()
-            validate_payload(key, payload)
+            validate_payload(key, payload, self.disk.fleet_key)
             with self._lock:              # one writer at a time; readers see complete files
                 self.disk.put(key, payload)
                 self.stored_count += 1
