@@ -5,8 +5,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ilc_gcs.estimation import (EstimatorSettings, IterationEstimator, IterationSettings, NoiseMeter, RepeatMeter,
-                                 RepeatSettings, StateEstimator)
+from ilc_gcs.estimation import (
+    EstimatorSettings,
+    IterationEstimator,
+    IterationSettings,
+    NoiseMeter,
+    RepeatMeter,
+    RepeatSettings,
+    StateEstimator,
+)
 from ilc_gcs.estimation.kalman import AxisKalman, accel_command_thesis
 
 DT = 0.01

@@ -12,7 +12,16 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
-from ilc_gcs.config import ConfigError, estimation_settings, heading_settings, iteration_settings, load_config  # noqa: E402
+from ilc_gcs.config import (  # noqa: E402
+    ConfigError,
+    estimation_settings,
+    heading_settings,
+    iteration_settings,
+    load_config,
+    repeat_settings,
+)
+from ilc_gcs.estimation import RepeatSettings  # noqa: E402
+from ilc_gcs.learning.heading import HeadingSettings  # noqa: E402
 from ilc_gcs.report.observers import IterationObserver, SaturationMonitor  # noqa: E402
 from protocol.json_payloads import decode_summary, encode_summary  # noqa: E402
 from protocol.mavlink_profile import GROUND_TRUTH_NAME  # noqa: E402
@@ -71,6 +80,7 @@ def test_summary_with_and_without_observations_round_trips() -> None:
 
 def test_a_summary_written_before_the_observations_still_loads() -> None:
     import json
+
     from protocol.json_payloads import SUMMARY_SCHEMA, SUMMARY_UNITS, encode_json_payload
     body = {"k": 2, "e_x_m": 0.1, "e_y_m": 0.1, "e_z_m": 0.1, "phi_deg": 1.0, "theta_deg": 1.0, "psi_deg": 1.0,
             "sim_time_s": 5.0, "wall_time_s": 0.3, "aborted": False, "note": ""}
@@ -83,12 +93,15 @@ def test_a_summary_written_before_the_observations_still_loads() -> None:
 def test_config_keys_of_estimation_and_learning_gain(tmp_path: Path) -> None:
     path = tmp_path / "gcs.toml"
     path.write_text('[learner]\nlearning_gain = "auto"\nforgetting = 0.1\nheading_gain = 2.0\n'
+                    'repeat_tolerance = 0.5\nnonrepeating_learning_gain = 0.25\n'
                     '[estimation]\nposition_noise_m = 0.005\nvelocity_noise_m_s = "auto"\n')
     cfg = load_config(path)
     est, it, hd = estimation_settings(cfg), iteration_settings(cfg), heading_settings(cfg)
+    rp = repeat_settings(cfg)
+    assert rp.tolerance == 0.5 and rp.learning_gain == 0.25 and rp.schedule_s_max == RepeatSettings().schedule_s_max
     assert est.position_noise_m == 0.005 and est.velocity_noise_m_s is None and est.kind == "kalman"
     assert it.learning_gain is None and it.forgetting == 0.1 and it.min_learning_gain == 0.1
-    assert hd.gain == 2.0 and hd.lead_samples == 20
+    assert hd.gain == 2.0 and hd.lead_samples == HeadingSettings().lead_samples == 100
 
 
 @pytest.mark.parametrize("text, needle", [

@@ -58,7 +58,8 @@ class RepeatMeter:
 
     def __init__(self, settings: RepeatSettings, sample_rate_hz: float) -> None:
         if not settings.cutoff_hz < 0.5 * sample_rate_hz:
-            raise ValueError(f"repeat cutoff {settings.cutoff_hz} Hz must lie below Nyquist ({0.5 * sample_rate_hz} Hz)")
+            raise ValueError(f"repeat cutoff {settings.cutoff_hz} Hz must lie below Nyquist"
+                             f" ({0.5 * sample_rate_hz} Hz)")
         self.settings = settings
         self._sos = butter(2, settings.cutoff_hz, fs=sample_rate_hz, output="sos")
         self._prev: NDArray[np.float64] | None = None

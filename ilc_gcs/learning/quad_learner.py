@@ -40,12 +40,12 @@ from ..estimation.probe import noise_power
 from ..estimation.repeat import RepeatMeter, RepeatSettings
 from .gains import LearningGains, OuterGains, per_channel
 from .heading import HeadingLearner, HeadingSettings
-from .laws import LawConfig, PDILC, make_law
+from .laws import PDILC, LawConfig, make_law
 from .learner import IterationOutcome
 from .memory import IterationMemory
 from .qfilter import QFilter
-from .schedules import make_schedule
 from .quad_outer import LIM_U, desired_attitude
+from .schedules import make_schedule
 
 CHANNELS = ("u1", "ux", "uy", "dux", "duy")
 NOISE_UPDATE_SAMPLES = 20         # how often (samples) the noise estimate re-tunes the online filter
