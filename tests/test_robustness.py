@@ -2,10 +2,11 @@
 on unless said otherwise. The true error comes from the plant's sim-only ground truth (DEBUG_VECT
 TRUTH_NED), never from the noisy measurement.
 
-CI budget (measured 5 minutes for this file on the shared 2-core machine under load; the whole suite
-18 minutes): the noise claim over 50 iterations on the take-off, over 12
-iterations (the "by iteration 10" part) on the other four missions; the random disturbance over 30
-iterations. Everything over all missions and 50 iterations: scripts/bench_robustness.py.
+CI budget (measured 4 min 30 s for this file, 14 passed, 3 xfailed, on the shared 2-core machine under load, five engineers
+running tests): the noise claim over 50 iterations on the take-off, over 12 iterations (the "by
+iteration 10" part) on the other four missions; the random disturbance over 30 iterations on
+take-off, landing, xy and xy_long (the translations add about 50 s; the heading xfail became the
+heading test, 12 s less). Everything over all missions and 50 iterations: scripts/bench_robustness.py.
 Where a target is not reached the test is a strict xfail whose reason gives the figure measured.
 """
 from __future__ import annotations
@@ -68,9 +69,11 @@ def test_noise_other_missions_true_error_below_5_mm_by_iteration_10(tmp_path: Pa
     assert max(e[9:]) < 5e-3, e
 
 
-@pytest.mark.xfail(strict=True, reason="velocity noise of 1 cm/s (with 5 mm, 0.2 deg): the differenced filtered"
-                   " velocity still drives 0.3-0.5 rad/s of roll/pitch-rate noise through du_x, du_y; the"
-                   " rotors saturate 66-75 % of the time and xy flies at 1.3-4.4 m (bench_robustness.py)")
+@pytest.mark.xfail(strict=True, reason="velocity noise of 1 cm/s (with 5 mm, 0.2 deg): the rotors saturate 66-75 %"
+                   " of the time and xy flies at 1.3-4.4 m (bench_robustness.py). In process 3 mm/s of velocity noise"
+                   " alone saturates 65-77 %, raw or filtered; a 2 Hz low-pass on the acceleration error 26-38 % (0.5-3 m);"
+                   " known noise and a tighter model (accel_noise 0.05, bias_walk 0.005) fly iteration 1 at 0.11 m"
+                   " (clean 0.09 m, 27 % saturated), then the learning diverges through du_x, du_y (1.4-2.9 m)")
 def test_noise_with_velocity_noise(tmp_path: Path) -> None:
     its, _ = fly(tmp_path, [*EQ52, *NOISE, "--noise-vel-m-s", "0.01"], "xy", 10)
     assert not any(it["aborted"] for it in its) and max(true_errors(its)[9:]) < 5e-3
