@@ -22,7 +22,7 @@ from ilc_gcs.config import (  # noqa: E402
 )
 from ilc_gcs.estimation import RepeatSettings  # noqa: E402
 from ilc_gcs.learning.heading import HeadingSettings  # noqa: E402
-from ilc_gcs.report.observers import IterationObserver, SaturationMonitor  # noqa: E402
+from ilc_gcs.report.observers import IterationObserver, NoteOnce, SaturationMonitor  # noqa: E402
 from protocol.json_payloads import decode_summary, encode_summary  # noqa: E402
 from protocol.mavlink_profile import GROUND_TRUTH_NAME  # noqa: E402
 from protocol.summary import IterationSummary, summarize  # noqa: E402
@@ -114,3 +114,11 @@ def test_bad_estimation_keys_are_errors(tmp_path: Path, text: str, needle: str) 
     path.write_text(text)
     with pytest.raises(ConfigError, match=needle):
         load_config(path)
+
+
+def test_a_note_is_printed_once() -> None:
+    printed: list[str] = []
+    watch = NoteOnce(printed.append)
+    for note in (None, "the disturbance does not repeat", "the disturbance does not repeat", None):
+        watch.check(note)
+    assert printed == ["the disturbance does not repeat"]

@@ -97,9 +97,10 @@ def test_random_disturbance_30_iterations_translations(tmp_path: Path, mission: 
     """The unexplained acceleration does not repeat (nu ~ 1, estimation/repeat.py): s(k) is capped at
     1 and the iteration gain at 0.5 from iteration 3 (nu needs two iterations), so the rotors no
     longer saturate chasing the last realization (before: xy 30-54 % of each iteration, 0.4-2.2 m)."""
-    its, _ = fly(tmp_path, ["--clock", "lockstep", "--disturbance", "random"], mission, 30)
+    its, out = fly(tmp_path, ["--clock", "lockstep", "--disturbance", "random"], mission, 30)
     _random_claim(its)
     assert max(it["saturated_fraction"] for it in its[2:]) < 0.01
+    assert out.count("the disturbance does not repeat") == 1
 
 
 @pytest.mark.xfail(strict=True, reason="measured: the circle under --disturbance random loses control in"
@@ -151,7 +152,8 @@ def test_heading_learned_from_the_ground_station(tmp_path: Path) -> None:
 def test_clean_true_error_equals_measured(tmp_path: Path) -> None:
     """Without noise the ground truth and the telemetry agree (float32 on the wire), so the true
     column can be trusted where it differs."""
-    its, _ = fly(tmp_path, EQ52, "xy", 3)
+    its, out = fly(tmp_path, EQ52, "xy", 3)
+    assert "the disturbance does not repeat" not in out          # eq. 5.2 repeats: nu ~ 0
     for it in its:
         measured = max(it["e_x_m"], it["e_y_m"], it["e_z_m"])
         assert it["true_max_position_error_m"] == pytest.approx(measured, rel=1e-3, abs=1e-6)

@@ -244,6 +244,15 @@ class QuadLearner:
         return self._repeat.ratio
 
     @property
+    def repeat_note(self) -> str | None:
+        """One line for the operator while the disturbance is judged not to repeat, else None."""
+        r = self.config.repeat
+        if self._repeat.repeating or self._repeat.ratio is None:
+            return None
+        return (f"the disturbance does not repeat (nu = {self._repeat.ratio:.2f} > repeat_tolerance {r.tolerance:g}):"
+                f" SPD factor capped at {r.schedule_s_max:g}, learning gain at {r.learning_gain:g}")
+
+    @property
     def estimator(self) -> StateEstimator:
         return self._estimator
 

@@ -139,6 +139,19 @@ class InfeasibilityWatch:
         self._last_error = err
 
 
+class NoteOnce:
+    """Prints a note the first time one is given (e.g. QuadLearner.repeat_note), then stays quiet."""
+
+    def __init__(self, print_fn: Callable[[str], None]) -> None:
+        self.print = print_fn
+        self.reported = False
+
+    def check(self, note: str | None) -> None:
+        if note is not None and not self.reported:
+            self.reported = True
+            self.print(note)
+
+
 class IterationObserver:
     """Annotates each iteration's summary with the true error and the saturated fraction."""
 
@@ -151,13 +164,16 @@ class IterationObserver:
         self.truth = GroundTruthRecorder()
         self.saturation = SaturationMonitor(limits)
         self.infeasible = InfeasibilityWatch(print_fn)
+        self.repeat = NoteOnce(print_fn)
 
     def feed(self, msg: Any) -> None:
         self.truth.feed(msg)
         self.saturation.feed(msg)
 
-    def annotate(self, summary: IterationSummary, t0_ms: int) -> IterationSummary:
-        """The summary with true_max_position_error_m and saturated_fraction where known."""
+    def annotate(self, summary: IterationSummary, t0_ms: int, note: str | None = None) -> IterationSummary:
+        """The summary with true_max_position_error_m and saturated_fraction where known; ``note``
+        (the learner's, e.g. that the disturbance does not repeat) is printed once."""
+        self.repeat.check(note)
         n = len(self.desired_pos_m)
         true = self.truth.true_positions(t0_ms, self.dt_ms, n, self.period_ms) if not summary.aborted else None
         true_err = None if true is None else float(np.nanmax(np.abs(self.desired_pos_m - true)))
