@@ -37,6 +37,9 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from protocol.lockstep import wait_readable
 from protocol.peer_binding import PeerBinding, PeerWriter, StreamPeer, recv_datagram, resolve_address
 
+__all__ = ["MAX_DATAGRAM_BYTES", "MAVError", "Endpoint", "Parser", "PeerRule", "TlogWriter", "Writer",
+           "datagram_packets", "mavlink"]
+
 MAVError = mavlink.MAVError
 MARKER_V1, MARKER_V2 = mavlink.PROTOCOL_MARKER_V1, mavlink.PROTOCOL_MARKER_V2
 IFLAG_SIGNED = mavlink.MAVLINK_IFLAG_SIGNED

@@ -140,7 +140,8 @@ class PeerWriter:
     Until a peer is bound, ``fallback`` writes (udpbcast: broadcast until a vehicle answers), or,
     when there is none (udpin), nothing is sent: there is nobody to send to yet."""
 
-    def __init__(self, sock: socket.socket, binding: PeerBinding[Any], fallback: Callable[[bytes], object] | None) -> None:
+    def __init__(self, sock: socket.socket, binding: PeerBinding[Any],
+                 fallback: Callable[[bytes], object] | None) -> None:
         self.sock = sock
         self.binding = binding
         self.fallback = fallback

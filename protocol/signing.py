@@ -6,10 +6,10 @@ the same passphrase works in MAVProxy and here. A key file that its group or oth
 write is refused, as ssh refuses a private key (chmod 600).
 
 Signing is set up with pymavlink's own ``mavfile.setup_signing``. Its signature check is replaced
-(:meth:`SigningGuard.check_signature`, called by protocol.mavlink_io.Parser) for two reasons: pymavlink records a stream's
-timestamp before it checks the hash, so one forged frame with a future timestamp would lock out the
-real sender; and the rejections are counted here by reason: ``unsigned``, ``bad signature``,
-``old timestamp`` (a replay, or a timestamp not newer than the stream's last), ``unknown link`` (a
+(:meth:`SigningGuard.check_signature`, called by protocol.mavlink_io.Parser) for two reasons:
+pymavlink records a stream's timestamp before it checks the hash, so one forged frame with a future
+timestamp would lock out the real sender; and the rejections are counted here by reason: ``unsigned``,
+``bad signature``, ``old timestamp`` (a replay, or a timestamp not newer than the stream's last), ``unknown link`` (a
 new stream whose timestamp is over a minute older than ours). The timestamps (our own and every
 stream's) can be kept in a state file, so that a frame recorded before a restart is refused after it.
 """

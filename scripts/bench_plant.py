@@ -199,7 +199,8 @@ def fly_run(iterations: int) -> FlyRun:
     if out.returncode != 0 or m is None or c is None:
         raise RuntimeError(f"ilc-gcs fly failed ({out.returncode}): {out.stderr[-500:]}")
     steps = int(c.group(3))
-    return FlyRun(float(m.group(1)) / float(m.group(2)), 1e6 * float(c.group(1)) / steps, 1e6 * float(c.group(2)) / steps)
+    return FlyRun(float(m.group(1)) / float(m.group(2)), 1e6 * float(c.group(1)) / steps,
+                  1e6 * float(c.group(2)) / steps)
 
 
 @contextlib.contextmanager

@@ -55,7 +55,8 @@ class Links:
     """All endpoints of one plant."""
 
     def __init__(self, outs: tuple[str, ...], sysid: int, compid: int, tlog_path: str | None,
-                 signing: SigningOptions = SigningOptions()) -> None:
+                 signing: SigningOptions | None = None) -> None:
+        signing = SigningOptions() if signing is None else signing
         self.signing = signing.guard(log_line)
         self._key_path = signing.key_path
         self._tlog = TlogWriter(tlog_path) if tlog_path else None

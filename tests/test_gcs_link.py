@@ -18,13 +18,12 @@ from typing import Any, Callable
 
 import numpy as np
 import pytest
-
 from gcs_process import gcs_command, start_plant, stop
 from plant_process import free_udp_port, mavlink, mavutil
-from protocol import mavlink_profile as prof
 from udp_relay import UdpRelay
 
 from ilc_gcs.link import LinkOptions, RealtimeStepper, StateAssembler, StatusLog, TelemetryError, VehicleLink
+from protocol import mavlink_profile as prof
 
 pytestmark = pytest.mark.timeout(120)
 PLANT = ["--autopilot", "px4", "--clock", "lockstep", "--disturbance", "repetitive"]

@@ -17,10 +17,9 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-
 from gcs_process import gcs_command, max_errors, start_plant, stop
-from udp_relay import LinkFaults, LossyPolicy, UdpRelay
 from plant_process import free_udp_port
+from udp_relay import LinkFaults, LossyPolicy, UdpRelay
 
 LOCKSTEP = ["--autopilot", "px4", "--clock", "lockstep", "--disturbance", "repetitive"]
 LOSSY = LinkFaults(drop=0.10, duplicate=0.05, reorder=0.05)

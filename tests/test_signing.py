@@ -22,12 +22,12 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-
 from gcs_process import gcs_command, stop
 from plant_process import free_udp_port, mavlink
+from udp_relay import TO_GCS, UdpRelay
+
 from protocol import mavlink_profile as prof
 from protocol.signing import SigningKeyError, load_signing_key, now_ticks, passphrase_key
-from udp_relay import TO_GCS, UdpRelay
 
 pytestmark = pytest.mark.timeout(300)
 PLANT = ["--autopilot", "px4", "--clock", "lockstep", "--disturbance", "repetitive"]
@@ -260,6 +260,7 @@ def test_mavproxy_controls_a_signing_plant_only_with_signing_setup(tmp_path: Pat
 
 def test_with_a_key_an_unsigned_heartbeat_cannot_bind_the_link(tmp_path: Path) -> None:
     from gcs_process import start_plant
+
     from ilc_gcs.link import LinkOptions, VehicleLink
     key = _key_file(tmp_path, bytes(range(32)))
     port = free_udp_port()

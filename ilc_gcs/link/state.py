@@ -83,8 +83,8 @@ class StateAssembler:
         if not self.has_both():
             raise RuntimeError("no ATTITUDE and LOCAL_POSITION_NED received yet")
         a, p = self.attitude, self.position
-        values = (float(p.x), float(p.y), float(p.z), float(p.vx), float(p.vy), float(p.vz),
-                  float(a.roll), float(a.pitch), float(a.yaw), float(a.rollspeed), float(a.pitchspeed), float(a.yawspeed))
+        values = (float(p.x), float(p.y), float(p.z), float(p.vx), float(p.vy), float(p.vz), float(a.roll),
+                  float(a.pitch), float(a.yaw), float(a.rollspeed), float(a.pitchspeed), float(a.yawspeed))
         if not math.isfinite(sum(values)):      # a NaN or infinity makes the sum so (or a huge sum: checked too)
             bad = [f"LOCAL_POSITION_NED.{b}" for b in _non_finite(p, POSITION_FIELDS)]
             bad += [f"ATTITUDE.{b}" for b in _non_finite(a, ATTITUDE_FIELDS)]

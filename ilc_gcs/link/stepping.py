@@ -67,7 +67,8 @@ class LockstepStepper:
             st = link.state
             if time_boot_ms is not None and st.synchronized_at(time_boot_ms):
                 break
-            if time_boot_ms is None and st.has_both() and int(st.attitude.time_boot_ms) == int(st.position.time_boot_ms):
+            if time_boot_ms is None and st.has_both() \
+                    and int(st.attitude.time_boot_ms) == int(st.position.time_boot_ms):
                 time_boot_ms = int(st.attitude.time_boot_ms)
                 break
             now = time.monotonic()
