@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from ..config import (ConfigError, GcsConfig, estimation_settings, heading_settings, iteration_settings,
-                      load_config)
+                      load_config, repeat_settings)
 from ..learning.laws import LAW_NAMES
 from ..learning.memory import IterationMemory
 from ..learning.quad_learner import CHANNELS, LearnerConfig, LearningGains, OuterGains, QuadLearner
@@ -91,7 +91,8 @@ def _learner_config(args: argparse.Namespace, cfg: GcsConfig, max_specific_thrus
         learning=LearningGains(cfg.get("learner", "learning_kp_xyz", d.learning.kp_xyz),
                                cfg.get("learner", "learning_kd_xyz", d.learning.kd_xyz)),
         qfilter_hz=q if q else None, max_specific_thrust_m_s2=max_specific_thrust_m_s2,
-        estimation=estimation_settings(cfg), iteration=iteration_settings(cfg), heading=heading_settings(cfg))
+        estimation=estimation_settings(cfg), iteration=iteration_settings(cfg), heading=heading_settings(cfg),
+        repeat=repeat_settings(cfg))
 
 
 def _settle(cfg: GcsConfig, d: SettleCriterion = SettleCriterion()) -> SettleCriterion:
@@ -218,7 +219,8 @@ def _fly_connected(args: argparse.Namespace, plan: FlyPlan, memory: FlyMemory | 
                 link.warn(warning)
             runner = FlyRunner(link, profile, learner, traj.initial_pos_m, desired, rate, learner.initial_yaw_rad, safety,
                                sink, lambda s: print(s, flush=True), label=traj.name,
-                               annotate=lambda summary: observer.annotate(summary, link.state.t0_ms))
+                               annotate=lambda summary: observer.annotate(summary, link.state.t0_ms,
+                                                                 runner.learner.repeat_note))
 
             def retune() -> None:           # --identify: the response measured after arming replaces the default
                 nonlocal lcfg, tuned

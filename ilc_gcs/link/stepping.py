@@ -67,7 +67,8 @@ class LockstepStepper:
             st = link.state
             if time_boot_ms is not None and st.synchronized_at(time_boot_ms):
                 break
-            if time_boot_ms is None and st.has_both() and int(st.attitude.time_boot_ms) == int(st.position.time_boot_ms):
+            if time_boot_ms is None and st.has_both() \
+                    and int(st.attitude.time_boot_ms) == int(st.position.time_boot_ms):
                 time_boot_ms = int(st.attitude.time_boot_ms)
                 break
             now = time.monotonic()
@@ -111,7 +112,7 @@ class LockstepStepper:
                 link.send_attitude_target(roll_rad, pitch_rad, yaw_rad, rates_frd_rad_s, thrust_norm, stamp)
                 self.resends += 1
                 resend_at = now + RESEND_S
-            link.poll(min(0.05, max(0.0, resend_at - now)))
+            link.pump(min(0.05, max(0.0, resend_at - now)))
         return st.state()
 
 

@@ -93,10 +93,10 @@ class SaturationMonitor:
     def feed(self, msg: Any) -> None:
         kind = msg.get_type()
         lim = self.limits
-        if kind == "ACTUATOR_OUTPUT_STATUS":
+        if kind == "ACTUATOR_OUTPUT_STATUS":        # every lockstep step: plain floats, no arrays
             self._normalized = True
-            out = np.asarray(msg.actuator[:lim.rotors], dtype=float)
-            sat = bool(np.any(out >= 1.0 - lim.fraction_margin) or np.any(out <= lim.fraction_margin))
+            hi, lo = 1.0 - lim.fraction_margin, lim.fraction_margin
+            sat = any(float(v) >= hi or float(v) <= lo for v in msg.actuator[:lim.rotors])
             self._put(int(msg.time_usec) // 1000, sat)
         elif kind == "SERVO_OUTPUT_RAW" and not self._normalized:
             pwm = np.array([getattr(msg, f"servo{i + 1}_raw") for i in range(lim.rotors)], dtype=float)
@@ -139,6 +139,19 @@ class InfeasibilityWatch:
         self._last_error = err
 
 
+class NoteOnce:
+    """Prints a note the first time one is given (e.g. QuadLearner.repeat_note), then stays quiet."""
+
+    def __init__(self, print_fn: Callable[[str], None]) -> None:
+        self.print = print_fn
+        self.reported = False
+
+    def check(self, note: str | None) -> None:
+        if note is not None and not self.reported:
+            self.reported = True
+            self.print(note)
+
+
 class IterationObserver:
     """Annotates each iteration's summary with the true error and the saturated fraction."""
 
@@ -151,13 +164,16 @@ class IterationObserver:
         self.truth = GroundTruthRecorder()
         self.saturation = SaturationMonitor(limits)
         self.infeasible = InfeasibilityWatch(print_fn)
+        self.repeat = NoteOnce(print_fn)
 
     def feed(self, msg: Any) -> None:
         self.truth.feed(msg)
         self.saturation.feed(msg)
 
-    def annotate(self, summary: IterationSummary, t0_ms: int) -> IterationSummary:
-        """The summary with true_max_position_error_m and saturated_fraction where known."""
+    def annotate(self, summary: IterationSummary, t0_ms: int, note: str | None = None) -> IterationSummary:
+        """The summary with true_max_position_error_m and saturated_fraction where known; ``note``
+        (the learner's, e.g. that the disturbance does not repeat) is printed once."""
+        self.repeat.check(note)
         n = len(self.desired_pos_m)
         true = self.truth.true_positions(t0_ms, self.dt_ms, n, self.period_ms) if not summary.aborted else None
         true_err = None if true is None else float(np.nanmax(np.abs(self.desired_pos_m - true)))
