@@ -23,7 +23,7 @@ from typing import Callable
 import numpy as np
 from numpy.typing import NDArray
 
-from protocol.frames import rotate_to_heading
+from protocol.frames import body_rates_from_euler_rates, rotate_to_heading
 from protocol.types import VehicleState
 
 from ..link import LinkError, Stepper
@@ -49,6 +49,29 @@ class HoldGains:
     max_speed_z_m_s: float = 2.5
     max_tilt_rad: float = math.radians(15.0)
     max_vertical_accel_m_s2: float = 3.0
+    rate_feedforward: bool = True     # send the commanded roll/pitch's own rate with it (RateFeedforward)
+
+
+class RateFeedforward:
+    """The body rates of the roll/pitch command sequence: its backward difference over one period, yaw
+    rate 0. An attitude law of the eq. 4.78 kind (Kp on the angle, Kd on the rate error) follows an angle
+    command without its rate at Kp/Kd only: 0.67 1/s on our plant (Kp 5, Kd 7.5), far below the hold's
+    x-y velocity loop (Kv 3), which then diverged from a 0.3 m offset even without disturbance or delay
+    (in process: to 3.6 m in 21 s; over MAVLink in real time with eq. 5.2: 15 m in 30 s). With the rate
+    the angle follows at the rate loop's bandwidth (279 1/s). None when ``enabled`` is False."""
+
+    def __init__(self, dt_s: float, enabled: bool = True) -> None:
+        self.dt_s, self.enabled = dt_s, enabled
+        self._last: tuple[float, float] | None = None
+
+    def rates(self, roll_rad: float, pitch_rad: float) -> tuple[float, float, float] | None:
+        if not self.enabled:
+            return None
+        last, self._last = self._last, (roll_rad, pitch_rad)
+        if last is None:
+            return 0.0, 0.0, 0.0
+        return body_rates_from_euler_rates(roll_rad, pitch_rad, (roll_rad - last[0]) / self.dt_s,
+                                           (pitch_rad - last[1]) / self.dt_s, 0.0)
 
 
 def hold_command(state: VehicleState, target_ned_m: NDArray[np.float64], yaw_rad: float, gains: HoldGains,
@@ -70,7 +93,9 @@ def hold_command(state: VehicleState, target_ned_m: NDArray[np.float64], yaw_rad
         integral += np.where(near, err * dt_s, 0.0)
         np.clip(integral, -gains.max_integral_m_s, gains.max_integral_m_s, out=integral)
         a = a + ki * integral
-    a_fwd, a_right = rotate_to_heading(float(a[0]), float(a[1]), yaw_rad)
+    # roll and pitch tilt the thrust in the heading the vehicle has, not the one it is told to hold: a yaw
+    # that wanders (eq. 5.2's d4 turned the plant 24 deg in a hold) would rotate the feedback by as much
+    a_fwd, a_right = rotate_to_heading(float(a[0]), float(a[1]), state.yaw_rad)
     lim = gains.max_tilt_rad
     pitch = min(max(-math.atan2(a_fwd, gravity_m_s2), -lim), lim)
     roll = min(max(math.atan2(a_right, gravity_m_s2), -lim), lim)
@@ -84,9 +109,10 @@ def hold_at(stepper: Stepper, thrust: ThrustModel, target_ned_m: NDArray[np.floa
     """Hold a position for duration_s of control periods."""
     state = stepper.current()
     integral = np.zeros(3)
+    ff = RateFeedforward(stepper.dt_s, gains.rate_feedforward)
     for _ in range(max(1, int(round(duration_s / stepper.dt_s)))):
         roll, pitch, a = hold_command(state, target_ned_m, yaw_rad, gains, thrust.gravity_m_s2, integral, stepper.dt_s)
-        state = stepper.step(roll, pitch, yaw_rad, None, thrust.normalized(a))
+        state = stepper.step(roll, pitch, yaw_rad, ff.rates(roll, pitch), thrust.normalized(a))
     return state
 
 
@@ -114,8 +140,9 @@ def fly_back(stepper: Stepper, thrust: ThrustModel, target_ned_m: NDArray[np.flo
              criterion: SettleCriterion, gains: HoldGains = HoldGains()) -> tuple[VehicleState, SettleJudge]:
     """Fly to target_ned_m on our cascade (attitude + thrust setpoints) and settle there (settle_by)."""
     integral = np.zeros(3)
+    ff = RateFeedforward(stepper.dt_s, gains.rate_feedforward)
 
     def toward(state: VehicleState) -> VehicleState:
         roll, pitch, a = hold_command(state, target_ned_m, yaw_rad, gains, thrust.gravity_m_s2, integral, stepper.dt_s)
-        return stepper.step(roll, pitch, yaw_rad, None, thrust.normalized(a))
+        return stepper.step(roll, pitch, yaw_rad, ff.rates(roll, pitch), thrust.normalized(a))
     return settle_by(stepper, target_ned_m, criterion, toward)
