@@ -1,1 +1,4 @@
-"""protocol: the contract the plant and the ground station both import (frames, types, MAVLink profile, records); it imports neither."""
+"""protocol: the contract the plant and the ground station both import; it imports neither.
+
+Frames, types, the MAVLink profile, records, Zenoh keys and configuration.
+"""

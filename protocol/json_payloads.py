@@ -59,7 +59,8 @@ def _summary_from_json(d: Any) -> IterationSummary:
     if not isinstance(note, str):
         raise RecordSchemaError(f"summary field 'note' must be a string, got {type(note).__name__}")
     given = {n: d[n] for n in _SUMMARY_OPTIONAL if n in d}              # absent: not observed
-    optional = {n: None if n not in given or given[n] is None else _summary_float(n, given[n]) for n in _SUMMARY_OPTIONAL}
+    optional = {n: None if n not in given or given[n] is None else _summary_float(n, given[n])
+                for n in _SUMMARY_OPTIONAL}
     return IterationSummary(k, *(_summary_float(n, d[n]) for n in _SUMMARY_FLOATS), aborted=aborted, note=note,
                             **optional)
 

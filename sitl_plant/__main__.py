@@ -4,8 +4,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from protocol.signing import SigningOptions
 from protocol.memory_key import add_memory_key_argument
+from protocol.signing import SigningOptions
 from protocol.zenoh_config import add_zenoh_arguments, options_from_args
 from sitl_plant.config import AUTOPILOTS, CLOCKS, DEFAULT_OUTS, DISTURBANCES, PlantConfig
 from sitl_plant.personality import CALIBRATIONS, Calibration
@@ -71,7 +71,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="add the attitude delay and bandwidth, velocity bias and position noise measured on that "
                         "autopilot's SITL (sitl_plant/personality.py CALIBRATIONS); the options below override")
     c.add_argument("--attitude-delay-ms", type=float, help="extra roll/pitch command delay (ms)")
-    c.add_argument("--attitude-bandwidth-rad-s", type=float, help="first-order lag on the roll/pitch command (rad/s; 0: none)")
+    c.add_argument("--attitude-bandwidth-rad-s", type=float,
+                   help="first-order lag on the roll/pitch command (rad/s; 0: none)")
     c.add_argument("--velocity-bias", type=_vec3, metavar="VN,VE,VD", help="bias added to the reported velocity (m/s)")
     p.add_argument("--epoch-unix-s", type=float, help="SYSTEM_TIME epoch (default: wall clock; lockstep: fixed)")
     p.add_argument("--max-wall-s", type=float, help="exit after this many wall seconds (for scripts)")
@@ -118,7 +119,8 @@ def config_from_args(args: argparse.Namespace) -> PlantConfig:
         home_lat_deg=args.home[0], home_lon_deg=args.home[1], home_alt_m=args.home[2], tlog_path=args.tlog,
         disturbance=args.disturbance, disturbance_level=args.disturbance_level, noise_pos_m=pos, noise_att_rad=att,
         noise_vel_m_s=args.noise_vel_m_s if args.noise_vel_m_s is not None else 0.0,
-        seed=args.seed, learn_attitude=args.learn_attitude, learn_duration_s=args.learn_duration_s, param_overrides=tuple(args.param),
+        seed=args.seed, learn_attitude=args.learn_attitude, learn_duration_s=args.learn_duration_s,
+        param_overrides=tuple(args.param),
         epoch_unix_s=args.epoch_unix_s, max_wall_s=args.max_wall_s,
         signing=SigningOptions(args.signing_key, args.require_signing, args.signing_state),
         zenoh=PlantZenohOptions.from_session(options_from_args(args), args.vehicle_id, args.telemetry_hz,

@@ -20,8 +20,18 @@ from sitl_plant.attitude_law import attitude_virtual_inputs, virtual_inputs_to_t
 from sitl_plant.disturbances import Disturbance, NoDisturbance
 from sitl_plant.mixer import mix_into
 from sitl_plant.params import OS4, QuadParams
-from sitl_plant.physics import (P_B, P_D, P_L, P_OMAX, STATE_SIZE, euler_rates_into, make_state, pack_params,
-                                quat_to_euler_into, rk4_step)
+from sitl_plant.physics import (
+    P_B,
+    P_D,
+    P_L,
+    P_OMAX,
+    STATE_SIZE,
+    euler_rates_into,
+    make_state,
+    pack_params,
+    quat_to_euler_into,
+    rk4_step,
+)
 
 
 @dataclass(frozen=True)

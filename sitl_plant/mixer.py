@@ -131,7 +131,8 @@ def mix(thrust_n: float, tau_frd_nm: ArrayLike, params: QuadParams) -> tuple[NDA
     """(thrust_n, tau_frd_nm[3]) -> (rotor_omega_rad_s[4], saturation status); see ``mix_into``."""
     tau = np.asarray(tau_frd_nm, dtype=float)
     if tau.shape != (3,) or not np.all(np.isfinite(tau)) or not np.isfinite(thrust_n):
-        raise ValueError(f"mix needs a finite thrust_n and a finite 3-vector tau_frd_nm, got {thrust_n!r}, {tau_frd_nm!r}")
+        raise ValueError(f"mix needs a finite thrust_n and a finite 3-vector tau_frd_nm, "
+                         f"got {thrust_n!r}, {tau_frd_nm!r}")
     out = np.empty(4)
     status = mix_into(float(thrust_n), tau[0], tau[1], tau[2], params.arm_length_m, params.thrust_coeff_n_s2,
                       params.drag_coeff_nm_s2, params.omega_max_rad_s, out)

@@ -125,7 +125,8 @@ def derivative_into(x: np.ndarray, rotor_cmd: np.ndarray, dist: np.ndarray, p: n
 
 
 @njit(cache=True)
-def rk4_step(x: np.ndarray, rotor_cmd: np.ndarray, dist3: np.ndarray, dt: float, p: np.ndarray, work: np.ndarray) -> None:
+def rk4_step(x: np.ndarray, rotor_cmd: np.ndarray, dist3: np.ndarray, dt: float, p: np.ndarray,
+             work: np.ndarray) -> None:
     """One RK4 step in place, rotor commands held (ZOH). dist3 rows are the disturbance at
     t, t + dt/2, t + dt; work is a (5, 17) scratch array. The quaternion is renormalized."""
     if p[P_TM] <= 0.0:
@@ -150,7 +151,8 @@ def rk4_step(x: np.ndarray, rotor_cmd: np.ndarray, dist3: np.ndarray, dt: float,
 
 
 @njit(cache=True)
-def simulate_open_loop(x: np.ndarray, rotor_cmd: np.ndarray, n_steps: int, dt: float, p: np.ndarray, dist_table: np.ndarray) -> None:
+def simulate_open_loop(x: np.ndarray, rotor_cmd: np.ndarray, n_steps: int, dt: float, p: np.ndarray,
+                       dist_table: np.ndarray) -> None:
     """n_steps RK4 steps in place with constant rotor commands; dist_table is (n_steps, 3, 4)."""
     work = np.empty((5, STATE_SIZE))
     for k in range(n_steps):

@@ -80,7 +80,7 @@ def decode_set_attitude_target(msg: object, own_sysid: int, previous: DecodedTar
         err = quaternion_norm_error(q)
         if err > prof.QUATERNION_UNIT_TOLERANCE:
             raise SetpointError(f"quaternion norm off unit by {err:.2g} (> {prof.QUATERNION_UNIT_TOLERANCE:g})")
-    for used, v in zip(rate_used, rates):
+    for used, v in zip(rate_used, rates, strict=True):
         if used and not math.isfinite(v):
             raise SetpointError("body rate is NaN/inf")
     if use_thr:
@@ -93,7 +93,7 @@ def decode_set_attitude_target(msg: object, own_sysid: int, previous: DecodedTar
         q_out: tuple[float, float, float, float] = q  # type: ignore[assignment]
     else:
         roll, pitch, yaw, q_out = previous.roll_rad, previous.pitch_rad, previous.yaw_rad, previous.q
-    body = tuple(v if used else 0.0 for used, v in zip(rate_used, rates))
+    body = tuple(v if used else 0.0 for used, v in zip(rate_used, rates, strict=True))
     if any(rate_used):
         euler_rates = euler_rates_from_body_rates(roll, pitch, *body)
     else:

@@ -63,7 +63,8 @@ def attitude_quaternion(c: TelemetryContext) -> object:
 def local_position_ned(c: TelemetryContext) -> object:
     """LOCAL_POSITION_NED (32): position and velocity, NED from home, z down."""
     r = c.v.reported()
-    return mavlink.MAVLink_local_position_ned_message(c.time_boot_ms, *map(float, r.pos_ned_m), *map(float, r.vel_ned_m_s))
+    return mavlink.MAVLink_local_position_ned_message(c.time_boot_ms, *map(float, r.pos_ned_m),
+                                                      *map(float, r.vel_ned_m_s))
 
 
 def global_position_int(c: TelemetryContext) -> object:

@@ -61,7 +61,8 @@ class ThesisExactConfig:
 
     def __post_init__(self) -> None:
         if len(self.k_pon) != 6:
-            raise ValueError(f"thesis gain vector must have 6 entries (x, y, z, phi, theta, psi), got {len(self.k_pon)}")
+            raise ValueError(f"thesis gain vector must have 6 entries (x, y, z, phi, theta, psi), "
+                             f"got {len(self.k_pon)}")
         if not all(math.isfinite(v) for v in self.k_pon):
             raise ValueError("thesis gain vector contains NaN or inf")
         if self.disturbance not in DISTURBANCE_MODES:
@@ -113,7 +114,8 @@ def _desired(trajectory: SampledTrajectory, t: NDArray[np.float64]) -> NDArray[n
 class ThesisExactRunner:
     """Flies a mission again and again with the thesis's online PD / SPD ILC (eqs. 4.78-4.85)."""
 
-    def __init__(self, trajectory: SampledTrajectory, schedule: Schedule, config: ThesisExactConfig | None = None) -> None:
+    def __init__(self, trajectory: SampledTrajectory, schedule: Schedule,
+                 config: ThesisExactConfig | None = None) -> None:
         self.config = config or ThesisExactConfig()
         self.trajectory = trajectory
         self.schedule = schedule
@@ -210,7 +212,8 @@ def batch_sweep(trajectory: SampledTrajectory, k_pon_sets: NDArray[np.float64], 
     from numba.typed import List
 
     f_max = float(factors.max())
-    n_sub = np.array([runner._substeps(f_max * kp, f_max * kd) for kp, kd in zip(kp0, kd0)], dtype=np.int64)
+    n_sub = np.array([runner._substeps(f_max * kp, f_max * kd) for kp, kd in zip(kp0, kd0, strict=True)],
+                     dtype=np.int64)
     if n_sub.max() > config.max_substeps:
         raise StiffnessBudgetError(f"gain factor {f_max:g} needs {n_sub.max()} RK4 substeps per sample")
     stages = List([runner._des_stage(int(n)) for n in n_sub])

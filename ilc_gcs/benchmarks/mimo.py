@@ -22,13 +22,14 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import asdict, dataclass
+from itertools import pairwise
 from pathlib import Path
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from ilc_gcs.learning.laws import LawConfig, PDGains, PDILC, gains_for_law
+from ilc_gcs.learning.laws import PDILC, LawConfig, PDGains, gains_for_law
 from ilc_gcs.learning.memory import IterationMemory
 from ilc_gcs.learning.schedules import make_schedule
 
@@ -176,7 +177,7 @@ def iterations_to(errors: tuple[float, ...] | list[float], level: float = CONVER
 
 def _dominates(a: tuple[float, ...], b: tuple[float, ...]) -> bool:
     """a's error is below b's at every iteration."""
-    return all(x < y for x, y in zip(a, b))
+    return all(x < y for x, y in zip(a, b, strict=True))
 
 
 def _checks(fig43: list[MimoRun], fig44: list[MimoRun], spd_k_on: dict[float, dict[str, float]]
@@ -190,8 +191,8 @@ def _checks(fig43: list[MimoRun], fig44: list[MimoRun], spd_k_on: dict[float, di
     not_spd = [law for law in FIG44_LAWS if law != "spd"]
     checks = {
         "d_below_p_every_iteration": all(_dominates(d[g], p[g]) for g in gains),
-        "higher_k_on_faster_p": all(log_area(p[a]) > log_area(p[b]) for a, b in zip(gains, gains[1:])),
-        "higher_k_on_faster_d": all(log_area(d[a]) > log_area(d[b]) for a, b in zip(gains, gains[1:])),
+        "higher_k_on_faster_p": all(log_area(p[a]) > log_area(p[b]) for a, b in pairwise(gains)),
+        "higher_k_on_faster_d": all(log_area(d[a]) > log_area(d[b]) for a, b in pairwise(gains)),
         "pd_off_worst": all(max(rep["pd_off"]) > max(rep[o]) and log_area(rep["pd_off"]) > log_area(rep[o])
                             for o in not_off),
         "spd_fastest": all(log_area(rep["spd"]) < log_area(rep[o]) for o in not_spd),

@@ -128,16 +128,16 @@ class StateEstimator:
         if max(sp) < s.noise_floor_m and max(sv) < s.velocity_noise_floor_m_s:
             self._axes, self._levels = None, None
             return
-        levels = tuple((float(p), float(v)) for p, v in zip(sp, sv))
+        levels = tuple((float(p), float(v)) for p, v in zip(sp, sv, strict=True))
         if self._levels is not None and all(
                 max(a, 1e-12) / max(b, 1e-12) < REGAIN_RATIO and max(b, 1e-12) / max(a, 1e-12) < REGAIN_RATIO
-                for old, new in zip(self._levels, levels) for a, b in zip(old, new)):
+                for old, new in zip(self._levels, levels, strict=True) for a, b in zip(old, new, strict=True)):
             return
         old = self._axes
         self._axes = [AxisKalman(self.dt_s, p, v, s.accel_noise_m_s2, s.bias_walk_m_s2) for p, v in levels]
         self._levels = levels
         if old is not None:
-            for new_axis, old_axis in zip(self._axes, old):
+            for new_axis, old_axis in zip(self._axes, old, strict=True):
                 new_axis.x = old_axis.x.copy()
         else:
             self._started = False
@@ -152,7 +152,8 @@ class StateEstimator:
         self._a_prev = np.zeros(3)
         self._prior = None if prior_pos_m is None else np.asarray(prior_pos_m, dtype=float)
 
-    def update(self, pos_m: NDArray[np.float64], vel_m_s: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    def update(self, pos_m: NDArray[np.float64],
+               vel_m_s: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Estimated (position, velocity) at this sample from the measured ones."""
         if self._axes is None:
             return pos_m, vel_m_s
@@ -162,11 +163,12 @@ class StateEstimator:
                 sigma = np.array([lv[0] for lv in self._levels])
                 near = np.abs(pos_m - self._prior) <= PRIOR_SIGMAS * np.maximum(sigma, MIN_STD_P_M)
                 start = np.where(near, self._prior, pos_m)
-            for ax, p, v in zip(self._axes, start, vel_m_s):
+            for ax, p, v in zip(self._axes, start, vel_m_s, strict=True):
                 ax.reset(float(p), float(v))
             self._started = True
             return start, vel_m_s.copy()
-        out = [ax.update(float(p), float(v), float(a)) for ax, p, v, a in zip(self._axes, pos_m, vel_m_s, self._a_prev)]
+        out = [ax.update(float(p), float(v), float(a))
+               for ax, p, v, a in zip(self._axes, pos_m, vel_m_s, self._a_prev, strict=True)]
         return np.array([o[0] for o in out]), np.array([o[1] for o in out])
 
     def command(self, accel_m_s2: NDArray[np.float64]) -> None:

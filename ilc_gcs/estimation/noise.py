@@ -51,7 +51,8 @@ class NoiseMeter:
         self._a[:] = np.nan
         self._n = 0
 
-    def add(self, pos_m: NDArray[np.float64], vel_m_s: NDArray[np.float64], accel_cmd_m_s2: NDArray[np.float64]) -> None:
+    def add(self, pos_m: NDArray[np.float64], vel_m_s: NDArray[np.float64],
+            accel_cmd_m_s2: NDArray[np.float64]) -> None:
         """Sample i: measured position and velocity at t_i, and the acceleration commanded for [t_i, t_i+1)."""
         if self._n >= len(self._p):
             return

@@ -68,7 +68,8 @@ class AttitudeLearner:
         self._seen[:] = False
         return self._law.k_next
 
-    def step(self, i: int, angle_err_rad: NDArray[np.float64], rate_err_rad_s: NDArray[np.float64]) -> NDArray[np.float64]:
+    def step(self, i: int, angle_err_rad: NDArray[np.float64],
+             rate_err_rad_s: NDArray[np.float64]) -> NDArray[np.float64]:
         """Record the error at control sample i; return the stored feedforward u_k(t_i) to apply
         over [t_i, t_i+1). Past the end of the grid the last stored value holds and nothing is learned."""
         if not self._active:

@@ -35,7 +35,8 @@ class PDGains:
     def __post_init__(self) -> None:
         lengths = {len(self.kp_on), len(self.kd_on), len(self.kp_off), len(self.kd_off)}
         if len(lengths) != 1:
-            raise ValueError(f"gain vectors must have equal length, got kp_on {len(self.kp_on)}, kd_on {len(self.kd_on)},"
+            raise ValueError(f"gain vectors must have equal length, got kp_on {len(self.kp_on)}, "
+                             f"kd_on {len(self.kd_on)},"
                              f" kp_off {len(self.kp_off)}, kd_off {len(self.kd_off)}")
         for name in ("kp_on", "kd_on", "kp_off", "kd_off"):
             if not np.all(np.isfinite(getattr(self, name))):

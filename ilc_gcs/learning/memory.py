@@ -53,4 +53,5 @@ class IterationMemory:
         if tuple(channels) != self.channels:
             raise ValueError(f"memory channels {self.channels} do not match {tuple(channels)}")
         if len(t_s) != len(self.t_s) or not np.allclose(t_s, self.t_s, atol=1e-9):
-            raise ValueError(f"memory grid ({len(self.t_s)} samples) does not match the mission grid ({len(t_s)} samples)")
+            raise ValueError(f"memory grid ({len(self.t_s)} samples) does not match the mission grid "
+                             f"({len(t_s)} samples)")

@@ -349,7 +349,8 @@ class QuadLearner:
         summary = summarize(k, err, self._ang, float(self.grid_t_s[-1]), wall_time_s)
         missing = np.isnan(self._applied).any(axis=1)
         if missing.any():
-            raise RuntimeError(f"iteration incomplete: no setpoint at sample {int(np.argmax(missing))}; abort it instead")
+            raise RuntimeError(f"iteration incomplete: no setpoint at sample {int(np.argmax(missing))}; "
+                               "abort it instead")
         self._commit_table()
         self._heading.end()
         factor = self._law.factor

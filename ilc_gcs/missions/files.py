@@ -77,7 +77,8 @@ def _read_csv_columns(path: Path) -> tuple[list[str], dict[str, FloatArray], lis
         text = path.read_text()
     except OSError as exc:
         raise _fail(path, f"cannot read file: {exc.strerror}") from None
-    rows = [(i, row) for i, row in enumerate(csv.reader(text.splitlines()), start=1) if row and any(c.strip() for c in row)]
+    rows = [(i, row) for i, row in enumerate(csv.reader(text.splitlines()), start=1)
+            if row and any(c.strip() for c in row)]
     rows = [(i, row) for i, row in rows if not row[0].lstrip().startswith("#")]
     if not rows:
         raise _fail(path, "empty file: expected a header row with columns t_s, x_m, y_m, z_m")

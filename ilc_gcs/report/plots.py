@@ -80,12 +80,12 @@ def convergence_figure(series: Mapping[str, Sequence[IterationSummary]], title: 
         if bad:
             top.plot([s.k for s in bad], _positive([s.max_position_error_m for s in bad]), "x", color="k", ms=9,
                      mew=2, label=f"{label}: aborted")
-        for ax, (field, _, _) in zip(panels, per_axis):
+        for ax, (field, _, _) in zip(panels, per_axis, strict=True):
             ax.plot(k, _positive([getattr(s, field) for s in rows]), "-o", color=colour, lw=1.2, ms=3, label=label)
     top.axhline(CONVERGED_M, color="0.35", ls="--", lw=1.0, label="1 cm")
     _style(top, r"Max position error, max($|e_x|$, $|e_y|$, $|e_z|$), per iteration", "error (m)", log=True)
     top.legend(loc="upper right", framealpha=0.9)
-    for ax, (_, name, ylabel) in zip(panels, per_axis):
+    for ax, (_, name, ylabel) in zip(panels, per_axis, strict=True):
         _style(ax, name, ylabel, xlabel="iteration k", log=True)
         _tidy_log_axis(ax)
     _tidy_log_axis(top)
@@ -113,9 +113,9 @@ def tracking_figure(traces: Sequence[IterationTrace], title: str = "") -> Figure
     for j, tr in enumerate(traces):
         colour = SERIES_COLOURS[j % len(SERIES_COLOURS)]
         actual = (tr.pos_m[:, 0], tr.pos_m[:, 1], tr.pos_m[:, 2], np.degrees(tr.angles_rad[:, 2]))
-        for ax, y in zip(axes, actual):
+        for ax, y in zip(axes, actual, strict=True):
             ax.plot(tr.t_s, y, color=colour, lw=1.4, alpha=0.9, label=tr.display_label)
-    for ax, yd, (name, unit) in zip(axes, desired, names):
+    for ax, yd, (name, unit) in zip(axes, desired, names, strict=True):
         ax.plot(ref.t_s, yd, color="k", ls="--", lw=1.6, label="desired")
         _style(ax, name, unit)
     for ax in axes[2:]:
@@ -157,7 +157,8 @@ def rotors_figure(
         ax.set_ylim(0.0, top)
     for ax in axes[2:]:
         ax.set_xlabel("time (s)")
-    limit_handles = [h for h, lab in zip(*axes[0].get_legend_handles_labels()) if not lab.startswith("rotor")]
+    limit_handles = [h for h, lab in zip(*axes[0].get_legend_handles_labels(), strict=True)
+                     if not lab.startswith("rotor")]
     fig.legend(handles=limit_handles, loc="outside lower center", ncol=2, framealpha=0.9)
     fig.suptitle(title or f"Rotor speeds, {trace.display_label}", fontsize=13, fontweight="bold")
     return fig

@@ -51,7 +51,7 @@ def _ratio(ours: float, ref: float) -> str:
 def _text_grid(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
     widths = [max(len(str(r[i])) for r in [header, *rows]) for i in range(len(header))]
     def line(cells: Sequence[str]) -> str:
-        return "  ".join(str(c).rjust(w) for c, w in zip(cells, widths)).rstrip()
+        return "  ".join(str(c).rjust(w) for c, w in zip(cells, widths, strict=True)).rstrip()
     rule = "  ".join("-" * w for w in widths)
     return "\n".join([line(header), rule, *(line(r) for r in rows)])
 

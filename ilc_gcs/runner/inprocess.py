@@ -70,7 +70,8 @@ class InProcessRunner:
         s = self.setup
         ticks = s.physics_rate_hz / control_rate_hz
         if abs(ticks - round(ticks)) > 1e-9 or round(ticks) < 1:
-            raise ValueError(f"physics rate {s.physics_rate_hz} Hz must be a multiple of the control rate {control_rate_hz} Hz")
+            raise ValueError(f"physics rate {s.physics_rate_hz} Hz must be a multiple of the control rate "
+                             f"{control_rate_hz} Hz")
         self.ticks_per_control = int(round(ticks))
         self.initial_ned_m = thesis_to_ned_position(np.asarray(initial_pos_m, dtype=float))
         self.plant = AttitudeControlledPlant(
@@ -86,7 +87,8 @@ class InProcessRunner:
         if self.attitude_learner is None:
             return sp
         ff = self.attitude_learner.step_tracking(
-            i, np.array([sp.roll_rad, sp.pitch_rad, sp.yaw_rad]), np.array([sp.droll_rad_s, sp.dpitch_rad_s, sp.dyaw_rad_s]),
+            i, np.array([sp.roll_rad, sp.pitch_rad, sp.yaw_rad]),
+            np.array([sp.droll_rad_s, sp.dpitch_rad_s, sp.dyaw_rad_s]),
             self.plant.euler_rad, self.plant.euler_rates_rad_s)
         return replace(sp, stored_u=(float(ff[0]), float(ff[1]), float(ff[2])))
 
