@@ -231,7 +231,7 @@ def _mission(path: Path, table: dict[str, Any], text: str) -> Trajectory | None:
             file = Path(table["file"])
             return load_trajectory(file if file.is_absolute() else path.parent / file)
         if "segment" in table:
-            data = {k: table[k] for k in ("segment", "yaw_rad") if k in table}
+            data: dict[str, Any] = {k: table[k] for k in ("segment", "yaw_rad") if k in table}
             return mission_from_toml_dict(data, path, text)
     except TrajectoryFileError as exc:
         raise ConfigError(f"[mission] {exc}") from None

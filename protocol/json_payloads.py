@@ -61,8 +61,9 @@ def _summary_from_json(d: Any) -> IterationSummary:
     given = {n: d[n] for n in _SUMMARY_OPTIONAL if n in d}              # absent: not observed
     optional = {n: None if n not in given or given[n] is None else _summary_float(n, given[n])
                 for n in _SUMMARY_OPTIONAL}
-    return IterationSummary(k, *(_summary_float(n, d[n]) for n in _SUMMARY_FLOATS), aborted=aborted, note=note,
-                            **optional)
+    values: dict[str, Any] = {"k": k, "aborted": aborted, "note": note, **optional,
+                              **{n: _summary_float(n, d[n]) for n in _SUMMARY_FLOATS}}
+    return IterationSummary(**values)
 
 
 def _canonical(body: Any, what: str) -> str:

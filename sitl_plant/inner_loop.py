@@ -144,11 +144,10 @@ class AttitudeControlledPlant:
             raise ValueError("give euler_rad or q_wxyz, not both")
         if not math.isfinite(t_s):
             raise ValueError(f"t_s must be finite, got {t_s!r}")
+        q: ArrayLike = (1.0, 0.0, 0.0, 0.0) if q_wxyz is None else q_wxyz
         if euler_rad is not None:
             r, pch, y = (float(v) for v in np.asarray(euler_rad, dtype=float).reshape(3))
             q = euler_to_quaternion(r, pch, y)
-        else:
-            q = (1.0, 0.0, 0.0, 0.0) if q_wxyz is None else q_wxyz
         hover = self.params.hover_omega_rad_s
         self._x = make_state(pos_ned_m, vel_ned_m_s, q, omega_frd_rad_s, (hover,) * 4)
         self._rotor_cmd[:] = hover

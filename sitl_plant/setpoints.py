@@ -65,7 +65,8 @@ def decode_set_attitude_target(msg: object, own_sysid: int, previous: DecodedTar
     if target not in (0, own_sysid):
         raise SetpointError(f"setpoint for system {target}, this is system {own_sysid}")
     mask = int(msg.type_mask)  # type: ignore[attr-defined]
-    q = tuple(float(v) for v in msg.q)  # type: ignore[attr-defined]
+    q0, q1, q2, q3 = (float(v) for v in msg.q)  # type: ignore[attr-defined]
+    q = (q0, q1, q2, q3)
     rates = (float(msg.body_roll_rate), float(msg.body_pitch_rate), float(msg.body_yaw_rate))  # type: ignore[attr-defined]
     thrust = float(msg.thrust)  # type: ignore[attr-defined]
     if mask & prof.TYPEMASK_THRUST_BODY_SET:
@@ -90,7 +91,7 @@ def decode_set_attitude_target(msg: object, own_sysid: int, previous: DecodedTar
             raise SetpointError(f"thrust {thrust:g} outside [0, 1]")
     if use_att:
         roll, pitch, yaw = quaternion_to_euler(q)
-        q_out: tuple[float, float, float, float] = q  # type: ignore[assignment]
+        q_out = q
     else:
         roll, pitch, yaw, q_out = previous.roll_rad, previous.pitch_rad, previous.yaw_rad, previous.q
     body = tuple(v if used else 0.0 for used, v in zip(rate_used, rates, strict=True))

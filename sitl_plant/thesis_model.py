@@ -121,7 +121,7 @@ class ThesisExactRunner:
         self.schedule = schedule
         dt = self.config.sample_time_s
         n = int(round(trajectory.duration_s / dt)) + 1
-        self.t_s = np.arange(n) * dt
+        self.t_s = np.arange(n, dtype=np.float64) * dt
         self._des_sample = _desired(trajectory, self.t_s)
         self._des_stage_cache: dict[int, NDArray[np.float64]] = {}
         init = self._des_sample[0]

@@ -11,6 +11,7 @@ The law knows nothing of the plant: channels are just columns.
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -50,9 +51,9 @@ class PDGains:
         return {k: list(map(float, getattr(self, k))) for k in ("kp_on", "kd_on", "kp_off", "kd_off")}
 
 
-def gains_for_law(law: str, kp: NDArray[np.float64] | list[float], kd: NDArray[np.float64] | list[float],
-                  kp_off: NDArray[np.float64] | list[float] | None = None,
-                  kd_off: NDArray[np.float64] | list[float] | None = None) -> PDGains:
+def gains_for_law(law: str, kp: NDArray[np.float64] | Sequence[float], kd: NDArray[np.float64] | Sequence[float],
+                  kp_off: NDArray[np.float64] | Sequence[float] | None = None,
+                  kd_off: NDArray[np.float64] | Sequence[float] | None = None) -> PDGains:
     """Gains for a named law: zero the terms the law does not use (e.g. 'p_on' keeps only kp online)."""
     if law not in LAW_NAMES:
         raise ValueError(f"unknown ILC law {law!r}; known: {', '.join(LAW_NAMES)}")

@@ -161,7 +161,7 @@ class QuadLearner:
         self.trajectory = trajectory
         dt = self.config.dt_s
         n = int(math.floor(trajectory.duration_s / dt + 1e-9)) + 1
-        t = np.arange(n) * dt
+        t = np.arange(n, dtype=np.float64) * dt
         self._des = trajectory.sample(t)
         g = self.config.gravity_m_s2
         if memory is None:

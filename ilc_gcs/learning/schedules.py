@@ -9,7 +9,8 @@ from typing import Protocol
 class GainSchedule(Protocol):
     """s(k): the factor on the online gains at iteration k (k >= 1)."""
 
-    name: str
+    @property
+    def name(self) -> str: ...
 
     def factor(self, k: int, last_max_error: float | None, previous: float | None) -> float: ...
 
