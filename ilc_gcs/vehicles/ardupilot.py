@@ -75,6 +75,8 @@ class ArduPilotProfile(Px4Profile):
     setpoint_modes = frozenset({prof.COPTER_MODE_GUIDED_NOGPS})
     position_targets_if_capable = False     # GUIDED_NOGPS takes attitude targets only
     hover_noise_s = 0.0                     # its estimate holds within millimetres: the floors above
+    # vertical_floor_m = 0.002 started the take-off 1.5 mm from the target instead of 5.2 mm, but two of 13
+    # runs with it aborted on the height floor in a fly-back (none of 5 without; cause not established): off
 
     def __init__(self, settle: SettleCriterion | None = None, hold_gains: HoldGains = HoldGains(),
                  readiness: ReadinessOptions = ReadinessOptions(),
