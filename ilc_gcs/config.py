@@ -82,13 +82,16 @@ import math
 import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Iterable, TypeVar
+from typing import TYPE_CHECKING, Any, Iterable, TypeVar
 
 from .estimation import EstimatorSettings, IterationSettings, RepeatSettings
 from .learning.heading import HeadingSettings
 from .missions import Trajectory, TrajectoryFileError, load_trajectory, mission_from_toml_dict
 
-D = TypeVar("D")
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
+
+D = TypeVar("D", bound="DataclassInstance")
 
 
 def estimation_settings(cfg: "GcsConfig") -> EstimatorSettings:
@@ -166,7 +169,7 @@ class GcsConfig:
 
     def overlay(self, section: str, defaults: D, keys: Iterable[str]) -> D:
         """``defaults`` (a frozen dataclass) with the file's values of [section] ``keys`` (named as its fields)."""
-        return replace(defaults, **{k: self.get(section, k, getattr(defaults, k)) for k in keys})  # type: ignore[type-var]
+        return replace(defaults, **{k: self.get(section, k, getattr(defaults, k)) for k in keys})
 
     def has(self, section: str, key: str) -> bool:
         """Whether the file sets [section] key."""

@@ -46,7 +46,8 @@ IFLAG_SIGNED = mavlink.MAVLINK_IFLAG_SIGNED
 MAX_DATAGRAM_BYTES = 1200      # below a typical 1500-byte MTU with headroom
 MAX_READS = 64                 # datagrams (or stream chunks) read per receive call at most
 
-SignatureCheck = Callable[[Any, bytearray, int, int], bool]
+MavMessage = Any   # a decoded pymavlink message: pymavlink ships no type stubs
+SignatureCheck = Callable[[MavMessage, bytearray, int, int], bool]
 
 
 class Parser(mavlink.MAVLink):  # type: ignore[misc]   # pymavlink's generated class is untyped

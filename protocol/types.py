@@ -1,10 +1,17 @@
 """Value types that cross the seam between the learner and any vehicle, in NED/FRD and SI."""
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+
+
+def vec3(values: Iterable[float]) -> tuple[float, float, float]:
+    """Three floats from any 3-vector (sequence or array); another length raises ValueError."""
+    x, y, z = (float(v) for v in values)
+    return (x, y, z)
 
 
 @dataclass(frozen=True)

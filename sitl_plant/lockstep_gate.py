@@ -6,16 +6,17 @@ answered with the state at the current time instead, and never steps it a second
 from __future__ import annotations
 
 from protocol import mavlink_profile as prof
+from protocol.mavlink_io import MavMessage
 from sitl_plant.link import Link
 from sitl_plant.telemetry import BUILDERS, TelemetryContext
 
 ANSWER_MESSAGES = ("ATTITUDE", "LOCAL_POSITION_NED")
 
 
-def setpoint_steps(msg: object, t_us: int, ctrl_rate_hz: float) -> bool:
+def setpoint_steps(msg: MavMessage, t_us: int, ctrl_rate_hz: float) -> bool:
     """Whether this setpoint is for the next control period (or unstamped)."""
     dt_ms = int(round(1000.0 / ctrl_rate_hz))
-    return prof.lockstep_stamp_steps(int(msg.time_boot_ms), t_us // 1000, dt_ms)  # type: ignore[attr-defined]
+    return prof.lockstep_stamp_steps(int(msg.time_boot_ms), t_us // 1000, dt_ms)
 
 
 def answer_current_state(link: Link, ctx: TelemetryContext) -> None:

@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 from protocol import mavlink_profile as prof
 from protocol.frames import euler_rates_from_body_rates, quaternion_norm_error, quaternion_to_euler
+from protocol.mavlink_io import MavMessage
+from protocol.types import vec3
 
 
 @dataclass(frozen=True)
@@ -58,17 +60,17 @@ class SetpointError(ValueError):
     """An invalid SET_ATTITUDE_TARGET; the message says why."""
 
 
-def decode_set_attitude_target(msg: object, own_sysid: int, previous: DecodedTarget,
+def decode_set_attitude_target(msg: MavMessage, own_sysid: int, previous: DecodedTarget,
                                semantics: ThrustSemantics) -> DecodedTarget:
     """Validate and decode; raises SetpointError (the caller keeps ``previous``)."""
-    target = int(msg.target_system)  # type: ignore[attr-defined]
+    target = int(msg.target_system)
     if target not in (0, own_sysid):
         raise SetpointError(f"setpoint for system {target}, this is system {own_sysid}")
-    mask = int(msg.type_mask)  # type: ignore[attr-defined]
-    q0, q1, q2, q3 = (float(v) for v in msg.q)  # type: ignore[attr-defined]
+    mask = int(msg.type_mask)
+    q0, q1, q2, q3 = (float(v) for v in msg.q)
     q = (q0, q1, q2, q3)
-    rates = (float(msg.body_roll_rate), float(msg.body_pitch_rate), float(msg.body_yaw_rate))  # type: ignore[attr-defined]
-    thrust = float(msg.thrust)  # type: ignore[attr-defined]
+    rates = (float(msg.body_roll_rate), float(msg.body_pitch_rate), float(msg.body_yaw_rate))
+    thrust = float(msg.thrust)
     if mask & prof.TYPEMASK_THRUST_BODY_SET:
         raise SetpointError("thrust_body (type_mask bit 32) is not supported")
     use_att = not mask & prof.TYPEMASK_ATTITUDE_IGNORE
@@ -94,7 +96,7 @@ def decode_set_attitude_target(msg: object, own_sysid: int, previous: DecodedTar
         q_out = q
     else:
         roll, pitch, yaw, q_out = previous.roll_rad, previous.pitch_rad, previous.yaw_rad, previous.q
-    body = tuple(v if used else 0.0 for used, v in zip(rate_used, rates, strict=True))
+    body = vec3(v if used else 0.0 for used, v in zip(rate_used, rates, strict=True))
     if any(rate_used):
         euler_rates = euler_rates_from_body_rates(roll, pitch, *body)
     else:
@@ -104,5 +106,5 @@ def decode_set_attitude_target(msg: object, own_sysid: int, previous: DecodedTar
         climb = semantics.climb_rate_m_s(thrust) if semantics.climb_rate else None
     else:
         thrust_norm, climb = previous.thrust_norm, previous.climb_rate_m_s
-    return DecodedTarget(q_out, roll, pitch, yaw, body, euler_rates, thrust_norm, climb, mask,  # type: ignore[arg-type]
+    return DecodedTarget(q_out, roll, pitch, yaw, body, euler_rates, thrust_norm, climb, mask,
                             integrate_rates=not use_att and any(rate_used))

@@ -11,7 +11,7 @@ from __future__ import annotations
 import threading
 import time
 from dataclasses import asdict, is_dataclass
-from typing import Any, Mapping, Sequence
+from typing import Any, Iterable, Mapping
 
 import zenoh
 
@@ -45,7 +45,8 @@ class TelemetryPublisher:
     def start(self) -> "TelemetryPublisher":
         self._publisher = self._session.declare_publisher(
             self.key, encoding=JSON_ENCODING, congestion_control=zenoh.CongestionControl.DROP)
-        self._thread = threading.Thread(target=self._run, name=f"telemetry-{self.vehicle_id}", daemon=True)
+        self._thread = threading.Thread(target=self._run, args=(self._publisher,), name=f"telemetry-{self.vehicle_id}",
+                                        daemon=True)
         self._thread.start()
         return self
 
@@ -62,8 +63,8 @@ class TelemetryPublisher:
     def __exit__(self, *_exc: object) -> None:
         self.close()
 
-    def offer(self, t_s: float, position_ned_m: Sequence[float], velocity_ned_m_s: Sequence[float],
-              attitude_rpy_rad: Sequence[float], rotor_omega_rad_s: Sequence[float],
+    def offer(self, t_s: float, position_ned_m: Iterable[float], velocity_ned_m_s: Iterable[float],
+              attitude_rpy_rad: Iterable[float], rotor_omega_rad_s: Iterable[float],
               setpoint: Mapping[str, float] | AttitudeThrustTarget | None = None) -> None:
         """Hand over the newest state; O(1), never blocks on I/O. Validation happens when sent."""
         if is_dataclass(setpoint):
@@ -74,9 +75,9 @@ class TelemetryPublisher:
         with self._lock:
             self._pending = raw
 
-    def offer_state(self, state: VehicleState, rotor_omega_rad_s: Sequence[float],
+    def offer_state(self, state: VehicleState, rotor_omega_rad_s: Iterable[float],
                     setpoint: Mapping[str, float] | AttitudeThrustTarget | None = None) -> None:
-        self.offer(state.t_s, (state.north_m, state.east_m, state.down_m), (state.vn_m_s, state.ve_m_s, state.vd_m_s),
+        self.offer(state.t_s, state.pos_ned_m(), state.vel_ned_m_s(),
                    (state.roll_rad, state.pitch_rad, state.yaw_rad), rotor_omega_rad_s, setpoint)
 
     def _take(self) -> dict[str, Any] | None:
@@ -84,7 +85,7 @@ class TelemetryPublisher:
             raw, self._pending = self._pending, None
         return raw
 
-    def _run(self) -> None:
+    def _run(self, publisher: zenoh.Publisher) -> None:
         period = 1.0 / self.rate_hz
         next_t = time.monotonic()
         while not self._stop.is_set():
@@ -92,7 +93,7 @@ class TelemetryPublisher:
             if raw is not None:
                 try:
                     sample = TelemetrySample(vehicle_id=self.vehicle_id, seq=self._seq, **raw)
-                    self._publisher.put(encode_telemetry(sample))  # type: ignore[union-attr]
+                    publisher.put(encode_telemetry(sample))
                     self._seq += 1
                     self.published += 1
                 except (ValueError, zenoh.ZError) as exc:      # a bad sample is dropped, the plant goes on

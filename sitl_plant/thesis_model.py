@@ -114,8 +114,9 @@ def _desired(trajectory: SampledTrajectory, t: NDArray[np.float64]) -> NDArray[n
 class ThesisExactRunner:
     """Flies a mission again and again with the thesis's online PD / SPD ILC (eqs. 4.78-4.85)."""
 
-    def __init__(self, trajectory: SampledTrajectory, schedule: Schedule,
+    def __init__(self, trajectory: SampledTrajectory, schedule: Schedule | None,
                  config: ThesisExactConfig | None = None) -> None:
+        """``schedule`` None: a runner used only for its grid and stage sizes (the gain sweeps)."""
         self.config = config or ThesisExactConfig()
         self.trajectory = trajectory
         self.schedule = schedule
@@ -152,6 +153,8 @@ class ThesisExactRunner:
 
     def run_iteration(self) -> ThesisIteration:
         """Fly iteration k+1, then update the stored table."""
+        if self.schedule is None:
+            raise RuntimeError("this runner has no gain schedule: it was made for a gain sweep")
         k = self.k + 1
         factor = self.schedule.factor(k, self._last_error, self._factor)
         kp0, kd0 = self.config.base_gains()
@@ -208,7 +211,7 @@ def batch_sweep(trajectory: SampledTrajectory, k_pon_sets: NDArray[np.float64], 
     factors = np.asarray(factors, dtype=float)
     kp0 = config.k_on * sets
     kd0 = config.kd_ratio * (config.k_on * kp0 if config.listing_kd_quirk else kp0)
-    runner = ThesisExactRunner(trajectory, schedule=None, config=config)  # type: ignore[arg-type]
+    runner = ThesisExactRunner(trajectory, schedule=None, config=config)
     from numba.typed import List
 
     f_max = float(factors.max())

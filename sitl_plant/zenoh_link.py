@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import zenoh
 
@@ -18,6 +19,9 @@ from protocol.records import RECORD_ENCODING, IterationRecord, encode_record
 from protocol.zenoh_config import NO_LISTENER, ZenohOptions, open_session
 from protocol.zenoh_keys import iteration_key, latest_key, validate_chunk
 from sitl_plant.telemetry_zenoh import TelemetryPublisher
+
+if TYPE_CHECKING:
+    from sitl_plant.vehicle import Vehicle
 
 
 @dataclass(frozen=True)
@@ -69,12 +73,12 @@ class PlantTelemetry:
             self._opened.session.put(key, payload, encoding=RECORD_ENCODING,
                                      congestion_control=zenoh.CongestionControl.BLOCK)
 
-    def offer(self, vehicle: object) -> None:
+    def offer(self, vehicle: Vehicle) -> None:
         """Hand the vehicle's newest state and tracked setpoint to the publisher thread."""
-        sp = vehicle.setpoint  # type: ignore[attr-defined]
+        sp = vehicle.setpoint
         setpoint = {"roll_rad": sp.roll_rad, "pitch_rad": sp.pitch_rad, "yaw_rad": sp.yaw_rad,
                     "thrust_norm": sp.thrust_norm}
-        self.publisher.offer_state(vehicle.plant.vehicle_state(), vehicle.rotor_omega_rad_s(), setpoint)  # type: ignore[attr-defined]
+        self.publisher.offer_state(vehicle.plant.vehicle_state(), vehicle.rotor_omega_rad_s(), setpoint)
 
     def close(self) -> None:
         """Stop the publisher, close the session."""

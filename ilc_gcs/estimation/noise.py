@@ -15,6 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from protocol.types import vec3
+
 MAD_TO_STD = 1.4826
 P_DIFF_VAR = 20.0        # var of the third difference of white noise / sigma^2
 V_DIFF_VAR = 6.0         # var of the second difference of white noise / sigma^2
@@ -80,4 +82,4 @@ class NoiseMeter:
         d2v = np.diff(d1v, axis=0)
         sp = MAD_TO_STD * np.median(np.abs(d3p - np.median(d3p, axis=0)), axis=0) / np.sqrt(P_DIFF_VAR)
         sv = MAD_TO_STD * np.median(np.abs(d2v - np.median(d2v, axis=0)), axis=0) / np.sqrt(V_DIFF_VAR)
-        return NoiseEstimate(tuple(float(x) for x in sp), tuple(float(x) for x in sv), n)  # type: ignore[arg-type]
+        return NoiseEstimate(vec3(sp), vec3(sv), n)
