@@ -82,13 +82,16 @@ import math
 import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Iterable, TypeVar
+from typing import TYPE_CHECKING, Any, Iterable, TypeVar
 
 from .estimation import EstimatorSettings, IterationSettings, RepeatSettings
 from .learning.heading import HeadingSettings
 from .missions import Trajectory, TrajectoryFileError, load_trajectory, mission_from_toml_dict
 
-D = TypeVar("D")
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
+
+D = TypeVar("D", bound="DataclassInstance")
 
 
 def estimation_settings(cfg: "GcsConfig") -> EstimatorSettings:
@@ -141,7 +144,8 @@ SCHEMA: dict[str, dict[str, str]] = {
     "gains": {"kp_xyz": VEC3, "kd_xyz": VEC3},
     "link": {"connect": STR, "vehicle": STR, "target_system": INT, "heartbeat_timeout_s": NUM, "loss_timeout_s": NUM,
              "request_timeout_s": NUM, "request_tries": INT},
-    "safety": {"max_position_error_m": NUM, "land": BOOL, "abort_hover_s": NUM, "max_tilt_deg": NUM, "min_height_m": NUM},
+    "safety": {"max_position_error_m": NUM, "land": BOOL, "abort_hover_s": NUM, "max_tilt_deg": NUM,
+               "min_height_m": NUM},
     "settle": {"position_tol_m": NUM, "speed_tol_m_s": NUM, "tilt_deg": NUM, "hold_s": NUM, "timeout_s": NUM,
                "k_sigma": NUM, "rest_s": NUM},
 }
@@ -165,7 +169,7 @@ class GcsConfig:
 
     def overlay(self, section: str, defaults: D, keys: Iterable[str]) -> D:
         """``defaults`` (a frozen dataclass) with the file's values of [section] ``keys`` (named as its fields)."""
-        return replace(defaults, **{k: self.get(section, k, getattr(defaults, k)) for k in keys})  # type: ignore[type-var]
+        return replace(defaults, **{k: self.get(section, k, getattr(defaults, k)) for k in keys})
 
     def has(self, section: str, key: str) -> bool:
         """Whether the file sets [section] key."""
@@ -230,7 +234,7 @@ def _mission(path: Path, table: dict[str, Any], text: str) -> Trajectory | None:
             file = Path(table["file"])
             return load_trajectory(file if file.is_absolute() else path.parent / file)
         if "segment" in table:
-            data = {k: table[k] for k in ("segment", "yaw_rad") if k in table}
+            data: dict[str, Any] = {k: table[k] for k in ("segment", "yaw_rad") if k in table}
             return mission_from_toml_dict(data, path, text)
     except TrajectoryFileError as exc:
         raise ConfigError(f"[mission] {exc}") from None
