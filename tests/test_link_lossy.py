@@ -93,14 +93,16 @@ def test_lockstep_through_a_lossy_link_flies_the_clean_table(tmp_path: Path) -> 
     # arrived is at most the clean run's max over all of them
     clean_true = _true_errors(tmp_path / "clean" / "run.json")
     assert all(e is not None for e in clean_true)
-    for lossy_e, clean_e in zip(_true_errors(tmp_path / "lossy" / "run.json"), clean_true):
+    for lossy_e, clean_e in zip(_true_errors(tmp_path / "lossy" / "run.json"), clean_true, strict=True):
         assert lossy_e is None or lossy_e <= clean_e * (1 + 1e-12)      # None: no ground truth got through
 
 
 @pytest.mark.timeout(900)
-@pytest.mark.xfail(strict=True, reason="measured: with 20 ms one-way latency the px4 profile's hold loop (vehicles/hold.py, "
-                   "gains of docs/gcs_gains.md) never settles at the start: z limit cycle +-4 cm at 0.3 m/s, x/y "
-                   "drifting to 10-20 m within 30 s; the outer loop needs delay compensation (learning/gains owners)")
+@pytest.mark.xfail(strict=True, reason="measured: with 20 ms +- 5 ms one way and eq. 5.2 on, the px4 profile's hold "
+                   "(vehicles/hold.py) does not settle at the start within 60 s: x/y 8.9/3.1 mm (were 52/45 mm, "
+                   "diverging, before the hold sent its rate feed-forward), z 30 mm at 9.8 cm/s: eq. 5.2's 1 Hz "
+                   "+-1 m/s^2 vertical push runs on the plant's clock (no reset) and the delay caps the z loop "
+                   "far below the ~50 rad/s that 3 mm would take (docs/gcs_gains.md)")
 def test_px4_profile_in_real_time_through_a_delayed_link_learns_without_growth(tmp_path: Path) -> None:
     proc, counts = _fly(tmp_path, ["--autopilot", "px4", "--clock", "realtime", "--disturbance", "repetitive"],
                         ["--mission", "takeoff", "--law", "spd", "--vehicle", "px4", "--iterations", "15"],

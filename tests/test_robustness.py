@@ -2,8 +2,8 @@
 on unless said otherwise. The true error comes from the plant's sim-only ground truth (DEBUG_VECT
 TRUTH_NED), never from the noisy measurement.
 
-CI budget (measured 4 min 30 s for this file, 14 passed, 3 xfailed, on the shared 2-core machine under load, five engineers
-running tests): the noise claim over 50 iterations on the take-off, over 12 iterations (the "by
+CI budget (measured 4 min 30 s for this file, 14 passed, 3 xfailed, on the shared 2-core machine under load,
+five engineers running tests): the noise claim over 50 iterations on the take-off, over 12 iterations (the "by
 iteration 10" part) on the other four missions; the random disturbance over 30 iterations on
 take-off, landing, xy and xy_long (the translations add about 50 s; the heading xfail became the
 heading test, 12 s less). Everything over all missions and 50 iterations: scripts/bench_robustness.py.
@@ -71,7 +71,8 @@ def test_noise_other_missions_true_error_below_5_mm_by_iteration_10(tmp_path: Pa
 
 @pytest.mark.xfail(strict=True, reason="velocity noise of 1 cm/s (with 5 mm, 0.2 deg): the rotors saturate 66-75 %"
                    " of the time and xy flies at 1.3-4.4 m (bench_robustness.py). In process 3 mm/s of velocity noise"
-                   " alone saturates 65-77 %, raw or filtered; a 2 Hz low-pass on the acceleration error 26-38 % (0.5-3 m);"
+                   " alone saturates 65-77 %, raw or filtered; a 2 Hz low-pass on the acceleration error 26-38 %"
+                   " (0.5-3 m);"
                    " known noise and a tighter model (accel_noise 0.05, bias_walk 0.005) fly iteration 1 at 0.11 m"
                    " (clean 0.09 m, 27 % saturated), then the learning diverges through du_x, du_y (1.4-2.9 m)")
 def test_noise_with_velocity_noise(tmp_path: Path) -> None:
@@ -123,9 +124,12 @@ def test_heavier_vehicle_take_off_is_reported_infeasible_and_does_not_grow(tmp_p
     assert out.count("mission looks infeasible for this vehicle") == 1
 
 
-@pytest.mark.xfail(strict=True, reason="measured: mass +30 %, inertia +20 %, full eq. 5.2: xy and circle lose"
-                   " control in iteration 1 (rotors saturated > 90 %): the hover alone takes 68 % of the thrust,"
-                   " d1 up to 21 % more, the roll/pitch disturbance 17 % of the differential range")
+@pytest.mark.xfail(strict=True, reason="measured: mass +30 %, inertia +20 %, full eq. 5.2: xy aborts at the"
+                   " position bound in iteration 1 (1.29 m at t = 1.77 s, rotors saturated 88 %); the ground station"
+                   " does know the 14.4 m/s^2 (hover thrust 0.6805 read from the plant). At D = 30 rad/s^2 the"
+                   " roll/pitch differentials leave 10.98 m/s^2 of collective against 12.8 to hover: short 31 % of"
+                   " every second before any x-y acceleration; tilt floor, rate limit, headroom and an actuator-output"
+                   " thrust cap all tried in process (2.1-19 m, docs/gcs_gains.md)")
 def test_heavier_vehicle_xy_keeps_control(tmp_path: Path) -> None:
     its, _ = fly(tmp_path, [*EQ52, *HEAVY], "xy", 5)
     assert not any(it["aborted"] for it in its)
