@@ -247,6 +247,8 @@ def _fly_connected(args: argparse.Namespace, plan: FlyPlan, memory: FlyMemory | 
     if result.setpoints:
         print(f"late setpoints: {result.late_setpoints} of {result.setpoints} "
               f"({100.0 * result.late_setpoints / result.setpoints:.2f} %; sent on the newest telemetry, not on its stamp)")
+        print(f"iterations flown again (a setpoint more than {safety.max_behind_s * 1e3:.0f} ms behind the vehicle's "
+              f"clock): {result.reflights}")
     status = EXIT_ABORTED if result.abort_reason is not None else EXIT_OK
     try:
         if args.memory_out is not None:

@@ -46,11 +46,18 @@ class SafetyOptions:
     land: bool = True
     max_tilt_deg: float = 45.0
     min_height_m: float = 0.7
+    # real time: an iteration in which a setpoint went out this far behind the vehicle's clock (it flew that
+    # long on the previous one: a SITL catching up after a CPU stall) is not learned from but flown again,
+    # up to max_reflights times in a row (measured: blow-ups of 0.1-10 m in z followed such 300-360 ms jumps)
+    max_behind_s: float = 0.2
+    max_reflights: int = 3
 
     def __post_init__(self) -> None:
         self.limits()           # validates
         if not self.abort_hover_s >= 0:
             raise ValueError("abort_hover_s must be >= 0")
+        if not (self.max_behind_s > 0 and self.max_reflights >= 1):
+            raise ValueError("max_behind_s must be > 0 and max_reflights >= 1")
 
     def limits(self) -> SafetyLimits:
         return SafetyLimits(self.max_position_error_m, self.max_tilt_deg, self.min_height_m)
@@ -73,6 +80,7 @@ class FlyResult:
     lockstep: bool = False
     vehicle: str = ""
     late_setpoints: int = 0         # real time: setpoints sent on the newest telemetry, not on their stamp
+    reflights: int = 0              # iterations flown again: setpoints too far behind the vehicle's clock
     setpoints: int = 0
 
     @property
@@ -127,6 +135,14 @@ class FlyRunner:
         return IterationSummary(**{**s.to_dict(), "aborted": True, "note": reason})
 
     def run_iteration(self, stepper: Stepper, result: FlyResult) -> None:
+        """One iteration, flown again (not learned from) while its setpoints fell too far behind the vehicle."""
+        for _ in range(self.safety.max_reflights):
+            if self._run_iteration(stepper, result):
+                return
+        raise IterationAborted(f"{self.safety.max_reflights} flights in a row had setpoints more than "
+                               f"{self.safety.max_behind_s * 1e3:.0f} ms behind the vehicle's clock")
+
+    def _run_iteration(self, stepper: Stepper, result: FlyResult) -> bool:
         learner = self.learner
         state = self.profile.to_initial_state(self.link, stepper, self.initial_ned_m, self.yaw_rad)
         late0 = stepper.late_steps if isinstance(stepper, VehicleClockStepper) else 0
@@ -149,6 +165,14 @@ class FlyRunner:
         except BaseException as exc:
             learner.abort_iteration(f"{type(exc).__name__}: {exc}")
             raise
+        behind_ms = stepper.max_behind_ms if isinstance(stepper, VehicleClockStepper) else 0.0
+        if behind_ms > self.safety.max_behind_s * 1e3:
+            learner.abort_iteration("stale setpoints")
+            result.sim_time_s += float(learner.grid_t_s[-1]) + 1.0 / self.control_rate_hz
+            result.reflights += 1
+            self.print(f"  iteration {k} not learned from, flown again: a setpoint went out {behind_ms:.0f} ms behind "
+                       "the vehicle's clock (it flew that long on the previous one)")
+            return False
         outcome = learner.end_iteration(time.perf_counter() - wall0)
         if self.annotate is not None:
             outcome = replace(outcome, summary=self.annotate(outcome.summary))
@@ -164,6 +188,7 @@ class FlyRunner:
         if isinstance(stepper, VehicleClockStepper) and stepper.late_steps > late0:
             self.print(f"  iteration {outcome.summary.k}: {stepper.late_steps - late0} of {len(learner.grid_t_s)} "
                        "setpoints late (telemetry of their stamp not there in time: sent on the newest)")
+        return True
 
     # ----- a run -----
     def _stop(self, stepper: Stepper | None, hover_first: bool, link_ok: bool) -> None:

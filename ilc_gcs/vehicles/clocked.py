@@ -60,6 +60,9 @@ class VehicleClockStepper:
         self.bias_tau_s = bias_tau_s
         self.bias_window_ms = bias_window_s * 1e3
         self._late_warned = False
+        # the most the vehicle's clock was ahead of the sample a setpoint was for, since the last anchor (ms):
+        # a SITL catching up after a CPU stall flies that long on the previous setpoint
+        self.max_behind_ms = 0.0
 
     # ----- receiving -----
     def _record(self, msg: Any) -> None:
@@ -137,6 +140,7 @@ class VehicleClockStepper:
             state = self.current()
         self._anchor_ms = float(round(state.t_s * 1e3) + link.state.t0_ms)
         self._n = 0
+        self.max_behind_ms = 0.0
         # forget what came before: after our plant's reset a stale message can carry the same stamp as a new one
         self._att.clear()
         self._pos.clear()
@@ -165,6 +169,8 @@ class VehicleClockStepper:
         if self._anchor_ms is None:
             self.anchor()
         assert self._anchor_ms is not None
+        newest = max(self._att[-1][0] if self._att else -1, self._pos[-1][0] if self._pos else -1)
+        self.max_behind_ms = max(self.max_behind_ms, newest - (self._anchor_ms + self._n * self.dt_ms))
         send()
         self.steps += 1
         self._n += 1
