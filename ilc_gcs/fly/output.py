@@ -41,7 +41,7 @@ def write_report(result: FlyResult, path: Path, mission: str, law: str, gains: d
     info = {"vehicle": result.vehicle, "lockstep": result.lockstep, "sim_time_s": result.sim_time_s,
             "wall_time_s": result.wall_time_s, "speed_ratio": result.speed_ratio,
             "abort_reason": result.abort_reason, "completed_iterations": len(result.outcomes),
-            "late_setpoints": result.late_setpoints, "setpoints": result.setpoints, **extra}
+            "late_setpoints": result.late_setpoints, "setpoints": result.setpoints, "reflights": result.reflights, **extra}
     RunReport(mission, law, gains, list(result.summaries), info).write_json(path)
 
 

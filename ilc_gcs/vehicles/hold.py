@@ -91,31 +91,36 @@ def hold_at(stepper: Stepper, thrust: ThrustModel, target_ned_m: NDArray[np.floa
 
 
 def settle_by(stepper: Stepper, target_ned_m: NDArray[np.float64], criterion: SettleCriterion,
-              step_toward: Callable[[VehicleState], VehicleState]) -> tuple[VehicleState, SettleJudge]:
+              step_toward: Callable[[VehicleState], VehicleState],
+              on_window: Callable[[SettleJudge], None] | None = None) -> tuple[VehicleState, SettleJudge]:
     """Step with ``step_toward(state)`` (one control period toward target_ned_m) until a window passes
     ``criterion`` (settle.SettleJudge); returns the state and the judge (its ``last`` window holds the
-    velocity bias); LinkError after the timeout, naming the failing test and the values observed."""
+    velocity bias); LinkError after the timeout, naming the failing test and the values observed.
+    ``on_window(judge)`` is called once per window length while it has not settled."""
     state = stepper.current()
     judge = SettleJudge(criterion.position_tols_m(), criterion.speed_tol_m_s, criterion.tilt_tol_rad,
                         criterion.hold_s, stepper.dt_s)
     target = np.asarray(target_ned_m, dtype=float)
     deadline = time.monotonic() + criterion.timeout_s
-    for _ in range(int(math.ceil(criterion.timeout_s / stepper.dt_s))):
+    for i in range(int(math.ceil(criterion.timeout_s / stepper.dt_s))):
         if judge.feed(state, target):
             return state, judge
         if time.monotonic() > deadline:
             break
+        if on_window is not None and judge.last is not None and i % judge.n == 0:
+            on_window(judge)
         state = step_toward(state)
     raise LinkError(f"did not settle at the initial state {np.round(target, 3).tolist()} (NED) within "
                     f"{criterion.timeout_s:g} s: {judge.failure()} (criterion: {criterion.describe()})")
 
 
 def fly_back(stepper: Stepper, thrust: ThrustModel, target_ned_m: NDArray[np.float64], yaw_rad: float,
-             criterion: SettleCriterion, gains: HoldGains = HoldGains()) -> tuple[VehicleState, SettleJudge]:
+             criterion: SettleCriterion, gains: HoldGains = HoldGains(),
+             on_window: Callable[[SettleJudge], None] | None = None) -> tuple[VehicleState, SettleJudge]:
     """Fly to target_ned_m on our cascade (attitude + thrust setpoints) and settle there (settle_by)."""
     integral = np.zeros(3)
 
     def toward(state: VehicleState) -> VehicleState:
         roll, pitch, a = hold_command(state, target_ned_m, yaw_rad, gains, thrust.gravity_m_s2, integral, stepper.dt_s)
         return stepper.step(roll, pitch, yaw_rad, None, thrust.normalized(a))
-    return settle_by(stepper, target_ned_m, criterion, toward)
+    return settle_by(stepper, target_ned_m, criterion, toward, on_window)

@@ -32,6 +32,7 @@ SETTLE_IN_S = 3.0         # ... and held there this long (vehicle time)
 # ArduCopter (the north bias alternated -1.05, -1.52, -1.05, ... cm/s between settles, the x error with it:
 # 10 mm and 1.5 mm in turn); the residual is about -2 (b - b*), so half of it lands on b*
 BIAS_STEP = 0.5
+NEAR_FACTOR = 5.0
 PRESTREAM_S = 1.5          # PX4 wants > 1 s of setpoints at >= 2 Hz before OFFBOARD / arming
 MODE_CONFIRM_S = 3.0
 ARM_ACK_TIMEOUT_S = 3.0    # per try: a real autopilot runs its arming checks before it ACKs
@@ -136,7 +137,31 @@ class Px4Profile:
         if self.position_targets and isinstance(stepper, VehicleClockStepper):
             self.calibrate_in_hover(stepper, initial_ned_m, yaw_rad)
             return fly_back_on_position(stepper, initial_ned_m, yaw_rad, self.settle)
-        return fly_back(stepper, self.thrust, initial_ned_m, yaw_rad, self.settle, self.hold_gains)
+        return fly_back(stepper, self.thrust, initial_ned_m, yaw_rad, self.settle, self.hold_gains,
+                        partial(self._correct_bias_near, stepper))
+
+    def _correct_bias_near(self, stepper: Stepper, judge: SettleJudge) -> None:
+        """While a settle has not passed: the bias correction, only once the window is near the target and
+        slow (NEAR_FACTOR times the tolerances; on the approach the reported velocity lags the position's)."""
+        last = judge.last
+        if last is not None and last.position_ratio <= NEAR_FACTOR and last.speed_m_s <= NEAR_FACTOR * self.settle.speed_tol_m_s:
+            self._correct_bias(stepper, judge)
+
+    def _correct_bias(self, stepper: Stepper, judge: SettleJudge, say: bool = False) -> None:
+        """Half of the settle window's significant residual velocity bias into the stepper's, where the
+        stepper does not track the bias continuously (ArduCopter's is steady); on PX4 SIH a 1 s window's
+        residual is the GPS drift's noise (+-0.3 m/s measured), not a bias. Also while a settle is not
+        passing yet: a bias measured at rest just after a landing was 3 cm/s off in E, and the fly-back
+        could then not settle in 45 s (it drifted at 2.2 cm/s)."""
+        if not isinstance(stepper, VehicleClockStepper) or judge.last is None or stepper.bias_tau_s is not None:
+            return
+        residual = judge.last.significant_bias()     # what the reported velocity still says beyond the position
+        if any(residual):
+            stepper.velocity_bias_ned_m_s = tuple(float(b + BIAS_STEP * r)   # type: ignore[assignment]
+                                                  for b, r in zip(stepper.velocity_bias_ned_m_s, residual))
+            if say:
+                self.print("velocity bias removed from the reported velocity: ("
+                           + ", ".join(f"{b * 100:.2f}" for b in stepper.velocity_bias_ned_m_s) + ") cm/s N, E, D")
 
     def calibrate_settle(self, link: VehicleLink) -> None:
         """Measure the noise at rest (settle.rest_s of vehicle time) and scale the settle criterion to it."""
@@ -210,15 +235,7 @@ class Px4Profile:
     def to_initial_state(self, link: VehicleLink, stepper: Stepper, initial_ned_m: NDArray[np.float64],
                          yaw_rad: float) -> VehicleState:
         state, judge = self._fly_back(stepper, initial_ned_m, yaw_rad)
-        # the settle window's residual bias, where the stepper does not track it continuously (ArduCopter's is
-        # steady); on PX4 SIH a 1 s window's residual is the GPS drift's noise (+-0.3 m/s measured), not a bias
-        if isinstance(stepper, VehicleClockStepper) and judge.last is not None and stepper.bias_tau_s is None:
-            residual = judge.last.significant_bias()     # what the reported velocity still says beyond the position
-            if any(residual):
-                stepper.velocity_bias_ned_m_s = tuple(float(b + BIAS_STEP * r)
-                                                      for b, r in zip(stepper.velocity_bias_ned_m_s, residual))
-                self.print("velocity bias removed from the reported velocity: ("
-                           + ", ".join(f"{b * 100:.2f}" for b in stepper.velocity_bias_ned_m_s) + ") cm/s N, E, D")
+        self._correct_bias(stepper, judge, say=True)
         if isinstance(stepper, VehicleClockStepper):        # mission time 0 = the stamp of this state
             stepper.anchor(state)
             link.state.t0_ms = stepper.sample_stamp_ms
