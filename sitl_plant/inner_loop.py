@@ -20,8 +20,18 @@ from sitl_plant.attitude_law import attitude_virtual_inputs, virtual_inputs_to_t
 from sitl_plant.disturbances import Disturbance, NoDisturbance
 from sitl_plant.mixer import mix_into
 from sitl_plant.params import OS4, QuadParams
-from sitl_plant.physics import (P_B, P_D, P_L, P_OMAX, STATE_SIZE, euler_rates_into, make_state, pack_params,
-                                quat_to_euler_into, rk4_step)
+from sitl_plant.physics import (
+    P_B,
+    P_D,
+    P_L,
+    P_OMAX,
+    STATE_SIZE,
+    euler_rates_into,
+    make_state,
+    pack_params,
+    quat_to_euler_into,
+    rk4_step,
+)
 
 
 @dataclass(frozen=True)
@@ -134,11 +144,10 @@ class AttitudeControlledPlant:
             raise ValueError("give euler_rad or q_wxyz, not both")
         if not math.isfinite(t_s):
             raise ValueError(f"t_s must be finite, got {t_s!r}")
+        q: ArrayLike = (1.0, 0.0, 0.0, 0.0) if q_wxyz is None else q_wxyz
         if euler_rad is not None:
             r, pch, y = (float(v) for v in np.asarray(euler_rad, dtype=float).reshape(3))
             q = euler_to_quaternion(r, pch, y)
-        else:
-            q = (1.0, 0.0, 0.0, 0.0) if q_wxyz is None else q_wxyz
         hover = self.params.hover_omega_rad_s
         self._x = make_state(pos_ned_m, vel_ned_m_s, q, omega_frd_rad_s, (hover,) * 4)
         self._rotor_cmd[:] = hover

@@ -61,7 +61,8 @@ class ThesisExactConfig:
 
     def __post_init__(self) -> None:
         if len(self.k_pon) != 6:
-            raise ValueError(f"thesis gain vector must have 6 entries (x, y, z, phi, theta, psi), got {len(self.k_pon)}")
+            raise ValueError(f"thesis gain vector must have 6 entries (x, y, z, phi, theta, psi), "
+                             f"got {len(self.k_pon)}")
         if not all(math.isfinite(v) for v in self.k_pon):
             raise ValueError("thesis gain vector contains NaN or inf")
         if self.disturbance not in DISTURBANCE_MODES:
@@ -113,13 +114,15 @@ def _desired(trajectory: SampledTrajectory, t: NDArray[np.float64]) -> NDArray[n
 class ThesisExactRunner:
     """Flies a mission again and again with the thesis's online PD / SPD ILC (eqs. 4.78-4.85)."""
 
-    def __init__(self, trajectory: SampledTrajectory, schedule: Schedule, config: ThesisExactConfig | None = None) -> None:
+    def __init__(self, trajectory: SampledTrajectory, schedule: Schedule | None,
+                 config: ThesisExactConfig | None = None) -> None:
+        """``schedule`` None: a runner used only for its grid and stage sizes (the gain sweeps)."""
         self.config = config or ThesisExactConfig()
         self.trajectory = trajectory
         self.schedule = schedule
         dt = self.config.sample_time_s
         n = int(round(trajectory.duration_s / dt)) + 1
-        self.t_s = np.arange(n) * dt
+        self.t_s = np.arange(n, dtype=np.float64) * dt
         self._des_sample = _desired(trajectory, self.t_s)
         self._des_stage_cache: dict[int, NDArray[np.float64]] = {}
         init = self._des_sample[0]
@@ -150,6 +153,8 @@ class ThesisExactRunner:
 
     def run_iteration(self) -> ThesisIteration:
         """Fly iteration k+1, then update the stored table."""
+        if self.schedule is None:
+            raise RuntimeError("this runner has no gain schedule: it was made for a gain sweep")
         k = self.k + 1
         factor = self.schedule.factor(k, self._last_error, self._factor)
         kp0, kd0 = self.config.base_gains()
@@ -206,11 +211,12 @@ def batch_sweep(trajectory: SampledTrajectory, k_pon_sets: NDArray[np.float64], 
     factors = np.asarray(factors, dtype=float)
     kp0 = config.k_on * sets
     kd0 = config.kd_ratio * (config.k_on * kp0 if config.listing_kd_quirk else kp0)
-    runner = ThesisExactRunner(trajectory, schedule=None, config=config)  # type: ignore[arg-type]
+    runner = ThesisExactRunner(trajectory, schedule=None, config=config)
     from numba.typed import List
 
     f_max = float(factors.max())
-    n_sub = np.array([runner._substeps(f_max * kp, f_max * kd) for kp, kd in zip(kp0, kd0)], dtype=np.int64)
+    n_sub = np.array([runner._substeps(f_max * kp, f_max * kd) for kp, kd in zip(kp0, kd0, strict=True)],
+                     dtype=np.int64)
     if n_sub.max() > config.max_substeps:
         raise StiffnessBudgetError(f"gain factor {f_max:g} needs {n_sub.max()} RK4 substeps per sample")
     stages = List([runner._des_stage(int(n)) for n in n_sub])

@@ -15,6 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from protocol.types import vec3
+
 MAD_TO_STD = 1.4826
 P_DIFF_VAR = 20.0        # var of the third difference of white noise / sigma^2
 V_DIFF_VAR = 6.0         # var of the second difference of white noise / sigma^2
@@ -51,7 +53,8 @@ class NoiseMeter:
         self._a[:] = np.nan
         self._n = 0
 
-    def add(self, pos_m: NDArray[np.float64], vel_m_s: NDArray[np.float64], accel_cmd_m_s2: NDArray[np.float64]) -> None:
+    def add(self, pos_m: NDArray[np.float64], vel_m_s: NDArray[np.float64],
+            accel_cmd_m_s2: NDArray[np.float64]) -> None:
         """Sample i: measured position and velocity at t_i, and the acceleration commanded for [t_i, t_i+1)."""
         if self._n >= len(self._p):
             return
@@ -79,4 +82,4 @@ class NoiseMeter:
         d2v = np.diff(d1v, axis=0)
         sp = MAD_TO_STD * np.median(np.abs(d3p - np.median(d3p, axis=0)), axis=0) / np.sqrt(P_DIFF_VAR)
         sv = MAD_TO_STD * np.median(np.abs(d2v - np.median(d2v, axis=0)), axis=0) / np.sqrt(V_DIFF_VAR)
-        return NoiseEstimate(tuple(float(x) for x in sp), tuple(float(x) for x in sv), n)  # type: ignore[arg-type]
+        return NoiseEstimate(vec3(sp), vec3(sv), n)
