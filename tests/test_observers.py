@@ -4,6 +4,7 @@ of the estimator and the learning gain."""
 from __future__ import annotations
 
 import os
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -44,7 +45,7 @@ def test_true_error_is_taken_at_the_samples_stamps() -> None:
     missing = obs.annotate(summarize(2, np.zeros((3, 3)), np.zeros((3, 3)), 0.02, 0.1), t0_ms=5000)
     assert missing.true_max_position_error_m is None     # no ground truth: not claimed
     obs.feed(_truth(2000, (0.0, 0.0, -2.0)))
-    obs.feed(_truth(2020, (0.25, 0.0, -2.0)))            # the 2010 datagram was lost: 1 of 2 < 90 % (sample 0 is left out)
+    obs.feed(_truth(2020, (0.25, 0.0, -2.0)))  # the 2010 datagram was lost: 1 of 2 < 90 % (sample 0 left out)
     assert obs.annotate(summarize(3, np.zeros((3, 3)), np.zeros((3, 3)), 0.02, 0.1), t0_ms=2000
                         ).true_max_position_error_m is None
 
@@ -68,6 +69,21 @@ def test_infeasibility_is_said_once() -> None:
             obs.feed(mavlink.MAVLink_actuator_output_status_message((1000 * k + t) * 1000, 4, [1.0] * 32))
         obs.annotate(summarize(k, np.full((2, 3), 0.3), np.zeros((2, 3)), 0.01, 0.1), t0_ms=1000 * k)
     assert len(said) == 1 and "infeasible" in said[0] and "100 %" in said[0]
+
+
+def test_infeasibility_is_said_when_iteration_1_aborts_saturated_and_only_then() -> None:
+    said: list[str] = []
+    obs = IterationObserver(np.zeros((2, 3)), 10.0, said.append)
+    aborted = replace(summarize(2, np.full((2, 3), 0.3), np.zeros((2, 3)), 0.01, 0.1), aborted=True, note="bound")
+    for t in (0, 10):
+        obs.feed(mavlink.MAVLink_actuator_output_status_message((2000 + t) * 1000, 4, [1.0] * 32))
+    obs.annotate(aborted, t0_ms=2000)                    # a later iteration's abort: learning may be to blame
+    assert said == []
+    for t in (0, 10):
+        obs.feed(mavlink.MAVLink_actuator_output_status_message((1000 + t) * 1000, 4, [1.0] * 32))
+    obs.annotate(replace(aborted, k=1), t0_ms=1000)
+    obs.annotate(replace(aborted, k=1), t0_ms=1000)
+    assert len(said) == 1 and "infeasible" in said[0] and "100 % of iteration 1" in said[0]
 
 
 def test_summary_with_and_without_observations_round_trips() -> None:

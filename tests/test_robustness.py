@@ -135,6 +135,15 @@ def test_heavier_vehicle_xy_keeps_control(tmp_path: Path) -> None:
     assert not any(it["aborted"] for it in its)
 
 
+def test_heavier_vehicle_xy_infeasibility_is_said_once(tmp_path: Path) -> None:
+    """Until xy flies on the heavier vehicle (xfail above), its first iteration, on feedback alone,
+    aborts with the rotors saturated most of the time: fly must say the mission looks infeasible."""
+    its, out = fly(tmp_path, [*EQ52, *HEAVY], "xy", 2)
+    assert its[0]["aborted"] and its[0]["saturated_fraction"] > 0.5
+    assert out.count("mission looks infeasible for this vehicle") == 1
+    assert "of iteration 1 on feedback alone before it was aborted" in out
+
+
 @pytest.mark.parametrize("plant", [["--param", "MDL_MASS_KG=0.598"],
                                    ["--disturbance-level", "0.5", *HEAVY]], ids=["mass+15%", "heavy-half-eq52"])
 def test_heavier_vehicle_where_feasible_below_1_mm_by_iteration_5(tmp_path: Path, plant: list[str]) -> None:

@@ -120,7 +120,9 @@ class SaturationMonitor:
 
 class InfeasibilityWatch:
     """Says once, clearly, when a mission looks beyond the vehicle: its rotors saturated for more
-    than ``min_fraction`` of an iteration while the error did not improve on the previous one."""
+    than ``min_fraction`` of an iteration while the error did not improve on the previous one, or of
+    iteration 1 (feedback alone, nothing learned yet) before it was aborted (the heavier vehicle on xy:
+    88 % before the position bound)."""
 
     def __init__(self, print_fn: Callable[[str], None], min_fraction: float = 0.05) -> None:
         self.print, self.min_fraction = print_fn, min_fraction
@@ -130,6 +132,12 @@ class InfeasibilityWatch:
     def check(self, summary: IterationSummary) -> None:
         err = summary.max_position_error_m
         sat = summary.saturated_fraction
+        if summary.aborted:
+            if not self.reported and sat is not None and sat > self.min_fraction and summary.k == 1:
+                self.reported = True
+                self.print(f"mission looks infeasible for this vehicle: rotors saturated {100 * sat:.0f} % of "
+                           "iteration 1 on feedback alone before it was aborted")
+            return
         stuck = self._last_error is not None and err >= 0.9 * self._last_error
         if not self.reported and sat is not None and sat > self.min_fraction and stuck:
             self.reported = True
@@ -179,8 +187,7 @@ class IterationObserver:
         true_err = None if true is None else float(np.nanmax(np.abs(self.desired_pos_m - true)))
         sat = self.saturation.fraction(t0_ms, int(round(t0_ms + (n - 1) * self.dt_ms)))
         out = replace(summary, true_max_position_error_m=true_err, saturated_fraction=sat)
-        if not summary.aborted:
-            self.infeasible.check(out)
+        self.infeasible.check(out)
         return out
 
 
