@@ -16,17 +16,24 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from ..config import (ConfigError, GcsConfig, estimation_settings, heading_settings, iteration_settings,
-                      load_config, repeat_settings)
+from ..config import (
+    ConfigError,
+    GcsConfig,
+    estimation_settings,
+    heading_settings,
+    iteration_settings,
+    load_config,
+    repeat_settings,
+)
 from ..learning.laws import LAW_NAMES
 from ..learning.memory import IterationMemory
 from ..learning.quad_learner import CHANNELS, LearnerConfig, LearningGains, OuterGains, QuadLearner
 from ..link import LinkError, LinkOptions, VehicleLink
+from ..memory.sync import InputLimits, trajectory_digest
 from ..missions import MISSION_NAMES, TrajectoryFileError, UnknownMissionError, get_mission, sample_on_grid
 from ..report.observers import IterationObserver, request_observations
 from ..vehicles import VEHICLE_CHOICES, Px4Profile, SettleCriterion, select_profile
 from .memory_link import FlyMemory, MemorySetupError, add_memory_arguments, record_context, refuse_out_of_limits
-from ..memory.sync import InputLimits, trajectory_digest
 from .mission import ShiftedTrajectory, place_mission, resolve_mission
 from .output import profile_report, save_memory, table_text, write_failure_report, write_plots, write_report
 from .runner import FlyRunner, IterationSink, SafetyOptions
@@ -46,7 +53,8 @@ def add_fly_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentP
     p.add_argument("--law", help=f"ILC law: spd (default), pd, or one of {', '.join(LAW_NAMES)}")
     p.add_argument("--iterations", type=int, default=9, help="iterations to fly (default: 9)")
     p.add_argument("--vehicle", choices=VEHICLE_CHOICES, help="vehicle profile (default: auto)")
-    p.add_argument("--config", type=Path, help="TOML file: mission, learner gains, link, safety (see ilc_gcs/config.py)")
+    p.add_argument("--config", type=Path,
+                   help="TOML file: mission, learner gains, link, safety (see ilc_gcs/config.py)")
     p.add_argument("--json", type=Path, help="write the run report (one record per iteration) here")
     p.add_argument("--plots", type=Path, help="write convergence.png and tracking.png in this directory")
     p.add_argument("--tlog", type=Path, help="write a .tlog of the received MAVLink traffic")
@@ -61,12 +69,14 @@ def add_fly_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentP
     p.add_argument("--max-error-m", type=float, help="abort an iteration beyond this position error (default: 5 m; "
                    "never more than the height above ground)")
     p.add_argument("--max-tilt-deg", type=float, help="abort beyond this roll or pitch (default: 45 deg)")
-    p.add_argument("--min-height-m", type=float, help="abort below this height above ground, once above it (default: 0.7 m)")
+    p.add_argument("--min-height-m", type=float,
+                   help="abort below this height above ground, once above it (default: 0.7 m)")
     p.add_argument("--identify", action="store_true",
                    help="real vehicles: identify the attitude delay and bandwidth in hover at the start (three "
                         "bounded 5 deg roll doublets) and choose the gains from that, instead of the profile's "
                         "measured default (docs/real_autopilots.md)")
-    p.add_argument("--no-land", action="store_true", help="at the end / after an abort hand over to a hold mode instead of landing")
+    p.add_argument("--no-land", action="store_true",
+                   help="at the end / after an abort hand over to a hold mode instead of landing")
     add_memory_arguments(p)
     p.set_defaults(func=cmd_fly)
     return p
@@ -171,21 +181,22 @@ def _fly_connected(args: argparse.Namespace, plan: FlyPlan, memory: FlyMemory | 
                    initial_memory: IterationMemory | None, on_iteration: IterationSink | None) -> int:
     cfg, traj, opts, safety, vehicle = plan.cfg, plan.traj, plan.opts, plan.safety, plan.vehicle
 
-    def status(text: str) -> None:
+    def vehicle_says(text: str) -> None:
         print(f"[vehicle] {text}", flush=True)
 
     try:
-        link = VehicleLink(opts, on_statustext=status)
+        link = VehicleLink(opts, on_statustext=vehicle_says)
     except LinkError as exc:
         return _error_exit(args, EXIT_LINK, str(exc), traj.name)
     with link:
         try:
             hb = link.connect()
-            print(f"connected: system {link.target_system}, autopilot {hb.autopilot}, type {hb.type}", flush=True)
+            system_id = int(hb.get_srcSystem())     # the link is bound to it from here on
+            print(f"connected: system {system_id}, autopilot {hb.autopilot}, type {hb.type}", flush=True)
             rate = cfg.get("learner", "control_rate_hz", LearnerConfig().control_rate_hz)
             if memory is not None:          # before the vehicle is touched: a refused memory arms nothing
                 grid = sample_on_grid(traj, 1.0 / rate).t_s
-                initial_memory = memory.initial_memory(link.target_system, traj.name, grid, CHANNELS,
+                initial_memory = memory.initial_memory(system_id, traj.name, grid, CHANNELS,
                                                        _learner_config(args, cfg, 40.0).law,
                                                        trajectory_digest(traj, grid)) or initial_memory
             profile = select_profile(link, vehicle)
@@ -208,7 +219,7 @@ def _fly_connected(args: argparse.Namespace, plan: FlyPlan, memory: FlyMemory | 
                 sink_ = user_sink
                 if memory is not None:
                     sink_ = memory.sink(record_context(memory.vehicle_id, memory.mission, learner_, lcfg_, profile,
-                                                       traj, link.target_system, hb, args.mission or traj.name), sink_)
+                                                       traj, system_id, hb, args.mission or traj.name), sink_)
                 return learner_, _with_memory_file(args.memory_out, sink_)
 
             learner, sink = build(lcfg)
@@ -217,24 +228,24 @@ def _fly_connected(args: argparse.Namespace, plan: FlyPlan, memory: FlyMemory | 
             link.listeners.append(observer.feed)
             for warning in request_observations(link, rate, simulator=profile.name == "plant"):
                 link.warn(warning)
-            runner = FlyRunner(link, profile, learner, traj.initial_pos_m, desired, rate, learner.initial_yaw_rad, safety,
-                               sink, lambda s: print(s, flush=True), label=traj.name,
+            runner = FlyRunner(link, profile, learner, traj.initial_pos_m, desired, rate, learner.initial_yaw_rad,
+                               safety, sink, lambda s: print(s, flush=True), label=traj.name,
                                annotate=lambda summary: observer.annotate(summary, link.state.t0_ms,
-                                                                 runner.learner.repeat_note))
+                                                                          learner.repeat_note))
 
             def retune() -> None:           # --identify: the response measured after arming replaces the default
-                nonlocal lcfg, tuned
+                nonlocal lcfg, tuned, learner
                 assert isinstance(profile, Px4Profile) and runner.stepper is not None
                 profile.identify_if_asked(runner.stepper, runner.initial_ned_m, runner.yaw_rad)
                 assert profile.response is not None
                 lcfg, tuned = tune(base_lcfg, cfg, profile.response, lambda s: print(s, flush=True), profile.name)
-                runner.learner, runner.on_iteration = build(lcfg)
+                learner, runner.on_iteration = build(lcfg)
+                runner.learner = learner
 
             if args.identify and isinstance(profile, Px4Profile):
                 profile.identify = True
                 runner.on_started = retune
             result = runner.run(args.iterations, prepared=True)
-            learner = runner.learner
         except LinkError as exc:
             return _error_exit(args, EXIT_LINK, str(exc), traj.name)
         except MemorySetupError as exc:
@@ -246,7 +257,8 @@ def _fly_connected(args: argparse.Namespace, plan: FlyPlan, memory: FlyMemory | 
     print(f"simulated {result.sim_time_s:.2f} s in {result.wall_time_s:.2f} s wall: speed x{result.speed_ratio:.1f}")
     if result.setpoints:
         print(f"late setpoints: {result.late_setpoints} of {result.setpoints} "
-              f"({100.0 * result.late_setpoints / result.setpoints:.2f} %; sent on the newest telemetry, not on its stamp)")
+              f"({100.0 * result.late_setpoints / result.setpoints:.2f} %; "
+              "sent on the newest telemetry, not on its stamp)")
         print(f"iterations flown again (a setpoint more than {safety.max_behind_s * 1e3:.0f} ms behind the vehicle's "
               f"clock): {result.reflights}")
     status = EXIT_ABORTED if result.abort_reason is not None else EXIT_OK

@@ -41,7 +41,8 @@ def write_report(result: FlyResult, path: Path, mission: str, law: str, gains: d
     info = {"vehicle": result.vehicle, "lockstep": result.lockstep, "sim_time_s": result.sim_time_s,
             "wall_time_s": result.wall_time_s, "speed_ratio": result.speed_ratio,
             "abort_reason": result.abort_reason, "completed_iterations": len(result.outcomes),
-            "late_setpoints": result.late_setpoints, "setpoints": result.setpoints, "reflights": result.reflights, **extra}
+            "late_setpoints": result.late_setpoints, "setpoints": result.setpoints, "reflights": result.reflights,
+            **extra}
     RunReport(mission, law, gains, list(result.summaries), info).write_json(path)
 
 
@@ -56,7 +57,8 @@ def profile_report(profile: Any) -> dict[str, Any]:
     out: dict[str, Any] = {}
     noise = getattr(profile, "noise", None)
     if noise is not None:
-        out["rest_noise"] = {"position_sd_m": list(noise.position_sd_m), "velocity_mean_m_s": list(noise.velocity_mean_m_s),
+        out["rest_noise"] = {"position_sd_m": list(noise.position_sd_m),
+                             "velocity_mean_m_s": list(noise.velocity_mean_m_s),
                              "velocity_sd_m_s": list(noise.velocity_sd_m_s), "samples": noise.samples}
     hover = getattr(profile, "hover_noise", None)
     if hover is not None:

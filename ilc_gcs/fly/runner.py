@@ -128,10 +128,12 @@ class FlyRunner:
                                  thrust.normalized(target.specific_thrust_m_s2))
         return len(learner.grid_t_s)
 
-    def _aborted_summary(self, k: int, rec: NDArray[np.float64], n: int, wall_s: float, reason: str) -> IterationSummary:
+    def _aborted_summary(self, k: int, rec: NDArray[np.float64], n: int, wall_s: float,
+                         reason: str) -> IterationSummary:
         n = max(n, 1)
         err = self.desired_pos_m[:n] - rec[:n, :3]
-        s = summarize(k, np.nan_to_num(err, nan=0.0), np.nan_to_num(rec[:n, 3:], nan=0.0), n / self.control_rate_hz, wall_s)
+        s = summarize(k, np.nan_to_num(err, nan=0.0), np.nan_to_num(rec[:n, 3:], nan=0.0), n / self.control_rate_hz,
+                      wall_s)
         return IterationSummary(**{**s.to_dict(), "aborted": True, "note": reason})
 
     def run_iteration(self, stepper: Stepper, result: FlyResult) -> None:

@@ -11,6 +11,8 @@ from __future__ import annotations
 from dataclasses import replace
 from typing import Callable
 
+from protocol.types import vec3
+
 from ..config import GcsConfig
 from ..learning.quad_learner import LearnerConfig, OuterGains
 from ..vehicles.gains import PROFILE_RESPONSES, ChosenGains, choose_gains
@@ -42,7 +44,7 @@ def tune(lcfg: LearnerConfig, cfg: GcsConfig, response: AttitudeResponse,
         kp[0] = kp[1] = chosen.kp_xy
     if not cfg.has("gains", "kd_xyz"):
         kd[0] = kd[1] = chosen.kd_xy
-    out = replace(lcfg, gains=OuterGains(tuple(kp), tuple(kd)))      # type: ignore[arg-type]
+    out = replace(lcfg, gains=OuterGains(vec3(kp), vec3(kd)))
     if profile_name in PROFILE_ESTIMATOR_KIND and not cfg.has("estimation", "kind"):
         out = replace(out, estimation=replace(out.estimation, kind=PROFILE_ESTIMATOR_KIND[profile_name]))
         print_fn(f"online estimator: {out.estimation.kind} (the {profile_name} profile's default)")
@@ -52,7 +54,8 @@ def tune(lcfg: LearnerConfig, cfg: GcsConfig, response: AttitudeResponse,
         out = replace(out, qfilter_hz=chosen.qfilter_hz)
     if not cfg.has("learner", "lead_samples"):
         leads = lcfg.leads
-        out = replace(out, lead_samples=(leads[0], *chosen.lead_samples[1:]))   # u1: thrust acts without the attitude loop
+        # u1 keeps its lead: thrust acts without the attitude loop
+        out = replace(out, lead_samples=(leads[0], *chosen.lead_samples[1:]))
     print_fn(f"attitude response: {response.describe()}")
     print_fn(f"chosen for {cfg.get('learner', 'phase_margin_deg', DEFAULT_PHASE_MARGIN_DEG):g} deg of phase margin: "
              f"{chosen.describe()}; in use: kp_xyz {list(out.gains.kp_xyz)}, kd_xyz {list(out.gains.kd_xyz)}, "

@@ -21,8 +21,8 @@ from ..link import LinkError, Stepper, VehicleLink
 from ..link.connection import mavlink
 from .base import SettleCriterion, ThrustModel
 from .hold import HoldGains, hold_at
-from .readiness import ReadinessOptions, arm_with_retries, wait_until_ready
 from .px4 import Px4Profile, arm, confirm_mode, position_ned, set_message_intervals
+from .readiness import ReadinessOptions, arm_with_retries, wait_until_ready
 
 READY_TEXT = "ArduPilot Ready"
 READY_TIMEOUT_S = 90.0

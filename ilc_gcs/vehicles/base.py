@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from protocol.types import VehicleState
+from protocol.types import VehicleState, vec3
 
 from ..link import Stepper, VehicleLink
 
@@ -31,7 +31,8 @@ class ThrustModel:
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.hover_thrust_norm) and 0.05 <= self.hover_thrust_norm <= 0.95):
-            raise ValueError(f"hover thrust {self.hover_thrust_norm!r} is not a plausible normalized thrust (0.05..0.95)")
+            raise ValueError(f"hover thrust {self.hover_thrust_norm!r} is not a plausible normalized thrust "
+                             "(0.05..0.95)")
 
     @property
     def max_specific_thrust_m_s2(self) -> float:
@@ -70,16 +71,17 @@ class SettleCriterion:
     def scaled(self, noise: "VehicleNoise") -> "SettleCriterion":
         """Tolerances max(floor, k sigma): per axis from that axis's position sd; the speed from the
         standard error of a least-squares slope over the window, sd sqrt(12 / n) / hold_s (n samples at 100 Hz)."""
-        axis = tuple(max(self.position_tol_m, self.k_sigma * sd) for sd in noise.position_sd_m)
+        axis = vec3(max(self.position_tol_m, self.k_sigma * sd) for sd in noise.position_sd_m)
         n = max(3.0, self.hold_s * 100.0)
         speed = max(self.speed_tol_m_s, self.k_sigma * max(noise.position_sd_m) * math.sqrt(12.0 / n) / self.hold_s)
-        return replace(self, axis_tol_m=axis, speed_tol_m_s=speed)  # type: ignore[arg-type]
+        return replace(self, axis_tol_m=axis, speed_tol_m_s=speed)
 
     def widened(self, hover: "HoverNoise") -> "SettleCriterion":
         """Tolerances raised to k sigma of what the vehicle's estimate does in a held hover (settle.HoverNoise),
         where that is more than at rest (PX4 SIH: its simulated GPS drifts, the estimate with it)."""
-        axis = tuple(max(t, self.k_sigma * r) for t, r in zip(self.position_tols_m(), hover.position_rms_m))
-        return replace(self, axis_tol_m=axis, speed_tol_m_s=max(self.speed_tol_m_s, self.k_sigma * hover.speed_rms_m_s),  # type: ignore[arg-type]
+        axis = vec3(max(t, self.k_sigma * r)
+                    for t, r in zip(self.position_tols_m(), hover.position_rms_m, strict=True))
+        return replace(self, axis_tol_m=axis, speed_tol_m_s=max(self.speed_tol_m_s, self.k_sigma * hover.speed_rms_m_s),
                        tilt_tol_rad=max(self.tilt_tol_rad, self.k_sigma * hover.tilt_rms_rad))
 
     def describe(self) -> str:

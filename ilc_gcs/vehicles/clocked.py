@@ -28,7 +28,7 @@ from collections import deque
 from dataclasses import replace
 from typing import Any, Callable
 
-from protocol.types import VehicleState
+from protocol.types import VehicleState, vec3
 
 from ..link import VehicleLink
 from ..link.state import StateAssembler
@@ -92,7 +92,8 @@ class VehicleClockStepper:
                 history.append((int(msg.time_boot_ms), time.monotonic(), msg))
 
     @staticmethod
-    def _nearest(history: deque[tuple[int, float, Any]], target_ms: float, tol_ms: float) -> tuple[int, float, Any] | None:
+    def _nearest(history: deque[tuple[int, float, Any]], target_ms: float,
+                 tol_ms: float) -> tuple[int, float, Any] | None:
         best = None
         for item in history:            # on a tie the later arrival wins (the state after a reset)
             d = abs(item[0] - target_ms)
@@ -175,7 +176,7 @@ class VehicleClockStepper:
         self.steps += 1
         self._n += 1
         target = self._anchor_ms + self._n * self.dt_ms
-        tol = self.dt_ms            # vehicles on their own tick (PX4 SIH: 4 ms grid, 8-16 ms apart) rarely stamp t exactly
+        tol = self.dt_ms    # vehicles on their own tick (PX4 SIH: 4 ms grid, 8-16 ms apart) rarely stamp t exactly
         # wait as long as the vehicle's clock has not passed the stamp: a SITL that stalls (a busy machine, a
         # speedup it cannot keep) has not used that time either; bounded by state_timeout_s of wall time
         deadline = time.monotonic() + self.state_timeout_s
@@ -212,8 +213,8 @@ class VehicleClockStepper:
         speed = ((last.x - first.x) / span_s, (last.y - first.y) / span_s, (last.z - first.z) / span_s)
         mean_v = [sum(getattr(m, k) for m in window) / len(window) for k in ("vx", "vy", "vz")]
         k = min(1.0, self.dt_s / self.bias_tau_s)
-        self.velocity_bias_ned_m_s = tuple(b + k * ((v - s) - b) for b, v, s in
-                                           zip(self.velocity_bias_ned_m_s, mean_v, speed))  # type: ignore[assignment]
+        self.velocity_bias_ned_m_s = vec3(b + k * ((v - s) - b) for b, v, s in
+                                          zip(self.velocity_bias_ned_m_s, mean_v, speed, strict=True))
 
     def _extrapolated(self, target_ms: float) -> VehicleState:
         """The newest pair with its position moved by velocity x (target - its stamp): a state a few
@@ -221,7 +222,8 @@ class VehicleClockStepper:
         state = self.current_newest()
         pos = self.link.state.position
         dt_s = (target_ms - int(pos.time_boot_ms)) * 1e-3
-        return replace(state, t_s=(target_ms - self.link.state.t0_ms) * 1e-3, north_m=state.north_m + state.vn_m_s * dt_s,
+        return replace(state, t_s=(target_ms - self.link.state.t0_ms) * 1e-3,
+                       north_m=state.north_m + state.vn_m_s * dt_s,
                        east_m=state.east_m + state.ve_m_s * dt_s, down_m=state.down_m + state.vd_m_s * dt_s)
 
     def _guarded(self, state: VehicleState) -> VehicleState:

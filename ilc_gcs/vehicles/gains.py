@@ -44,7 +44,8 @@ class LoopMargins:
 def open_loop(w: np.ndarray, kp: float, kd: float, resp: AttitudeResponse, dt_s: float, g: float = 9.81) -> np.ndarray:
     """L(jw) of the horizontal loop (module docstring) at the frequencies w (rad/s)."""
     jw = 1j * w
-    return g * (kd * jw + kp) * np.exp(-jw * (resp.delay_s + dt_s / 2)) * resp.bandwidth_rad_s / (jw + resp.bandwidth_rad_s) / jw ** 2
+    lag = resp.bandwidth_rad_s / (jw + resp.bandwidth_rad_s)
+    return g * (kd * jw + kp) * np.exp(-jw * (resp.delay_s + dt_s / 2)) * lag / jw ** 2
 
 
 def margins(kp: float, kd: float, resp: AttitudeResponse, dt_s: float, g: float = 9.81) -> LoopMargins:
@@ -55,8 +56,10 @@ def margins(kp: float, kd: float, resp: AttitudeResponse, dt_s: float, g: float 
     if len(idx) == 0:
         return LoopMargins(-180.0, float(w[-1]))
     i = int(idx[0])
-    wc = float(brentq(lambda x: abs(open_loop(np.array([x]), kp, kd, resp, dt_s, g)[0]) - 1.0, w[max(i - 1, 0)], w[i])) \
-        if i > 0 else float(w[0])
+    def gain_minus_1(x: float) -> float:
+        return float(abs(open_loop(np.array([x]), kp, kd, resp, dt_s, g)[0]) - 1.0)
+
+    wc = float(brentq(gain_minus_1, w[max(i - 1, 0)], w[i])) if i > 0 else float(w[0])
     # unwrapped from low frequency, where L is a double integrator (-180 deg) plus the PD's lead
     ph = np.unwrap(np.angle(open_loop(np.linspace(1e-3, wc, 2000), kp, kd, resp, dt_s, g)))[-1]
     return LoopMargins(float(math.degrees(ph) + 180.0), wc)
@@ -98,12 +101,14 @@ def choose_gains(resp: AttitudeResponse, dt_s: float, phase_margin_deg: float = 
                          f"(best {pms.max():.1f} deg at Kd {grid[int(np.argmax(pms))]:.3f})")
     j = int(ok[-1])
     if j + 1 < len(grid):
-        kd = float(brentq(lambda k: margins(cap * kp_over_kd * k, cap * k, resp, dt_s).phase_margin_deg - phase_margin_deg,
-                          grid[j], grid[j + 1], xtol=1e-4))
+        def excess_deg(k: float) -> float:
+            return margins(cap * kp_over_kd * k, cap * k, resp, dt_s).phase_margin_deg - phase_margin_deg
+
+        kd = float(brentq(excess_deg, grid[j], grid[j + 1], xtol=1e-4))
     else:
         kd = float(grid[j])
     m = margins(cap * kp_over_kd * kd, cap * kd, resp, dt_s)
     extra = int(round((resp.delay_s - dt_s) / dt_s))         # beyond the one period every sampled link has
-    leads = tuple(int(b) + max(0, extra) for b in base_leads)
+    l1, lx, ly, ldx, ldy = (int(b) + max(0, extra) for b in base_leads)
     q = min(qfilter_max_hz, max(1.0, round(2.0 * m.crossover_rad_s / (2 * math.pi), 1)))
-    return ChosenGains(kp_over_kd * kd, kd, cap, q, leads, m, resp)  # type: ignore[arg-type]
+    return ChosenGains(kp_over_kd * kd, kd, cap, q, (l1, lx, ly, ldx, ldy), m, resp)

@@ -37,7 +37,8 @@ class AttitudeResponse:
                 f"({self.bandwidth_rad_s / (2 * math.pi):.2f} Hz){fit} ({self.source})")
 
 
-def simulate(cmd: NDArray[np.float64], dt_s: float, delay_s: float, bandwidth_rad_s: float, y0: float) -> NDArray[np.float64]:
+def simulate(cmd: NDArray[np.float64], dt_s: float, delay_s: float, bandwidth_rad_s: float,
+             y0: float) -> NDArray[np.float64]:
     """The model's response to ``cmd`` (sampled at dt_s), exact discretisation of the lag."""
     n = len(cmd)
     t = np.arange(n) * dt_s
@@ -55,7 +56,8 @@ def fit_response(cmd: NDArray[np.float64], measured: NDArray[np.float64], dt_s: 
     """Least-squares delay and bandwidth for measured ~ model(cmd)."""
     best: tuple[float, float, float] | None = None
     for delay in np.arange(0.0, max_delay_s + 1e-9, dt_s / 4):
-        res = minimize_scalar(lambda w: float(np.mean((simulate(cmd, dt_s, delay, w, measured[0]) - measured) ** 2)),
+        res = minimize_scalar(lambda w, d=delay: float(np.mean((simulate(cmd, dt_s, d, w, measured[0])
+                                                                - measured) ** 2)),
                               bounds=bandwidth_bounds, method="bounded")
         if best is None or res.fun < best[0]:
             best = (float(res.fun), float(delay), float(res.x))

@@ -56,7 +56,8 @@ def takes_position_targets(link: VehicleLink, timeout_s: float = VERSION_TIMEOUT
             link.poll(0.05)
     finally:
         unsubscribe()
-    return bool(seen) and bool(int(seen[-1].capabilities) & mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED)
+    capability = mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+    return bool(seen) and bool(int(seen[-1].capabilities) & capability)
 
 
 def send_position_target(link: VehicleLink, target_ned_m: NDArray[np.float64], yaw_rad: float) -> None:

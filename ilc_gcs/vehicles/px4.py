@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from protocol import mavlink_profile as prof
-from protocol.types import VehicleState
+from protocol.types import VehicleState, vec3
 
 from ..link import CommandRefused, LinkError, Stepper, VehicleLink
 from ..link.connection import mavlink
@@ -23,8 +23,8 @@ from .clocked import VehicleClockStepper
 from .hold import HoldGains, fly_back, hold_at
 from .identify import AttitudeResponse, identify_attitude
 from .position_hold import fly_back_on_position, hold_on_position, takes_position_targets
-from .settle import HoverNoise, SettleJudge, VehicleNoise, hover_noise, measure_rest_noise
 from .readiness import ReadinessOptions, arm_with_retries, wait_until_ready
+from .settle import HoverNoise, SettleJudge, VehicleNoise, hover_noise, measure_rest_noise
 
 APPROACH_M = 0.5          # the hover-noise measurement starts once within this of the target on every axis ...
 SETTLE_IN_S = 3.0         # ... and held there this long (vehicle time)
@@ -133,7 +133,8 @@ class Px4Profile:
         self.print("fly-back: " + ("the vehicle's own position controller (SET_POSITION_TARGET_LOCAL_NED)"
                                    if self.position_targets else "attitude and thrust setpoints (our position hold)"))
 
-    def _fly_back(self, stepper: Stepper, initial_ned_m: NDArray[np.float64], yaw_rad: float) -> tuple[VehicleState, SettleJudge]:
+    def _fly_back(self, stepper: Stepper, initial_ned_m: NDArray[np.float64],
+                  yaw_rad: float) -> tuple[VehicleState, SettleJudge]:
         if self.position_targets and isinstance(stepper, VehicleClockStepper):
             self.calibrate_in_hover(stepper, initial_ned_m, yaw_rad)
             return fly_back_on_position(stepper, initial_ned_m, yaw_rad, self.settle)
@@ -144,7 +145,8 @@ class Px4Profile:
         """While a settle has not passed: the bias correction, only once the window is near the target and
         slow (NEAR_FACTOR times the tolerances; on the approach the reported velocity lags the position's)."""
         last = judge.last
-        if last is not None and last.position_ratio <= NEAR_FACTOR and last.speed_m_s <= NEAR_FACTOR * self.settle.speed_tol_m_s:
+        if (last is not None and last.position_ratio <= NEAR_FACTOR
+                and last.speed_m_s <= NEAR_FACTOR * self.settle.speed_tol_m_s):
             self._correct_bias(stepper, judge)
 
     def _correct_bias(self, stepper: Stepper, judge: SettleJudge, say: bool = False) -> None:
@@ -157,8 +159,8 @@ class Px4Profile:
             return
         residual = judge.last.significant_bias()     # what the reported velocity still says beyond the position
         if any(residual):
-            stepper.velocity_bias_ned_m_s = tuple(float(b + BIAS_STEP * r)   # type: ignore[assignment]
-                                                  for b, r in zip(stepper.velocity_bias_ned_m_s, residual))
+            stepper.velocity_bias_ned_m_s = vec3(b + BIAS_STEP * r
+                                                 for b, r in zip(stepper.velocity_bias_ned_m_s, residual, strict=True))
             if say:
                 self.print("velocity bias removed from the reported velocity: ("
                            + ", ".join(f"{b * 100:.2f}" for b in stepper.velocity_bias_ned_m_s) + ") cm/s N, E, D")
@@ -171,9 +173,11 @@ class Px4Profile:
         self.settle = self.settle.scaled(self.noise)
         if self.vertical_floor_m is not None:
             n, e, d = self.settle.position_tols_m()
-            self.settle = replace(self.settle, axis_tol_m=(n, e, max(self.vertical_floor_m, self.settle.k_sigma * self.noise.position_sd_m[2])))
+            d_tol = max(self.vertical_floor_m, self.settle.k_sigma * self.noise.position_sd_m[2])
+            self.settle = replace(self.settle, axis_tol_m=(n, e, d_tol))
         self.print(f"noise at rest: {self.noise.describe()}")
-        self.print(f"settle criterion (k = {self.settle.k_sigma:g} sigma, floors as configured): {self.settle.describe()}")
+        self.print(f"settle criterion (k = {self.settle.k_sigma:g} sigma, floors as configured): "
+                   f"{self.settle.describe()}")
 
     def make_stepper(self, link: VehicleLink, control_rate_hz: float) -> Stepper:
         """Real time, sample n = the vehicle's state stamped anchor + n T (clocked.py); the velocity
@@ -189,7 +193,8 @@ class Px4Profile:
         px4_set_mode(link, prof.PX4_MAIN_MODE_OFFBOARD)
         confirm_mode(link, {prof.PX4_CUSTOM_MODE_OFFBOARD}, "OFFBOARD", stepper, (self.thrust, here, yaw_rad))
 
-    def calibrate_in_hover(self, stepper: VehicleClockStepper, initial_ned_m: NDArray[np.float64], yaw_rad: float) -> None:
+    def calibrate_in_hover(self, stepper: VehicleClockStepper, initial_ned_m: NDArray[np.float64],
+                           yaw_rad: float) -> None:
         """Once, before the first settle: hover_noise_s held at the initial state on the vehicle's own
         position controller; the settle criterion widened to k sigma of what the estimate did there."""
         if self.hover_noise is not None or self.hover_noise_s <= 0:
@@ -201,14 +206,16 @@ class Px4Profile:
                 break
         else:
             raise LinkError(f"did not come within {APPROACH_M:g} m of the initial state {np.round(target, 3).tolist()} "
-                            f"(NED) in {self.settle.timeout_s:g} s of vehicle time (last {np.round(position_ned(state), 3).tolist()})")
+                            f"(NED) in {self.settle.timeout_s:g} s of vehicle time "
+                            f"(last {np.round(position_ned(state), 3).tolist()})")
         hold_on_position(stepper, target, yaw_rad, SETTLE_IN_S)
         states = [hold_on_position(stepper, target, yaw_rad, stepper.dt_s)
                   for _ in range(int(round(self.hover_noise_s / stepper.dt_s)))]
         self.hover_noise = hover_noise(states, target, self.settle.hold_s, stepper.dt_s)
         self.settle = self.settle.widened(self.hover_noise)
         self.print(f"noise in hover: {self.hover_noise.describe()}")
-        self.print(f"settle criterion (k = {self.settle.k_sigma:g} sigma of the hover noise where above): {self.settle.describe()}")
+        self.print(f"settle criterion (k = {self.settle.k_sigma:g} sigma of the hover noise where above): "
+                   f"{self.settle.describe()}")
 
     def start(self, link: VehicleLink, stepper: Stepper, initial_ned_m: NDArray[np.float64], yaw_rad: float) -> None:
         here = position_ned(stepper.current())
@@ -230,7 +237,8 @@ class Px4Profile:
             self.print(f"identified: {fits[-1].describe()}")
         delays = sorted(f.delay_s for f in fits)
         bws = sorted(f.bandwidth_rad_s for f in fits)
-        self.response = AttitudeResponse(delays[len(fits) // 2], bws[len(fits) // 2], source=f"identified, median of {repeats}")
+        self.response = AttitudeResponse(delays[len(fits) // 2], bws[len(fits) // 2],
+                                         source=f"identified, median of {repeats}")
 
     def to_initial_state(self, link: VehicleLink, stepper: Stepper, initial_ned_m: NDArray[np.float64],
                          yaw_rad: float) -> VehicleState:

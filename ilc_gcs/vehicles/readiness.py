@@ -127,7 +127,8 @@ def wait_until_ready(link: VehicleLink, opts: ReadinessOptions = ReadinessOption
     deadline = start + opts.timeout_s
     next_home = start
     reported: set[str] = set()
-    conditions = {"pre-arm checks passed (SYS_STATUS)": lambda: watch.prearm_ok() is not False and watch.sys_status is not None,
+    conditions = {"pre-arm checks passed (SYS_STATUS)":
+                  lambda: watch.prearm_ok() is not False and watch.sys_status is not None,
                   "position estimate flowing (LOCAL_POSITION_NED)": watch.position_flowing,
                   "home position set": lambda: watch.home is not None,
                   "disarmed, at rest": lambda: not link.armed}
@@ -156,7 +157,7 @@ def is_arming_refusal(exc: CommandRefused) -> bool:
 
 
 def arm_with_retries(link: VehicleLink, arm: Callable[[], None], opts: ReadinessOptions,
-                     between: Callable[[float], None] | None = None,
+                     between: Callable[[float], object] | None = None,
                      print_fn: Callable[[str], None] = print) -> int:
     """Call ``arm`` until it succeeds; after an arming-check refusal wait arm_retry_s (``between``
     keeps setpoints streaming meanwhile, else the link is polled) and try again until arm_deadline_s.

@@ -9,11 +9,11 @@ position holds within millimetres, and PX4 SIH's position estimate has a standar
   velocity (its mean is the velocity bias at rest).
 - :meth:`SettleCriterion.scaled` (base.py) puts each tolerance at max(floor, k sigma).
 - :class:`SettleJudge` judges windows of ``hold_s``: the window-mean position and the last sample
-  (mission time 0) within the position tolerance of the target on every axis, the speed *from position* (first to last sample of the
-  window, least squares) under the speed tolerance -- reported velocity is not trusted for this, it is biased --
-  and the tilt under its tolerance. It also estimates the velocity bias of the window (mean reported
-  velocity minus the position-derived one), and keeps the best window so that a timeout names the
-  failing test and the values observed.
+  (mission time 0) within the position tolerance of the target on every axis, the speed *from position*
+  (first to last sample of the window, least squares) under the speed tolerance -- reported velocity
+  is not trusted for this, it is biased -- and the tilt under its tolerance. It also estimates the
+  velocity bias of the window (mean reported velocity minus the position-derived one), and keeps
+  the best window so that a timeout names the failing test and the values observed.
 """
 from __future__ import annotations
 
@@ -25,7 +25,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from protocol.types import VehicleState
+from protocol.mavlink_io import MavMessage
+from protocol.types import VehicleState, vec3
 
 from ..link import LinkError, VehicleLink
 from ..link.listening import subscribe
@@ -53,10 +54,9 @@ def measure_rest_noise(link: VehicleLink, rest_s: float, timeout_s: float = 30.0
     """LOCAL_POSITION_NED statistics over ``rest_s`` of vehicle time (time_boot_ms), bounded by timeout_s wall."""
     seen: list[tuple[int, float, float, float, float, float, float]] = []
 
-    def on_msg(msg: object) -> None:
-        if msg.get_type() == "LOCAL_POSITION_NED":       # type: ignore[attr-defined]
-            m = msg
-            seen.append((int(m.time_boot_ms), m.x, m.y, m.z, m.vx, m.vy, m.vz))  # type: ignore[attr-defined]
+    def on_msg(m: MavMessage) -> None:
+        if m.get_type() == "LOCAL_POSITION_NED":
+            seen.append((int(m.time_boot_ms), m.x, m.y, m.z, m.vx, m.vy, m.vz))
     unsubscribe = subscribe(link, on_msg)
     try:
         deadline = time.monotonic() + timeout_s
@@ -67,14 +67,15 @@ def measure_rest_noise(link: VehicleLink, rest_s: float, timeout_s: float = 30.0
     finally:
         unsubscribe()
     if len(seen) < 3:
-        raise LinkError(f"only {len(seen)} LOCAL_POSITION_NED within {timeout_s:g} s: cannot measure the vehicle's noise")
+        raise LinkError(f"only {len(seen)} LOCAL_POSITION_NED within {timeout_s:g} s: "
+                        "cannot measure the vehicle's noise")
     a = np.array(seen, dtype=float)
     t, pos, vel = (a[:, 0] - a[0, 0]) * 1e-3, a[:, 1:4], a[:, 4:7]
     slope, se = _slope(t, pos)
     bias = vel.mean(axis=0) - slope          # what the velocity says beyond the position's own drift
     bias = np.where(np.abs(bias) > 3.0 * (se + vel.std(axis=0) / np.sqrt(len(t))), bias, 0.0)
     return VehicleNoise(tuple(np.std(pos - np.outer(t - t.mean(), slope), axis=0)), tuple(np.mean(vel, axis=0)),
-                        tuple(np.std(vel, axis=0)), len(seen), float(t[-1]), tuple(float(b) for b in bias))
+                        tuple(np.std(vel, axis=0)), len(seen), float(t[-1]), vec3(bias))
 
 
 def _slope(t_s: NDArray[np.float64], pos: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -120,7 +121,7 @@ class SettleJudge:
         w = list(self.window)
         pos = np.array([s.pos_ned_m() for s in w])
         vel = np.array([s.vel_ned_m_s() for s in w])
-        t = np.arange(len(w)) * self.dt_s               # the stepper's samples are one period apart (vehicle time)
+        t = np.arange(len(w), dtype=np.float64) * self.dt_s   # the stepper's samples: one period apart (vehicle time)
         slope, slope_se = _slope(t, pos)                 # least-squares speed from position, per axis
         tilt = max(max(abs(s.roll_rad), abs(s.pitch_rad)) for s in w)
         # the window's mean and its last sample (the one that becomes mission time 0) within tolerance
@@ -178,15 +179,16 @@ class HoverNoise:
                 f"({self.samples} samples over {self.duration_s:.1f} s)")
 
 
-def hover_noise(states: list[VehicleState], target_ned_m: NDArray[np.float64], hold_s: float, dt_s: float) -> HoverNoise:
+def hover_noise(states: list[VehicleState], target_ned_m: NDArray[np.float64], hold_s: float,
+                dt_s: float) -> HoverNoise:
     """HoverNoise of ``states`` (one control period apart) held at ``target_ned_m``."""
     n = max(2, int(math.ceil(hold_s / dt_s)))
     if len(states) < 2 * n:
         raise ValueError(f"a hover of {len(states)} samples is shorter than two settle windows ({2 * n})")
     pos = np.array([s.pos_ned_m() for s in states])
     rms = np.sqrt(np.mean((pos - np.asarray(target_ned_m, dtype=float)) ** 2, axis=0))
-    t = np.arange(n) * dt_s
+    t = np.arange(n, dtype=np.float64) * dt_s
     speeds = [float(np.linalg.norm(_slope(t, pos[i:i + n])[0])) for i in range(0, len(pos) - n + 1, max(1, n // 4))]
     tilt = np.array([max(abs(s.roll_rad), abs(s.pitch_rad)) for s in states])
-    return HoverNoise(tuple(float(r) for r in rms), float(np.sqrt(np.mean(np.square(speeds)))),  # type: ignore[arg-type]
+    return HoverNoise(vec3(rms), float(np.sqrt(np.mean(np.square(speeds)))),
                       float(np.sqrt(np.mean(tilt ** 2))), len(states), len(states) * dt_s)
