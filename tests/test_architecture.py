@@ -6,7 +6,7 @@
 - ilc_gcs/ imports sitl_plant only in ilc_gcs/runner/ (the in-process runner flies our plant in-process),
   and the ground station's flight path (ilc-gcs fly) loads neither sitl_plant nor numba;
 - ilc_gcs.learning imports no link, process or transport code (no pymavlink, no zenoh);
-- each module of protocol/ and sitl_plant/ opens with a docstring line saying what it is for;
+- each module of protocol/, sitl_plant/ and ilc_gcs/ opens with a docstring line saying what it is for;
 - every public module-level function and class has a docstring (as python-control checks);
 - no module is far over the 400-line guideline.
 """
@@ -84,7 +84,7 @@ def test_learning_library_is_plain(path):
     assert not bad, f"{path.name} imports {bad}"
 
 
-@pytest.mark.parametrize("path", [p for pkg in ("protocol", "sitl_plant") for p in _modules(pkg)],
+@pytest.mark.parametrize("path", [p for pkg in PACKAGES for p in _modules(pkg)],
                          ids=lambda p: str(p.relative_to(ROOT)))
 def test_each_module_says_what_it_is_for(path):
     doc = ast.get_docstring(ast.parse(path.read_text()))
