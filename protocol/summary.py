@@ -14,8 +14,8 @@ SUMMARY_FIELDS = ("k", "e_x_m", "e_y_m", "e_z_m", "phi_deg", "theta_deg", "psi_d
 
 
 @dataclass(frozen=True)
-class IterationSummary:
-    """Max |error| and max |angle| of one iteration, in the units of Table 5-1."""
+class TableRow:
+    """A row of Table 5-1: iteration k, max |error| per axis (m) and max |angle| per axis (deg)."""
 
     k: int
     e_x_m: float
@@ -24,6 +24,12 @@ class IterationSummary:
     phi_deg: float
     theta_deg: float
     psi_deg: float
+
+
+@dataclass(frozen=True)
+class IterationSummary(TableRow):
+    """Max |error| and max |angle| of one iteration (a Table 5-1 row), and how it was flown."""
+
     sim_time_s: float
     wall_time_s: float
     aborted: bool = False

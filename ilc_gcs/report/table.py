@@ -5,7 +5,7 @@ import math
 from dataclasses import dataclass
 from typing import Mapping, Sequence
 
-from protocol.summary import IterationSummary
+from protocol.summary import IterationSummary, TableRow
 
 #: (IterationSummary attribute, column title) in Table 5-1's order.
 TABLE_COLUMNS: tuple[tuple[str, str], ...] = (
@@ -20,16 +20,8 @@ FIELDS = tuple(f for f, _ in TABLE_COLUMNS)
 
 
 @dataclass(frozen=True)
-class ReferenceRow:
+class ReferenceRow(TableRow):
     """A published row (e.g. of Table 5-1): iteration k and the six maxima."""
-
-    k: int
-    e_x_m: float
-    e_y_m: float
-    e_z_m: float
-    phi_deg: float
-    theta_deg: float
-    psi_deg: float
 
     @classmethod
     def from_values(cls, k: int, values: Sequence[float]) -> "ReferenceRow":
