@@ -25,11 +25,14 @@ import os
 import re
 import select
 import socket
+import statistics
 import subprocess
 import sys
 import tempfile
 import time
+import timeit
 from dataclasses import dataclass
+from functools import partial
 from typing import Iterator
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -67,6 +70,7 @@ class RawClient:
         self.sock = sock if sock is not None else socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.addr = ("127.0.0.1", port)
         self.mav = mav if mav is not None else mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+        self.received = 0       # messages parsed
 
     def send_setpoint(self, thrust: float) -> None:
         msg = mavlink.MAVLink_set_attitude_target_message(0, 1, 1, 7, [1.0, 0.0, 0.0, 0.0], 0, 0, 0, thrust)
@@ -79,7 +83,9 @@ class RawClient:
             if not r:
                 continue
             data = self.sock.recv(4096)
-            for m in self.mav.parse_buffer(data) or []:
+            msgs = self.mav.parse_buffer(data) or []
+            self.received += len(msgs)
+            for m in msgs:
                 if m.get_type() == "ATTITUDE" and m.time_boot_ms > after_ms:
                     return int(m.time_boot_ms)
         raise TimeoutError("no ATTITUDE")
@@ -115,9 +121,9 @@ def _exchanges_per_s(c: "RawClient", n: int, thrust: float, warmup: int = WARMUP
     return n / (time.perf_counter() - t0)
 
 
-def lockstep(n: int, autopilot: str, extra: list[str], key: bytes | None = None) -> tuple[float, float]:
+def lockstep(n: int, autopilot: str, extra: list[str], key: bytes | None = None) -> tuple[float, float, float]:
     """Control steps per second of a setpoint -> ATTITUDE loop against the lockstep plant (signed with
-    ``key``), and the plant's CPU us per step in it."""
+    ``key``), the plant's CPU us per step in it, and the messages it sent per step."""
     args = ["--autopilot", autopilot, "--clock", "lockstep", *extra]
     with tempfile.TemporaryDirectory() as tmp:
         if key is not None:
@@ -133,7 +139,8 @@ def lockstep(n: int, autopilot: str, extra: list[str], key: bytes | None = None)
             assert plant.proc is not None
             before = process_cpu_s(plant.proc.pid)
             rate = _exchanges_per_s(c, n, 0.523, warmup=WARMUP_STEPS)
-            return rate, 1e6 * (process_cpu_s(plant.proc.pid) - before) / (n + WARMUP_STEPS)
+            steps = n + WARMUP_STEPS
+            return rate, 1e6 * (process_cpu_s(plant.proc.pid) - before) / steps, c.received / steps
 
 
 FLY_SPEED = re.compile(r"simulated ([0-9.]+) s in ([0-9.]+) s wall")
@@ -215,6 +222,41 @@ def cpu_hog(on: bool) -> Iterator[None]:
             hog.wait(timeout=5)
 
 
+def _pack_all(msgs: list, mav: object) -> None:
+    for x in msgs:
+        x.pack(mav)
+
+
+def _parse_all(frames: list[bytearray], mav: object) -> None:
+    for b in frames:
+        mav.signing.stream_timestamps.clear()     # each frame counts as new (no replay refusal)
+        mav.decode(b)
+
+
+def signing_cpu_us() -> tuple[float, float]:
+    """pymavlink's CPU per message for signing (pack) and for checking (parse), signed minus unsigned, from
+    timeit on ATTITUDE and LOCAL_POSITION_NED: a figure that the machine's load does not move."""
+    from pymavlink.dialects.v20 import common as m
+
+    def endpoint(key: bytes | None) -> object:
+        mav = m.MAVLink(None, srcSystem=1, srcComponent=1)
+        if key is not None:
+            mav.signing.secret_key, mav.signing.sign_outgoing, mav.signing.timestamp = key, True, 1
+        return mav
+
+    msgs = [m.MAVLink_attitude_message(1, .1, .2, .3, .01, .02, .03),
+            m.MAVLink_local_position_ned_message(1, 1.0, 2.0, 3.0, .1, .2, .3)]
+    out: dict[bool, tuple[float, float]] = {}
+    for signed in (False, True):
+        key = b"k" * 32 if signed else None
+        tx, rx = endpoint(key), endpoint(key)
+        frames = [bytearray(x.pack(tx)) for x in msgs]
+        pack_s = min(timeit.repeat(partial(_pack_all, msgs, tx), number=3000, repeat=5)) / 3000 / len(msgs)
+        parse_s = min(timeit.repeat(partial(_parse_all, frames, rx), number=3000, repeat=5)) / 3000 / len(msgs)
+        out[signed] = (pack_s, parse_s)
+    return 1e6 * (out[True][0] - out[False][0]), 1e6 * (out[True][1] - out[False][1])
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run both benchmarks and print the figures."""
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -222,6 +264,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--autopilot", default="px4", choices=("generic", "px4", "ardupilot"))
     p.add_argument("--rate-hz", type=float, default=100.0, help="plant control rate (real-time factor base)")
     p.add_argument("--fly-iterations", type=int, default=3, help="take-off iterations of the end-to-end run")
+    p.add_argument("--signing-rounds", type=int, default=3, help="signed/unsigned lockstep runs, alternating")
     p.add_argument("--minimal-streams", action="store_true",
                    help="stream only ATTITUDE (SR_* = 0 otherwise) to see the cost of the default streams")
     args = p.parse_args(argv)
@@ -232,7 +275,7 @@ def main(argv: list[str] | None = None) -> int:
         extra += ["--param", "SR_ATTITUDE=100"]
     pp = ping_pong(args.n)
     print(f"bare pymavlink ping-pong on loopback: {pp:8.0f} exchanges/s")
-    ls, plant_us = lockstep(args.n, args.autopilot, extra)
+    ls, plant_us, per_step = lockstep(args.n, args.autopilot, extra)
     print(f"lockstep plant ({args.autopilot}, {args.rate_hz:g} Hz control, 1 kHz physics): {ls:8.0f} steps/s "
           f"= {ls / args.rate_hz:.1f}x real time (target >= 30x); plant CPU {plant_us:.0f} us per step")
     print(f"ratio lockstep / ping-pong: {ls / pp:.2f}")
@@ -246,9 +289,22 @@ def main(argv: list[str] | None = None) -> int:
               f"ping-pong floor {floor:6.0f}/s; ratio {x * args.rate_hz / floor:.2f} "
               f"(targets: >= 0.60 quiet, >= x20 with the hog); CPU per step: ground station {run.gcs_cpu_us:.0f} us "
               f"and plant {run.plant_cpu_us:.0f} us (in its flight loop)")
-    signed, _ = lockstep(args.n, args.autopilot, extra, key=os.urandom(32))
+    # signed against unsigned, alternately (a shared machine drifts within a run): medians of each
+    runs: dict[bool, list[tuple[float, float, float]]] = {False: [], True: []}
+    for _ in range(args.signing_rounds):
+        for signed in (False, True):
+            runs[signed].append(lockstep(args.n, args.autopilot, extra, key=os.urandom(32) if signed else None))
+    (plain, plain_us), (signed, signed_us) = ((statistics.median(r for r, _, _ in runs[s]),
+                                                statistics.median(u for _, u, _ in runs[s])) for s in (False, True))
     print(f"lockstep plant with MAVLink 2 signing (required, both sides): {signed:8.0f} steps/s "
-          f"= {signed / args.rate_hz:.1f}x real time; signing costs {100 * (1 - signed / ls):.1f} % (target < 15 %)")
+          f"= {signed / args.rate_hz:.1f}x real time against {plain:.0f} unsigned (medians of {args.signing_rounds}, "
+          f"alternating); signing costs {100 * (1 - signed / plain):.1f} % of the speed (target < 15 %), "
+          f"plant CPU {signed_us:.0f} against {plain_us:.0f} us per step ({100 * (signed_us / plain_us - 1):+.1f} %)")
+    sign_us, check_us = signing_cpu_us()
+    per_step_us = per_step * sign_us + check_us          # it signs what it sends, checks the one setpoint
+    print(f"signing's own CPU (pymavlink, timeit): +{sign_us:.2f} us to sign and +{check_us:.2f} us to check a "
+          f"message; at {per_step:.1f} messages sent per lockstep step the plant spends {per_step_us:.1f} us per step "
+          f"on it, {100 * per_step_us / plain_us:.1f} % of its {plain_us:.0f} us")
     return 0
 
 
