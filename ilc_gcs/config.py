@@ -46,6 +46,8 @@ keys, wrong types and bad values are errors that name the file, section and key:
     velocity_noise_floor_m_s = 0.002
     accel_noise_m_s2 = 0.5    # unmodelled white acceleration (m/s^2)
     bias_walk_m_s2 = 0.1      # acceleration-bias change per control period (m/s^2)
+    velocity_from_position = ""  # axes ("x", "y", "z") whose velocity's slow part comes from the position
+    velocity_crossover_hz = 2.0  # ... below this (a complementary filter; the ardupilot profile: "z")
 
     [gains]                   # outer-loop gains on (x, y, z), sampled-link defaults (docs/gcs_gains.md)
     kp_xyz = [2.0, 2.0, 12.0]
@@ -140,7 +142,8 @@ SCHEMA: dict[str, dict[str, str]] = {
                 "repeat_tolerance": NUM, "repeat_cutoff_hz": NUM, "nonrepeating_schedule_s_max": NUM,
                 "nonrepeating_learning_gain": NUM},
     "estimation": {"kind": STR, "position_noise_m": NUM_AUTO, "velocity_noise_m_s": NUM_AUTO, "noise_floor_m": NUM,
-                   "velocity_noise_floor_m_s": NUM, "accel_noise_m_s2": NUM, "bias_walk_m_s2": NUM},
+                   "velocity_noise_floor_m_s": NUM, "accel_noise_m_s2": NUM, "bias_walk_m_s2": NUM,
+                   "velocity_from_position": STR, "velocity_crossover_hz": NUM},
     "gains": {"kp_xyz": VEC3, "kd_xyz": VEC3},
     "link": {"connect": STR, "vehicle": STR, "target_system": INT, "heartbeat_timeout_s": NUM, "loss_timeout_s": NUM,
              "request_timeout_s": NUM, "request_tries": INT},

@@ -26,6 +26,7 @@ from .noise import NoiseEstimate
 
 MIN_STD_P_M, MIN_STD_V_M_S = 1e-5, 1e-4
 PRIOR_SIGMAS = 4.0
+AXES = "xyz"               # thesis frame, Z up
 REGAIN_RATIO = 1.2         # recompute the gain when a noise level moves by more than this factor
 
 
@@ -39,6 +40,11 @@ class EstimatorSettings:
     measurements through.
     ``accel_noise_m_s2``: white acceleration the model does not explain (attitude-loop lag, mixer).
     ``bias_walk_m_s2``: how far the acceleration bias may move per control period.
+    ``velocity_from_position``: the axes (thesis "x", "y", "z") whose velocity's slow part comes from the
+    position instead of the reported velocity: v = v_reported + lowpass(dp/dt - v_reported) at
+    ``velocity_crossover_hz`` (a complementary filter; :class:`PositionVelocity`). ArduCopter's EKF reports
+    a vertical velocity 2-5 cm/s off the derivative of its own position while a climb decelerates, and the
+    learner then balanced Kp e against Kd de at e = -(Kd/Kp) de, 7-9 mm (docs/real_autopilots.md).
     """
 
     kind: str = "kalman"
@@ -48,10 +54,17 @@ class EstimatorSettings:
     velocity_noise_floor_m_s: float = 2e-3
     accel_noise_m_s2: float = 0.5
     bias_walk_m_s2: float = 0.1
+    velocity_from_position: str = ""
+    velocity_crossover_hz: float = 2.0
 
     def __post_init__(self) -> None:
         if self.kind not in ("kalman", "none"):
             raise ValueError(f"estimator kind must be 'kalman' or 'none', got {self.kind!r}")
+        axes = self.velocity_from_position
+        if any(c not in AXES for c in axes) or len(set(axes)) != len(axes):
+            raise ValueError(f"velocity_from_position takes axes from {AXES!r}, each once, got {axes!r}")
+        if not (math.isfinite(self.velocity_crossover_hz) and self.velocity_crossover_hz > 0):
+            raise ValueError(f"velocity_crossover_hz must be > 0, got {self.velocity_crossover_hz}")
         for name in ("noise_floor_m", "velocity_noise_floor_m_s", "accel_noise_m_s2", "bias_walk_m_s2"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
@@ -100,6 +113,35 @@ class AxisKalman:
         return float(self.x[0]), float(self.x[1])
 
 
+class PositionVelocity:
+    """Per chosen axis, the reported velocity with its slow part taken from the position: v + c, where c is
+    (p_n - p_n-1) / T - (v_n + v_n-1) / 2 low-passed (first order, ``crossover_hz``). Where the two agree
+    nothing changes; a reported velocity off the position's derivative for seconds is corrected, while the reported
+    velocity still carries everything faster than the crossover (no model, no lag added)."""
+
+    def __init__(self, axes: str, crossover_hz: float, dt_s: float) -> None:
+        self.idx = [AXES.index(c) for c in axes]
+        self.dt_s = dt_s
+        self.alpha = 1.0 - math.exp(-2.0 * math.pi * crossover_hz * dt_s)
+        self.reset()
+
+    def reset(self) -> None:
+        self._last_p: NDArray[np.float64] | None = None
+        self._last_v: NDArray[np.float64] | None = None
+        self._c = np.zeros(len(self.idx))
+
+    def apply(self, pos_m: NDArray[np.float64], vel_m_s: NDArray[np.float64]) -> NDArray[np.float64]:
+        if not self.idx:
+            return vel_m_s
+        p, v = pos_m[self.idx], vel_m_s[self.idx]
+        if self._last_p is not None and self._last_v is not None:   # the difference belongs mid-period
+            self._c += self.alpha * ((p - self._last_p) / self.dt_s - 0.5 * (v + self._last_v) - self._c)
+        self._last_p, self._last_v = p.copy(), v.copy()
+        out = vel_m_s.copy()
+        out[self.idx] = v + self._c
+        return out
+
+
 class StateEstimator:
     """Three :class:`AxisKalman` (x, y, z, thesis frame) with gains from the measured noise."""
 
@@ -110,6 +152,7 @@ class StateEstimator:
         self._a_prev = np.zeros(3)
         self._started = False
         self._prior: NDArray[np.float64] | None = None
+        self._pv = PositionVelocity(settings.velocity_from_position, settings.velocity_crossover_hz, dt_s)
 
     @property
     def filtering(self) -> bool:
@@ -151,10 +194,12 @@ class StateEstimator:
         self._started = False
         self._a_prev = np.zeros(3)
         self._prior = None if prior_pos_m is None else np.asarray(prior_pos_m, dtype=float)
+        self._pv.reset()
 
     def update(self, pos_m: NDArray[np.float64],
                vel_m_s: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Estimated (position, velocity) at this sample from the measured ones."""
+        vel_m_s = self._pv.apply(pos_m, vel_m_s)
         if self._axes is None:
             return pos_m, vel_m_s
         if not self._started:

@@ -9,7 +9,7 @@ learner's own defaults (it answers in a few ms; docs/gcs_gains.md).
 from __future__ import annotations
 
 from dataclasses import replace
-from typing import Callable
+from typing import Any, Callable
 
 from protocol.types import vec3
 
@@ -24,8 +24,11 @@ DEFAULT_KP_OVER_KD = 0.5
 # and position disagree by decimetres per second for seconds (its simulated GPS drifts, the EKF's position
 # follows it, its velocity does not): a Kalman filter that fuses them as one consistent state turned that
 # into thrust at 0 and 1 (take-off at x4: e_z 1.5-2.0 m in 3 of 10 iterations, xy: the height floor in
-# iteration 1); on the raw estimate 0.06-0.18 m (docs/real_autopilots.md). [estimation] kind wins.
-PROFILE_ESTIMATOR_KIND: dict[str, str] = {"px4": "none"}
+# iteration 1); on the raw estimate 0.06-0.18 m (docs/real_autopilots.md). ArduCopter's EKF reports a
+# vertical velocity 2-5 cm/s off the derivative of its own position while a climb decelerates, and the z
+# channel stalled at e = -(Kd/Kp) de, 7-9 mm: its z velocity comes from the position (session 4,
+# docs/real_autopilots.md). Any [estimation] key set in the config wins over these.
+PROFILE_ESTIMATOR: dict[str, dict[str, Any]] = {"px4": {"kind": "none"}, "ardupilot": {"velocity_from_position": "z"}}
 
 
 def default_response(profile_name: str) -> AttitudeResponse | None:
@@ -35,7 +38,7 @@ def default_response(profile_name: str) -> AttitudeResponse | None:
 
 def tune(lcfg: LearnerConfig, cfg: GcsConfig, response: AttitudeResponse,
          print_fn: Callable[[str], None] = print, profile_name: str | None = None) -> tuple[LearnerConfig, ChosenGains]:
-    """``lcfg`` with the gains chosen for ``response`` (and the online estimator of PROFILE_ESTIMATOR_KIND
+    """``lcfg`` with the gains chosen for ``response`` (and the online estimator settings of PROFILE_ESTIMATOR
     for ``profile_name``), except where the config file sets them."""
     chosen = choose_gains(response, lcfg.dt_s, cfg.get("learner", "phase_margin_deg", DEFAULT_PHASE_MARGIN_DEG),
                           cfg.get("learner", "kp_over_kd_xy", DEFAULT_KP_OVER_KD), base_leads=lcfg.leads)
@@ -45,9 +48,12 @@ def tune(lcfg: LearnerConfig, cfg: GcsConfig, response: AttitudeResponse,
     if not cfg.has("gains", "kd_xyz"):
         kd[0] = kd[1] = chosen.kd_xy
     out = replace(lcfg, gains=OuterGains(vec3(kp), vec3(kd)))
-    if profile_name in PROFILE_ESTIMATOR_KIND and not cfg.has("estimation", "kind"):
-        out = replace(out, estimation=replace(out.estimation, kind=PROFILE_ESTIMATOR_KIND[profile_name]))
-        print_fn(f"online estimator: {out.estimation.kind} (the {profile_name} profile's default)")
+    if profile_name in PROFILE_ESTIMATOR:
+        chosen_est = {k: v for k, v in PROFILE_ESTIMATOR[profile_name].items() if not cfg.has("estimation", k)}
+        if chosen_est:
+            out = replace(out, estimation=replace(out.estimation, **chosen_est))
+            said = ", ".join(v if k == "kind" else f"{k} = {v!r}" for k, v in chosen_est.items())
+            print_fn(f"online estimator: {said} (the {profile_name} profile's default)")
     if not cfg.has("learner", "schedule_s_max"):
         out = replace(out, schedule_s_max=chosen.schedule_s_max)
     if not cfg.has("learner", "qfilter_hz"):

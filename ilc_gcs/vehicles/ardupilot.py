@@ -75,8 +75,11 @@ class ArduPilotProfile(Px4Profile):
     setpoint_modes = frozenset({prof.COPTER_MODE_GUIDED_NOGPS})
     position_targets_if_capable = False     # GUIDED_NOGPS takes attitude targets only
     hover_noise_s = 0.0                     # its estimate holds within millimetres: the floors above
-    # vertical_floor_m = 0.002 started the take-off 1.5 mm from the target instead of 5.2 mm, but two of 13
-    # runs with it aborted on the height floor in a fly-back (none of 5 without; cause not established): off
+    # the 6 mm floor started every take-off 5.5 mm high (the fly-back comes from above and passes at the
+    # edge), and the learner kept feeding that unlearnable offset into u1(0) (9.3 -> 0 m/s^2 in 10 iterations).
+    # The height-floor aborts once seen with 2 mm were fly-backs flown on states 1-2 s old by a ground station
+    # behind the SITL (now skipped to the newest: hold.catching_up); session 4, docs/real_autopilots.md
+    vertical_floor_m = 0.002
 
     def __init__(self, settle: SettleCriterion | None = None, hold_gains: HoldGains = HoldGains(),
                  readiness: ReadinessOptions = ReadinessOptions(),

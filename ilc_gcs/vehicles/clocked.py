@@ -63,6 +63,12 @@ class VehicleClockStepper:
         # the most the vehicle's clock was ahead of the sample a setpoint was for, since the last anchor (ms):
         # a SITL catching up after a CPU stall flies that long on the previous setpoint
         self.max_behind_ms = 0.0
+        # catch_up_ms (set while flying back or hovering, not in an iteration): when the vehicle's clock is
+        # more than this ahead of the next sample, skip to its newest state instead of replaying the history
+        # (a ground station that fell behind a SITL at x5 flew a fly-back on states 1-2 s old and put
+        # ArduCopter into the ground at 2.3 m/s, session 4); ``skips`` counts the jumps
+        self.catch_up_ms: float | None = None
+        self.skips = 0
 
     # ----- receiving -----
     def _record(self, msg: Any) -> None:
@@ -176,6 +182,13 @@ class VehicleClockStepper:
         self.steps += 1
         self._n += 1
         target = self._anchor_ms + self._n * self.dt_ms
+        if self.catch_up_ms is not None:
+            self._drain()
+            newest = max(self._att[-1][0] if self._att else -1, self._pos[-1][0] if self._pos else -1)
+            if newest > target + self.catch_up_ms:
+                self._anchor_ms += newest - target
+                target = float(newest)
+                self.skips += 1
         tol = self.dt_ms    # vehicles on their own tick (PX4 SIH: 4 ms grid, 8-16 ms apart) rarely stamp t exactly
         # wait as long as the vehicle's clock has not passed the stamp: a SITL that stalls (a busy machine, a
         # speedup it cannot keep) has not used that time either; bounded by state_timeout_s of wall time

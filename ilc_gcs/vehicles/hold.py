@@ -17,8 +17,9 @@ from __future__ import annotations
 
 import math
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, Iterator
 
 import numpy as np
 from numpy.typing import NDArray
@@ -28,7 +29,10 @@ from protocol.types import VehicleState
 
 from ..link import LinkError, Stepper
 from .base import SettleCriterion, ThrustModel
+from .clocked import VehicleClockStepper
 from .settle import SettleJudge
+
+FLYBACK_MAX_LAG_S = 0.1   # a fly-back or hover flies at most this long (vehicle time) on a stale state
 
 
 @dataclass(frozen=True)
@@ -104,15 +108,33 @@ def hold_command(state: VehicleState, target_ned_m: NDArray[np.float64], yaw_rad
     return roll, pitch, thrust
 
 
+@contextmanager
+def catching_up(stepper: Stepper, max_lag_s: float = FLYBACK_MAX_LAG_S) -> Iterator[None]:
+    """While flying back or hovering (no learning, so the sample grid does not matter): on a vehicle-clocked
+    stepper, skip to the vehicle's newest state whenever its clock is more than ``max_lag_s`` ahead of the
+    next sample, instead of replaying older states (clocked.py ``catch_up_ms``). Restored on exit."""
+    if not isinstance(stepper, VehicleClockStepper):
+        yield
+        return
+    before = stepper.catch_up_ms
+    stepper.catch_up_ms = max_lag_s * 1e3
+    try:
+        yield
+    finally:
+        stepper.catch_up_ms = before
+
+
 def hold_at(stepper: Stepper, thrust: ThrustModel, target_ned_m: NDArray[np.float64], yaw_rad: float,
             duration_s: float, gains: HoldGains = HoldGains()) -> VehicleState:
     """Hold a position for duration_s of control periods."""
     state = stepper.current()
     integral = np.zeros(3)
     ff = RateFeedforward(stepper.dt_s, gains.rate_feedforward)
-    for _ in range(max(1, int(round(duration_s / stepper.dt_s)))):
-        roll, pitch, a = hold_command(state, target_ned_m, yaw_rad, gains, thrust.gravity_m_s2, integral, stepper.dt_s)
-        state = stepper.step(roll, pitch, yaw_rad, ff.rates(roll, pitch), thrust.normalized(a))
+    with catching_up(stepper):
+        for _ in range(max(1, int(round(duration_s / stepper.dt_s)))):
+            roll, pitch, a = hold_command(state, target_ned_m, yaw_rad, gains, thrust.gravity_m_s2, integral,
+                                          stepper.dt_s)
+            state = stepper.step(roll, pitch, yaw_rad, ff.rates(roll, pitch), thrust.normalized(a))
     return state
 
 
@@ -135,7 +157,10 @@ def settle_by(stepper: Stepper, target_ned_m: NDArray[np.float64], criterion: Se
             break
         if on_window is not None and judge.last is not None and i % judge.n == 0:
             on_window(judge)
+        skips = stepper.skips if isinstance(stepper, VehicleClockStepper) else 0
         state = step_toward(state)
+        if isinstance(stepper, VehicleClockStepper) and stepper.skips != skips:
+            judge.window.clear()            # the window's samples are one period apart: start it again
     raise LinkError(f"did not settle at the initial state {np.round(target, 3).tolist()} (NED) within "
                     f"{criterion.timeout_s:g} s: {judge.failure()} (criterion: {criterion.describe()})")
 
@@ -150,4 +175,5 @@ def fly_back(stepper: Stepper, thrust: ThrustModel, target_ned_m: NDArray[np.flo
     def toward(state: VehicleState) -> VehicleState:
         roll, pitch, a = hold_command(state, target_ned_m, yaw_rad, gains, thrust.gravity_m_s2, integral, stepper.dt_s)
         return stepper.step(roll, pitch, yaw_rad, ff.rates(roll, pitch), thrust.normalized(a))
-    return settle_by(stepper, target_ned_m, criterion, toward, on_window)
+    with catching_up(stepper):
+        return settle_by(stepper, target_ned_m, criterion, toward, on_window)
