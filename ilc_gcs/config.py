@@ -47,7 +47,7 @@ keys, wrong types and bad values are errors that name the file, section and key:
     accel_noise_m_s2 = 0.5    # unmodelled white acceleration (m/s^2)
     bias_walk_m_s2 = 0.1      # acceleration-bias change per control period (m/s^2)
     velocity_from_position = ""  # axes ("x", "y", "z") whose velocity's slow part comes from the position
-    velocity_crossover_hz = 2.0  # ... below this (a complementary filter; the ardupilot profile: "z")
+    velocity_crossover_hz = 5.0  # ... below this, or [x, y, z] (a complementary filter; ardupilot: "xyz", [2, 2, 5])
 
     [gains]                   # outer-loop gains on (x, y, z), sampled-link defaults (docs/gcs_gains.md)
     kp_xyz = [2.0, 2.0, 12.0]
@@ -129,6 +129,7 @@ class ConfigError(ValueError):
 
 NUM, INT, STR, BOOL, VEC3 = "number", "integer", "string", "boolean", "list of 3 numbers"
 NUM_AUTO = "number >= 0 or \"auto\""
+NUM_OR_VEC3 = "number or list of 3 numbers"
 LEADS = "integer or list of 5 integers"
 SCHEMA: dict[str, dict[str, str]] = {
     "mission": {"name": STR, "file": STR, "origin_up_m": "number or \"auto\"", "segment": "segments", "yaw_rad": NUM},
@@ -143,7 +144,7 @@ SCHEMA: dict[str, dict[str, str]] = {
                 "nonrepeating_learning_gain": NUM},
     "estimation": {"kind": STR, "position_noise_m": NUM_AUTO, "velocity_noise_m_s": NUM_AUTO, "noise_floor_m": NUM,
                    "velocity_noise_floor_m_s": NUM, "accel_noise_m_s2": NUM, "bias_walk_m_s2": NUM,
-                   "velocity_from_position": STR, "velocity_crossover_hz": NUM},
+                   "velocity_from_position": STR, "velocity_crossover_hz": NUM_OR_VEC3},
     "gains": {"kp_xyz": VEC3, "kd_xyz": VEC3},
     "link": {"connect": STR, "vehicle": STR, "target_system": INT, "heartbeat_timeout_s": NUM, "loss_timeout_s": NUM,
              "request_timeout_s": NUM, "request_tries": INT},
@@ -211,6 +212,10 @@ def _check(path: Path, section: str, key: str, kind: str, value: Any) -> Any:
         if not isinstance(value, bool):
             raise ConfigError(f"{where} must be true or false, got {value!r}")
         return value
+    if kind == NUM_OR_VEC3:
+        if is_num and math.isfinite(value):
+            return float(value)
+        kind = VEC3
     if kind == VEC3:
         ok = isinstance(value, list) and len(value) == 3 and all(
             isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v >= 0 for v in value)

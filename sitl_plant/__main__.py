@@ -111,6 +111,8 @@ def config_from_args(args: argparse.Namespace) -> PlantConfig:
     noisy = args.noise or any(v is not None for v in (args.noise_pos_m, args.noise_att_rad, args.noise_vel_m_s))
     if args.calibrated and args.noise_pos_m is None and cal.position_noise_m > 0:
         args.noise_pos_m, noisy = cal.position_noise_m, True
+    if args.calibrated and args.noise_att_rad is None and cal.attitude_noise_rad > 0:
+        args.noise_att_rad = cal.attitude_noise_rad
     pos = args.noise_pos_m if args.noise_pos_m is not None else (DEFAULT_NOISE_POS_M if noisy else 0.0)
     att = args.noise_att_rad if args.noise_att_rad is not None else (DEFAULT_NOISE_ATT_RAD if noisy else 0.0)
     return PlantConfig(

@@ -87,18 +87,21 @@ class Calibration:
     """What a real autopilot of this personality adds to our plant (``--calibrated``), measured on the
     SITLs in ../shared/sitl (docs/real_autopilots.md): attitude command delay and first-order bandwidth
     (beyond our inner loop's own ~4 ms; scripts/identify_attitude.py), the EKF's velocity bias at rest
-    (N, E, D) and position noise (sd, m)."""
+    (N, E, D), and the white noise of its reported position (sd, m) and attitude (sd, rad)."""
 
     attitude_delay_s: float = 0.0
     attitude_bandwidth_rad_s: float = 0.0
     velocity_bias_ned_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
     position_noise_m: float = 0.0
+    attitude_noise_rad: float = 0.0
 
 
 CALIBRATIONS: dict[str, Calibration] = {
     "generic": Calibration(),
-    # identified: ArduCopter 48 ms / 6.5 rad/s, our plant (ardupilot personality) 10 ms / fast: +38 ms
-    "ardupilot": Calibration(0.038, 6.5, (-0.014, 0.013, 0.009), 0.0005),
+    # identified: ArduCopter 48 ms / 6.5 rad/s, our plant (ardupilot personality) 10 ms / fast: +38 ms. Its
+    # LOCAL_POSITION_NED and ATTITUDE are smooth (EKF outputs): the white part (sd of second differences / sqrt 6)
+    # in hover is 0.03-0.045 mm and 0.0015 deg (session 4; the 0.5 mm used before was its slow wander at rest)
+    "ardupilot": Calibration(0.038, 6.5, (-0.014, 0.013, 0.009), 0.00004, 0.000026),
     # identified: PX4 SIH 115 ms / 5.8 rad/s; its estimate noise sd 2-5 cm at rest
     "px4": Calibration(0.105, 5.8, (0.0, 0.0, 0.0), 0.03),
 }

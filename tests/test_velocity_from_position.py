@@ -32,7 +32,7 @@ def test_a_slow_velocity_error_is_taken_out_on_the_chosen_axis_only() -> None:
     t = np.arange(0, 5.0, DT_S)
     bump = -0.04 * np.exp(-((t - 2.8) / 0.5) ** 2)       # what ArduCopter's EKF does while the climb decelerates
     err = run(EstimatorSettings(velocity_from_position="z"), bump)
-    assert np.max(np.abs(err[:, 2])) < 0.25 * np.max(np.abs(bump))
+    assert np.max(np.abs(err[:, 2])) < 0.1 * np.max(np.abs(bump))            # 5.5 % at the default 5 Hz
     raw = run(EstimatorSettings(), bump)
     assert np.max(np.abs(raw[:, 2] - bump)) < 1e-12          # default: the reported velocity as it is
 
@@ -50,3 +50,16 @@ def test_bad_axes_are_refused(bad: str) -> None:
         EstimatorSettings(velocity_from_position=bad)
     with pytest.raises(ValueError, match="velocity_crossover_hz"):
         EstimatorSettings(velocity_crossover_hz=0.0)
+
+
+def test_crossover_per_axis_and_from_the_config(tmp_path) -> None:
+    s = EstimatorSettings(velocity_from_position="xyz", velocity_crossover_hz=(2.0, 2.0, 5.0))
+    assert s.crossovers_hz == (2.0, 2.0, 5.0) and s.velocity_axes == "xyz"
+    assert EstimatorSettings(velocity_from_position="none").velocity_axes == ""
+    with pytest.raises(ValueError, match="velocity_crossover_hz"):
+        EstimatorSettings(velocity_crossover_hz=(2.0, -1.0, 5.0))
+    from ilc_gcs.config import estimation_settings, load_config
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('[estimation]\nvelocity_from_position = "z"\nvelocity_crossover_hz = [1, 2, 3]\n')
+    est = estimation_settings(load_config(cfg))
+    assert est.velocity_axes == "z" and est.crossovers_hz == (1.0, 2.0, 3.0)

@@ -40,11 +40,12 @@ class EstimatorSettings:
     measurements through.
     ``accel_noise_m_s2``: white acceleration the model does not explain (attitude-loop lag, mixer).
     ``bias_walk_m_s2``: how far the acceleration bias may move per control period.
-    ``velocity_from_position``: the axes (thesis "x", "y", "z") whose velocity's slow part comes from the
-    position instead of the reported velocity: v = v_reported + lowpass(dp/dt - v_reported) at
-    ``velocity_crossover_hz`` (a complementary filter; :class:`PositionVelocity`). ArduCopter's EKF reports
-    a vertical velocity 2-5 cm/s off the derivative of its own position while a climb decelerates, and the
-    learner then balanced Kp e against Kd de at e = -(Kd/Kp) de, 7-9 mm (docs/real_autopilots.md).
+    ``velocity_from_position``: the axes (thesis "x", "y", "z"; "" or "none": none) whose velocity's slow
+    part comes from the position instead of the reported velocity: v = v_reported + lowpass(dp/dt -
+    v_reported) at ``velocity_crossover_hz`` (one number, or x, y, z; a complementary filter:
+    :class:`PositionVelocity`). ArduCopter's EKF reports a vertical velocity 2.5-5.5 cm/s off the
+    derivative of its own position while a climb decelerates, and the learner then balanced Kp e
+    against Kd de at e = -(Kd/Kp) de, 7-9 mm (docs/real_autopilots.md).
     """
 
     kind: str = "kalman"
@@ -55,16 +56,32 @@ class EstimatorSettings:
     accel_noise_m_s2: float = 0.5
     bias_walk_m_s2: float = 0.1
     velocity_from_position: str = ""
-    velocity_crossover_hz: float = 2.0
+    velocity_crossover_hz: float | tuple[float, float, float] = 5.0
+
+    @property
+    def velocity_axes(self) -> str:
+        """The axes of velocity_from_position ("none": none)."""
+        return "" if self.velocity_from_position == "none" else self.velocity_from_position
+
+    @property
+    def crossovers_hz(self) -> tuple[float, float, float]:
+        """velocity_crossover_hz per axis (x, y, z)."""
+        f = self.velocity_crossover_hz
+        if isinstance(f, (int, float)):
+            return (float(f),) * 3
+        if len(f) != 3:
+            raise ValueError(f"velocity_crossover_hz must be one number or three (x, y, z), got {f!r}")
+        return (float(f[0]), float(f[1]), float(f[2]))
 
     def __post_init__(self) -> None:
         if self.kind not in ("kalman", "none"):
             raise ValueError(f"estimator kind must be 'kalman' or 'none', got {self.kind!r}")
-        axes = self.velocity_from_position
+        axes = "" if self.velocity_from_position == "none" else self.velocity_from_position
         if any(c not in AXES for c in axes) or len(set(axes)) != len(axes):
             raise ValueError(f"velocity_from_position takes axes from {AXES!r}, each once, got {axes!r}")
-        if not (math.isfinite(self.velocity_crossover_hz) and self.velocity_crossover_hz > 0):
-            raise ValueError(f"velocity_crossover_hz must be > 0, got {self.velocity_crossover_hz}")
+        if not all(math.isfinite(f) and f > 0 for f in self.crossovers_hz):
+            raise ValueError(f"velocity_crossover_hz must be > 0 (one number or x, y, z), "
+                             f"got {self.velocity_crossover_hz}")
         for name in ("noise_floor_m", "velocity_noise_floor_m_s", "accel_noise_m_s2", "bias_walk_m_s2"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
@@ -115,14 +132,14 @@ class AxisKalman:
 
 class PositionVelocity:
     """Per chosen axis, the reported velocity with its slow part taken from the position: v + c, where c is
-    (p_n - p_n-1) / T - (v_n + v_n-1) / 2 low-passed (first order, ``crossover_hz``). Where the two agree
+    (p_n - p_n-1) / T - (v_n + v_n-1) / 2 low-passed (first order, per axis at ``crossovers_hz``). Where the two agree
     nothing changes; a reported velocity off the position's derivative for seconds is corrected, while the reported
     velocity still carries everything faster than the crossover (no model, no lag added)."""
 
-    def __init__(self, axes: str, crossover_hz: float, dt_s: float) -> None:
+    def __init__(self, axes: str, crossovers_hz: tuple[float, float, float], dt_s: float) -> None:
         self.idx = [AXES.index(c) for c in axes]
         self.dt_s = dt_s
-        self.alpha = 1.0 - math.exp(-2.0 * math.pi * crossover_hz * dt_s)
+        self.alpha = np.array([1.0 - math.exp(-2.0 * math.pi * crossovers_hz[i] * dt_s) for i in self.idx])
         self.reset()
 
     def reset(self) -> None:
@@ -152,7 +169,7 @@ class StateEstimator:
         self._a_prev = np.zeros(3)
         self._started = False
         self._prior: NDArray[np.float64] | None = None
-        self._pv = PositionVelocity(settings.velocity_from_position, settings.velocity_crossover_hz, dt_s)
+        self._pv = PositionVelocity(settings.velocity_axes, settings.crossovers_hz, dt_s)
 
     @property
     def filtering(self) -> bool:

@@ -126,6 +126,11 @@ class FlyRunner:
             state = stepper.step(target.roll_rad, target.pitch_rad, target.yaw_rad,
                                  (target.roll_rate_rad_s, target.pitch_rate_rad_s, target.yaw_rate_rad_s),
                                  thrust.normalized(target.specific_thrust_m_s2))
+            if isinstance(stepper, VehicleClockStepper) and stepper.max_behind_ms > self.safety.max_behind_s * 1e3:
+                # it will be flown again, not learned from: stop now rather than fly the rest on stale states
+                # (the z loop, Kp_z g 118 1/s^2, answered such a backlog with thrust 0 and 1: ArduCopter and
+                # the calibrated plant at x5, session 4); the fly-back skips to the newest state
+                return i + 1
         return len(learner.grid_t_s)
 
     def _aborted_summary(self, k: int, rec: NDArray[np.float64], n: int, wall_s: float,

@@ -26,9 +26,11 @@ DEFAULT_KP_OVER_KD = 0.5
 # into thrust at 0 and 1 (take-off at x4: e_z 1.5-2.0 m in 3 of 10 iterations, xy: the height floor in
 # iteration 1); on the raw estimate 0.06-0.18 m (docs/real_autopilots.md). ArduCopter's EKF reports a
 # vertical velocity 2-5 cm/s off the derivative of its own position while a climb decelerates, and the z
-# channel stalled at e = -(Kd/Kp) de, 7-9 mm: its z velocity comes from the position (session 4,
-# docs/real_autopilots.md). Any [estimation] key set in the config wins over these.
-PROFILE_ESTIMATOR: dict[str, dict[str, Any]] = {"px4": {"kind": "none"}, "ardupilot": {"velocity_from_position": "z"}}
+# channel stalled at e = -(Kd/Kp) de, 7-9 mm; horizontally its velocity bias (1-2 cm/s) alternated from
+# settle to settle and the x error with it (2-11 mm): below 2 Hz its velocity comes from the position on all
+# three axes (session 4, docs/real_autopilots.md). Any [estimation] key set in the config wins over these.
+PROFILE_ESTIMATOR: dict[str, dict[str, Any]] = {"px4": {"kind": "none"}, "ardupilot": {"velocity_from_position": "xyz",
+                                                                  "velocity_crossover_hz": (2.0, 2.0, 5.0)}}
 
 
 def default_response(profile_name: str) -> AttitudeResponse | None:

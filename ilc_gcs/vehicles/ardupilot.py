@@ -68,9 +68,10 @@ class ArduPilotProfile(Px4Profile):
     """An ArduCopter vehicle: same fly-back and hold as PX4, its own modes and thrust semantics."""
 
     name = "ardupilot"
-    # its EKF holds within 0.5 mm at rest (detrended), but wanders by about 5 mm in hover (measured after the
-    # xy mission: the best 0.5 s window in 30 s was 5.8/5.0 mm off); 1.4-1.7 cm/s velocity bias (removed)
-    default_settle = SettleCriterion(position_tol_m=0.006, timeout_s=45.0)
+    # its EKF holds within 0.5 mm at rest (detrended); 1.4-1.7 cm/s velocity bias (removed). Session 3 saw it
+    # wander by about 5 mm in hover and chose 6 mm; with the fly-back on fresh states and the velocity's slow
+    # part from the position (session 4) the 3 mm default settles: take-off, xy, landing x5, no timeout
+    default_settle = SettleCriterion(position_tol_m=0.003, timeout_s=45.0)
     velocity_bias_tau_s = None              # a steady bias: the settle windows' estimate is enough
     setpoint_modes = frozenset({prof.COPTER_MODE_GUIDED_NOGPS})
     position_targets_if_capable = False     # GUIDED_NOGPS takes attitude targets only
