@@ -16,6 +16,10 @@ process-wide environment switch or on import order.
   packet at the end is dropped with its datagram, with no parser state carried to the next one.
   pymavlink's byte-stream parser (kept for TCP and serial) took 29 us for a lockstep answer of four
   messages, this 22 us (timeit, best of 7, loaded machine).
+- Only what is used: :meth:`Endpoint.accept_only` names the message ids the receiver reads (HEARTBEAT
+  always, for the binding); a packet of any other id is dropped by its header's msgid, before it is
+  decoded and before its signature is checked (a message dropped unread needs neither), and counted
+  in :attr:`Endpoint.unread`. With a tlog every packet is decoded, so that the tlog stays complete.
 - Signing: protocol.signing.SigningGuard sets it up with mavutil's ``setup_signing`` and checks
   every signed frame through :meth:`Parser.check_signature`.
 - tlog: :class:`TlogWriter`, both directions, in mavutil's record format (big-endian Unix time in
@@ -38,7 +42,7 @@ from protocol.lockstep import wait_readable
 from protocol.peer_binding import PeerBinding, PeerWriter, StreamPeer, recv_datagram, resolve_address
 
 __all__ = ["MAX_DATAGRAM_BYTES", "MAVError", "Endpoint", "Parser", "PeerRule", "TlogWriter", "Writer",
-           "datagram_packets", "mavlink"]
+           "datagram_packets", "mavlink", "packet_msgid"]
 
 MAVError = mavlink.MAVError
 MARKER_V1, MARKER_V2 = mavlink.PROTOCOL_MARKER_V1, mavlink.PROTOCOL_MARKER_V2
@@ -84,6 +88,13 @@ def datagram_packets(data: bytes) -> list[bytearray]:
         out.append(buf[i:i + size])
         i += size
     return out
+
+
+def packet_msgid(packet: bytearray) -> int:
+    """The message id in a whole packet's header (MAVLink 2: 24 bits at bytes 7-9; MAVLink 1: byte 5)."""
+    if packet[0] == MARKER_V2:
+        return packet[7] | packet[8] << 8 | packet[9] << 16
+    return packet[5]
 
 
 class TlogWriter:
@@ -178,6 +189,8 @@ class Endpoint:
         if signing is not None:
             signing.install(self.conn, link_id)
         self._rx = self._parser()
+        self._accept: frozenset[int] | None = None
+        self.unread = 0                         # packets dropped by msgid, unread (accept_only)
         self._datagram_fds = [self.conn.port.fileno()] if self.datagrams else None   # never changes
         if isinstance(self.conn, mavutil.mavtcpin):
             self.binding = PeerBinding(conn_str, peer.kind, peer.hold_s, peer.is_peer_heartbeat, log)
@@ -197,6 +210,15 @@ class Endpoint:
         if self.signing is not None:
             rx.signature_check = self.signing.check_signature
         return rx
+
+    def accept_only(self, msg_ids: frozenset[int] | None) -> None:
+        """Decode only packets of these message ids (and HEARTBEAT, which binds the link); None: all.
+        Ignored while a tlog records (it keeps every packet). Datagram links only: a stream's bytes go
+        through pymavlink's own parser."""
+        if msg_ids is None or self.tlog is not None:
+            self._accept = None
+        else:
+            self._accept = frozenset(msg_ids) | {mavlink.MAVLINK_MSG_ID_HEARTBEAT}
 
     # ----- sending -----
     def send(self, msg: Any) -> None:
@@ -281,12 +303,17 @@ class Endpoint:
             return []
 
     def _parse_datagram(self, data: bytes) -> list[Any]:
-        """The packets of one datagram, decoded; one that fails (CRC, signature, flags) is skipped."""
+        """The packets of one datagram, decoded; one that fails (CRC, signature, flags) is skipped, one
+        of an id not accepted (accept_only) is dropped unread."""
         rx = self._rx
+        accept = self._accept
         msgs = []
         for packet in datagram_packets(data):
             if packet[0] == MARKER_V2 and packet[2] & ~IFLAG_SIGNED:
                 continue                        # an incompatibility flag we do not know: not ours to read
+            if accept is not None and packet_msgid(packet) not in accept:
+                self.unread += 1
+                continue
             try:
                 msgs.append(rx.decode(packet))
             except MAVError:

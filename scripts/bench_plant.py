@@ -4,7 +4,8 @@ Prints, in one run:
 1. the bare pymavlink ping-pong rate: a SET_ATTITUDE_TARGET out, an ATTITUDE back, between two
    processes on 127.0.0.1 (exchanges/s): the ceiling for any lockstep loop in Python;
 2. the lockstep control steps/s of a minimal setpoint loop against a real sitl-plant process
-   (one SET_ATTITUDE_TARGET, wait for the ATTITUDE of the new step), the real-time factor
+   (one SET_ATTITUDE_TARGET, wait for the ATTITUDE of the new step; the client decodes only the
+   ATTITUDE, as protocol.mavlink_io's ``accept_only`` reads a datagram), the real-time factor
    at the control rate, and the plant's CPU per step in it;
 3. the ratio of the two;
 4. the end-to-end lockstep speed of ``ilc-gcs fly`` (the demo's take-off, SPD, eq. 5.2) against a
@@ -15,7 +16,9 @@ Prints, in one run:
    Load on the machine affects CPU per step less than wall speed;
 5. items 1 and 4 again with one CPU hog (``python -c 'while 1: pass'``) running, as on a busy machine;
 6. the lockstep steps/s again with MAVLink 2 signing on both sides (``--signing-key`` on the plant
-   with ``--require-signing``, the client signing with pymavlink), and what signing costs.
+   with ``--require-signing``, the client signing with pymavlink and checking the signature of the
+   ATTITUDE it reads), and what signing costs: in speed, and in both sides' CPU per step (the
+   client's process time and the plant's), which a loaded machine moves less.
 """
 from __future__ import annotations
 
@@ -33,11 +36,12 @@ import time
 import timeit
 from dataclasses import dataclass
 from functools import partial
-from typing import Iterator
+from typing import Callable, Iterator
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from protocol import mavlink_profile as prof
+from protocol.mavlink_io import datagram_packets, packet_msgid
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests"))
 from plant_process import PlantProcess, free_udp_port  # noqa: E402
@@ -64,13 +68,31 @@ while True:
 
 
 class RawClient:
-    """A minimal GCS socket: pack with pymavlink, parse with mav.parse_buffer."""
+    """A minimal GCS socket: pack with pymavlink, parse with mav.parse_buffer; or, given ``used`` message
+    ids, as the ground station's endpoint reads a datagram (protocol.mavlink_io): framed by length, and
+    only the packets of those ids decoded (CRC, signature check, payload: pymavlink's ``decode``)."""
 
-    def __init__(self, port: int, sock: socket.socket | None = None, mav: object | None = None) -> None:
+    def __init__(self, port: int, sock: socket.socket | None = None, mav: object | None = None,
+                 used: frozenset[int] | None = None) -> None:
         self.sock = sock if sock is not None else socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.addr = ("127.0.0.1", port)
         self.mav = mav if mav is not None else mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
-        self.received = 0       # messages parsed
+        self.used = used
+        self.received = 0       # messages received (parsed, or dropped unread by msgid)
+
+    def _messages(self, data: bytes) -> list:
+        if self.used is None:
+            msgs = self.mav.parse_buffer(data) or []
+            self.received += len(msgs)
+            return msgs
+        packets = datagram_packets(data)
+        self.received += len(packets)
+        out = []
+        for p in packets:
+            if packet_msgid(p) in self.used:
+                with contextlib.suppress(mavlink.MAVError):
+                    out.append(self.mav.decode(p))
+        return out
 
     def send_setpoint(self, thrust: float) -> None:
         msg = mavlink.MAVLink_set_attitude_target_message(0, 1, 1, 7, [1.0, 0.0, 0.0, 0.0], 0, 0, 0, thrust)
@@ -82,10 +104,7 @@ class RawClient:
             r, _, _ = select.select([self.sock], [], [], 0.1)
             if not r:
                 continue
-            data = self.sock.recv(4096)
-            msgs = self.mav.parse_buffer(data) or []
-            self.received += len(msgs)
-            for m in msgs:
+            for m in self._messages(self.sock.recv(4096)):
                 if m.get_type() == "ATTITUDE" and m.time_boot_ms > after_ms:
                     return int(m.time_boot_ms)
         raise TimeoutError("no ATTITUDE")
@@ -121,9 +140,24 @@ def _exchanges_per_s(c: "RawClient", n: int, thrust: float, warmup: int = WARMUP
     return n / (time.perf_counter() - t0)
 
 
-def lockstep(n: int, autopilot: str, extra: list[str], key: bytes | None = None) -> tuple[float, float, float]:
+@dataclass(frozen=True)
+class LockstepRun:
+    """One minimal setpoint -> ATTITUDE loop against a lockstep plant process."""
+
+    steps_per_s: float
+    plant_cpu_us: float         # the plant's CPU per step (/proc/PID/stat, 10 ms ticks)
+    client_cpu_us: float        # the client's (this process's time.process_time) per step
+    messages_per_step: float    # what the plant sent per step
+
+    @property
+    def cpu_us(self) -> float:
+        """Both sides' CPU per step: what the loop costs whatever else runs on the machine."""
+        return self.plant_cpu_us + self.client_cpu_us
+
+
+def lockstep(n: int, autopilot: str, extra: list[str], key: bytes | None = None) -> LockstepRun:
     """Control steps per second of a setpoint -> ATTITUDE loop against the lockstep plant (signed with
-    ``key``), the plant's CPU us per step in it, and the messages it sent per step."""
+    ``key``), each side's CPU us per step in it, and the messages the plant sent per step."""
     args = ["--autopilot", autopilot, "--clock", "lockstep", *extra]
     with tempfile.TemporaryDirectory() as tmp:
         if key is not None:
@@ -133,14 +167,16 @@ def lockstep(n: int, autopilot: str, extra: list[str], key: bytes | None = None)
             args += ["--signing-key", key_file, "--require-signing"]
         with PlantProcess(args, signing_key=key) as plant:
             plant.command(prof.CMD_ITERATION_RESET, 0, 0, -10, 0, 1)
-            # the plant is bound to this socket (docs/links.md): time the loop on it, with its parser
-            c = RawClient(plant.port, plant.conn.port, plant.conn.mav)
+            # the plant is bound to this socket (docs/links.md): time the loop on it, with its parser (and
+            # signing state), reading only the ATTITUDE it waits for, as the ground station's endpoint would
+            c = RawClient(plant.port, plant.conn.port, plant.conn.mav, frozenset({mavlink.MAVLINK_MSG_ID_ATTITUDE}))
             plant.drain()
             assert plant.proc is not None
-            before = process_cpu_s(plant.proc.pid)
+            before, client0 = process_cpu_s(plant.proc.pid), time.process_time()
             rate = _exchanges_per_s(c, n, 0.523, warmup=WARMUP_STEPS)
             steps = n + WARMUP_STEPS
-            return rate, 1e6 * (process_cpu_s(plant.proc.pid) - before) / steps, c.received / steps
+            return LockstepRun(rate, 1e6 * (process_cpu_s(plant.proc.pid) - before) / steps,
+                               1e6 * (time.process_time() - client0) / steps, c.received / steps)
 
 
 FLY_SPEED = re.compile(r"simulated ([0-9.]+) s in ([0-9.]+) s wall")
@@ -275,7 +311,8 @@ def main(argv: list[str] | None = None) -> int:
         extra += ["--param", "SR_ATTITUDE=100"]
     pp = ping_pong(args.n)
     print(f"bare pymavlink ping-pong on loopback: {pp:8.0f} exchanges/s")
-    ls, plant_us, per_step = lockstep(args.n, args.autopilot, extra)
+    base = lockstep(args.n, args.autopilot, extra)
+    ls, plant_us = base.steps_per_s, base.plant_cpu_us
     print(f"lockstep plant ({args.autopilot}, {args.rate_hz:g} Hz control, 1 kHz physics): {ls:8.0f} steps/s "
           f"= {ls / args.rate_hz:.1f}x real time (target >= 30x); plant CPU {plant_us:.0f} us per step")
     print(f"ratio lockstep / ping-pong: {ls / pp:.2f}")
@@ -290,16 +327,24 @@ def main(argv: list[str] | None = None) -> int:
               f"(targets: >= 0.60 quiet, >= x20 with the hog); CPU per step: ground station {run.gcs_cpu_us:.0f} us "
               f"and plant {run.plant_cpu_us:.0f} us (in its flight loop)")
     # signed against unsigned, alternately (a shared machine drifts within a run): medians of each
-    runs: dict[bool, list[tuple[float, float, float]]] = {False: [], True: []}
+    runs: dict[bool, list[LockstepRun]] = {False: [], True: []}
     for _ in range(args.signing_rounds):
         for signed in (False, True):
             runs[signed].append(lockstep(args.n, args.autopilot, extra, key=os.urandom(32) if signed else None))
-    (plain, plain_us), (signed, signed_us) = ((statistics.median(r for r, _, _ in runs[s]),
-                                                statistics.median(u for _, u, _ in runs[s])) for s in (False, True))
+
+    def median(signed: bool, what: Callable[[LockstepRun], float]) -> float:
+        return statistics.median(what(r) for r in runs[signed])
+
+    plain, signed = median(False, lambda r: r.steps_per_s), median(True, lambda r: r.steps_per_s)
+    plain_us, signed_us = median(False, lambda r: r.plant_cpu_us), median(True, lambda r: r.plant_cpu_us)
+    plain_cpu, signed_cpu = median(False, lambda r: r.cpu_us), median(True, lambda r: r.cpu_us)
     print(f"lockstep plant with MAVLink 2 signing (required, both sides): {signed:8.0f} steps/s "
           f"= {signed / args.rate_hz:.1f}x real time against {plain:.0f} unsigned (medians of {args.signing_rounds}, "
-          f"alternating); signing costs {100 * (1 - signed / plain):.1f} % of the speed (target < 15 %), "
-          f"plant CPU {signed_us:.0f} against {plain_us:.0f} us per step ({100 * (signed_us / plain_us - 1):+.1f} %)")
+          f"alternating); signing costs {100 * (1 - signed / plain):.1f} % of the speed (target < 15 %); "
+          f"CPU per step, both sides: {signed_cpu:.0f} against {plain_cpu:.0f} us "
+          f"({100 * (signed_cpu / plain_cpu - 1):+.1f} %), "
+          f"of it the plant's {signed_us:.0f} against {plain_us:.0f} us ({100 * (signed_us / plain_us - 1):+.1f} %)")
+    per_step = base.messages_per_step
     sign_us, check_us = signing_cpu_us()
     per_step_us = per_step * sign_us + check_us          # it signs what it sends, checks the one setpoint
     print(f"signing's own CPU (pymavlink, timeit): +{sign_us:.2f} us to sign and +{check_us:.2f} us to check a "

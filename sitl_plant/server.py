@@ -62,6 +62,10 @@ class PlantServer:
         self.running = True
         self.lockstep = cfg.clock == "lockstep"
         self.handlers = MessageHandlers(self)
+        # a message the plant has no handler for is dropped by its msgid, undecoded (protocol.mavlink_io)
+        served = frozenset(getattr(mavlink, f"MAVLINK_MSG_ID_{name}") for name in self.handlers.routes)
+        for lk in self.links.links:
+            lk.accept_only(served)
         self._bugs_logged: set[tuple[str, str, str, int | None]] = set()
         self._heartbeat_armed = self.vehicle.armed
 

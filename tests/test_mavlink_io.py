@@ -1,11 +1,23 @@
-"""protocol/mavlink_io.py: datagram framing against pymavlink's own parser, batching, one tlog writer."""
+"""protocol/mavlink_io.py: datagram framing against pymavlink's own parser, batching, one tlog writer, the msgid
+filter (accept_only) over real UDP on 127.0.0.1."""
 from __future__ import annotations
 
 import random
 import struct
 from pathlib import Path
 
-from protocol.mavlink_io import MAX_DATAGRAM_BYTES, Parser, TlogWriter, Writer, datagram_packets, mavlink
+from protocol.mavlink_io import (
+    MAX_DATAGRAM_BYTES,
+    Endpoint,
+    Parser,
+    PeerRule,
+    TlogWriter,
+    Writer,
+    datagram_packets,
+    mavlink,
+    packet_msgid,
+)
+from protocol.signing import SigningGuard, now_ticks
 
 
 def _packets(rng: random.Random, mav: mavlink.MAVLink) -> list[bytes]:
@@ -87,3 +99,80 @@ def test_one_tlog_writer_records_in_mavutils_format(tmp_path: Path) -> None:
     t_us = struct.unpack(">Q", raw[:8])[0]
     assert t_us & 3 == 0 and t_us > 1_600_000_000 * 10**6
     assert _pymavlink(raw[8:size])[0][0] == "HEARTBEAT"
+
+
+def test_the_msgid_peeked_from_the_header_is_the_one_decoded() -> None:
+    """packet_msgid reads MAVLink 2's 24-bit id and MAVLink 1's byte, as decode does."""
+    rng = random.Random(5)
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    extra = [bytes(mavlink.MAVLink_actuator_output_status_message(1, 4, [0.5] * 32).pack(mav)),   # id 375: 3 bytes
+             bytes(mavlink.MAVLink_statustext_message(4, b"v1", 0, 0).pack(mav, force_mavlink1=True))]
+    seen = set()
+    for p in [q for _ in range(30) for q in _packets(rng, mav)] + extra:
+        packet = bytearray(p)
+        assert packet_msgid(packet) == Parser(None).decode(bytearray(p)).get_msgId()
+        seen.add((packet[0], packet_msgid(packet)))
+    assert (mavlink.PROTOCOL_MARKER_V2, 375) in seen and any(marker == mavlink.PROTOCOL_MARKER_V1 for marker, _ in seen)
+
+
+def _endpoint_pair(signing: SigningGuard | None = None) -> tuple[Endpoint, Endpoint]:
+    def is_heartbeat(m: object) -> bool:
+        return bool(m.get_type() == "HEARTBEAT")  # type: ignore[attr-defined]
+    rx = Endpoint("udpin:127.0.0.1:0", 1, 1, PeerRule("peer", 5.0, is_heartbeat), lambda _: None, signing=signing)
+    port = rx.conn.port.getsockname()[1]
+    tx = Endpoint(f"udpout:127.0.0.1:{port}", 2, 1, PeerRule("peer", 5.0, is_heartbeat), lambda _: None)
+    return rx, tx
+
+
+def _receive_all(ep: Endpoint, want: int) -> list[object]:
+    got: list[object] = []
+    for _ in range(50):                               # bounded: 50 x 0.1 s
+        got += ep.receive(0.1)
+        if len(got) >= want:
+            break
+    return got
+
+
+def test_accept_only_decodes_the_ids_asked_for_and_heartbeats_and_counts_the_rest() -> None:
+    rx, tx = _endpoint_pair()
+    try:
+        rx.accept_only(frozenset({mavlink.MAVLINK_MSG_ID_ATTITUDE}))
+        tx.send_batch([mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3),
+                       mavlink.MAVLink_statustext_message(4, b"not read", 0, 0),
+                       mavlink.MAVLink_attitude_message(10, 0.1, 0, 0, 0, 0, 0),
+                       mavlink.MAVLink_local_position_ned_message(10, 1.0, 0, 0, 0, 0, 0)])
+        got = _receive_all(rx, 2)
+        assert [m.get_type() for m in got] == ["HEARTBEAT", "ATTITUDE"]   # type: ignore[attr-defined]
+        assert rx.unread == 2
+        rx.accept_only(None)                          # all again
+        tx.send(mavlink.MAVLink_statustext_message(4, b"read", 0, 0))
+        assert [m.get_type() for m in _receive_all(rx, 1)] == ["STATUSTEXT"]   # type: ignore[attr-defined]
+    finally:
+        rx.close()
+        tx.close()
+
+
+def test_a_packet_dropped_unread_is_not_signature_checked_a_used_one_is() -> None:
+    """Required signing: a forged ATTITUDE (accepted id) is rejected and counted; a forged STATUSTEXT
+    (an id not read) is dropped by its msgid, never checked, never counted, never returned."""
+    guard = SigningGuard(b"k" * 32, True, lambda _: None)
+    rx, tx = _endpoint_pair(guard)
+    try:
+        rx.accept_only(frozenset({mavlink.MAVLINK_MSG_ID_ATTITUDE}))
+        forger = mavlink.MAVLink(None, srcSystem=2, srcComponent=1)
+        forger.signing.secret_key, forger.signing.sign_outgoing, forger.signing.timestamp = b"w" * 32, True, now_ticks()
+        sock = tx.conn.port
+        dest = ("127.0.0.1", rx.conn.port.getsockname()[1])
+        good = tx.mav                                 # unsigned sender: binds only with a signed heartbeat
+        good.signing.secret_key, good.signing.sign_outgoing, good.signing.timestamp = b"k" * 32, True, now_ticks()
+        sock.sendto(bytes(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3).pack(good)), dest)
+        sock.sendto(bytes(mavlink.MAVLink_statustext_message(4, b"forged", 0, 0).pack(forger))
+                    + bytes(mavlink.MAVLink_attitude_message(5, 0.1, 0, 0, 0, 0, 0).pack(forger))
+                    + bytes(mavlink.MAVLink_attitude_message(6, 0.2, 0, 0, 0, 0, 0).pack(good)), dest)
+        got = _receive_all(rx, 2)
+        assert [(m.get_type(), getattr(m, "time_boot_ms", None)) for m in got] == [  # type: ignore[attr-defined]
+            ("HEARTBEAT", None), ("ATTITUDE", 6)]
+        assert guard.rejected["bad signature"] == 1 and rx.unread == 1
+    finally:
+        rx.close()
+        tx.close()
