@@ -23,7 +23,7 @@ from typing import Callable
 import numpy as np
 from numpy.typing import NDArray
 
-from protocol.frames import ned_to_thesis_position, thesis_to_ned_position
+from protocol.frames import thesis_to_ned_position
 from protocol.summary import IterationSummary, summarize
 from protocol.types import VehicleState
 
@@ -101,6 +101,8 @@ class FlyRunner:
         self.desired_pos_m = np.asarray(desired_pos_m, dtype=float)
         if self.desired_pos_m.shape != (len(learner.grid_t_s), 3):
             raise ValueError(f"desired positions must be ({len(learner.grid_t_s)}, 3), got {self.desired_pos_m.shape}")
+        # the error bound's reference, NED, converted once (plain floats: the per-sample check is scalar)
+        self._desired_ned_m: list[list[float]] = thesis_to_ned_position(self.desired_pos_m).tolist()
         self.control_rate_hz = control_rate_hz
         self.yaw_rad = yaw_rad
         self.safety = safety
@@ -114,14 +116,15 @@ class FlyRunner:
 
     # ----- one iteration -----
     def _fly_iteration(self, stepper: Stepper, state: VehicleState, rec: NDArray[np.float64]) -> int:
-        """Stream the mission; fills rec (N, 6: thesis position, angles) and returns samples flown."""
-        learner, thrust, monitor = self.learner, self.profile.thrust, self.monitor
+        """Stream the mission; fills rec (N, 6: thesis position, angles) and returns samples flown. The
+        safety rules judge every sample before its setpoint goes out; the record is a row of plain floats
+        (thesis Z up = -down, protocol.frames)."""
+        learner, thrust, monitor, desired_ned_m = self.learner, self.profile.thrust, self.monitor, self._desired_ned_m
+        rate_hz = self.control_rate_hz
         for i in range(len(learner.grid_t_s)):
-            pos = ned_to_thesis_position(state.pos_ned_m())
-            rec[i, :3] = pos
-            rec[i, 3:] = (state.roll_rad, state.pitch_rad, state.yaw_rad)
+            rec[i] = (state.north_m, state.east_m, -state.down_m, state.roll_rad, state.pitch_rad, state.yaw_rad)
             monitor.check(state)
-            monitor.check_error(state, thesis_to_ned_position(self.desired_pos_m[i]), i / self.control_rate_hz)
+            monitor.check_error(state, desired_ned_m[i], i / rate_hz)
             target = learner.setpoint(i, state)
             state = stepper.step(target.roll_rad, target.pitch_rad, target.yaw_rad,
                                  (target.roll_rate_rad_s, target.pitch_rate_rad_s, target.yaw_rate_rad_s),

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -135,13 +135,16 @@ class SafetyMonitor:
             raise SafetyAbort(f"the vehicle left the setpoint mode (custom_mode {link.custom_mode}): "
                               "a mode change that the ground station did not ask for", hands_off=True)
 
-    def check_error(self, state: VehicleState, desired_ned_m: NDArray[np.float64], t_s: float) -> None:
-        """The position-error bound at mission time t_s."""
+    def check_error(self, state: VehicleState, desired_ned_m: Sequence[float] | NDArray[np.float64],
+                    t_s: float) -> None:
+        """The position-error bound at mission time t_s (max over N, E, D; a NaN fails it). Scalar: every
+        sample of an iteration is judged before its setpoint goes out."""
         if not self.enabled:
             return
-        pos = state.pos_ned_m()
-        err = float(np.max(np.abs(np.asarray(desired_ned_m) - pos)))
+        errs = (abs(float(desired_ned_m[0]) - state.north_m), abs(float(desired_ned_m[1]) - state.east_m),
+                abs(float(desired_ned_m[2]) - state.down_m))
         bound = self.bound_m(state)
-        if not err <= bound:
+        if not (errs[0] <= bound and errs[1] <= bound and errs[2] <= bound):
+            err = math.nan if any(math.isnan(e) for e in errs) else max(errs)
             raise SafetyAbort(f"position error {err:.2f} m beyond the bound {bound:.2f} m at t = {t_s:.2f} s "
                               f"(min of {self.limits.max_position_error_m:g} m and the height above ground)")
