@@ -20,6 +20,11 @@ process-wide environment switch or on import order.
   always, for the binding); a packet of any other id is dropped by its header's msgid, before it is
   decoded and before its signature is checked (a message dropped unread needs neither), and counted
   in :attr:`Endpoint.unread`. With a tlog every packet is decoded, so that the tlog stays complete.
+- Read later: :meth:`Endpoint.defer` names ids that are read once in a while, not at every step (a
+  report's rotor outputs and ground truth): their packets (from the bound peer) are kept whole and
+  decoded when :meth:`Endpoint.take_deferred` asks, warm and in a row, or when MAX_DEFERRED are kept
+  (then :meth:`Endpoint.receive` returns them, first). Not on a signed link: a signature checked late
+  would find its stream's timestamp already moved past it (a replay, for the check).
 - Signing: protocol.signing.SigningGuard sets it up with mavutil's ``setup_signing`` and checks
   every signed frame through :meth:`Parser.check_signature`.
 - tlog: :class:`TlogWriter`, both directions, in mavutil's record format (big-endian Unix time in
@@ -49,6 +54,7 @@ MARKER_V1, MARKER_V2 = mavlink.PROTOCOL_MARKER_V1, mavlink.PROTOCOL_MARKER_V2
 IFLAG_SIGNED = mavlink.MAVLINK_IFLAG_SIGNED
 MAX_DATAGRAM_BYTES = 1200      # below a typical 1500-byte MTU with headroom
 MAX_READS = 64                 # datagrams (or stream chunks) read per receive call at most
+MAX_DEFERRED = 20_000          # packets kept undecoded (Endpoint.defer) before receive decodes them anyway
 
 MavMessage = Any   # a decoded pymavlink message: pymavlink ships no type stubs
 SignatureCheck = Callable[[MavMessage, bytearray, int, int], bool]
@@ -191,6 +197,8 @@ class Endpoint:
         self._rx = self._parser()
         self._accept: frozenset[int] | None = None
         self.unread = 0                         # packets dropped by msgid, unread (accept_only)
+        self._defer: frozenset[int] | None = None
+        self._deferred: list[bytearray] = []
         self._datagram_fds = [self.conn.port.fileno()] if self.datagrams else None   # never changes
         if isinstance(self.conn, mavutil.mavtcpin):
             self.binding = PeerBinding(conn_str, peer.kind, peer.hold_s, peer.is_peer_heartbeat, log)
@@ -219,6 +227,24 @@ class Endpoint:
             self._accept = None
         else:
             self._accept = frozenset(msg_ids) | {mavlink.MAVLINK_MSG_ID_HEARTBEAT}
+
+    def defer(self, msg_ids: frozenset[int]) -> bool:
+        """Keep packets of these ids undecoded until take_deferred (see the module docstring); returns
+        whether it is on: not with signing, a tlog, or on a stream link."""
+        on = bool(msg_ids) and self.signing is None and self.tlog is None and self.datagrams
+        self._defer = frozenset(msg_ids) if on else None
+        return on
+
+    def take_deferred(self) -> list[Any]:
+        """The packets kept by defer, decoded in the order they came (one that fails its CRC is skipped)."""
+        packets, self._deferred = self._deferred, []
+        out = []
+        for packet in packets:
+            try:
+                out.append(self._rx.decode(packet))
+            except MAVError:
+                continue
+        return out
 
     # ----- sending -----
     def send(self, msg: Any) -> None:
@@ -264,7 +290,7 @@ class Endpoint:
             self.signing.maybe_report(now)
         if timeout_s > 0 and not wait_readable(self._datagram_fds or self.fds(), timeout_s):
             return []
-        out: list[Any] = []
+        out: list[Any] = self.take_deferred() if len(self._deferred) >= MAX_DEFERRED else []
         for _ in range(max_reads):
             msgs = self._read_datagram() if self.datagrams else self._read_stream()
             if msgs is None:
@@ -304,16 +330,21 @@ class Endpoint:
 
     def _parse_datagram(self, data: bytes) -> list[Any]:
         """The packets of one datagram, decoded; one that fails (CRC, signature, flags) is skipped, one
-        of an id not accepted (accept_only) is dropped unread."""
+        of an id not accepted (accept_only) is dropped unread, one of an id deferred (defer) is kept whole."""
         rx = self._rx
-        accept = self._accept
+        accept, defer = self._accept, self._defer
         msgs = []
         for packet in datagram_packets(data):
             if packet[0] == MARKER_V2 and packet[2] & ~IFLAG_SIGNED:
                 continue                        # an incompatibility flag we do not know: not ours to read
-            if accept is not None and packet_msgid(packet) not in accept:
-                self.unread += 1
-                continue
+            if accept is not None or defer is not None:
+                msg_id = packet_msgid(packet)
+                if accept is not None and msg_id not in accept:
+                    self.unread += 1
+                    continue
+                if defer is not None and msg_id in defer:
+                    self._deferred.append(packet)
+                    continue
             try:
                 msgs.append(rx.decode(packet))
             except MAVError:

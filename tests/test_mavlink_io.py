@@ -176,3 +176,27 @@ def test_a_packet_dropped_unread_is_not_signature_checked_a_used_one_is() -> Non
     finally:
         rx.close()
         tx.close()
+
+
+def test_deferred_packets_are_decoded_when_asked_in_order_and_not_on_a_signed_link() -> None:
+    rx, tx = _endpoint_pair()
+    try:
+        assert rx.defer(frozenset({mavlink.MAVLINK_MSG_ID_DEBUG_VECT}))
+        tx.send(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3))        # binds the link
+        for k in range(3):
+            tx.send_batch([mavlink.MAVLink_attitude_message(k, 0.1, 0, 0, 0, 0, 0),
+                           mavlink.MAVLink_debug_vect_message(b"TRUTH_NED", k, 1.0, 2.0, 3.0)])
+        got = _receive_all(rx, 4)
+        assert [m.get_type() for m in got] == ["HEARTBEAT"] + ["ATTITUDE"] * 3    # type: ignore[attr-defined]
+        later = rx.take_deferred()
+        assert [(m.get_type(), m.time_usec) for m in later] == [("DEBUG_VECT", k) for k in range(3)]
+        assert rx.take_deferred() == []
+    finally:
+        rx.close()
+        tx.close()
+    signed, tx = _endpoint_pair(SigningGuard(b"k" * 32, False, lambda _: None))
+    try:
+        assert not signed.defer(frozenset({mavlink.MAVLINK_MSG_ID_DEBUG_VECT}))   # a late check would see a replay
+    finally:
+        signed.close()
+        tx.close()

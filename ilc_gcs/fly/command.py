@@ -224,7 +224,8 @@ def _fly_connected(args: argparse.Namespace, plan: FlyPlan, memory: FlyMemory | 
 
             learner, sink = build(lcfg)
             desired = sample_on_grid(traj, lcfg.dt_s).pos_m
-            observer = IterationObserver(desired, 1000.0 * lcfg.dt_s, lambda s: print(s, flush=True))
+            observer = IterationObserver(desired, 1000.0 * lcfg.dt_s, lambda s: print(s, flush=True),
+                                         flush=link.flush_deferred)
             link.listeners.append(observer.feed)
             for warning in request_observations(link, rate, simulator=profile.name == "plant"):
                 link.warn(warning)

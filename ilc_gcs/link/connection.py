@@ -166,6 +166,17 @@ class VehicleLink(Commands, Requests):
         elif kind == "PARAM_VALUE":
             self.params[_text(msg.param_id)] = float(msg.param_value)
 
+    def read_later(self, msg_ids: frozenset[int]) -> bool:
+        """Messages that only a listener reads, once in a while (a report's, per iteration): kept undecoded on
+        arrival and dispatched by :meth:`flush_deferred` (protocol.mavlink_io.Endpoint.defer: not on a signed
+        link); returns whether it is on."""
+        return self.io.defer(msg_ids)
+
+    def flush_deferred(self) -> None:
+        """Decode and dispatch what read_later kept, in the order it came."""
+        for msg in self.io.take_deferred():
+            self._dispatch(msg)
+
     def check_alive(self) -> None:
         """Raise LinkLost if the target's heartbeat is older than the loss timeout.
 

@@ -10,7 +10,9 @@
   while armed) or, where sent, ACTUATOR_OUTPUT_STATUS in [0, 1] (sitl_plant: Omega / Omega_max).
 
 Both listen on :attr:`ilc_gcs.link.VehicleLink.listeners` and are indexed by the vehicle's own
-stamps, so they match sample n of an iteration (stamp t0 + n T) exactly in lockstep.
+stamps, so they match sample n of an iteration (stamp t0 + n T) exactly in lockstep. They read once
+per iteration, so their messages are decoded then, not at every step (VehicleLink.read_later: on an
+unsigned link; the annotation flushes them first).
 """
 from __future__ import annotations
 
@@ -164,8 +166,11 @@ class IterationObserver:
     """Annotates each iteration's summary with the true error and the saturated fraction."""
 
     def __init__(self, desired_pos_m: NDArray[np.float64], dt_ms: float, print_fn: Callable[[str], None],
-                 limits: ActuatorLimits = ActuatorLimits(), rate_hz: float | None = None) -> None:
+                 limits: ActuatorLimits = ActuatorLimits(), rate_hz: float | None = None,
+                 flush: Callable[[], None] | None = None) -> None:
+        """``flush``: what delivers the messages read later (VehicleLink.flush_deferred), before each annotation."""
         self.desired_pos_m = np.asarray(desired_pos_m, dtype=float)
+        self.flush = flush
         self.dt_ms = dt_ms
         # what request_observations asked for (default: every control sample)
         self.period_ms = dt_ms if rate_hz is None else max(dt_ms, 1000.0 / rate_hz)
@@ -181,6 +186,8 @@ class IterationObserver:
     def annotate(self, summary: IterationSummary, t0_ms: int, note: str | None = None) -> IterationSummary:
         """The summary with true_max_position_error_m and saturated_fraction where known; ``note``
         (the learner's, e.g. that the disturbance does not repeat) is printed once."""
+        if self.flush is not None:
+            self.flush()
         self.repeat.check(note)
         n = len(self.desired_pos_m)
         true = self.truth.true_positions(t0_ms, self.dt_ms, n, self.period_ms) if not summary.aborted else None
@@ -206,4 +213,5 @@ def request_observations(link: VehicleLink, rate_hz: float, simulator: bool) -> 
             link.set_message_interval(msg_id, rate_hz)
         except LinkError as exc:
             refused.append(f"message {msg_id} not streamed ({exc}): the report will not show it")
+    link.read_later(frozenset(wanted))          # read per iteration (IterationObserver's flush), not per step
     return refused
