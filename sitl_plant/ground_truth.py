@@ -8,11 +8,12 @@ from typing import TYPE_CHECKING
 from protocol.mavlink_profile import GROUND_TRUTH_NAME
 from sitl_plant.link import mavlink
 
+TRUTH_NAME = GROUND_TRUTH_NAME.encode()
+
 if TYPE_CHECKING:
     from sitl_plant.telemetry import TelemetryContext
 
 
 def ground_truth(c: "TelemetryContext") -> object:
     """DEBUG_VECT (250) TRUTH_NED: time_usec = simulation time, x, y, z = true NED position (m)."""
-    n, e, d = (float(v) for v in c.v.plant.pos_ned_m)
-    return mavlink.MAVLink_debug_vect_message(GROUND_TRUTH_NAME.encode(), c.v.t_us, n, e, d)
+    return mavlink.MAVLink_debug_vect_message(TRUTH_NAME, c.v.t_us, *c.v.plant.pos_ned_m.tolist())

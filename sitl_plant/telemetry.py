@@ -1,6 +1,7 @@
 """Telemetry message builders: vehicle state -> MAVLink messages (NED/FRD, SI -> MAVLink units).
 
-All timestamps are simulation time (time_boot_ms, time_usec), so lockstep runs repeat exactly.
+All timestamps are simulation time (time_boot_ms, time_usec), so lockstep runs repeat exactly. Array
+fields go in as ``ndarray.tolist()`` (the same Python floats as ``float(x)``, without a call per value).
 GLOBAL_POSITION_INT is the local NED position on a flat earth around the configured home.
 Rotor outputs: SERVO_OUTPUT_RAW PWM = 1000 + 1000 Omega/Omega_max; ACTUATOR_OUTPUT_STATUS
 carries Omega/Omega_max (0..1).
@@ -50,21 +51,20 @@ class TelemetryContext:
 def attitude(c: TelemetryContext) -> object:
     """ATTITUDE (30): ZYX Euler angles and FRD body rates."""
     r = c.v.reported()
-    return mavlink.MAVLink_attitude_message(c.time_boot_ms, *map(float, r.euler_rad), *map(float, r.omega_frd_rad_s))
+    return mavlink.MAVLink_attitude_message(c.time_boot_ms, *r.euler_rad.tolist(), *r.omega_frd_rad_s.tolist())
 
 
 def attitude_quaternion(c: TelemetryContext) -> object:
     """ATTITUDE_QUATERNION (31): body-to-NED quaternion (w, x, y, z) and body rates."""
     r = c.v.reported()
-    return mavlink.MAVLink_attitude_quaternion_message(c.time_boot_ms, *map(float, r.q_wxyz),
-                                                       *map(float, r.omega_frd_rad_s), [0.0, 0.0, 0.0, 0.0])
+    return mavlink.MAVLink_attitude_quaternion_message(c.time_boot_ms, *r.q_wxyz.tolist(),
+                                                       *r.omega_frd_rad_s.tolist(), [0.0, 0.0, 0.0, 0.0])
 
 
 def local_position_ned(c: TelemetryContext) -> object:
     """LOCAL_POSITION_NED (32): position and velocity, NED from home, z down."""
     r = c.v.reported()
-    return mavlink.MAVLink_local_position_ned_message(c.time_boot_ms, *map(float, r.pos_ned_m),
-                                                      *map(float, r.vel_ned_m_s))
+    return mavlink.MAVLink_local_position_ned_message(c.time_boot_ms, *r.pos_ned_m.tolist(), *r.vel_ned_m_s.tolist())
 
 
 def global_position_int(c: TelemetryContext) -> object:
