@@ -24,6 +24,9 @@ keys, wrong types and bad values are errors that name the file, section and key:
     max_tilt_rate_rad_s = 3.0 # largest roll/pitch rate commanded, bound of the stored du_x, du_y
     height_first = true       # tilt bounded by the thrust the z channel leaves (sin tilt <= sqrt(1 - (u1/T)^2))
     noisy_schedule_s_max = 2.0  # cap of the SPD factor s(k) while measurement noise is seen
+    velocity_noise_schedule_s_max = 0.5  # its cap while velocity noise is seen
+    tilt_rate_acceleration = "auto"  # du_x, du_y's acceleration: measured (differenced velocity), model
+                              # (thrust along the measured attitude), auto (model once velocity is noisy)
     heading_gain = 0.0        # yaw feed-forward learned from the ground station (0 = off; take-off, landing: 6)
     heading_lead_samples = 100  # 1 s at 100 Hz: the OS4's yaw loop is slow (Kd/Kp = 1.5 s)
     heading_max_offset_rad = 0.5
@@ -134,7 +137,8 @@ SCHEMA: dict[str, dict[str, str]] = {
                 "control_rate_hz": NUM, "qfilter_hz": NUM, "lead_samples": LEADS,
                 "learning_gain": NUM_AUTO, "min_learning_gain": NUM, "forgetting": NUM,
                 "thrust_headroom": NUM, "max_tilt_rate_rad_s": NUM, "height_first": BOOL,
-                "noisy_schedule_s_max": NUM, "heading_gain": NUM, "heading_lead_samples": INT,
+                "noisy_schedule_s_max": NUM, "velocity_noise_schedule_s_max": NUM, "tilt_rate_acceleration": STR,
+                "heading_gain": NUM, "heading_lead_samples": INT,
                 "heading_max_offset_rad": NUM, "phase_margin_deg": NUM, "kp_over_kd_xy": NUM,
                 "feedback_learning": NUM, "learning_kp_xyz": VEC3, "learning_kd_xyz": VEC3,
                 "repeat_tolerance": NUM, "repeat_cutoff_hz": NUM, "nonrepeating_schedule_s_max": NUM,

@@ -44,7 +44,7 @@ HEADING = "[learner]\nheading_gain = 6.0\n"
 SCENARIOS: tuple[Scenario, ...] = (
     *(Scenario(f"clean {m}", tuple(EQ52), m, 9) for m in MISSIONS),
     *(Scenario(f"noise {m}", (*EQ52, *NOISE), m, 50) for m in MISSIONS),
-    Scenario("noise+velocity 1 cm/s xy", (*EQ52, *NOISE_VEL), "xy", 5),
+    *(Scenario(f"noise+velocity 1 cm/s {m}", (*EQ52, *NOISE_VEL), m, 12) for m in MISSIONS),
     *(Scenario(f"random dist. {m}", ("--disturbance", "random"), m, 30) for m in MISSIONS),
     *(Scenario(f"mass +30% {m}", (*EQ52, *HEAVY), m, 15) for m in MISSIONS),
     Scenario("mass +15% xy", (*EQ52, "--param", "MDL_MASS_KG=0.598"), "xy", 9),

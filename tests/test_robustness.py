@@ -69,15 +69,34 @@ def test_noise_other_missions_true_error_below_5_mm_by_iteration_10(tmp_path: Pa
     assert max(e[9:]) < 5e-3, e
 
 
-@pytest.mark.xfail(strict=True, reason="velocity noise of 1 cm/s (with 5 mm, 0.2 deg): the rotors saturate 66-75 %"
-                   " of the time and xy flies at 1.3-4.4 m (bench_robustness.py). In process 3 mm/s of velocity noise"
-                   " alone saturates 65-77 %, raw or filtered; a 2 Hz low-pass on the acceleration error 26-38 %"
-                   " (0.5-3 m);"
-                   " known noise and a tighter model (accel_noise 0.05, bias_walk 0.005) fly iteration 1 at 0.11 m"
-                   " (clean 0.09 m, 27 % saturated), then the learning diverges through du_x, du_y (1.4-2.9 m)")
-def test_noise_with_velocity_noise(tmp_path: Path) -> None:
-    its, _ = fly(tmp_path, [*EQ52, *NOISE, "--noise-vel-m-s", "0.01"], "xy", 10)
-    assert not any(it["aborted"] for it in its) and max(true_errors(its)[9:]) < 5e-3
+@pytest.fixture(scope="module")
+def velocity_noise_xy(tmp_path_factory: pytest.TempPathFactory) -> list[dict]:
+    """xy with 1 cm/s of velocity noise on top of 5 mm, 0.2 deg: one flight of 12 iterations for both tests."""
+    its, _ = fly(tmp_path_factory.mktemp("velnoise"), [*EQ52, *NOISE, "--noise-vel-m-s", "0.01"], "xy", 12)
+    return its
+
+
+def test_velocity_noise_keeps_control_and_the_rotors_free(velocity_noise_xy: list[dict]) -> None:
+    """Before (session 3): the du_x, du_y channels differenced the noisy velocity into an acceleration and the
+    rotors saturated 66-75 % of each iteration, xy at 1.3-4.4 m. With the model's acceleration once the
+    velocity is noisy (quad_learner, tilt_rate_acceleration "auto"): measured 0.12 m, then 41 mm, then 4-10 mm,
+    the rotors saturated 1.8 % at most."""
+    its = velocity_noise_xy
+    assert len(its) == 12 and not any(it["aborted"] for it in its)
+    e = true_errors(its)
+    assert e[0] < 0.2, e
+    assert max(e[2:]) < 0.015, e
+    assert max(it["saturated_fraction"] for it in its) < 0.03, [it["saturated_fraction"] for it in its]
+
+
+@pytest.mark.xfail(strict=True, reason="measured (session 4): with the model's acceleration in du_x, du_y the true"
+                   " error levels off at 4-10 mm (iterations 3-12: 9.7, 4.2, 6.9, 7.9, 5.6, 8.9, 9.0, 3.9, 5.3,"
+                   " 5.6 mm);"
+                   " in process over two noise seeds 3-12 mm to iteration 14. Tried in process, none below 5 mm:"
+                   " s(k) cap 0.35 / 0.5 / 1, Q-filter 5 Hz, accel_noise 0.2, min_learning_gain 0.05, fixed learning"
+                   " gain 0.3, attitude from a gyro complementary filter (docs/gcs_gains.md)")
+def test_noise_with_velocity_noise(velocity_noise_xy: list[dict]) -> None:
+    assert max(true_errors(velocity_noise_xy)[9:]) < 5e-3
 
 
 def _random_claim(its: list[dict]) -> None:

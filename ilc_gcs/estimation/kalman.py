@@ -11,7 +11,8 @@ know); the measurement is [p, v] with the noise the data show (:mod:`.noise`). T
 steady-state one, from ``scipy.linalg.solve_discrete_are``, recomputed when the noise estimate
 changes. Below ``noise_floor_m`` (and its velocity twin) the measurements are used as they are (a clean vehicle flies
 exactly as without the filter). Noisy positions are never differenced twice: the learner takes
-velocity from the filter, and acceleration as the difference of the filtered velocity.
+velocity from the filter, and acceleration as the difference of the filtered velocity, or, once the
+velocity itself is noisy (``velocity_noisy``), not from the velocity at all (quad_learner).
 """
 from __future__ import annotations
 
@@ -115,6 +116,13 @@ class StateEstimator:
     def filtering(self) -> bool:
         """True when the filter is in use (noise above the floor), False when it passes through."""
         return self._axes is not None
+
+    @property
+    def velocity_noisy(self) -> bool:
+        """True when the filter is in use and the velocity noise of some axis reaches
+        ``velocity_noise_floor_m_s``: the measured velocity must then not be differenced."""
+        floor = self.settings.velocity_noise_floor_m_s
+        return self._levels is not None and max(v for _, v in self._levels) >= floor
 
     def set_noise(self, estimate: NoiseEstimate | None) -> None:
         """Take the noise levels (given ones override the estimate); rebuild the gains if they moved."""

@@ -70,10 +70,11 @@ class NoiseMeter:
         n = self._n
         return (self._v[1:n] - self._v[:n - 1]) / self.dt_s - self._a[:n - 1]
 
-    def estimate(self) -> NoiseEstimate | None:
-        """The estimate from the samples so far, or None before MIN_SAMPLES."""
+    def estimate(self, min_samples: int | None = None) -> NoiseEstimate | None:
+        """The estimate from the samples so far, or None before ``min_samples`` (default MIN_SAMPLES; at
+        least 5, so that each axis has two second differences of velocity)."""
         n, T = self._n, self.dt_s
-        if n < MIN_SAMPLES:
+        if n < max(5, MIN_SAMPLES if min_samples is None else min_samples):
             return None
         p, v, a = self._p[:n], self._v[:n], self._a[:n]
         d2p = p[2:] - 2.0 * p[1:-1] + p[:-2] - 0.5 * T * T * (a[1:-1] + a[:-2])

@@ -8,8 +8,8 @@ channel  e               de                      gains (Kp, Kd)
 u1       Z_d - Z         dZ_d - dZ               g Kp_z, g Kd_z
 ux       X_d - X         dX_d - dX               Kp_x, Kd_x
 uy       Y_d - Y         dY_d - dY               Kp_y, Kd_y
-dux      dX_d - dX       ddX_d - ddX (measured)  Kp_x, Kd_x
-duy      dY_d - dY       ddY_d - ddY (measured)  Kp_y, Kd_y
+dux      dX_d - dX       ddX_d - ddX (see below) Kp_x, Kd_x
+duy      dY_d - dY       ddY_d - ddY (see below) Kp_y, Kd_y
 =======  ==============  ======================  ==================
 
 u1 is learned as specific thrust (m/s^2, hover = g), which is the thesis's (b/m) u1; the vehicle
@@ -20,6 +20,11 @@ With measurement noise (ilc_gcs.estimation): the errors are of the online Kalman
 raw telemetry (below the noise floor the two are the same); the feedback recorded in an iteration
 enters the table only through the zero-phase Q-filter (sosfiltfilt) and the iteration-domain gain,
 and the summaries' errors are the estimate's (the plant's ground truth gives the true ones).
+
+du_x, du_y are roll and pitch *rates*: an eq. 4.78 attitude law answers rate noise through its Kd, straight
+to the rotors. Once the velocity is noisy (``tilt_rate_acceleration`` "auto") it is never differenced:
+their acceleration is the model's, the thrust commanded over the last period along the measured
+attitude (eq. 3.7); xy with 1 cm/s: 3-6 m, rotors 70-81 % saturated before; 0.10 m, none, after.
 """
 from __future__ import annotations
 
@@ -49,6 +54,9 @@ from .schedules import make_schedule
 
 CHANNELS = ("u1", "ux", "uy", "dux", "duy")
 NOISE_UPDATE_SAMPLES = 20         # how often (samples) the noise estimate re-tunes the online filter
+NOISE_FIRST_SAMPLES = 8           # the first estimate of a run that knows no noise yet (differenced noisy
+                                  # velocity saturates the rotors within a tenth of a second)
+TILT_RATE_ACCELERATIONS = ("auto", "measured", "model")
 MIN_TILT_SINE = 0.1               # height first never takes x-y authority below this (about 6 deg)
 
 
@@ -90,6 +98,14 @@ class LearnerConfig:
     (:class:`LearningGains`), so that a vehicle whose attitude delay caps its feedback gains (phase
     margin, vehicles/gains.py) can still learn at its own rate.
 
+    ``tilt_rate_acceleration``: the acceleration in the du_x, du_y errors: "measured" (backward
+    difference of the velocity error), "model" (the commanded thrust along the measured attitude) or
+    "auto" (model while the estimator sees velocity noise, module doc).
+    ``velocity_noise_schedule_s_max``: the cap of s(k) while velocity noise is seen (below
+    ``noisy_schedule_s_max``: the online feedback answers the filtered velocity's error every
+    iteration, and ILC cannot learn what does not repeat; measured on xy with 1 cm/s: s = 1 levels off at
+    1-2 cm true error, s = 0.5 at 3-9 mm).
+
     ``estimation``: the online state estimator (ilc_gcs.estimation.kalman); ``iteration``: the
     learning gain from the data and forgetting (ilc_gcs.estimation.iteration); ``heading``: the yaw
     feed-forward learned from the ground station (ilc_gcs.learning.heading); ``repeat``: when the
@@ -114,6 +130,8 @@ class LearnerConfig:
     max_tilt_rate_rad_s: float = 3.0
     height_first: bool = True
     noisy_schedule_s_max: float = 2.0
+    tilt_rate_acceleration: str = "auto"
+    velocity_noise_schedule_s_max: float = 0.5
     estimation: EstimatorSettings = field(default_factory=EstimatorSettings)
     iteration: IterationSettings = field(default_factory=IterationSettings)
     heading: HeadingSettings = field(default_factory=HeadingSettings)
@@ -132,7 +150,10 @@ class LearnerConfig:
             raise ValueError(f"feedback_learning must lie in [0, 1], got {self.feedback_learning}")
         if not (0.0 <= self.thrust_headroom < 1.0):
             raise ValueError(f"thrust_headroom must lie in [0, 1), got {self.thrust_headroom}")
-        for name in ("max_tilt_rate_rad_s", "noisy_schedule_s_max"):
+        if self.tilt_rate_acceleration not in TILT_RATE_ACCELERATIONS:
+            raise ValueError(f"tilt_rate_acceleration must be one of {', '.join(TILT_RATE_ACCELERATIONS)},"
+                             f" got {self.tilt_rate_acceleration!r}")
+        for name in ("max_tilt_rate_rad_s", "noisy_schedule_s_max", "velocity_noise_schedule_s_max"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be finite and > 0, got {v}")
@@ -187,6 +208,7 @@ class QuadLearner:
         self._pos = np.zeros((n, 3))
         self._ang = np.zeros((n, 3))
         self._prev_e_vel: NDArray[np.float64] | None = None
+        self._prev_accel: NDArray[np.float64] | None = None
         self._ff = np.zeros((n, len(CHANNELS)))
         self._applied = np.zeros((n, len(CHANNELS)))
         self._e = np.zeros((n, len(CHANNELS)))
@@ -225,6 +247,7 @@ class QuadLearner:
         self._pos[:] = np.nan
         self._ang[:] = np.nan
         self._prev_e_vel = None
+        self._prev_accel = None
         self._applied[:] = np.nan
         self._active = True
         self._u_before = self.memory.u.copy()
@@ -234,6 +257,8 @@ class QuadLearner:
         self._estimator.begin(self._des.pos_m[0])
         if self._estimator.filtering:
             self._law.limit_factor(self.config.noisy_schedule_s_max)
+        if self._estimator.velocity_noisy:
+            self._law.limit_factor(self.config.velocity_noise_schedule_s_max)
         if not self._repeat.repeating:
             self._law.limit_factor(self.config.repeat.schedule_s_max)
         return self._law.k_next
@@ -251,6 +276,12 @@ class QuadLearner:
             return None
         return (f"the disturbance does not repeat (nu = {self._repeat.ratio:.2f} > repeat_tolerance {r.tolerance:g}):"
                 f" SPD factor capped at {r.schedule_s_max:g}, learning gain at {r.learning_gain:g}")
+
+    @property
+    def model_acceleration(self) -> bool:
+        """Whether the du_x, du_y errors take the model's acceleration (module doc), not the measured one."""
+        mode = self.config.tilt_rate_acceleration
+        return mode == "model" or (mode == "auto" and self._estimator.velocity_noisy)
 
     @property
     def estimator(self) -> StateEstimator:
@@ -277,7 +308,13 @@ class QuadLearner:
         # acceleration error: backward difference of the velocity error, i.e. measured acceleration
         # (v_i - v_{i-1}) / T against the desired one taken the same way, so that both lag T/2 alike
         # (with noise, of the filtered velocity: a noisy position is never differenced twice)
-        e_acc = np.zeros(3) if self._prev_e_vel is None else (e_vel - self._prev_e_vel) / self.config.dt_s
+        if self._prev_e_vel is None or self._prev_accel is None:
+            e_acc = np.zeros(3)
+        elif self.model_acceleration:
+            # the model's acceleration over the last period, against the desired one taken the same way
+            e_acc = (d.vel_m_s[i] - d.vel_m_s[i - 1]) / self.config.dt_s - self._prev_accel
+        else:
+            e_acc = (e_vel - self._prev_e_vel) / self.config.dt_s
         self._prev_e_vel = e_vel
         e = np.array([e_pos[2], e_pos[0], e_pos[1], e_vel[0], e_vel[1]])
         de = np.array([e_vel[2], e_vel[0], e_vel[1], e_acc[0], e_acc[1]])
@@ -294,9 +331,11 @@ class QuadLearner:
         accel = accel_command_thesis(thrust, state.roll_rad + half * droll, state.pitch_rad + half * dpitch,
                                      state.yaw_rad + half * dyaw, self.config.gravity_m_s2)
         self._estimator.command(accel)
+        self._prev_accel = accel
         self._meter.add(meas_pos, meas_vel, accel)
-        if self.config.estimation.kind == "kalman" and (i + 1) % NOISE_UPDATE_SAMPLES == 0:
-            est = self._meter.estimate()
+        first = self.noise is None and i + 1 == NOISE_FIRST_SAMPLES
+        if self.config.estimation.kind == "kalman" and ((i + 1) % NOISE_UPDATE_SAMPLES == 0 or first):
+            est = self._meter.estimate(min_samples=NOISE_FIRST_SAMPLES if first else None)
             if est is not None and (self.noise is None or est.samples >= self.noise.samples // 2):
                 self._estimator.set_noise(est)
         self._ff[i] = self._law.feedforward(i)
@@ -379,4 +418,4 @@ class QuadLearner:
         n = self._ff.shape[0]
         return noise_power(cfg.estimation, self.noise, cfg.dt_s, n, cfg.feedback_learning * np.asarray(g.kp_on),
                            cfg.feedback_learning * np.asarray(g.kd_on), np.asarray(g.kp_off), np.asarray(g.kd_off),
-                           factor, self._law.config.qfilter)
+                           factor, self._law.config.qfilter, accel_from_velocity=not self.model_acceleration)
