@@ -3,7 +3,8 @@
 SIGCONT it catches up on its own clock (up to 0.5 s in one burst, sitl_plant/clock.py), so its
 telemetry runs 0.4 s ahead of the setpoint the ground station is on: more than max_behind_s = 0.2 s.
 That iteration must not be learned from but flown again; the run ends normally, ``reflights`` is in
-the report and the memory holds the completed iterations only.
+the report and the memory holds the completed iterations only. The real-time true error (the plant's
+ground truth) agrees with the measured one.
 
 About 25 s of wall time (two 5 s take-offs and the re-flight, in real time, plus start-up).
 """
@@ -78,3 +79,8 @@ def test_a_stalled_iteration_is_flown_again_and_not_learned_from(tmp_path: Path)
     # the re-flown iteration 2 learned from iteration 1's table, as an unstalled one does: below 1 cm
     errors = [max(it["e_x_m"], it["e_y_m"], it["e_z_m"]) for it in data["iterations"]]
     assert errors[1] < 0.25 * errors[0], errors
+    # in real time the true error is taken from sample 0's own stamp (the stepper's anchor, a period or more
+    # after the reset's t = 0): it agrees with the measured one (before: off by one period, 37 mm at the
+    # take-off's 3.75 m/s against 0.79 mm measured)
+    for it, measured in zip(data["iterations"], errors, strict=True):
+        assert it["true_max_position_error_m"] == pytest.approx(measured, rel=0.05), (it, measured)

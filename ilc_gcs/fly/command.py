@@ -231,7 +231,7 @@ def _fly_connected(args: argparse.Namespace, plan: FlyPlan, memory: FlyMemory | 
                 link.warn(warning)
             runner = FlyRunner(link, profile, learner, traj.initial_pos_m, desired, rate, learner.initial_yaw_rad,
                                safety, sink, lambda s: print(s, flush=True), label=traj.name,
-                               annotate=lambda summary: observer.annotate(summary, link.state.t0_ms,
+                               annotate=lambda summary: observer.annotate(summary, runner.iteration_t0_ms(),
                                                                           learner.repeat_note))
 
             def retune() -> None:           # --identify: the response measured after arming replaces the default

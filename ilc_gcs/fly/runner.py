@@ -136,6 +136,15 @@ class FlyRunner:
                       wall_s)
         return IterationSummary(**{**s.to_dict(), "aborted": True, "note": reason})
 
+    def iteration_t0_ms(self) -> int:
+        """The vehicle stamp of sample 0 of the iteration just flown: in real time the stepper's anchor (the
+        first state after the reset or the settle, a period or more after the reset's own t = 0), in lockstep
+        the reset's t = 0. The observer takes the ground truth and rotor outputs from there."""
+        stepper = self.stepper
+        if isinstance(stepper, VehicleClockStepper) and stepper.anchor_ms is not None:
+            return int(round(stepper.anchor_ms))
+        return int(self.link.state.t0_ms)
+
     def run_iteration(self, stepper: Stepper, result: FlyResult) -> None:
         """One iteration, flown again (not learned from) while its setpoints fell too far behind the vehicle."""
         for _ in range(self.safety.max_reflights):

@@ -158,6 +158,11 @@ class VehicleClockStepper:
         return state
 
     @property
+    def anchor_ms(self) -> float | None:
+        """The vehicle stamp (time_boot_ms) of sample 0 of the current grid, None before the first anchor."""
+        return self._anchor_ms
+
+    @property
     def sample_stamp_ms(self) -> int:
         """The vehicle stamp (time_boot_ms) of the current sample."""
         if self._anchor_ms is None:
