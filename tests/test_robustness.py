@@ -123,9 +123,15 @@ def test_random_disturbance_30_iterations_translations(tmp_path: Path, mission: 
     assert out.count("the disturbance does not repeat") == 1
 
 
-@pytest.mark.xfail(strict=True, reason="measured: the circle under --disturbance random loses control in"
-                   " iteration 1 on feedback alone (170 m in process, rotors saturated 48 %): it needs up to 17.6"
-                   " of the OS4's 18.75 m/s^2 before any roll/pitch disturbance (infeasible at full eq. 5.2 too)")
+@pytest.mark.xfail(strict=True, reason="measured (session 4, in process, 3 seeds): the circle under"
+                   " --disturbance random loses control in iteration 1 on feedback alone at t = 15.6-16.1 s, rotors"
+                   " saturated 34-38 %. Not thrust: the circle needs at most 12.0 of the OS4's 18.75 m/s^2 (the 17.6"
+                   " said before is the spatial circle's). The roll/pitch disturbance's 20 Hz content reaches the"
+                   " du_y feedback through the differenced velocity: roll-rate commands swing -3..+2 rad/s sample to"
+                   " sample at t = 7.6 s, a rotor goes to 0 and 279 rad/s, z dips 4 cm, thrust 17.6, then the tilt."
+                   " The model's acceleration (tilt_rate_acceleration 'model') with s(k) <= 1 and 1 rad/s tilt rate"
+                   " keeps control and the rotors free but the error grows 0.26 -> 0.62 m by iteration 5"
+                   " (docs/gcs_gains.md)")
 def test_random_disturbance_circle(tmp_path: Path) -> None:
     its, _ = fly(tmp_path, ["--clock", "lockstep", "--disturbance", "random"], "circle", 3)
     assert not any(it["aborted"] for it in its)
