@@ -35,6 +35,8 @@ keys, wrong types and bad values are errors that name the file, section and key:
     nonrepeating_schedule_s_max = 1.0   # above the tolerance: cap of the SPD factor s(k)
     nonrepeating_learning_gain = 0.5    # and of the iteration-domain gain (estimation/repeat.py)
 
+    initial_feedforward = "hover"  # iteration 1: "hover" (the thesis) or "reference" (flat inputs of the
+                              # reference, learning/initial_feedforward.py; the px4 profile's default)
     phase_margin_deg = 40.0   # real vehicles (px4, ardupilot): xy gains, SPD cap, Q-filter and leads
     kp_over_kd_xy = 0.5       # are chosen from the attitude response for this margin (vehicles/gains.py),
                               # unless set here ([gains] kp_xyz/kd_xyz, [learner] keys above)
@@ -138,7 +140,7 @@ SCHEMA: dict[str, dict[str, str]] = {
                 "heading_max_offset_rad": NUM, "phase_margin_deg": NUM, "kp_over_kd_xy": NUM,
                 "feedback_learning": NUM, "learning_kp_xyz": VEC3, "learning_kd_xyz": VEC3,
                 "repeat_tolerance": NUM, "repeat_cutoff_hz": NUM, "nonrepeating_schedule_s_max": NUM,
-                "nonrepeating_learning_gain": NUM},
+                "nonrepeating_learning_gain": NUM, "initial_feedforward": STR},
     "estimation": {"kind": STR, "position_noise_m": NUM_AUTO, "velocity_noise_m_s": NUM_AUTO, "noise_floor_m": NUM,
                    "velocity_noise_floor_m_s": NUM, "accel_noise_m_s2": NUM, "bias_walk_m_s2": NUM},
     "gains": {"kp_xyz": VEC3, "kd_xyz": VEC3},

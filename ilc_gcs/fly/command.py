@@ -95,7 +95,8 @@ def _learner_config(args: argparse.Namespace, cfg: GcsConfig, max_specific_thrus
     gains = OuterGains(cfg.get("gains", "kp_xyz", d.gains.kp_xyz), cfg.get("gains", "kd_xyz", d.gains.kd_xyz))
     q = cfg.get("learner", "qfilter_hz", d.qfilter_hz)
     same_names = ("control_rate_hz", "schedule", "schedule_s_max", "schedule_error_threshold_m", "feedback_learning",
-                  "lead_samples", "thrust_headroom", "max_tilt_rate_rad_s", "height_first", "noisy_schedule_s_max")
+                  "lead_samples", "thrust_headroom", "max_tilt_rate_rad_s", "height_first", "noisy_schedule_s_max",
+                  "initial_feedforward")
     return replace(
         cfg.overlay("learner", d, same_names), law=law, gains=gains,
         learning=LearningGains(cfg.get("learner", "learning_kp_xyz", d.learning.kp_xyz),

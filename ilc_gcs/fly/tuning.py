@@ -26,6 +26,10 @@ DEFAULT_KP_OVER_KD = 0.5
 # into thrust at 0 and 1 (take-off at x4: e_z 1.5-2.0 m in 3 of 10 iterations, xy: the height floor in
 # iteration 1); on the raw estimate 0.06-0.18 m (docs/real_autopilots.md). [estimation] kind wins.
 PROFILE_ESTIMATOR_KIND: dict[str, str] = {"px4": "none"}
+# Iteration 1's feed-forward per profile (learning/initial_feedforward.py) where hover is not the right start.
+# PX4 SIH's 115 ms attitude delay caps Kp_xy at 0.125: on feedback alone the xy mission fell 1.68 m behind at
+# t = 1.95 s and aborted in iteration 1 (docs/real_autopilots.md). [learner] initial_feedforward wins.
+PROFILE_INITIAL_FEEDFORWARD: dict[str, str] = {"px4": "reference"}
 
 
 def default_response(profile_name: str) -> AttitudeResponse | None:
@@ -48,6 +52,10 @@ def tune(lcfg: LearnerConfig, cfg: GcsConfig, response: AttitudeResponse,
     if profile_name in PROFILE_ESTIMATOR_KIND and not cfg.has("estimation", "kind"):
         out = replace(out, estimation=replace(out.estimation, kind=PROFILE_ESTIMATOR_KIND[profile_name]))
         print_fn(f"online estimator: {out.estimation.kind} (the {profile_name} profile's default)")
+    if profile_name in PROFILE_INITIAL_FEEDFORWARD and not cfg.has("learner", "initial_feedforward"):
+        out = replace(out, initial_feedforward=PROFILE_INITIAL_FEEDFORWARD[profile_name])
+    if profile_name is not None:
+        print_fn(f"iteration 1 feed-forward: {out.initial_feedforward}")
     if not cfg.has("learner", "schedule_s_max"):
         out = replace(out, schedule_s_max=chosen.schedule_s_max)
     if not cfg.has("learner", "qfilter_hz"):

@@ -40,6 +40,7 @@ from ..estimation.probe import noise_power
 from ..estimation.repeat import RepeatMeter, RepeatSettings
 from .gains import LearningGains, OuterGains, per_channel
 from .heading import HeadingLearner, HeadingSettings
+from .initial_feedforward import INITIAL_FEEDFORWARDS, initial_table
 from .laws import PDILC, LawConfig, make_law
 from .learner import IterationOutcome
 from .memory import IterationMemory
@@ -90,6 +91,10 @@ class LearnerConfig:
     (:class:`LearningGains`), so that a vehicle whose attitude delay caps its feedback gains (phase
     margin, vehicles/gains.py) can still learn at its own rate.
 
+    ``initial_feedforward``: iteration 1's table, ``"hover"`` (the thesis: u1 = g, the rest 0) or
+    ``"reference"`` (the reference's own inputs by differential flatness, initial_feedforward.py);
+    also what ``forgetting`` pulls back to.
+
     ``estimation``: the online state estimator (ilc_gcs.estimation.kalman); ``iteration``: the
     learning gain from the data and forgetting (ilc_gcs.estimation.iteration); ``heading``: the yaw
     feed-forward learned from the ground station (ilc_gcs.learning.heading); ``repeat``: when the
@@ -118,8 +123,12 @@ class LearnerConfig:
     iteration: IterationSettings = field(default_factory=IterationSettings)
     heading: HeadingSettings = field(default_factory=HeadingSettings)
     repeat: RepeatSettings = field(default_factory=RepeatSettings)
+    initial_feedforward: str = "hover"
 
     def __post_init__(self) -> None:
+        if self.initial_feedforward not in INITIAL_FEEDFORWARDS:
+            raise ValueError(f"initial_feedforward must be one of {', '.join(INITIAL_FEEDFORWARDS)}, "
+                             f"got {self.initial_feedforward!r}")
         if not (math.isfinite(self.control_rate_hz) and self.control_rate_hz > 0):
             raise ValueError(f"control_rate_hz must be > 0, got {self.control_rate_hz}")
         leads = self.leads
@@ -164,17 +173,19 @@ class QuadLearner:
         t = np.arange(n, dtype=np.float64) * dt
         self._des = trajectory.sample(t)
         g = self.config.gravity_m_s2
+        big = self.config.thrust_limit_m_s2
+        du = self.config.max_tilt_rate_rad_s
+        u_min, u_max = (0.0, -0.95, -0.95, -du, -du), (big, 0.95, 0.95, du, du)
+        # iteration 1 feedforward: hover everywhere (the thesis), or the reference's flat inputs
+        u_initial = initial_table(self.config.initial_feedforward, self._des.acc_m_s2, dt, g, u_min, u_max)
         if memory is None:
             memory = IterationMemory.zeros(t, CHANNELS)
-            memory.u[:, 0] = g                      # iteration 1 feedforward: hover everywhere
+            memory.u[:] = u_initial
         memory.check_compatible(t, CHANNELS)
         kp, kd = per_channel(self.config.gains.kp_xyz, self.config.gains.kd_xyz, g)
         lkp, lkd = self.config.learning.per_channel(g)
         qf = QFilter(self.config.qfilter_hz, self.config.control_rate_hz) if self.config.qfilter_hz else None
-        big = self.config.thrust_limit_m_s2
-        du = self.config.max_tilt_rate_rad_s
-        cfg = LawConfig(qfilter=qf, lead_samples=self.config.leads,
-                        u_min=(0.0, -0.95, -0.95, -du, -du), u_max=(big, 0.95, 0.95, du, du),
+        cfg = LawConfig(qfilter=qf, lead_samples=self.config.leads, u_min=u_min, u_max=u_max,
                         filter_offline=any(lkp) or any(lkd))
         schedule = make_schedule(self.config.schedule, self.config.schedule_s_max,
                                  self.config.schedule_error_threshold_m) if self.config.law.startswith("spd") else None
@@ -197,9 +208,7 @@ class QuadLearner:
         self._estimator = StateEstimator(self.config.estimation, dt)
         self._meter = NoiseMeter(dt, n)
         self.noise: NoiseEstimate | None = None      # the last measurement-noise estimate
-        u_ref = np.zeros((n, len(CHANNELS)))
-        u_ref[:, 0] = g
-        self._iteration = IterationEstimator(self.config.iteration, u_ref)
+        self._iteration = IterationEstimator(self.config.iteration, u_initial)
         self._u_before: NDArray[np.float64] | None = None
         self._heading = HeadingLearner(self.config.heading, n, dt, qf)
         self._repeat = RepeatMeter(self.config.repeat, self.config.control_rate_hz)
