@@ -22,6 +22,7 @@ from __future__ import annotations
 import importlib.util
 import json
 import math
+import os
 import re
 import subprocess
 import sys
@@ -236,16 +237,25 @@ def test_calibrated_plant_predicts_arducopter(ardupilot_takeoff: tuple[int, str,
 
 
 # ----- PX4 -----
+REALTIME = os.environ.get("MAVILC_SITL_REALTIME") == "1"
+realtime_only = pytest.mark.skipif(not REALTIME, reason="real time (PX4_SIM_SPEED_FACTOR=1) runs take about 5 min "
+                                   "per mission: set MAVILC_SITL_REALTIME=1 (figures in docs/real_autopilots.md)")
+
+
 def assert_px4_learns(rc: int, out: str, err: str, report: dict[str, Any]) -> None:
     """PX4 SIH: the fly-back on PX4's own position controller and the settle against the noise it shows in
-    that hover; then the learning targets, an abort recorded as an expected failure with its figures."""
+    that hover, iteration 1 from the reference's flat inputs and flown to its end (no abort: on feedback
+    alone xy aborted in iteration 1); then the learning targets, a later abort recorded as an expected
+    failure with its figures."""
     assert "fly-back: the vehicle's own position controller" in out and "noise in hover:" in out, out[-3000:]
-    assert "online estimator: none" in out
+    assert "online estimator: none" in out and "iteration 1 feed-forward: reference" in out
     assert rc in (0, 1), f"exit {rc}: {report['reason']}\n{out[-3000:]}\n{err[-2000:]}"
+    its = report["iterations"]
+    assert its and not its[0]["aborted"], f"iteration 1 aborted: {report['reason']}\n{out[-3000:]}"
     if rc == 1:
         e = ", ".join(f"{v * 1e3:.0f}" for v in max_errors(report))
         pytest.xfail(f"measured: aborted after {len(report['iterations'])} iteration(s) [{e} mm]: {report['reason'][:300]} "
-                     "(PX4 SIH's simulated GPS drifts by decimetres, its estimate and the vehicle with it: "
+                     "(PX4 SIH's EKF estimate wanders by decimetres within an iteration, the vehicle with it: "
                      "docs/real_autopilots.md)")
     assert_learns(rc, out, err, report)
 
@@ -266,3 +276,10 @@ def test_px4_started_together_learns_takeoff_x4(px4_takeoff: tuple[int, str, str
 def test_px4_learns_x4(px4_x4: Any, px4_takeoff: tuple[int, str, str, dict[str, Any]], tmp_path: Path, mission: str) -> None:
     """After the take-off (the SITL started together with it), on the same SITL boot."""
     assert_px4_learns(*fly(px4_x4, tmp_path, mission))
+
+
+@realtime_only
+@pytest.mark.parametrize("mission", ["takeoff", "xy", "landing"])
+def test_px4_learns_in_real_time(px4_x1: Any, tmp_path: Path, mission: str) -> None:
+    """PX4_SIM_SPEED_FACTOR=1; the first run started together with the SITL (opt-in: MAVILC_SITL_REALTIME=1)."""
+    assert_px4_learns(*fly(px4_x1, tmp_path, mission))

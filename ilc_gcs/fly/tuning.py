@@ -21,10 +21,11 @@ from ..vehicles.identify import AttitudeResponse
 DEFAULT_PHASE_MARGIN_DEG = 40.0
 DEFAULT_KP_OVER_KD = 0.5
 # The online estimator per profile where its default does not fit the vehicle. PX4 SIH's reported velocity
-# and position disagree by decimetres per second for seconds (its simulated GPS drifts, the EKF's position
-# follows it, its velocity does not): a Kalman filter that fuses them as one consistent state turned that
-# into thrust at 0 and 1 (take-off at x4: e_z 1.5-2.0 m in 3 of 10 iterations, xy: the height floor in
-# iteration 1); on the raw estimate 0.06-0.18 m (docs/real_autopilots.md). [estimation] kind wins.
+# and position disagree by decimetres per second for seconds (its EKF's position wanders slowly with the
+# white 0.2/0.5 m noise of the simulated GPS it fuses, its velocity does not): a Kalman filter that fuses
+# them as one consistent state turned that into thrust at 0 and 1 (take-off at x4: e_z 1.5-2.0 m in 3 of 10
+# iterations, xy: the height floor in iteration 1); on the raw estimate 0.06-0.18 m (docs/real_autopilots.md).
+# [estimation] kind wins.
 PROFILE_ESTIMATOR_KIND: dict[str, str] = {"px4": "none"}
 # Iteration 1's feed-forward per profile (learning/initial_feedforward.py) where hover is not the right start.
 # PX4 SIH's 115 ms attitude delay caps Kp_xy at 0.125: on feedback alone the xy mission fell 1.68 m behind at

@@ -78,7 +78,7 @@ class SettleCriterion:
 
     def widened(self, hover: "HoverNoise") -> "SettleCriterion":
         """Tolerances raised to k sigma of what the vehicle's estimate does in a held hover (settle.HoverNoise),
-        where that is more than at rest (PX4 SIH: its simulated GPS drifts, the estimate with it)."""
+        where that is more than at rest (PX4 SIH: its EKF's estimate wanders by decimetres, the vehicle with it)."""
         axis = vec3(max(t, self.k_sigma * r)
                     for t, r in zip(self.position_tols_m(), hover.position_rms_m, strict=True))
         return replace(self, axis_tol_m=axis, speed_tol_m_s=max(self.speed_tol_m_s, self.k_sigma * hover.speed_rms_m_s),

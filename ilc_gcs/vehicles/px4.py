@@ -101,8 +101,9 @@ class Px4Profile:
     # fly back and hover on PX4's own position controller where the vehicle takes position targets
     # (position_hold.py); our cascade (hold.py) otherwise
     position_targets_if_capable = True
-    # PX4 SIH's simulated GPS drifts (a correlated random walk): its estimate, held by its own controller,
-    # strays by decimetres in hover, far more than at rest. Seconds of hover measured before the first settle.
+    # PX4 SIH's EKF estimate wanders slowly (it filters the simulated GPS's white 0.2/0.5 m noise, GNSS height
+    # reference; docs/real_autopilots.md): held by its own controller, it strays by decimetres in hover, far
+    # more than at rest. Seconds of hover measured before the first settle.
     hover_noise_s = 10.0
     vertical_floor_m: float | None = None  # the down axis's settle floor, if not the horizontal one (ArduPilot)
 
