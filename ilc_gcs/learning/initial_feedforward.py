@@ -18,13 +18,18 @@ from numpy.typing import NDArray
 INITIAL_FEEDFORWARDS = ("hover", "reference")
 
 
+def check_initial_feedforward(kind: str) -> None:
+    """ValueError naming the choices unless ``kind`` is one of INITIAL_FEEDFORWARDS."""
+    if kind not in INITIAL_FEEDFORWARDS:
+        raise ValueError(f"initial_feedforward must be one of {', '.join(INITIAL_FEEDFORWARDS)}, got {kind!r}")
+
+
 def initial_table(kind: str, acc_m_s2: NDArray[np.float64], dt_s: float, gravity_m_s2: float,
                   u_min: tuple[float, ...], u_max: tuple[float, ...]) -> NDArray[np.float64]:
     """The (n, 5) table u1, u_x, u_y, du_x, du_y for iteration 1, clipped to [u_min, u_max] per channel.
 
     ``acc_m_s2``: the reference acceleration on the grid, (n, 3), thesis frame (X north, Y east, Z up)."""
-    if kind not in INITIAL_FEEDFORWARDS:
-        raise ValueError(f"initial_feedforward must be one of {', '.join(INITIAL_FEEDFORWARDS)}, got {kind!r}")
+    check_initial_feedforward(kind)
     acc = np.asarray(acc_m_s2, dtype=np.float64)
     n = acc.shape[0]
     table = np.zeros((n, 5))
