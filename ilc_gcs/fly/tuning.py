@@ -21,14 +21,18 @@ from ..vehicles.identify import AttitudeResponse
 DEFAULT_PHASE_MARGIN_DEG = 40.0
 DEFAULT_KP_OVER_KD = 0.5
 # The online estimator per profile where its default does not fit the vehicle. PX4 SIH's reported velocity
-# and position disagree by decimetres per second for seconds (its simulated GPS drifts, the EKF's position
-# follows it, its velocity does not): a Kalman filter that fuses them as one consistent state turned that
-# into thrust at 0 and 1 (take-off at x4: e_z 1.5-2.0 m in 3 of 10 iterations, xy: the height floor in
-# iteration 1); on the raw estimate 0.06-0.18 m (docs/real_autopilots.md). ArduCopter's EKF reports a
-# vertical velocity 2-5 cm/s off the derivative of its own position while a climb decelerates, and the z
-# channel stalled at e = -(Kd/Kp) de, 7-9 mm: its z velocity comes from the position (session 4,
-# docs/real_autopilots.md). Any [estimation] key set in the config wins over these.
+# and position disagree by decimetres per second for seconds (its EKF's position wanders slowly with the
+# white 0.2/0.5 m noise of the simulated GPS it fuses, its velocity does not): a Kalman filter that fuses them
+# as one consistent state turned that into thrust at 0 and 1 (take-off at x4: e_z 1.5-2.0 m in 3 of 10
+# iterations, xy: the height floor in iteration 1); on the raw estimate 0.06-0.18 m (docs/real_autopilots.md).
+# ArduCopter's EKF reports a vertical velocity 2-5 cm/s off the derivative of its own position while a climb
+# decelerates, and the z channel stalled at e = -(Kd/Kp) de, 7-9 mm: its z velocity comes from the position
+# (session 4, docs/real_autopilots.md). Any [estimation] key set in the config wins over these.
 PROFILE_ESTIMATOR: dict[str, dict[str, Any]] = {"px4": {"kind": "none"}, "ardupilot": {"velocity_from_position": "z"}}
+# Iteration 1's feed-forward per profile (learning/initial_feedforward.py) where hover is not the right start.
+# PX4 SIH's 115 ms attitude delay caps Kp_xy at 0.125: on feedback alone the xy mission fell 1.68 m behind at
+# t = 1.95 s and aborted in iteration 1 (docs/real_autopilots.md). [learner] initial_feedforward wins.
+PROFILE_INITIAL_FEEDFORWARD: dict[str, str] = {"px4": "reference"}
 
 
 def default_response(profile_name: str) -> AttitudeResponse | None:
@@ -54,6 +58,10 @@ def tune(lcfg: LearnerConfig, cfg: GcsConfig, response: AttitudeResponse,
             out = replace(out, estimation=replace(out.estimation, **chosen_est))
             said = ", ".join(v if k == "kind" else f"{k} = {v!r}" for k, v in chosen_est.items())
             print_fn(f"online estimator: {said} (the {profile_name} profile's default)")
+    if profile_name in PROFILE_INITIAL_FEEDFORWARD and not cfg.has("learner", "initial_feedforward"):
+        out = replace(out, initial_feedforward=PROFILE_INITIAL_FEEDFORWARD[profile_name])
+    if profile_name is not None:
+        print_fn(f"iteration 1 feed-forward: {out.initial_feedforward}")
     if not cfg.has("learner", "schedule_s_max"):
         out = replace(out, schedule_s_max=chosen.schedule_s_max)
     if not cfg.has("learner", "qfilter_hz"):
