@@ -95,7 +95,8 @@ def _learner_config(args: argparse.Namespace, cfg: GcsConfig, max_specific_thrus
     gains = OuterGains(cfg.get("gains", "kp_xyz", d.gains.kp_xyz), cfg.get("gains", "kd_xyz", d.gains.kd_xyz))
     q = cfg.get("learner", "qfilter_hz", d.qfilter_hz)
     same_names = ("control_rate_hz", "schedule", "schedule_s_max", "schedule_error_threshold_m", "feedback_learning",
-                  "lead_samples", "thrust_headroom", "max_tilt_rate_rad_s", "height_first", "noisy_schedule_s_max")
+                  "lead_samples", "thrust_headroom", "max_tilt_rate_rad_s", "height_first", "noisy_schedule_s_max",
+                  "tilt_rate_acceleration", "velocity_noise_schedule_s_max", "initial_feedforward")
     return replace(
         cfg.overlay("learner", d, same_names), law=law, gains=gains,
         learning=LearningGains(cfg.get("learner", "learning_kp_xyz", d.learning.kp_xyz),
@@ -231,7 +232,7 @@ def _fly_connected(args: argparse.Namespace, plan: FlyPlan, memory: FlyMemory | 
                 link.warn(warning)
             runner = FlyRunner(link, profile, learner, traj.initial_pos_m, desired, rate, learner.initial_yaw_rad,
                                safety, sink, lambda s: print(s, flush=True), label=traj.name,
-                               annotate=lambda summary: observer.annotate(summary, link.state.t0_ms,
+                               annotate=lambda summary: observer.annotate(summary, runner.iteration_t0_ms(),
                                                                           learner.repeat_note))
 
             def retune() -> None:           # --identify: the response measured after arming replaces the default
