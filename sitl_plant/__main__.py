@@ -130,7 +130,8 @@ def config_from_args(args: argparse.Namespace) -> PlantConfig:
         attitude_delay_s=cal.attitude_delay_s if args.attitude_delay_ms is None else args.attitude_delay_ms * 1e-3,
         attitude_bandwidth_rad_s=cal.attitude_bandwidth_rad_s if args.attitude_bandwidth_rad_s is None
         else args.attitude_bandwidth_rad_s,
-        velocity_bias_ned_m_s=cal.velocity_bias_ned_m_s if args.velocity_bias is None else args.velocity_bias)
+        velocity_bias_ned_m_s=cal.velocity_bias_ned_m_s if args.velocity_bias is None else args.velocity_bias,
+        height_scale=cal.height_scale)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -47,6 +47,7 @@ class PlantConfig:
     attitude_delay_s: float = 0.0
     attitude_bandwidth_rad_s: float = 0.0
     velocity_bias_ned_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    height_scale: float = 1.0       # reported down = true down x this; the reported velocity is not scaled
 
     def __post_init__(self) -> None:
         if not self.outs:
@@ -57,6 +58,8 @@ class PlantConfig:
             raise ValueError(f"--autopilot must be one of {AUTOPILOTS}, got {self.autopilot!r}")
         if self.clock not in CLOCKS:
             raise ValueError(f"--clock must be one of {CLOCKS}, got {self.clock!r}")
+        if not (math.isfinite(self.height_scale) and self.height_scale > 0):
+            raise ValueError(f"height_scale must be > 0, got {self.height_scale}")
         if self.disturbance not in DISTURBANCES:
             raise ValueError(f"--disturbance must be one of {DISTURBANCES}, got {self.disturbance!r}")
         for name in ("speed", "control_rate_hz", "physics_rate_hz", "heartbeat_hz", "learn_duration_s"):

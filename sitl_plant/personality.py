@@ -94,6 +94,7 @@ class Calibration:
     velocity_bias_ned_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
     position_noise_m: float = 0.0
     attitude_noise_rad: float = 0.0
+    height_scale: float = 1.0     # reported down / true down (the velocity unscaled)
 
 
 CALIBRATIONS: dict[str, Calibration] = {
@@ -101,7 +102,9 @@ CALIBRATIONS: dict[str, Calibration] = {
     # identified: ArduCopter 48 ms / 6.5 rad/s, our plant (ardupilot personality) 10 ms / fast: +38 ms. Its
     # LOCAL_POSITION_NED and ATTITUDE are smooth (EKF outputs): the white part (sd of second differences / sqrt 6)
     # in hover is 0.03-0.045 mm and 0.0015 deg (session 4; the 0.5 mm used before was its slow wander at rest)
-    "ardupilot": Calibration(0.038, 6.5, (-0.014, 0.013, 0.009), 0.00004, 0.000026),
+    # Its EKF height ran 80-126 mm ahead of the truth (SIM2) over the 10 m take-off, its vertical velocity
+    # not: dp/dt - v was +25..+55 mm/s at the climb's top speed, about 1 % of it (session 4)
+    "ardupilot": Calibration(0.038, 6.5, (-0.014, 0.013, 0.009), 0.00004, 0.000026, 1.01),
     # identified: PX4 SIH 115 ms / 5.8 rad/s; its estimate noise sd 2-5 cm at rest
     "px4": Calibration(0.105, 5.8, (0.0, 0.0, 0.0), 0.03),
 }

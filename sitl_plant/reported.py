@@ -33,10 +33,13 @@ class Reported:
 
 class StateReporter:
     """The state as telemetry reports it: measurement noise drawn once per tick (every message of a
-    tick reports the same draw) and, with --calibrated, a real EKF's velocity bias."""
+    tick reports the same draw) and, with --calibrated, a real EKF's velocity bias and height scale (the
+    reported down is the true one times ``height_scale``, the reported velocity is not scaled: ArduCopter's
+    EKF height ran 0.8-1.3 % ahead of the truth over a 10 m climb while its vertical velocity did not)."""
 
-    def __init__(self, noise: MeasurementNoise, velocity_bias_ned_m_s: ArrayLike) -> None:
+    def __init__(self, noise: MeasurementNoise, velocity_bias_ned_m_s: ArrayLike, height_scale: float = 1.0) -> None:
         self._noise = noise.generator() if noise.active else None
+        self._height_scale = height_scale
         bias = np.asarray(velocity_bias_ned_m_s, dtype=float)
         self._velocity_bias = bias if bias.any() else None
         self._last: Reported | None = None
@@ -47,6 +50,8 @@ class StateReporter:
         if r is not None and r.tick == tick:
             return r
         pos, vel, euler, q = plant.pos_ned_m, plant.vel_ned_m_s, plant.euler_rad, plant.q_wxyz
+        if self._height_scale != 1.0:
+            pos = np.array([pos[0], pos[1], pos[2] * self._height_scale])
         if self._noise is not None:
             pos = self._noise.position_ned_m(pos)
             euler = self._noise.euler_rad(euler)

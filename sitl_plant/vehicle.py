@@ -109,7 +109,7 @@ class Vehicle:
         self.plant = AttitudeControlledPlant(self.quad, gains, self.cfg.physics_rate_hz,
                                              make_disturbance(kind, g.get("DIST_LEVEL"), seed))
         noise = MeasurementNoise(g.get("NOISE_POS_M"), g.get("NOISE_ATT_RAD"), seed, g.get("NOISE_VEL_M_S"))
-        self.reporter = StateReporter(noise, self.cfg.velocity_bias_ned_m_s)
+        self.reporter = StateReporter(noise, self.cfg.velocity_bias_ned_m_s, self.cfg.height_scale)
         self.params.set(prof.PARAM_MAX_THRUST_N, self.quad.max_total_thrust_n, force=True)
         self.params.set(prof.HOVER_THRUST_PARAM[self.cfg.autopilot], self.quad.hover_thrust_fraction, force=True)
 

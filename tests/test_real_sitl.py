@@ -219,8 +219,9 @@ def test_calibrated_plant_predicts_arducopter(ardupilot_takeoff: tuple[int, str,
     pl = max_errors(read_report(report))
     if rc == 1:
         pytest.xfail(f"measured: the calibrated plant aborted after {len(pl)} iterations "
-                     f"({', '.join(f'{v * 1e3:.1f}' for v in pl)} mm), ArduCopter did not; 4 of 6 runs of it had single "
-                     "iterations of 0.1-10.7 m in z (docs/real_autopilots.md)")
+                     f"({', '.join(f'{v * 1e3:.1f}' for v in pl)} mm), ArduCopter did not; session 3: 4 of 6 runs had "
+                     "single iterations of 0.1-10.7 m in z after setpoints fell 0.3 s behind; session 4: 1 of 4 "
+                     "(before the stop on a late iteration), 0 of 3 after (docs/real_autopilots.md)")
     assert rc == 0, out[-3000:] + err[-2000:]
     shown = f"ArduCopter {', '.join(f'{v * 1e3:.1f}' for v in ac)} mm; plant {', '.join(f'{v * 1e3:.1f}' for v in pl)} mm"
     assert 0.5 <= pl[0] / ac[0] <= 2.0, shown
@@ -232,8 +233,10 @@ def test_calibrated_plant_predicts_arducopter(ardupilot_takeoff: tuple[int, str,
                      "(docs/real_autopilots.md)")
     if not 0.5 <= pl[-1] / ac[-1] <= 2.0:
         pytest.xfail(f"stall level: plant {pl[-1] / ac[-1]:.1f} x ArduCopter's (target within 2): {shown}; "
-                     "ArduCopter's iterations vary by several mm in z from one to the next, which the "
-                     "calibration does not model (docs/real_autopilots.md)")
+                     "measured session 4: with the ground station's velocity from position the calibrated plant "
+                     "stalls at 1.1-1.4 mm (x-y 0.1-0.3 mm), ArduCopter at 3.3-6.5 mm: its settle ends 1-5 mm off "
+                     "the start and 30 % of the EKF's z inconsistency stays; without the filter both stall alike "
+                     "(plant 9.0-9.4 mm, ArduCopter 8-14 mm: the height-scale model holds) (docs/real_autopilots.md)")
 
 
 # ----- PX4 -----
