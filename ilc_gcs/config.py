@@ -38,8 +38,9 @@ keys, wrong types and bad values are errors that name the file, section and key:
     nonrepeating_schedule_s_max = 1.0   # above the tolerance: cap of the SPD factor s(k)
     nonrepeating_learning_gain = 0.5    # and of the iteration-domain gain (estimation/repeat.py)
 
-    initial_feedforward = "hover"  # iteration 1: "hover" (the thesis) or "reference" (flat inputs of the
-                              # reference, learning/initial_feedforward.py; the px4 profile's default)
+    initial_feedforward = "hover"  # iteration 1: "hover" (the thesis), "reference" (the reference's flat inputs,
+                              # learning/initial_feedforward.py) or "horizontal" (those without the vertical
+                              # acceleration; the px4 profile's default)
     phase_margin_deg = 40.0   # real vehicles (px4, ardupilot): xy gains, SPD cap, Q-filter and leads
     kp_over_kd_xy = 0.5       # are chosen from the attitude response for this margin (vehicles/gains.py),
                               # unless set here ([gains] kp_xyz/kd_xyz, [learner] keys above)

@@ -70,7 +70,7 @@ def test_clipped_to_the_channel_bounds_and_bad_names_refused() -> None:
     acc = np.array([[30.0, 0.0, 0.0], [0.0, 0.0, 40.0]])
     table = initial_table("reference", acc, 0.01, G, (0.0, -0.5, -0.5, -1.0, -1.0), (20.0, 0.5, 0.5, 1.0, 1.0))
     assert table[:, 0].max() == 20.0 and table[:, 1].max() == 0.5 and np.abs(table[:, 3]).max() == 1.0
-    with pytest.raises(ValueError, match="initial_feedforward must be one of hover, reference"):
+    with pytest.raises(ValueError, match="initial_feedforward must be one of hover, reference, horizontal"):
         LearnerConfig(initial_feedforward="zeros")
     with pytest.raises(ValueError, match="initial_feedforward"):
         initial_table("zeros", acc, 0.01, G, (0,) * 5, (1,) * 5)
@@ -79,9 +79,20 @@ def test_clipped_to_the_channel_bounds_and_bad_names_refused() -> None:
 def test_px4_profile_starts_from_the_reference_unless_the_config_says() -> None:
     said: list[str] = []
     px4, _ = tune(LearnerConfig(), GcsConfig(), PROFILE_RESPONSES["px4"], said.append, "px4")
-    assert px4.initial_feedforward == "reference" and "iteration 1 feed-forward: reference" in said
+    assert px4.initial_feedforward == "horizontal" and "iteration 1 feed-forward: horizontal" in said
     ardu, _ = tune(LearnerConfig(), GcsConfig(), PROFILE_RESPONSES["ardupilot"], said.append, "ardupilot")
     assert ardu.initial_feedforward == "hover"
     cfg = GcsConfig(sections={"learner": {"initial_feedforward": "hover"}})
     kept, _ = tune(LearnerConfig(), cfg, PROFILE_RESPONSES["px4"], said.append, "px4")
     assert kept.initial_feedforward == "hover"
+
+
+def test_horizontal_is_the_reference_without_its_vertical_acceleration() -> None:
+    """"horizontal": the same tilt, u1 only what holds height while tilted; hover on a pure climb."""
+    xy = QuadLearner(get_mission("xy"), LearnerConfig(initial_feedforward="horizontal"))
+    acc = xy.desired.acc_m_s2
+    u = xy.memory.u
+    assert np.allclose(u[:, 0], np.sqrt(G ** 2 + acc[:, 0] ** 2 + acc[:, 1] ** 2))
+    assert np.allclose(u[:, 1] * u[:, 0], acc[:, 0]) and np.allclose(u[:, 2] * u[:, 0], acc[:, 1])
+    climb = QuadLearner(get_mission("takeoff"), LearnerConfig(initial_feedforward="horizontal")).memory.u
+    assert np.allclose(climb, QuadLearner(get_mission("takeoff")).memory.u)

@@ -248,7 +248,7 @@ def assert_px4_learns(rc: int, out: str, err: str, report: dict[str, Any]) -> No
     alone xy aborted in iteration 1); then the learning targets, a later abort recorded as an expected
     failure with its figures."""
     assert "fly-back: the vehicle's own position controller" in out and "noise in hover:" in out, out[-3000:]
-    assert "online estimator: none" in out and "iteration 1 feed-forward: reference" in out
+    assert "online estimator: none" in out and "iteration 1 feed-forward: horizontal" in out
     assert rc in (0, 1), f"exit {rc}: {report['reason']}\n{out[-3000:]}\n{err[-2000:]}"
     its = report["iterations"]
     assert its and not its[0]["aborted"], f"iteration 1 aborted: {report['reason']}\n{out[-3000:]}"

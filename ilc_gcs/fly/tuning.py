@@ -31,8 +31,9 @@ DEFAULT_KP_OVER_KD = 0.5
 PROFILE_ESTIMATOR: dict[str, dict[str, Any]] = {"px4": {"kind": "none"}, "ardupilot": {"velocity_from_position": "z"}}
 # Iteration 1's feed-forward per profile (learning/initial_feedforward.py) where hover is not the right start.
 # PX4 SIH's 115 ms attitude delay caps Kp_xy at 0.125: on feedback alone the xy mission fell 1.68 m behind at
-# t = 1.95 s and aborted in iteration 1 (docs/real_autopilots.md). [learner] initial_feedforward wins.
-PROFILE_INITIAL_FEEDFORWARD: dict[str, str] = {"px4": "reference"}
+# t = 1.95 s and aborted in iteration 1; the reference's vertical thrust made the take-off's z worse there
+# (0.14-0.38 m against 0.04-0.18 m from hover; docs/real_autopilots.md). [learner] initial_feedforward wins.
+PROFILE_INITIAL_FEEDFORWARD: dict[str, str] = {"px4": "horizontal"}
 
 
 def default_response(profile_name: str) -> AttitudeResponse | None:

@@ -8,14 +8,16 @@ gives (X'', Y'', Z'' + g) = u1 (-sin(theta) cos(phi), sin(phi), cos(phi) cos(the
 quad_outer's dummy inputs are u_x = X'' / u1, u_y = Y'' / u1 (eqs. 4.81, 4.82). Inverted along the
 reference: u1 = |(X_d'', Y_d'', Z_d'' + g)|, u_x = X_d'' / u1, u_y = Y_d'' / u1, and du_x, du_y
 their time derivatives (channels as in quad_learner). ``"reference"`` starts from that table;
-``"hover"`` (the default, the thesis) from hover.
+``"horizontal"`` from the same with the vertical acceleration left out (Z_d'' = 0: the tilt, and the
+thrust that holds height while tilted; on PX4 SIH the reference's thrust made the take-off's z worse,
+docs/real_autopilots.md); ``"hover"`` (the default, the thesis) from hover.
 """
 from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
 
-INITIAL_FEEDFORWARDS = ("hover", "reference")
+INITIAL_FEEDFORWARDS = ("hover", "reference", "horizontal")
 
 
 def check_initial_feedforward(kind: str) -> None:
@@ -36,6 +38,8 @@ def initial_table(kind: str, acc_m_s2: NDArray[np.float64], dt_s: float, gravity
     if kind == "hover":
         table[:, 0] = gravity_m_s2
         return table
+    if kind == "horizontal":
+        acc = acc * np.array([1.0, 1.0, 0.0])
     thrust = acc + np.array([0.0, 0.0, gravity_m_s2])
     u1 = np.linalg.norm(thrust, axis=1)
     table[:, 0] = u1

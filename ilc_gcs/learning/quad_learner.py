@@ -107,9 +107,9 @@ class LearnerConfig:
     iteration, and ILC cannot learn what does not repeat; measured on xy with 1 cm/s: s = 1 levels off at
     1-2 cm true error, s = 0.5 at 3-9 mm).
 
-    ``initial_feedforward``: iteration 1's table, ``"hover"`` (the thesis: u1 = g, the rest 0) or
-    ``"reference"`` (the reference's own inputs by differential flatness, initial_feedforward.py);
-    also what ``forgetting`` pulls back to.
+    ``initial_feedforward``: iteration 1's table, ``"hover"`` (the thesis: u1 = g, the rest 0),
+    ``"reference"`` (the reference's own inputs by differential flatness) or ``"horizontal"`` (those
+    without its vertical acceleration; initial_feedforward.py); also what ``forgetting`` pulls back to.
 
     ``estimation``: the online state estimator (ilc_gcs.estimation.kalman); ``iteration``: the
     learning gain from the data and forgetting (ilc_gcs.estimation.iteration); ``heading``: the yaw
