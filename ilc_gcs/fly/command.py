@@ -225,13 +225,14 @@ def _fly_connected(args: argparse.Namespace, plan: FlyPlan, memory: FlyMemory | 
 
             learner, sink = build(lcfg)
             desired = sample_on_grid(traj, lcfg.dt_s).pos_m
-            observer = IterationObserver(desired, 1000.0 * lcfg.dt_s, lambda s: print(s, flush=True))
+            observer = IterationObserver(desired, 1000.0 * lcfg.dt_s, lambda s: print(s, flush=True),
+                                         flush=link.flush_deferred)
             link.listeners.append(observer.feed)
             for warning in request_observations(link, rate, simulator=profile.name == "plant"):
                 link.warn(warning)
             runner = FlyRunner(link, profile, learner, traj.initial_pos_m, desired, rate, learner.initial_yaw_rad,
                                safety, sink, lambda s: print(s, flush=True), label=traj.name,
-                               annotate=lambda summary: observer.annotate(summary, link.state.t0_ms,
+                               annotate=lambda summary: observer.annotate(summary, runner.iteration_t0_ms(),
                                                                           learner.repeat_note))
 
             def retune() -> None:           # --identify: the response measured after arming replaces the default
