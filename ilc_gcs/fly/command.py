@@ -33,6 +33,7 @@ from ..memory.sync import InputLimits, trajectory_digest
 from ..missions import MISSION_NAMES, TrajectoryFileError, UnknownMissionError, get_mission, sample_on_grid
 from ..report.observers import IterationObserver, request_observations
 from ..vehicles import VEHICLE_CHOICES, Px4Profile, SettleCriterion, select_profile
+from ..vehicles.clocked import VehicleClockStepper
 from .memory_link import FlyMemory, MemorySetupError, add_memory_arguments, record_context, refuse_out_of_limits
 from .mission import ShiftedTrajectory, place_mission, resolve_mission
 from .output import profile_report, save_memory, table_text, write_failure_report, write_plots, write_report
@@ -263,6 +264,8 @@ def _fly_connected(args: argparse.Namespace, plan: FlyPlan, memory: FlyMemory | 
               "sent on the newest telemetry, not on its stamp)")
         print(f"iterations flown again (a setpoint more than {safety.max_behind_s * 1e3:.0f} ms behind the vehicle's "
               f"clock): {result.reflights}")
+        skips = runner.stepper.skips if isinstance(runner.stepper, VehicleClockStepper) else 0
+        print(f"fly-back and hold skips to the vehicle's newest state (more than 0.1 s behind it): {skips}")
     status = EXIT_ABORTED if result.abort_reason is not None else EXIT_OK
     try:
         if args.memory_out is not None:

@@ -68,6 +68,10 @@ class RateFeedforward:
         self.dt_s, self.enabled = dt_s, enabled
         self._last: tuple[float, float] | None = None
 
+    def reset(self) -> None:
+        """The next command has no predecessor one period back (after the stepper skipped ahead)."""
+        self._last = None
+
     def rates(self, roll_rad: float, pitch_rad: float) -> tuple[float, float, float] | None:
         if not self.enabled:
             return None
@@ -134,7 +138,19 @@ def hold_at(stepper: Stepper, thrust: ThrustModel, target_ned_m: NDArray[np.floa
         for _ in range(max(1, int(round(duration_s / stepper.dt_s)))):
             roll, pitch, a = hold_command(state, target_ned_m, yaw_rad, gains, thrust.gravity_m_s2, integral,
                                           stepper.dt_s)
-            state = stepper.step(roll, pitch, yaw_rad, ff.rates(roll, pitch), thrust.normalized(a))
+            state = _step_hold(stepper, ff, roll, pitch, yaw_rad, thrust.normalized(a))
+    return state
+
+
+def _step_hold(stepper: Stepper, ff: RateFeedforward, roll: float, pitch: float, yaw_rad: float,
+               thrust_norm: float) -> VehicleState:
+    """One hold step; after the stepper skipped ahead the rate feed-forward starts again (a difference over
+    one period of commands that are further apart would command a rate many times too large: ArduCopter
+    flipped to 64 deg in an xy fly-back under load 7, session 4)."""
+    skips = stepper.skips if isinstance(stepper, VehicleClockStepper) else 0
+    state = stepper.step(roll, pitch, yaw_rad, ff.rates(roll, pitch), thrust_norm)
+    if isinstance(stepper, VehicleClockStepper) and stepper.skips != skips:
+        ff.reset()
     return state
 
 
@@ -174,6 +190,6 @@ def fly_back(stepper: Stepper, thrust: ThrustModel, target_ned_m: NDArray[np.flo
 
     def toward(state: VehicleState) -> VehicleState:
         roll, pitch, a = hold_command(state, target_ned_m, yaw_rad, gains, thrust.gravity_m_s2, integral, stepper.dt_s)
-        return stepper.step(roll, pitch, yaw_rad, ff.rates(roll, pitch), thrust.normalized(a))
+        return _step_hold(stepper, ff, roll, pitch, yaw_rad, thrust.normalized(a))
     with catching_up(stepper):
         return settle_by(stepper, target_ned_m, criterion, toward, on_window)
