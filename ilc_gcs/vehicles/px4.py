@@ -105,10 +105,6 @@ class Px4Profile:
     # reference; docs/real_autopilots.md): held by its own controller, it strays by decimetres in hover, far
     # more than at rest. Seconds of hover measured before the first settle.
     hover_noise_s = 10.0
-    # the settle's position tolerance from that hover: this many rms per axis (None: k_sigma, as speed and tilt).
-    # At 3 rms (0.4-0.9 m on PX4 SIH) iterations started up to 0.72 m off and the error of the whole
-    # iteration was that start's transient (docs/real_autopilots.md)
-    hover_position_k_sigma: float | None = None
     vertical_floor_m: float | None = None  # the down axis's settle floor, if not the horizontal one (ArduPilot)
 
     def __init__(self, settle: SettleCriterion | None = None, hold_gains: HoldGains = HoldGains(),
@@ -217,12 +213,7 @@ class Px4Profile:
         states = [hold_on_position(stepper, target, yaw_rad, stepper.dt_s)
                   for _ in range(int(round(self.hover_noise_s / stepper.dt_s)))]
         self.hover_noise = hover_noise(states, target, self.settle.hold_s, stepper.dt_s)
-        rest_tols = self.settle.position_tols_m()
         self.settle = self.settle.widened(self.hover_noise)
-        if self.hover_position_k_sigma is not None:
-            k = self.hover_position_k_sigma
-            self.settle = replace(self.settle, axis_tol_m=vec3(
-                max(t, k * r) for t, r in zip(rest_tols, self.hover_noise.position_rms_m, strict=True)))
         self.print(f"noise in hover: {self.hover_noise.describe()}")
         self.print(f"settle criterion (k = {self.settle.k_sigma:g} sigma of the hover noise where above): "
                    f"{self.settle.describe()}")
