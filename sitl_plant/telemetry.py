@@ -97,9 +97,16 @@ def servo_output_raw(c: TelemetryContext) -> object:
     return mavlink.MAVLink_servo_output_raw_message(c.v.t_us & 0xFFFFFFFF, 0, *pwm)
 
 
+# ACTUATOR_OUTPUT_STATUS's 28 unused channels: zero, as MAVLink marks them, written as -0.0 (== 0.0, sign
+# bit set). With +0.0 the packet ends in 112 zero bytes, and pymavlink's MAVLink 2 packer strips them one byte
+# per Python loop turn: 2,236 bytecodes to pack this message against 290 for ATTITUDE, a quarter of the
+# plant's work per lockstep step (scripts/bench_step_work.py). The payload is sent whole instead (128 bytes).
+UNUSED_CHANNELS = [-0.0] * 28
+
+
 def actuator_output_status(c: TelemetryContext) -> object:
-    """ACTUATOR_OUTPUT_STATUS (375): Omega/Omega_max per rotor."""
-    return mavlink.MAVLink_actuator_output_status_message(c.v.t_us, 4, _rotor_fraction(c) + [0.0] * 28)
+    """ACTUATOR_OUTPUT_STATUS (375): Omega/Omega_max per rotor, then the unused channels (zero)."""
+    return mavlink.MAVLink_actuator_output_status_message(c.v.t_us, 4, _rotor_fraction(c) + UNUSED_CHANNELS)
 
 
 def _battery_current_ca(c: TelemetryContext) -> int:
