@@ -66,3 +66,13 @@ def test_rate_feedforward_is_the_command_rate() -> None:
     assert p == pytest.approx(1.0) and q == pytest.approx(-2.0, rel=1e-3) and abs(r) < 0.03
     assert RateFeedforward(DT_S, enabled=False).rates(0.1, 0.1) is None
     assert math.isfinite(p)
+
+
+def test_rate_feedforward_is_clamped_and_restarts_after_a_skip() -> None:
+    """A jump of the command (a stale stretch of states, a skip of the stepper) is not a rate kick."""
+    ff = RateFeedforward(0.01, True, max_rate_rad_s=3.0)
+    ff.rates(math.radians(-15.0), 0.0)
+    p, q, _ = ff.rates(math.radians(15.0), 0.0) or (0.0, 0.0, 0.0)     # 30 deg in one period: 52 rad/s unclamped
+    assert p == pytest.approx(3.0, rel=1e-3) and abs(q) < 1e-9
+    ff.reset()
+    assert ff.rates(0.3, 0.2) == (0.0, 0.0, 0.0)

@@ -54,6 +54,7 @@ class HoldGains:
     max_tilt_rad: float = math.radians(15.0)
     max_vertical_accel_m_s2: float = 3.0
     rate_feedforward: bool = True     # send the commanded roll/pitch's own rate with it (RateFeedforward)
+    max_rate_feedforward_rad_s: float = 3.0   # ... clamped: a command jump must not become a rate kick
 
 
 class RateFeedforward:
@@ -62,10 +63,13 @@ class RateFeedforward:
     command without its rate at Kp/Kd only: 0.67 1/s on our plant (Kp 5, Kd 7.5), far below the hold's
     x-y velocity loop (Kv 3), which then diverged from a 0.3 m offset even without disturbance or delay
     (in process: to 3.6 m in 21 s; over MAVLink in real time with eq. 5.2: 15 m in 30 s). With the rate
-    the angle follows at the rate loop's bandwidth (279 1/s). None when ``enabled`` is False."""
+    the angle follows at the rate loop's bandwidth (279 1/s). None when ``enabled`` is False. Each Euler
+    rate is clamped to ``max_rate_rad_s``: the hold's own commands change slowly (Kv 3 1/s, tilt <= 15 deg),
+    but a jump of the state (a stale stretch, a skip) jumps the command, and its difference over one period
+    is then a rate kick of up to 52 rad/s (ArduCopter flipped to 64-66 deg in two xy fly-backs at load 7)."""
 
-    def __init__(self, dt_s: float, enabled: bool = True) -> None:
-        self.dt_s, self.enabled = dt_s, enabled
+    def __init__(self, dt_s: float, enabled: bool = True, max_rate_rad_s: float = 3.0) -> None:
+        self.dt_s, self.enabled, self.max_rate_rad_s = dt_s, enabled, max_rate_rad_s
         self._last: tuple[float, float] | None = None
 
     def reset(self) -> None:
@@ -78,8 +82,10 @@ class RateFeedforward:
         last, self._last = self._last, (roll_rad, pitch_rad)
         if last is None:
             return 0.0, 0.0, 0.0
-        return body_rates_from_euler_rates(roll_rad, pitch_rad, (roll_rad - last[0]) / self.dt_s,
-                                           (pitch_rad - last[1]) / self.dt_s, 0.0)
+        lim = self.max_rate_rad_s
+        droll = min(max((roll_rad - last[0]) / self.dt_s, -lim), lim)
+        dpitch = min(max((pitch_rad - last[1]) / self.dt_s, -lim), lim)
+        return body_rates_from_euler_rates(roll_rad, pitch_rad, droll, dpitch, 0.0)
 
 
 def hold_command(state: VehicleState, target_ned_m: NDArray[np.float64], yaw_rad: float, gains: HoldGains,
@@ -133,7 +139,7 @@ def hold_at(stepper: Stepper, thrust: ThrustModel, target_ned_m: NDArray[np.floa
     """Hold a position for duration_s of control periods."""
     state = stepper.current()
     integral = np.zeros(3)
-    ff = RateFeedforward(stepper.dt_s, gains.rate_feedforward)
+    ff = RateFeedforward(stepper.dt_s, gains.rate_feedforward, gains.max_rate_feedforward_rad_s)
     with catching_up(stepper):
         for _ in range(max(1, int(round(duration_s / stepper.dt_s)))):
             roll, pitch, a = hold_command(state, target_ned_m, yaw_rad, gains, thrust.gravity_m_s2, integral,
@@ -186,7 +192,7 @@ def fly_back(stepper: Stepper, thrust: ThrustModel, target_ned_m: NDArray[np.flo
              on_window: Callable[[SettleJudge], None] | None = None) -> tuple[VehicleState, SettleJudge]:
     """Fly to target_ned_m on our cascade (attitude + thrust setpoints) and settle there (settle_by)."""
     integral = np.zeros(3)
-    ff = RateFeedforward(stepper.dt_s, gains.rate_feedforward)
+    ff = RateFeedforward(stepper.dt_s, gains.rate_feedforward, gains.max_rate_feedforward_rad_s)
 
     def toward(state: VehicleState) -> VehicleState:
         roll, pitch, a = hold_command(state, target_ned_m, yaw_rad, gains, thrust.gravity_m_s2, integral, stepper.dt_s)
