@@ -18,7 +18,10 @@ Prints, in one run:
 6. the lockstep steps/s again with MAVLink 2 signing on both sides (``--signing-key`` on the plant
    with ``--require-signing``, the client signing with pymavlink and checking the signature of the
    ATTITUDE it reads), and what signing costs: in speed, and in both sides' CPU per step (the
-   client's process time and the plant's), which a loaded machine moves less.
+   client's process time and the plant's), which a loaded machine moves less; and the same loop with
+   both ends in this one process (the plant's own server, the client's pack and decode, over UDP on
+   127.0.0.1, no wake-ups): its CPU per step signed and unsigned, least of 7 blocks, which the load
+   hardly moves.
 """
 from __future__ import annotations
 
@@ -177,6 +180,61 @@ def lockstep(n: int, autopilot: str, extra: list[str], key: bytes | None = None)
             steps = n + WARMUP_STEPS
             return LockstepRun(rate, 1e6 * (process_cpu_s(plant.proc.pid) - before) / steps,
                                1e6 * (time.process_time() - client0) / steps, c.received / steps)
+
+
+def in_process_cpu_us(autopilot: str, extra: list[str], key: bytes | None, steps: int = 300,
+                      blocks: int = 7) -> float:
+    """CPU us per step of the minimal lockstep loop with both ends in this one process: the plant's own
+    server (sitl_plant.server.PlantServer, its UDP link and telemetry) and the client's pack, send,
+    receive and decode, over 127.0.0.1, no other process in between: no wake-ups, no scheduler, so
+    the least of ``blocks`` blocks is a figure the machine's load hardly moves. Signed with ``key``
+    (the plant requiring it), as in :func:`lockstep`."""
+    from protocol.signing import now_ticks
+    from sitl_plant.__main__ import build_parser, config_from_args
+    from sitl_plant.server import PlantServer
+
+    with tempfile.TemporaryDirectory() as tmp, socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as client:
+        client.bind(("127.0.0.1", 0))
+        args = ["--out", f"udpout:127.0.0.1:{client.getsockname()[1]}", "--clock", "lockstep",
+                "--autopilot", autopilot, *extra]
+        mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+        if key is not None:
+            key_file = os.path.join(tmp, "key")
+            with open(os.open(key_file, os.O_WRONLY | os.O_CREAT, 0o600), "wb") as f:
+                f.write(key)
+            args += ["--signing-key", key_file, "--require-signing"]
+            mav.signing.secret_key, mav.signing.sign_outgoing, mav.signing.timestamp = key, True, now_ticks()
+        srv = PlantServer(config_from_args(build_parser().parse_args(args)))
+        try:
+            srv.heartbeat()                                  # a udpout link binds its port on the first send
+            plant_addr = ("127.0.0.1", srv.links.links[0].conn.port.getsockname()[1])
+            srv.iteration_reset(0.0, 0.0, -10.0, 0.0, True)
+            client.setblocking(False)
+            c = RawClient(plant_addr[1], client, mav, frozenset({mavlink.MAVLINK_MSG_ID_ATTITUDE}))
+
+            def step() -> None:
+                stamp = srv.vehicle.t_us // 1000 + int(round(1000.0 / srv.params.get(prof.PARAM_CTRL_RATE_HZ)))
+                client.sendto(mavlink.MAVLink_set_attitude_target_message(
+                    stamp, 1, 1, 7, [1.0, 0.0, 0.0, 0.0], 0, 0, 0, 0.523).pack(mav), plant_addr)
+                srv.poll(0.1)
+                with contextlib.suppress(BlockingIOError):
+                    while True:
+                        c._messages(client.recv(4096))
+
+            for _ in range(WARMUP_STEPS):
+                step()
+            t0_ms = srv.vehicle.t_us // 1000
+            best = float("inf")
+            for _ in range(blocks):
+                c0 = time.process_time()
+                for _ in range(steps):
+                    step()
+                best = min(best, (time.process_time() - c0) / steps)
+            if srv.vehicle.t_us // 1000 - t0_ms < blocks * steps:       # every setpoint stepped it
+                raise RuntimeError("the in-process plant did not step on every setpoint")
+            return 1e6 * best
+        finally:
+            srv.links.close()
 
 
 FLY_SPEED = re.compile(r"simulated ([0-9.]+) s in ([0-9.]+) s wall")
@@ -344,6 +402,14 @@ def main(argv: list[str] | None = None) -> int:
           f"CPU per step, both sides: {signed_cpu:.0f} against {plain_cpu:.0f} us "
           f"({100 * (signed_cpu / plain_cpu - 1):+.1f} %), "
           f"of it the plant's {signed_us:.0f} against {plain_us:.0f} us ({100 * (signed_us / plain_us - 1):+.1f} %)")
+    inproc: dict[bool, list[float]] = {False: [], True: []}
+    for _ in range(args.signing_rounds):
+        for signed in (False, True):
+            inproc[signed].append(in_process_cpu_us(args.autopilot, extra, os.urandom(32) if signed else None))
+    p_us, s_us = statistics.median(inproc[False]), statistics.median(inproc[True])
+    print(f"the same loop, both ends in one process (no wake-ups; least of 7 blocks of 300 steps, medians of "
+          f"{args.signing_rounds}): {s_us:.1f} us CPU per step signed against {p_us:.1f} unsigned: signing costs "
+          f"{100 * (s_us / p_us - 1):+.1f} % of the loop's CPU (a lockstep loop's speed is its CPU plus the wake-ups)")
     per_step = base.messages_per_step
     sign_us, check_us = signing_cpu_us()
     per_step_us = per_step * sign_us + check_us          # it signs what it sends, checks the one setpoint
