@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import io
 import os
 import re
 import select
@@ -204,7 +205,8 @@ def in_process_cpu_us(autopilot: str, extra: list[str], key: bytes | None, steps
                 f.write(key)
             args += ["--signing-key", key_file, "--require-signing"]
             mav.signing.secret_key, mav.signing.sign_outgoing, mav.signing.timestamp = key, True, now_ticks()
-        srv = PlantServer(config_from_args(build_parser().parse_args(args)))
+        with contextlib.redirect_stdout(io.StringIO()):          # its start-up and closing log lines
+            srv = PlantServer(config_from_args(build_parser().parse_args(args)))
         try:
             srv.heartbeat()                                  # a udpout link binds its port on the first send
             plant_addr = ("127.0.0.1", srv.links.links[0].conn.port.getsockname()[1])
@@ -234,7 +236,8 @@ def in_process_cpu_us(autopilot: str, extra: list[str], key: bytes | None, steps
                 raise RuntimeError("the in-process plant did not step on every setpoint")
             return 1e6 * best
         finally:
-            srv.links.close()
+            with contextlib.redirect_stdout(io.StringIO()):
+                srv.links.close()
 
 
 FLY_SPEED = re.compile(r"simulated ([0-9.]+) s in ([0-9.]+) s wall")
