@@ -49,6 +49,9 @@ def main() -> int:
     p.add_argument("--param", action="append", default=[], metavar="NAME=INT",
                    help="set an integer vehicle parameter before the flight (e.g. EKF2_HGT_REF=0: baro height)")
     p.add_argument("--timeout-s", type=float, default=600.0)
+    p.add_argument("--mission", help="then fly this built-in mission --repeats times on PX4's own position controller "
+                   "(SET_POSITION_TARGET_LOCAL_NED with the reference's position, velocity and acceleration)")
+    p.add_argument("--repeats", type=int, default=5)
     a = p.parse_args()
     deadline = time.monotonic() + a.timeout_s
     m = mavutil.mavlink_connection(a.connect, source_system=255)
@@ -130,10 +133,57 @@ def main() -> int:
                             0, 1, 0, 0, 0, 0, 0, 0)
     pump(15.0, ground, False)                                         # climb and settle in
     pump(a.hold_s, ground, True)
+    report(series, ground, a.json)
+    if a.mission:
+        fly_mission(m, a.mission, a.repeats, ground, deadline)
     m.mav.command_long_send(m.target_system, m.target_component, mavutil.mavlink.MAV_CMD_DO_SET_MODE, 0,
                             129, 4, 6, 0, 0, 0, 0)                    # AUTO.LAND
-    report(series, ground, a.json)
     return 0
+
+
+def fly_mission(m: mavutil.mavfile, name: str, repeats: int, start_ned: tuple[float, float, float],
+                deadline: float) -> None:
+    """The mission (its start at start_ned) on PX4's own position controller, with the reference's
+    velocity and acceleration as feed-forward, on the vehicle's clock; max |estimate - reference| per run."""
+    from ilc_gcs.missions import get_mission
+    traj = get_mission(name)
+    t = np.arange(0.0, traj.duration_s + 1e-9, 0.01)
+    ref = traj.sample(t)
+
+    def ned(v: np.ndarray) -> np.ndarray:             # thesis frame (Z up, from the start) -> NED
+        return np.column_stack([v[:, 0], v[:, 1], -v[:, 2]])
+    pos = ned(ref.pos_m - ref.pos_m[0]) + np.asarray(start_ned)
+    vel, acc = ned(ref.vel_m_s), ned(ref.acc_m_s2)
+    full = 0b0000_1100_0000_0000                       # position, velocity, acceleration used; yaw used, rate not
+    for r in range(repeats):
+        for phase in ("back", "mission"):
+            t0: float | None = None
+            errs: list[np.ndarray] = []
+            span = 12.0 if phase == "back" else traj.duration_s
+            while time.monotonic() < deadline:
+                msg = m.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=0.05)
+                if msg is None:
+                    continue
+                now = msg.time_boot_ms * 1e-3
+                t0 = now if t0 is None else t0
+                k = min(int(round((now - t0) / 0.01)), len(t) - 1)
+                if phase == "back":
+                    m.mav.set_position_target_local_ned_send(0, m.target_system, m.target_component,
+                                                             mavutil.mavlink.MAV_FRAME_LOCAL_NED, POS_MASK,
+                                                             *pos[0], 0, 0, 0, 0, 0, 0, 0.0, 0.0)
+                else:
+                    j = min(k + 1, len(t) - 1)          # the next sample: what the vehicle should be at next
+                    m.mav.set_position_target_local_ned_send(0, m.target_system, m.target_component,
+                                                             mavutil.mavlink.MAV_FRAME_LOCAL_NED, full,
+                                                             *pos[j], *vel[j], *acc[j], 0.0, 0.0)
+                    errs.append(np.array([msg.x, msg.y, msg.z]) - pos[k])
+                if now - t0 >= span:
+                    break
+            if phase == "mission":
+                e = np.abs(np.array(errs)).max(axis=0)
+                print(f"{name} on PX4's position controller, run {r + 1}: max |estimate - reference| "
+                      f"{e[0] * 1e3:.0f}/{e[1] * 1e3:.0f}/{e[2] * 1e3:.0f} mm (N/E/D), max {e.max() * 1e3:.0f} mm",
+                      flush=True)
 
 
 def report(series: dict[str, list[tuple[float, float, float, float]]], target: tuple[float, float, float],
