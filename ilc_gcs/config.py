@@ -22,6 +22,8 @@ keys, wrong types and bad values are errors that name the file, section and key:
     forgetting = 0.0          # per iteration, fraction pulled back to the hover table (1 - lambda)
     thrust_headroom = 0.0     # fraction of the maximum thrust kept free for the attitude loop
     max_tilt_rate_rad_s = 3.0 # largest roll/pitch rate commanded, bound of the stored du_x, du_y
+    max_tilt_rate_step_rad_s = 0.5  # largest change of du_x, du_y from one sample to the next (rad/s)
+    slewed_schedule_s_max = 1.0     # cap of s(k) after an iteration in which that bound acted
     height_first = true       # tilt bounded by the thrust the z channel leaves (sin tilt <= sqrt(1 - (u1/T)^2))
     noisy_schedule_s_max = 2.0  # cap of the SPD factor s(k) while measurement noise is seen
     velocity_noise_schedule_s_max = 0.5  # its cap while velocity noise is seen
@@ -141,6 +143,7 @@ SCHEMA: dict[str, dict[str, str]] = {
                 "control_rate_hz": NUM, "qfilter_hz": NUM, "lead_samples": LEADS,
                 "learning_gain": NUM_AUTO, "min_learning_gain": NUM, "forgetting": NUM,
                 "thrust_headroom": NUM, "max_tilt_rate_rad_s": NUM, "height_first": BOOL,
+                "max_tilt_rate_step_rad_s": NUM, "slewed_schedule_s_max": NUM,
                 "noisy_schedule_s_max": NUM, "velocity_noise_schedule_s_max": NUM, "tilt_rate_acceleration": STR,
                 "heading_gain": NUM, "heading_lead_samples": INT,
                 "heading_max_offset_rad": NUM, "phase_margin_deg": NUM, "kp_over_kd_xy": NUM,

@@ -86,6 +86,22 @@ def test_infeasibility_is_said_when_iteration_1_aborts_saturated_and_only_then()
     assert len(said) == 1 and "infeasible" in said[0] and "100 % of iteration 1" in said[0]
 
 
+def test_infeasibility_is_said_for_a_completed_iteration_1_saturated_beyond_first_fraction() -> None:
+    """A completed iteration 1 with the rotors saturated 50 % of it (above first_fraction, 25 %) is said
+    to be infeasible; one at 10 % (velocity noise on a take-off) is not."""
+    for share, expected in ((0.5, 1), (0.1, 0)):
+        said: list[str] = []
+        obs = IterationObserver(np.zeros((10, 3)), 10.0, said.append)
+        saturated = round(share * 10)
+        for j in range(10):
+            out = [1.0 if j < saturated else 0.5] + [0.5] * 31
+            obs.feed(mavlink.MAVLink_actuator_output_status_message((1000 + 10 * j) * 1000, 4, out))
+        obs.annotate(summarize(1, np.full((10, 3), 0.3), np.zeros((10, 3)), 0.1, 0.1), t0_ms=1000)
+        assert len(said) == expected, (share, said)
+        if expected:
+            assert f"{100 * share:.0f} % of iteration 1 on feedback alone" in said[0]
+
+
 def test_summary_with_and_without_observations_round_trips() -> None:
     s = IterationSummary(3, 0.1, 0.2, 0.3, 1.0, 2.0, 3.0, 5.0, 0.5, true_max_position_error_m=0.004,
                          saturated_fraction=0.25)

@@ -71,30 +71,32 @@ def test_noise_other_missions_true_error_below_5_mm_by_iteration_10(tmp_path: Pa
 
 @pytest.fixture(scope="module")
 def velocity_noise_xy(tmp_path_factory: pytest.TempPathFactory) -> list[dict]:
-    """xy with 1 cm/s of velocity noise on top of 5 mm, 0.2 deg: one flight of 12 iterations for both tests."""
-    its, _ = fly(tmp_path_factory.mktemp("velnoise"), [*EQ52, *NOISE, "--noise-vel-m-s", "0.01"], "xy", 12)
+    """xy with 1 cm/s of velocity noise on top of 5 mm, 0.2 deg: one flight of 20 iterations for both tests
+    (12 passed by chance: iterations 10-12 at 4.1-4.6 mm, 14 at 8.7 mm)."""
+    its, _ = fly(tmp_path_factory.mktemp("velnoise"), [*EQ52, *NOISE, "--noise-vel-m-s", "0.01"], "xy", 20)
     return its
 
 
 def test_velocity_noise_keeps_control_and_the_rotors_free(velocity_noise_xy: list[dict]) -> None:
     """Before (session 3): the du_x, du_y channels differenced the noisy velocity into an acceleration and the
     rotors saturated 66-75 % of each iteration, xy at 1.3-4.4 m. With the model's acceleration once the
-    velocity is noisy (quad_learner, tilt_rate_acceleration "auto"): measured 0.12 m, then 41 mm, then 4-10 mm,
-    the rotors saturated 1.8 % at most."""
+    velocity is noisy (quad_learner, tilt_rate_acceleration "auto") and the rate slew: measured 0.12 m, 9.4 mm,
+    then 3.8-8.7 mm, the rotors never saturated."""
     its = velocity_noise_xy
-    assert len(its) == 12 and not any(it["aborted"] for it in its)
+    assert len(its) == 20 and not any(it["aborted"] for it in its)
     e = true_errors(its)
     assert e[0] < 0.2, e
     assert max(e[2:]) < 0.015, e
     assert max(it["saturated_fraction"] for it in its) < 0.03, [it["saturated_fraction"] for it in its]
 
 
-@pytest.mark.xfail(strict=True, reason="measured (session 4): with the model's acceleration in du_x, du_y the true"
-                   " error levels off at 4-10 mm (iterations 3-12: 9.7, 4.2, 6.9, 7.9, 5.6, 8.9, 9.0, 3.9, 5.3,"
-                   " 5.6 mm);"
-                   " in process over two noise seeds 3-12 mm to iteration 14. Tried in process, none below 5 mm:"
-                   " s(k) cap 0.35 / 0.5 / 1, Q-filter 5 Hz, accel_noise 0.2, min_learning_gain 0.05, fixed learning"
-                   " gain 0.3, attitude from a gyro complementary filter (docs/gcs_gains.md)")
+@pytest.mark.xfail(strict=True, reason="measured (session 4): with the model's acceleration in du_x, du_y and the rate"
+                   " slew the true error levels off at 3.8-8.7 mm (iterations 10-20: 4.4, 4.1, 4.6, 3.9, 8.7, 5.5, 3.9,"
+                   " 3.8, 5.4, 6.1, 5.6 mm); in process over two noise seeds 2.4-7.4 mm to iteration 20. With the table"
+                   " frozen after iteration 8 the same level: the floor is the online feedback's answer to the"
+                   " filtered velocity's error, not the learning. Tried in process, none below 5 mm: s(k) cap 0.25 /"
+                   " 0.35 / 0.5 / 1, Q-filter 5 Hz, accel_noise 0.2, min_learning_gain 0.05, fixed learning gain 0.3"
+                   " / 0.5, x-y gains 1 / 1.5, attitude from a gyro complementary filter (docs/gcs_gains.md)")
 def test_noise_with_velocity_noise(velocity_noise_xy: list[dict]) -> None:
     assert max(true_errors(velocity_noise_xy)[9:]) < 5e-3
 
@@ -123,18 +125,37 @@ def test_random_disturbance_30_iterations_translations(tmp_path: Path, mission: 
     assert out.count("the disturbance does not repeat") == 1
 
 
-@pytest.mark.xfail(strict=True, reason="measured (session 4, in process, 3 seeds): the circle under"
-                   " --disturbance random loses control in iteration 1 on feedback alone at t = 15.6-16.1 s, rotors"
-                   " saturated 34-38 %. Not thrust: the circle needs at most 12.0 of the OS4's 18.75 m/s^2 (the 17.6"
-                   " said before is the spatial circle's). The roll/pitch disturbance's 20 Hz content reaches the"
-                   " du_y feedback through the differenced velocity: roll-rate commands swing -3..+2 rad/s sample to"
-                   " sample at t = 7.6 s, a rotor goes to 0 and 279 rad/s, z dips 4 cm, thrust 17.6, then the tilt."
-                   " The model's acceleration (tilt_rate_acceleration 'model') with s(k) <= 1 and 1 rad/s tilt rate"
-                   " keeps control and the rotors free but the error grows 0.26 -> 0.62 m by iteration 5"
-                   " (docs/gcs_gains.md)")
-def test_random_disturbance_circle(tmp_path: Path) -> None:
-    its, _ = fly(tmp_path, ["--clock", "lockstep", "--disturbance", "random"], "circle", 3)
-    assert not any(it["aborted"] for it in its)
+@pytest.fixture(scope="module")
+def random_circle(tmp_path_factory: pytest.TempPathFactory) -> list[dict]:
+    """The circle under --disturbance random: one flight of up to 8 iterations for both tests."""
+    its, _ = fly(tmp_path_factory.mktemp("randcircle"), ["--clock", "lockstep", "--disturbance", "random"],
+                 "circle", 8)
+    return its
+
+
+def test_random_disturbance_circle_keeps_control_in_its_first_iterations(random_circle: list[dict]) -> None:
+    """Before (session 3) it lost control in iteration 1 on feedback alone: the disturbance's 20 Hz content
+    reached the roll-rate commands through the differenced velocity, -3..+2 rad/s from one sample to the next,
+    and the attitude law put a rotor at 0 and its opposite at 279 rad/s. With the rate slew (quad_learner
+    max_tilt_rate_step_rad_s 0.5, s(k) <= 1 after an iteration it bounded) measured 0.214, 0.078, 0.064 m, the
+    rotors saturated 1 % at most (in process, 3 seeds: 0.20-0.21, 0.08-0.10, 0.04-0.07 m)."""
+    its = random_circle[:3]
+    assert len(its) == 3 and not any(it["aborted"] for it in its)
+    e = true_errors(its)
+    assert max(e) <= 1.5 * e[0] and e[0] < 0.5, e
+    assert max(it["saturated_fraction"] for it in its) < 0.03
+
+
+@pytest.mark.xfail(strict=True, reason="measured (session 4): with the rate slew the circle under --disturbance random"
+                   " flies 0.214, 0.078, 0.064, 0.038 m, then iteration 5 aborts (rotors 15 % saturated); in process"
+                   " (3 seeds) lost at iterations 4-7: the stored du_x, du_y grow to the 3 rad/s bound over the"
+                   " iterations although s(k) <= 1 and the iteration gain is 0.5 (nu 0.4-0.8). Q-filter 2-5 Hz, tilt"
+                   " rate 1-1.5 rad/s, learning gain 0.5: later single iterations of 0.4-8 m (docs/gcs_gains.md)")
+def test_random_disturbance_circle(random_circle: list[dict]) -> None:
+    its = random_circle
+    assert len(its) == 8 and not any(it["aborted"] for it in its)
+    e = true_errors(its)
+    assert max(e) <= 1.5 * e[0], e
 
 
 def test_heavier_vehicle_take_off_is_reported_infeasible_and_does_not_grow(tmp_path: Path) -> None:
@@ -149,8 +170,10 @@ def test_heavier_vehicle_take_off_is_reported_infeasible_and_does_not_grow(tmp_p
     assert out.count("mission looks infeasible for this vehicle") == 1
 
 
-@pytest.mark.xfail(strict=True, reason="measured: mass +30 %, inertia +20 %, full eq. 5.2: xy aborts at the"
-                   " position bound in iteration 1 (1.29 m at t = 1.77 s, rotors saturated 88 %); the ground station"
+@pytest.mark.xfail(strict=True, reason="measured (session 4, with the rate slew): mass +30 %, inertia +20 %, full"
+                   " eq. 5.2: xy iteration 1 completes at 1.77 m, rotors saturated 64 %, iteration 2 aborts at the"
+                   " position bound (1.42 m > 1.41 m at t = 2.16 s, 84 %); before the slew iteration 1 aborted (1.29 m"
+                   " at t = 1.77 s, 88 %). The ground station"
                    " does know the 14.4 m/s^2 (hover thrust 0.6805 read from the plant). At D = 30 rad/s^2 the"
                    " roll/pitch differentials leave 10.98 m/s^2 of collective against 12.8 to hover: short 31 % of"
                    " every second before any x-y acceleration; tilt floor, rate limit, headroom and an actuator-output"
@@ -161,12 +184,13 @@ def test_heavier_vehicle_xy_keeps_control(tmp_path: Path) -> None:
 
 
 def test_heavier_vehicle_xy_infeasibility_is_said_once(tmp_path: Path) -> None:
-    """Until xy flies on the heavier vehicle (xfail above), its first iteration, on feedback alone,
-    aborts with the rotors saturated most of the time: fly must say the mission looks infeasible."""
+    """Until xy flies on the heavier vehicle (xfail above), its first iteration, on feedback alone, has the
+    rotors saturated most of the time (since the rate slew it completes, at 1.8 m and 64 %; before, it was
+    aborted at the position bound at 88 %): fly must say once that the mission looks infeasible."""
     its, out = fly(tmp_path, [*EQ52, *HEAVY], "xy", 2)
-    assert its[0]["aborted"] and its[0]["saturated_fraction"] > 0.5
+    assert its[0]["saturated_fraction"] > 0.5
     assert out.count("mission looks infeasible for this vehicle") == 1
-    assert "of iteration 1 on feedback alone before it was aborted" in out
+    assert "of iteration 1 on feedback alone" in out
 
 
 @pytest.mark.parametrize("plant", [["--param", "MDL_MASS_KG=0.598"],

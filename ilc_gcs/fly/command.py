@@ -96,7 +96,8 @@ def _learner_config(args: argparse.Namespace, cfg: GcsConfig, max_specific_thrus
     q = cfg.get("learner", "qfilter_hz", d.qfilter_hz)
     same_names = ("control_rate_hz", "schedule", "schedule_s_max", "schedule_error_threshold_m", "feedback_learning",
                   "lead_samples", "thrust_headroom", "max_tilt_rate_rad_s", "height_first", "noisy_schedule_s_max",
-                  "tilt_rate_acceleration", "velocity_noise_schedule_s_max", "initial_feedforward")
+                  "tilt_rate_acceleration", "velocity_noise_schedule_s_max", "initial_feedforward",
+                  "max_tilt_rate_step_rad_s", "slewed_schedule_s_max")
     return replace(
         cfg.overlay("learner", d, same_names), law=law, gains=gains,
         learning=LearningGains(cfg.get("learner", "learning_kp_xyz", d.learning.kp_xyz),

@@ -21,10 +21,7 @@ raw telemetry (below the noise floor the two are the same); the feedback recorde
 enters the table only through the zero-phase Q-filter (sosfiltfilt) and the iteration-domain gain,
 and the summaries' errors are the estimate's (the plant's ground truth gives the true ones).
 
-du_x, du_y are roll and pitch *rates*: an eq. 4.78 attitude law answers rate noise through its Kd, straight
-to the rotors. Once the velocity is noisy (``tilt_rate_acceleration`` "auto") it is never differenced:
-their acceleration is the model's, the thrust commanded over the last period along the measured
-attitude (eq. 3.7); xy with 1 cm/s: 3-6 m, rotors 70-81 % saturated before; 0.10 m, none, after.
+du_x, du_y are roll and pitch *rates*: their acceleration error and slew are ``tilt_rate.TiltRateChannels``.
 """
 from __future__ import annotations
 
@@ -52,6 +49,7 @@ from .memory import IterationMemory
 from .qfilter import QFilter
 from .quad_outer import LIM_U, desired_attitude
 from .schedules import make_schedule
+from .tilt_rate import TiltRateChannels
 
 CHANNELS = ("u1", "ux", "uy", "dux", "duy")
 NOISE_UPDATE_SAMPLES = 20         # how often (samples) the noise estimate re-tunes the online filter
@@ -85,6 +83,13 @@ class LearnerConfig:
     its stored du_x, du_y (which are rates of the normalized horizontal acceleration, ~ rad/s): a rate
     command beyond what the attitude loop can follow only saturates the rotors (clean missions need
     under 0.8 rad/s; a non-repeating disturbance learned at high frequency asked for tens).
+
+    ``max_tilt_rate_step_rad_s``: the largest change of du_x, du_y (~ the roll and pitch rate commands,
+    rad/s) from one sample to the next. Clean missions change them by at most 0.19 rad/s per sample (xy,
+    iteration 2), so it never acts there; a disturbance with 20 Hz content reached them through the
+    differenced velocity at 3 rad/s per sample, and an eq. 4.78 attitude law answers a rate step with its
+    Kd, straight to the rotors (the circle under --disturbance random lost control in iteration 1).
+    ``slewed_schedule_s_max``: s(k) is capped here after an iteration in which that bound acted.
 
     ``height_first``: bound the tilt by the thrust the z channel leaves (``tilt_limit``).
 
@@ -133,6 +138,8 @@ class LearnerConfig:
     yaw_rad: float = 0.0                  # heading offset added to the mission's own yaw (rad)
     compensate_yaw: bool = True
     max_tilt_rate_rad_s: float = 3.0
+    max_tilt_rate_step_rad_s: float = 0.5
+    slewed_schedule_s_max: float = 1.0
     height_first: bool = True
     noisy_schedule_s_max: float = 2.0
     tilt_rate_acceleration: str = "auto"
@@ -160,7 +167,8 @@ class LearnerConfig:
         if self.tilt_rate_acceleration not in TILT_RATE_ACCELERATIONS:
             raise ValueError(f"tilt_rate_acceleration must be one of {', '.join(TILT_RATE_ACCELERATIONS)},"
                              f" got {self.tilt_rate_acceleration!r}")
-        for name in ("max_tilt_rate_rad_s", "noisy_schedule_s_max", "velocity_noise_schedule_s_max"):
+        for name in ("max_tilt_rate_rad_s", "max_tilt_rate_step_rad_s", "slewed_schedule_s_max", "noisy_schedule_s_max",
+                     "velocity_noise_schedule_s_max"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be finite and > 0, got {v}")
@@ -216,8 +224,8 @@ class QuadLearner:
         self._law: PDILC = law
         self._pos = np.zeros((n, 3))
         self._ang = np.zeros((n, 3))
-        self._prev_e_vel: NDArray[np.float64] | None = None
-        self._prev_accel: NDArray[np.float64] | None = None
+        self._tilt = TiltRateChannels(dt)
+        self.slewed_fraction: float | None = None   # the last completed iteration's share of slewed samples
         self._ff = np.zeros((n, len(CHANNELS)))
         self._applied = np.zeros((n, len(CHANNELS)))
         self._e = np.zeros((n, len(CHANNELS)))
@@ -253,8 +261,7 @@ class QuadLearner:
         self._law.begin_iteration()
         self._pos[:] = np.nan
         self._ang[:] = np.nan
-        self._prev_e_vel = None
-        self._prev_accel = None
+        self._tilt.begin()
         self._applied[:] = np.nan
         self._active = True
         self._u_before = self.memory.u.copy()
@@ -268,6 +275,8 @@ class QuadLearner:
             self._law.limit_factor(self.config.velocity_noise_schedule_s_max)
         if not self._repeat.repeating:
             self._law.limit_factor(self.config.repeat.schedule_s_max)
+        if self.slewed_fraction:
+            self._law.limit_factor(self.config.slewed_schedule_s_max)
         return self._law.k_next
 
     @property
@@ -312,20 +321,13 @@ class QuadLearner:
         d = self._des
         e_pos = d.pos_m[i] - pos
         e_vel = d.vel_m_s[i] - vel
-        # acceleration error: backward difference of the velocity error, i.e. measured acceleration
-        # (v_i - v_{i-1}) / T against the desired one taken the same way, so that both lag T/2 alike
-        # (with noise, of the filtered velocity: a noisy position is never differenced twice)
-        if self._prev_e_vel is None or self._prev_accel is None:
-            e_acc = np.zeros(3)
-        elif self.model_acceleration:
-            # the model's acceleration over the last period, against the desired one taken the same way
-            e_acc = (d.vel_m_s[i] - d.vel_m_s[i - 1]) / self.config.dt_s - self._prev_accel
-        else:
-            e_acc = (e_vel - self._prev_e_vel) / self.config.dt_s
-        self._prev_e_vel = e_vel
+        # acceleration error of the du channels (tilt_rate.py): with noise of the filtered velocity (a noisy
+        # position is never differenced twice), with velocity noise the model's (never a differenced velocity)
+        e_acc = self._tilt.acceleration_error(e_vel, d.vel_m_s[i], d.vel_m_s[max(i - 1, 0)], self.model_acceleration)
         e = np.array([e_pos[2], e_pos[0], e_pos[1], e_vel[0], e_vel[1]])
         de = np.array([e_vel[2], e_vel[0], e_vel[1], e_acc[0], e_acc[1]])
         u = self._law.propose(i, e, de)
+        u[3:5] = self._tilt.slew(u[3:5], self.config.max_tilt_rate_step_rad_s)
         lim = self.tilt_limit(u[0])
         if self.config.compensate_yaw:
             att = desired_attitude(u[1], u[2], u[3], u[4], state.roll_rad, droll, lim=lim,
@@ -338,7 +340,7 @@ class QuadLearner:
         accel = accel_command_thesis(thrust, state.roll_rad + half * droll, state.pitch_rad + half * dpitch,
                                      state.yaw_rad + half * dyaw, self.config.gravity_m_s2)
         self._estimator.command(accel)
-        self._prev_accel = accel
+        self._tilt.commanded(accel)
         self._meter.add(meas_pos, meas_vel, accel)
         first = self.noise is None and i + 1 == NOISE_FIRST_SAMPLES
         if self.config.estimation.kind == "kalman" and ((i + 1) % NOISE_UPDATE_SAMPLES == 0 or first):
@@ -398,6 +400,7 @@ class QuadLearner:
             raise RuntimeError(f"iteration incomplete: no setpoint at sample {int(np.argmax(missing))}; "
                                "abort it instead")
         self._commit_table()
+        self.slewed_fraction = self._tilt.slewed / len(self._applied)
         self._heading.end()
         factor = self._law.factor
         self._law.end_iteration(summary.max_position_error_m)

@@ -122,10 +122,13 @@ class InfeasibilityWatch:
     """Says once, clearly, when a mission looks beyond the vehicle: its rotors saturated for more
     than ``min_fraction`` of an iteration while the error did not improve on the previous one, or of
     iteration 1 (feedback alone, nothing learned yet) before it was aborted (the heavier vehicle on xy:
-    88 % before the position bound)."""
+    88 % before the position bound), or for more than ``first_fraction`` of a completed iteration 1
+    (the heavier vehicle on xy since the rate slew, quad_learner: 64 %; velocity noise alone saturates
+    up to 11 % of a take-off's iteration 1, which is not infeasible)."""
 
-    def __init__(self, print_fn: Callable[[str], None], min_fraction: float = 0.05) -> None:
-        self.print, self.min_fraction = print_fn, min_fraction
+    def __init__(self, print_fn: Callable[[str], None], min_fraction: float = 0.05,
+                 first_fraction: float = 0.25) -> None:
+        self.print, self.min_fraction, self.first_fraction = print_fn, min_fraction, first_fraction
         self._last_error: float | None = None
         self.reported = False
 
@@ -138,6 +141,11 @@ class InfeasibilityWatch:
                 self.print(f"mission looks infeasible for this vehicle: rotors saturated {100 * sat:.0f} % of "
                            "iteration 1 on feedback alone before it was aborted")
             return
+        if not self.reported and sat is not None and sat > self.first_fraction and summary.k == 1:
+            self.reported = True
+            self.print(f"mission looks infeasible for this vehicle: rotors saturated {100 * sat:.0f} % of "
+                       "iteration 1 on feedback alone; flying on with thrust and tilt limited to what it can do"
+                       " (height first)")
         stuck = self._last_error is not None and err >= 0.9 * self._last_error
         if not self.reported and sat is not None and sat > self.min_fraction and stuck:
             self.reported = True
