@@ -26,13 +26,18 @@ DEFAULT_KP_OVER_KD = 0.5
 # as one consistent state turned that into thrust at 0 and 1 (take-off at x4: e_z 1.5-2.0 m in 3 of 10
 # iterations, xy: the height floor in iteration 1); on the raw estimate 0.06-0.18 m (docs/real_autopilots.md).
 # ArduCopter's EKF reports a vertical velocity 2-5 cm/s off the derivative of its own position while a climb
-# decelerates, and the z channel stalled at e = -(Kd/Kp) de, 7-9 mm: its z velocity comes from the position
-# (session 4, docs/real_autopilots.md). Any [estimation] key set in the config wins over these.
-PROFILE_ESTIMATOR: dict[str, dict[str, Any]] = {"px4": {"kind": "none"}, "ardupilot": {"velocity_from_position": "z"}}
+# decelerates, and the z channel stalled at e = -(Kd/Kp) de, 7-9 mm; horizontally its velocity bias (1-2 cm/s)
+# alternated from settle to settle and the x error with it (2-11 mm): below 2, 2, 5 Hz its velocity comes from
+# the position on all three axes (session 4, docs/real_autopilots.md). Any [estimation] key set in the config
+# wins over these.
+PROFILE_ESTIMATOR: dict[str, dict[str, Any]] = {
+    "px4": {"kind": "none"},
+    "ardupilot": {"velocity_from_position": "xyz", "velocity_crossover_hz": (2.0, 2.0, 5.0)}}
 # Iteration 1's feed-forward per profile (learning/initial_feedforward.py) where hover is not the right start.
 # PX4 SIH's 115 ms attitude delay caps Kp_xy at 0.125: on feedback alone the xy mission fell 1.68 m behind at
-# t = 1.95 s and aborted in iteration 1 (docs/real_autopilots.md). [learner] initial_feedforward wins.
-PROFILE_INITIAL_FEEDFORWARD: dict[str, str] = {"px4": "reference"}
+# t = 1.95 s and aborted in iteration 1; the reference's vertical thrust made the take-off's z worse there
+# (0.14-0.38 m against 0.04-0.18 m from hover; docs/real_autopilots.md). [learner] initial_feedforward wins.
+PROFILE_INITIAL_FEEDFORWARD: dict[str, str] = {"px4": "horizontal"}
 
 
 def default_response(profile_name: str) -> AttitudeResponse | None:
