@@ -1,8 +1,10 @@
-"""The re-flight rule with a real fault (docs/real_autopilots.md, "Re-flights"): a real-time
-``sitl-plant`` is stopped with SIGSTOP for 0.4 s in the middle of iteration 2 and continued. On
-SIGCONT it catches up on its own clock (up to 0.5 s in one burst, sitl_plant/clock.py), so its
-telemetry runs 0.4 s ahead of the setpoint the ground station is on: more than max_behind_s = 0.2 s.
-That iteration must not be learned from but flown again; the run ends normally, ``reflights`` is in
+"""The re-flight rule with a real fault (docs/real_autopilots.md, "Re-flights"): the ground station
+flying a real-time ``sitl-plant`` is stopped with SIGSTOP for 0.4 s in the middle of iteration 2 and
+continued. The vehicle flew on, on its last setpoint, so its telemetry runs 0.4 s ahead of the sample
+the ground station is on (measured 390 ms): more than max_behind_s = 0.2 s. (Stopping the plant
+instead reads only 170 ms since session 4: on SIGCONT it catches up in one burst, sitl_plant/clock.py,
+and the ground station answers the burst's states as they come.) That iteration must not be learned
+from but flown again (it stops at once, runner.py); the run ends normally, ``reflights`` is in
 the report and the memory holds the completed iterations only. The real-time true error (the plant's
 ground truth) agrees with the measured one.
 
@@ -40,11 +42,11 @@ def test_a_stalled_iteration_is_flown_again_and_not_learned_from(tmp_path: Path)
         timer: threading.Timer | None = None
 
         def stall() -> None:
-            os.kill(plant.pid, signal.SIGSTOP)
+            os.kill(gcs.pid, signal.SIGSTOP)
             try:
                 time.sleep(STALL_S)
             finally:
-                os.kill(plant.pid, signal.SIGCONT)
+                os.kill(gcs.pid, signal.SIGCONT)
             stalled.set()
 
         try:
