@@ -1,0 +1,155 @@
+"""The quadrotor learner's settings (:class:`LearnerConfig`) and its channels (eqs. 4.78-4.85).
+
+The channels, their errors and gains are in quad_learner's module doc; each field's meaning and unit
+is in the class doc. Every field is a named ``[learner]`` config setting (ilc_gcs.fly.config).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from ..estimation.iteration import IterationSettings
+from ..estimation.kalman import EstimatorSettings
+from ..estimation.repeat import RepeatSettings
+from .gains import LearningGains, OuterGains
+from .heading import HeadingSettings
+from .initial_feedforward import check_initial_feedforward
+
+__all__ = ["CHANNELS", "LearnerConfig", "LearningGains", "OuterGains"]
+
+CHANNELS = ("u1", "ux", "uy", "dux", "duy")
+NOISE_UPDATE_SAMPLES = 20         # how often (samples) the noise estimate re-tunes the online filter
+NOISE_FIRST_SAMPLES = 8           # the first estimate of a run that knows no noise yet (differenced noisy
+                                  # velocity saturates the rotors within a tenth of a second)
+TILT_RATE_ACCELERATIONS = ("auto", "measured", "model")
+MIN_TILT_SINE = 0.1               # height first never takes x-y authority below this (about 6 deg)
+
+
+@dataclass(frozen=True)
+class LearnerConfig:
+    """How the quadrotor learner flies and learns a mission.
+
+    ``lead_samples``: per channel (u1, ux, uy, dux, duy), how many samples later the feedback that
+    is committed to the stored input at t_n was taken (u_{k+1}(t_n) = u_k(t_n) + fb_k(t_{n+L})): the
+    error at t_n cannot depend on the input at t_n, so a lead matching the relative degree lets every
+    sample learn (ERRATA, robustness study). One int applies to every channel.
+
+    ``max_specific_thrust_m_s2``: the vehicle's maximum collective thrust over its mass, that is
+    g / hover_thrust_norm (the vehicle profile knows it). The default is the OS4's 9.75 N / 0.52 kg.
+
+    ``thrust_headroom``: the fraction of the maximum kept free for the vehicle's attitude loop. The
+    learner never asks for more than (1 - headroom) of the maximum, and its stored u1 is clipped there
+    (anti-windup): a mixer that keeps attitude authority lowers the collective whenever the
+    differentials need room, and an outer loop that then asks for still more thrust and a faster
+    turn runs away (eq. 5.2's roll and pitch disturbance alone take 17 % of the OS4's rotor range).
+
+    ``compensate_yaw``: rotate the learned (u_x, u_y) into the measured heading (quad_outer).
+
+    ``max_tilt_rate_rad_s``: the largest roll and pitch rate the learner commands, and the bound of
+    its stored du_x, du_y (which are rates of the normalized horizontal acceleration, ~ rad/s): a rate
+    command beyond what the attitude loop can follow only saturates the rotors (clean missions need
+    under 0.8 rad/s; a non-repeating disturbance learned at high frequency asked for tens).
+
+    ``max_tilt_rate_step_rad_s``: the largest change of du_x, du_y (~ the roll and pitch rate commands,
+    rad/s) from one sample to the next. Clean missions change them by at most 0.19 rad/s per sample (xy,
+    iteration 2), so it never acts there; a disturbance with 20 Hz content reached them through the
+    differenced velocity at 3 rad/s per sample, and an eq. 4.78 attitude law answers a rate step with its
+    Kd, straight to the rotors (the circle under --disturbance random lost control in iteration 1).
+    ``slewed_schedule_s_max``: s(k) is capped here after an iteration in which that bound acted.
+
+    ``height_first``: bound the tilt by the thrust the z channel leaves (``tilt_limit``).
+
+    ``noisy_schedule_s_max``: the SPD factor s(k) is capped here while the estimator sees measurement
+    noise (the online gain multiplies the noise it feeds back, and the filter's lag eats into the
+    sampled loop's margin: at s = 3 the circle with 5 mm noise ran away in iteration 3, at 2 it did not).
+
+    ``feedback_learning``: the fraction (dimensionless, [0, 1]) of the online feedback applied in an
+    iteration that is stored for the next: 1 is the thesis's online law (eqs. 4.79-4.85: the feedback
+    gains are the learning gains); 0 makes the feedback only feedback, and the learning then comes
+    from ``learning`` alone. ``learning``: learning gains apart from the feedback gains
+    (:class:`LearningGains`), so that a vehicle whose attitude delay caps its feedback gains (phase
+    margin, vehicles/gains.py) can still learn at its own rate.
+
+    ``tilt_rate_acceleration``: the acceleration in the du_x, du_y errors: "measured" (backward
+    difference of the velocity error), "model" (the commanded thrust along the measured attitude) or
+    "auto" (model while the estimator sees velocity noise, module doc).
+    ``velocity_noise_schedule_s_max``: the cap of s(k) while velocity noise is seen (below
+    ``noisy_schedule_s_max``: the online feedback answers the filtered velocity's error every
+    iteration, and ILC cannot learn what does not repeat; measured on xy with 1 cm/s: s = 1 levels off at
+    1-2 cm true error, s = 0.5 at 3-9 mm).
+
+    ``initial_feedforward``: iteration 1's table, ``"hover"`` (the thesis: u1 = g, the rest 0),
+    ``"reference"`` (the reference's own inputs by differential flatness) or ``"horizontal"`` (those
+    without its vertical acceleration; initial_feedforward.py); also what ``forgetting`` pulls back to.
+
+    ``estimation``: the online state estimator (ilc_gcs.estimation.kalman); ``iteration``: the
+    learning gain from the data and forgetting (ilc_gcs.estimation.iteration); ``heading``: the yaw
+    feed-forward learned from the ground station (ilc_gcs.learning.heading); ``repeat``: when the
+    disturbance does not repeat, s(k) is capped (ilc_gcs.estimation.repeat).
+    """
+
+    control_rate_hz: float = 100.0
+    law: str = "spd"
+    schedule: str = "bounded"
+    schedule_s_max: float = 3.0
+    schedule_error_threshold_m: float = 2e-3
+    gains: OuterGains = field(default_factory=OuterGains)
+    learning: LearningGains = field(default_factory=LearningGains)
+    feedback_learning: float = 1.0
+    qfilter_hz: float | None = 10.0
+    lead_samples: int | tuple[int, int, int, int, int] = (1, 2, 2, 2, 2)
+    gravity_m_s2: float = 9.81
+    max_specific_thrust_m_s2: float = 18.75
+    thrust_headroom: float = 0.0
+    yaw_rad: float = 0.0                  # heading offset added to the mission's own yaw (rad)
+    compensate_yaw: bool = True
+    max_tilt_rate_rad_s: float = 3.0
+    max_tilt_rate_step_rad_s: float = 0.5
+    slewed_schedule_s_max: float = 1.0
+    height_first: bool = True
+    noisy_schedule_s_max: float = 2.0
+    tilt_rate_acceleration: str = "auto"
+    velocity_noise_schedule_s_max: float = 0.5
+    estimation: EstimatorSettings = field(default_factory=EstimatorSettings)
+    iteration: IterationSettings = field(default_factory=IterationSettings)
+    heading: HeadingSettings = field(default_factory=HeadingSettings)
+    repeat: RepeatSettings = field(default_factory=RepeatSettings)
+    initial_feedforward: str = "hover"
+
+    def __post_init__(self) -> None:
+        check_initial_feedforward(self.initial_feedforward)
+        if not (math.isfinite(self.control_rate_hz) and self.control_rate_hz > 0):
+            raise ValueError(f"control_rate_hz must be > 0, got {self.control_rate_hz}")
+        leads = self.leads
+        if len(leads) != len(CHANNELS) or any(v < 0 for v in leads):
+            raise ValueError(f"lead_samples must be one int >= 0 or {len(CHANNELS)} of them, got {self.lead_samples!r}")
+        if not (math.isfinite(self.max_specific_thrust_m_s2) and self.max_specific_thrust_m_s2 > self.gravity_m_s2):
+            raise ValueError(f"max_specific_thrust_m_s2 must exceed g = {self.gravity_m_s2} (a vehicle that can hover),"
+                             f" got {self.max_specific_thrust_m_s2}")
+        if not (0.0 <= self.feedback_learning <= 1.0):
+            raise ValueError(f"feedback_learning must lie in [0, 1], got {self.feedback_learning}")
+        if not (0.0 <= self.thrust_headroom < 1.0):
+            raise ValueError(f"thrust_headroom must lie in [0, 1), got {self.thrust_headroom}")
+        if self.tilt_rate_acceleration not in TILT_RATE_ACCELERATIONS:
+            raise ValueError(f"tilt_rate_acceleration must be one of {', '.join(TILT_RATE_ACCELERATIONS)},"
+                             f" got {self.tilt_rate_acceleration!r}")
+        for name in ("max_tilt_rate_rad_s", "max_tilt_rate_step_rad_s", "slewed_schedule_s_max", "noisy_schedule_s_max",
+                     "velocity_noise_schedule_s_max"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be finite and > 0, got {v}")
+
+    @property
+    def thrust_limit_m_s2(self) -> float:
+        """The largest specific thrust the learner commands or stores."""
+        return (1.0 - self.thrust_headroom) * self.max_specific_thrust_m_s2
+
+    @property
+    def leads(self) -> tuple[int, ...]:
+        if isinstance(self.lead_samples, int):
+            return (self.lead_samples,) * len(CHANNELS)
+        return tuple(int(v) for v in self.lead_samples)
+
+    @property
+    def dt_s(self) -> float:
+        return 1.0 / self.control_rate_hz
