@@ -48,6 +48,12 @@ class StreamSchedule:
         self._streams = {name: _Stream(hz_to_interval_us(default_rates_hz.get(name, 0.0)),
                                        hz_to_interval_us(default_rates_hz.get(name, 0.0)))
                          for name in prof.STREAMED_MESSAGES}
+        self._active: list[tuple[str, _Stream]] = []
+        self._refresh()
+
+    def _refresh(self) -> None:
+        """The streams that are on, in the order they are sent (due() looks at these only, once per step)."""
+        self._active = [(name, s) for name, s in self._streams.items() if s.interval_us > 0]
 
     def interval_us(self, name: str) -> int:
         """Current interval (0 = off)."""
@@ -59,6 +65,7 @@ class StreamSchedule:
         s.default_us = hz_to_interval_us(rate_hz)
         if not s.overridden:
             s.interval_us = s.default_us
+        self._refresh()
 
     def set_message_interval(self, msg_id: int, interval_us: float) -> bool:
         """MAV_CMD_SET_MESSAGE_INTERVAL; False if the message is not one we stream."""
@@ -73,6 +80,7 @@ class StreamSchedule:
         else:
             s.interval_us, s.overridden = max(1, int(interval_us)), True
         s.next_due_us = 0
+        self._refresh()
         return True
 
     def request_data_stream(self, stream_id: int, rate_hz: int, start: bool) -> None:
@@ -88,12 +96,13 @@ class StreamSchedule:
             s.interval_us = hz_to_interval_us(rate_hz) if start else 0
             s.overridden = True
             s.next_due_us = 0
+        self._refresh()
 
     def due(self, t_us: int) -> list[str]:
         """Messages due at simulation time t_us (and advance their due times)."""
         out = []
-        for name, s in self._streams.items():
-            if s.interval_us > 0 and t_us >= s.next_due_us:
+        for name, s in self._active:
+            if t_us >= s.next_due_us:
                 out.append(name)
                 s.next_due_us += s.interval_us
                 if s.next_due_us <= t_us:
