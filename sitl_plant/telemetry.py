@@ -114,8 +114,8 @@ def servo_output_raw(c: TelemetryContext) -> WireMessage:
 
 # ACTUATOR_OUTPUT_STATUS's 28 unused channels: zero, as MAVLink marks them. (Session 4 wrote them as -0.0 so
 # that pymavlink's packer, which strips MAVLink 2's trailing zero bytes one Python loop turn each, had none to
-# strip; protocol.wire_pack strips them with bytes.rstrip, so a plain 0.0 costs nothing and the packet is 36
-# bytes of payload, not 136.)
+# strip; protocol.wire_pack strips them with bytes.rstrip, so a plain 0.0 costs nothing, and the payload is
+# 28 bytes, not 140.)
 UNUSED_CHANNELS = [0.0] * 28
 
 
