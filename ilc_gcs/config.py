@@ -76,6 +76,8 @@ keys, wrong types and bad values are errors that name the file, section and key:
     min_height_m = 0.7        # floor above ground (the down position at arming), once above it
     land = true               # land at the end / after an abort (false: hand over to a hold mode)
     abort_hover_s = 1.0
+    vehicle_setpoint_timeout_s = 0.2   # the vehicle levels and holds height itself after this long without a
+                              # setpoint (s, vehicle time; ArduCopter GUID_TIMEOUT 0.1-5; 0: the vehicle's own)
 
     [settle]                  # vehicles without a reset: when they are back at the initial state
     position_tol_m = 0.003    # floors: raised to k_sigma x the noise measured at rest (vehicles/settle.py)
@@ -159,7 +161,7 @@ SCHEMA: dict[str, dict[str, str]] = {
     "link": {"connect": STR, "vehicle": STR, "target_system": INT, "heartbeat_timeout_s": NUM, "loss_timeout_s": NUM,
              "request_timeout_s": NUM, "request_tries": INT},
     "safety": {"max_position_error_m": NUM, "land": BOOL, "abort_hover_s": NUM, "max_tilt_deg": NUM,
-               "min_height_m": NUM},
+               "min_height_m": NUM, "vehicle_setpoint_timeout_s": NUM},
     "settle": {"position_tol_m": NUM, "speed_tol_m_s": NUM, "tilt_deg": NUM, "hold_s": NUM, "timeout_s": NUM,
                "k_sigma": NUM, "rest_s": NUM},
 }

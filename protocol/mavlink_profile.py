@@ -134,6 +134,10 @@ SETPOINT_MODE_NAME = {"generic": "GUIDED_NOGPS", "px4": "OFFBOARD", "ardupilot":
 # Normalized hover thrust, per personality (the plant reports the model's true m g / T_max).
 HOVER_THRUST_PARAM = {"generic": "PLT_THR_HOVER", "px4": "MPC_THR_HOVER", "ardupilot": "MOT_THST_HOVER"}
 PARAM_GUID_OPTIONS = "GUID_OPTIONS"           # ardupilot personality only
+# ArduCopter GUID_TIMEOUT (s, 0.1-5, default 3): no setpoint for this long in GUIDED(_NOGPS) angle control and it
+# levels, zeroes the body rates and holds its climb rate at 0 on its own z controller (ModeGuided::angle_control_run)
+PARAM_GUID_TIMEOUT = "GUID_TIMEOUT"
+GUID_TIMEOUT_RANGE_S = (0.1, 5.0)
 PARAM_FS_HOLD_S = "PLT_FS_HOLD_S"             # setpoint loss -> level and hold (default 0.5 s)
 PARAM_FS_LAND_S = "PLT_FS_LAND_S"             # setpoint loss -> land and disarm (default 5 s)
 PARAM_CTRL_RATE_HZ = "PLT_CTRL_HZ"            # lockstep: one setpoint advances 1/PLT_CTRL_HZ s

@@ -281,6 +281,8 @@ class Vehicle:
         t = self.t_us
         active = self.armed and self.modes.in_setpoint_mode()
         hold_s, land_s = self.params.get(prof.PARAM_FS_HOLD_S), self.params.get(prof.PARAM_FS_LAND_S)
+        if prof.PARAM_GUID_TIMEOUT in self.params:         # the ardupilot personality: ArduCopter's GUID_TIMEOUT
+            hold_s = min(hold_s, self.params.get(prof.PARAM_GUID_TIMEOUT))
         ev = self.failsafe.update(t, active, hold_s, land_s)
         if ev is not None:
             self._announce_failsafe(ev)

@@ -204,6 +204,13 @@ def test_ardupilot_learns_takeoff_in_real_time(ardupilot_x1: Any, tmp_path: Path
     assert_learns(rc, out, err, report)
 
 
+@pytest.mark.parametrize("mission", ["xy", "landing"])
+def test_ardupilot_learns_in_real_time(ardupilot_x1: Any, tmp_path: Path, mission: str) -> None:
+    """Speedup 1, on the SITL boot of the real-time take-off (about 4 min each: under the 5 min that makes a
+    real-time run opt-in, as PX4's are)."""
+    assert_learns(*fly(ardupilot_x1, tmp_path, mission))
+
+
 def test_calibrated_plant_predicts_arducopter(ardupilot_takeoff: tuple[int, str, str, dict[str, Any]],
                                              tmp_path: Path) -> None:
     """``sitl-plant --autopilot ardupilot --calibrated`` (at --speed 5, as the SITL): its take-off

@@ -32,7 +32,7 @@ from ..link import LinkError, LinkOptions, VehicleLink
 from ..memory.sync import InputLimits, trajectory_digest
 from ..missions import MISSION_NAMES, TrajectoryFileError, UnknownMissionError, get_mission, sample_on_grid
 from ..report.observers import IterationObserver, request_observations
-from ..vehicles import VEHICLE_CHOICES, Px4Profile, SettleCriterion, select_profile
+from ..vehicles import VEHICLE_CHOICES, ArduPilotProfile, Px4Profile, SettleCriterion, select_profile
 from ..vehicles.clocked import VehicleClockStepper
 from .memory_link import FlyMemory, MemorySetupError, add_memory_arguments, record_context, refuse_out_of_limits
 from .mission import ShiftedTrajectory, place_mission, resolve_mission
@@ -153,7 +153,9 @@ def fly(args: argparse.Namespace, initial_memory: IterationMemory | None = None,
                                cfg.get("safety", "abort_hover_s", d.abort_hover_s),
                                False if args.no_land else cfg.get("safety", "land", d.land),
                                _pick(args.max_tilt_deg, cfg, "safety", "max_tilt_deg", d.max_tilt_deg),
-                               _pick(args.min_height_m, cfg, "safety", "min_height_m", d.min_height_m))
+                               _pick(args.min_height_m, cfg, "safety", "min_height_m", d.min_height_m),
+                               vehicle_setpoint_timeout_s=cfg.get("safety", "vehicle_setpoint_timeout_s",
+                                                                  d.vehicle_setpoint_timeout_s))
         vehicle = _pick(args.vehicle, cfg, "link", "vehicle", "auto")
         settle = _settle(cfg)
         _learner_config(args, cfg, 40.0)          # validate before connecting
@@ -205,6 +207,8 @@ def _fly_connected(args: argparse.Namespace, plan: FlyPlan, memory: FlyMemory | 
             profile = select_profile(link, vehicle)
             if isinstance(profile, Px4Profile):         # [settle] over the profile's measured defaults
                 profile.settle = _settle(cfg, profile.default_settle)
+            if isinstance(profile, ArduPilotProfile):
+                profile.setpoint_timeout_s = safety.vehicle_setpoint_timeout_s
             profile.prepare(link, rate)
             print(f"vehicle profile {profile.name}{' (lockstep)' if profile.lockstep else ''}, hover thrust "
                   f"{profile.thrust.hover_thrust_norm:.4f}, control rate {rate:g} Hz", flush=True)

@@ -24,8 +24,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from protocol.frames import thesis_to_ned_position
+from protocol.mavlink_profile import GUID_TIMEOUT_RANGE_S
 from protocol.summary import IterationSummary, summarize
-from protocol.types import VehicleState
+from protocol.types import AttitudeThrustTarget, VehicleState
 
 from ..learning.learner import IterationOutcome, Learner
 from ..learning.memory import IterationMemory
@@ -51,6 +52,12 @@ class SafetyOptions:
     # up to max_reflights times in a row (measured: blow-ups of 0.1-10 m in z followed such 300-360 ms jumps)
     max_behind_s: float = 0.2
     max_reflights: int = 3
+    # the vehicle's own setpoint-loss timeout (s of vehicle time), where the profile can set it (ArduCopter's
+    # GUID_TIMEOUT, 0.1-5 s; its default 3 s): a ground station that stalls leaves the vehicle levelled, its body
+    # rates zeroed and its climb rate held at 0 by its own z controller after this long, not flying on the last
+    # thrust and rates (a 1.15 s stall at x5 left ArduCopter on thrust 0.17 into the ground at 5.7 m/s). As
+    # max_behind_s: a stall that long stops the iteration too. 0 leaves the vehicle's own value.
+    vehicle_setpoint_timeout_s: float = 0.2
 
     def __post_init__(self) -> None:
         self.limits()           # validates
@@ -58,6 +65,10 @@ class SafetyOptions:
             raise ValueError("abort_hover_s must be >= 0")
         if not (self.max_behind_s > 0 and self.max_reflights >= 1):
             raise ValueError("max_behind_s must be > 0 and max_reflights >= 1")
+        lo, hi = GUID_TIMEOUT_RANGE_S
+        if not (self.vehicle_setpoint_timeout_s == 0 or lo <= self.vehicle_setpoint_timeout_s <= hi):
+            raise ValueError(f"vehicle_setpoint_timeout_s must be 0 (the vehicle's own) or within {lo:g}..{hi:g} s, "
+                             f"got {self.vehicle_setpoint_timeout_s:g}")
 
     def limits(self) -> SafetyLimits:
         return SafetyLimits(self.max_position_error_m, self.max_tilt_deg, self.min_height_m)
@@ -121,6 +132,7 @@ class FlyRunner:
         (thesis Z up = -down, protocol.frames)."""
         learner, thrust, monitor, desired_ned_m = self.learner, self.profile.thrust, self.monitor, self._desired_ned_m
         rate_hz = self.control_rate_hz
+        clocked = isinstance(stepper, VehicleClockStepper)
         for i in range(len(learner.grid_t_s)):
             rec[i] = (state.north_m, state.east_m, -state.down_m, state.roll_rad, state.pitch_rad, state.yaw_rad)
             monitor.check(state)
@@ -133,8 +145,22 @@ class FlyRunner:
                 # it will be flown again, not learned from: stop now rather than fly the rest on stale states
                 # (the z loop, Kp_z g 118 1/s^2, answered such a backlog with thrust 0 and 1: ArduCopter and
                 # the calibrated plant at x5, session 4); the fly-back skips to the newest state
+                self._hold_attitude(target)
                 return i + 1
+        if clocked:
+            self._hold_attitude(target)
         return len(learner.grid_t_s)
+
+    def _hold_attitude(self, target: AttitudeThrustTarget) -> None:
+        """Real time, when the iteration's stream ends: the last target again with zero body rates, at once.
+        The end-of-iteration work (the learning update, the store) keeps the ground station from streaming
+        for 0.4-1.0 s of wall time, and ArduCopter keeps rotating its attitude target at the last setpoint's
+        body rates until the next one comes (AC_AttitudeControl::input_quaternion advances the target by
+        rate x dt every loop): the xy mission ends with the learner's 15-46 deg/s, and ArduCopter's roll
+        ramped to 46.8 deg in a 957 ms gap (x1) and 70.8 deg at x5 before the fly-back's first setpoint
+        came (the 'fly-back flips' of session 4, measured from its dataflash log, session 5)."""
+        self.link.send_attitude_target(target.roll_rad, target.pitch_rad, target.yaw_rad, (0.0, 0.0, 0.0),
+                                       self.profile.thrust.normalized(target.specific_thrust_m_s2))
 
     def _aborted_summary(self, k: int, rec: NDArray[np.float64], n: int, wall_s: float,
                          reason: str) -> IterationSummary:

@@ -46,6 +46,13 @@ def ensure_thrust_is_thrust(link: VehicleLink) -> int:
     return value
 
 
+def set_setpoint_timeout(link: VehicleLink, timeout_s: float) -> float:
+    """GUID_TIMEOUT = ``timeout_s`` (vehicle seconds), read back; returns what the vehicle holds. Without a
+    setpoint for that long ArduCopter levels, zeroes the body rates and holds its climb rate at 0 on its own z
+    controller (ModeGuided::angle_control_run); the next setpoint takes over again."""
+    return link.set_param(prof.PARAM_GUID_TIMEOUT, timeout_s)
+
+
 def wait_ready(link: VehicleLink, timeout_s: float = READY_TIMEOUT_S, joined_grace_s: float = READY_GRACE_S) -> bool:
     """Until STATUSTEXT "ArduPilot Ready" (True), or, if we joined after boot and the text never
     comes, a standby/active heartbeat for ``joined_grace_s`` (False). Joining late is normal (the
@@ -88,10 +95,18 @@ class ArduPilotProfile(Px4Profile):
         super().__init__(settle, hold_gains, readiness, print_fn)
         self.guid_options: int | None = None
         self.ready_text_seen: bool | None = None
+        # GUID_TIMEOUT to set (s; [safety] vehicle_setpoint_timeout_s, 0: the vehicle's own): ArduCopter keeps
+        # flying the last setpoint, its thrust and its body rates (it rotates the attitude target at them), for
+        # GUID_TIMEOUT (3 s by default) when the ground station stalls or pauses
+        self.setpoint_timeout_s = 0.2
 
     def prepare(self, link: VehicleLink, control_rate_hz: float) -> None:
         self.ready_text_seen = wait_ready(link)
         self.guid_options = ensure_thrust_is_thrust(link)
+        if self.setpoint_timeout_s > 0:
+            held = set_setpoint_timeout(link, self.setpoint_timeout_s)
+            self.print(f"setpoint-loss timeout: {prof.PARAM_GUID_TIMEOUT} {held:g} s (without a setpoint that long "
+                       "the vehicle levels and holds its height itself)")
         set_message_intervals(link, control_rate_hz, (mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT,))
         wait_until_ready(link, self.readiness, self.print).close()
         self.thrust = ThrustModel(link.require_param(prof.HOVER_THRUST_PARAM["ardupilot"]))
