@@ -65,7 +65,7 @@ keys, wrong types and bad values are errors that name the file, section and key:
     connect = "udpin:0.0.0.0:14550"
     vehicle = "auto"          # auto, plant, px4, ardupilot
     target_system = 1
-    heartbeat_timeout_s = 10.0
+    heartbeat_timeout_s = 60.0  # wait this long for the first heartbeat (said every 10 s)
     loss_timeout_s = 5.0      # no heartbeat for this long: the link is lost (MAVLink: about 5 missed)
     request_timeout_s = 1.0   # each try of a command, parameter read/set or message request
     request_tries = 5         # tries per request (MAVSDK tries 3); raise it on a very lossy link (docs/links.md)

@@ -32,6 +32,15 @@ mkdir -p "$OUT"
 PLANT_PID=$!
 cleanup() { kill "$PLANT_PID" 2>/dev/null || true; wait "$PLANT_PID" 2>/dev/null || true; }
 trap cleanup EXIT INT TERM
+# The plant compiles its numba kernels before its first heartbeat (a minute on a busy machine with a
+# cold cache, a second once cached): wait for its "kernels ready" line, bounded, before flying.
+echo "demo: starting sitl-plant (first run on this machine: compiling its numba kernels)"
+for _ in $(seq 1 300); do
+    grep -q "numba kernels ready" "$OUT/plant.log" 2>/dev/null && break
+    kill -0 "$PLANT_PID" 2>/dev/null || { echo "demo: sitl-plant exited:"; cat "$OUT/plant.log"; exit 1; }
+    sleep 1
+done
+grep "numba kernels ready" "$OUT/plant.log" || { echo "demo: sitl-plant not ready after 300 s:"; cat "$OUT/plant.log"; exit 1; }
 
 "$PY" -m ilc_gcs.cli fly --connect "udpin:127.0.0.1:$PORT" --mission takeoff --law spd --iterations 9 \
     --store-root "$OUT/store" --fresh \

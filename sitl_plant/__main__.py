@@ -144,6 +144,8 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(str(exc))
     from sitl_plant.params_table import ParamError
     from sitl_plant.server import PlantServer
+    print("sitl-plant: loading the numba kernels (compiled on the first run on a machine: up to a minute)",
+          file=sys.stderr, flush=True)
     try:
         server = PlantServer(cfg)
     except (ParamError, ValueError) as exc:

@@ -26,6 +26,26 @@ def test_no_heartbeat_is_a_clear_timeout_error() -> None:
     assert elapsed < 15.0
 
 
+def test_ground_station_started_first_waits_for_the_vehicle_says_so_then_flies() -> None:
+    """As with MAVProxy or QGroundControl, the ground station may be started before the vehicle: it waits
+    (default 60 s for the first heartbeat), says so every 10 s, and flies once the vehicle is up."""
+    port = free_udp_port()
+    gcs = subprocess.Popen(gcs_command(port, ["--mission", "takeoff", "--iterations", "1"]),
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    plant = None
+    try:
+        time.sleep(10.5)                      # the vehicle boots late: past one "waiting" note
+        assert gcs.poll() is None, gcs.communicate()[1][-2000:]
+        plant = start_plant(port, ["--clock", "lockstep"])
+        out, err = gcs.communicate(timeout=90)
+    finally:
+        stop(gcs)
+        stop(plant)
+    assert gcs.returncode == 0, err[-2000:]
+    assert "[link] waiting for a HEARTBEAT from any autopilot on udpin:127.0.0.1:" in err
+    assert out.count("takeoff iter") == 1
+
+
 def _wait_battery_empty(port: int) -> None:
     """As a second GCS on the plant's other link: wait until BATTERY_STATUS says 5 % or less, below
     which the plant refuses to arm (a 1 mAh battery drains in about 35 s of simulated time)."""

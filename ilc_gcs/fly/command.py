@@ -64,7 +64,7 @@ def add_fly_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentP
                         "64 hex characters or a MAVProxy passphrase; chmod 600)")
     p.add_argument("--memory-out", type=Path, help="save the learner's memory (.npz) after each completed iteration")
     p.add_argument("--target-system", type=int, help="MAVLink system id of the vehicle (default: first heartbeat)")
-    p.add_argument("--heartbeat-timeout", type=float, help="seconds to wait for the vehicle's heartbeat (default: 10)")
+    p.add_argument("--heartbeat-timeout", type=float, help="seconds to wait for the first heartbeat (default: 60)")
     p.add_argument("--origin-up-m", help='shift the mission up by this many metres, or "auto" (default: auto, '
                    "lowest point 2 m above ground)")
     p.add_argument("--max-error-m", type=float, help="abort an iteration beyond this position error (default: 5 m; "

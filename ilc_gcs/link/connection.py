@@ -26,6 +26,7 @@ from .state import StateAssembler
 from .statuslog import StatusLog
 
 GCS_HEARTBEAT_PERIOD_S = 1.0
+HEARTBEAT_NOTE_S = 10.0  # while waiting for the first heartbeat, say so this often
 STATUSTEXT_KEEP = 256     # STATUSTEXTs kept (a long run must not grow without bound)
 ACK_KEEP = 64             # COMMAND_ACKs kept between two commands (REQUEST_MESSAGE answers add up)
 
@@ -243,13 +244,18 @@ class VehicleLink(Commands, Requests):
     def connect(self) -> Any:
         """Wait for the target's heartbeat; HeartbeatTimeout after heartbeat_timeout_s."""
         timeout = self.options.heartbeat_timeout_s
-        deadline = time.monotonic() + timeout
+        start = time.monotonic()
+        deadline, next_note = start + timeout, start + HEARTBEAT_NOTE_S
+        who = "any autopilot" if self.target_system is None else f"system {self.target_system}"
         while self.heartbeat is None:
-            left = deadline - time.monotonic()
-            if left <= 0:
-                who = "any autopilot" if self.target_system is None else f"system {self.target_system}"
+            now = time.monotonic()
+            if now >= deadline:
                 raise HeartbeatTimeout(f"no HEARTBEAT from {who} on {self.options.connect} within {timeout:g} s "
                                        "(is the vehicle running and sending to this address?)")
-            self.poll(min(left, 0.2))
+            if now >= next_note:     # as MAVProxy's "Waiting for heartbeat", so a user knows it is not hung
+                print(f"[link] waiting for a HEARTBEAT from {who} on {self.options.connect} "
+                      f"({now - start:.0f} of {timeout:g} s)", file=sys.stderr, flush=True)
+                next_note += HEARTBEAT_NOTE_S
+            self.poll(min(deadline - now, 0.2))
         self.send_gcs_heartbeat(force=True)
         return self.heartbeat

@@ -11,7 +11,7 @@ class LinkOptions:
     connect: str = "udpin:0.0.0.0:14550"
     target_system: int | None = None      # None: the first autopilot heartbeat decides
     source_system: int = 255
-    heartbeat_timeout_s: float = 10.0
+    heartbeat_timeout_s: float = 60.0     # first heartbeat: a vehicle may still be booting (a SITL compiling, an EKF)
     loss_timeout_s: float = 5.0           # MAVLink's heartbeat rule: lost after about 5 missed (1 Hz)
     command_timeout_s: float = 1.0
     command_retries: int = 5              # tries per request: 0.2 % fail on a link losing 10 % each way
