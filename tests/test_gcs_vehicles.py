@@ -33,9 +33,9 @@ def _messages(tlog: Path) -> list[Any]:
     return out
 
 
-def _fly(tmp_path: Path, autopilot: str, iterations: int) -> tuple[dict, str, str, list[Any]]:
+def _fly(tmp_path: Path, autopilot: str, iterations: int, mission_toml: str = HOP_TOML) -> tuple[dict, str, str, list[Any]]:
     mission = tmp_path / "hop.toml"
-    mission.write_text(HOP_TOML)
+    mission.write_text(mission_toml)
     report, tlog = tmp_path / "run.json", tmp_path / "gcs.tlog"
     args = ["--vehicle", autopilot, "--mission", str(mission), "--iterations", str(iterations),
             "--json", str(report), "--tlog", str(tlog)]
@@ -110,10 +110,29 @@ def test_ardupilot_profile_thrust_option_guided_nogps_hover_and_flies(tmp_path: 
     assert any(m.custom_mode == prof.COPTER_MODE_GUIDED_NOGPS and m.base_mode & ARMED for m in hbs)
     # "ArduPilot Ready": waited for if the vehicle sends it; joining late (no text) is normal, not warned about
     assert "ArduPilot Ready" not in err
+    # GUID_TIMEOUT 0.2 s set and read back ([safety] vehicle_setpoint_timeout_s): a stalled ground station
+    # leaves the vehicle levelled and holding its height after 0.2 s, not on the last thrust and body rates
+    timeouts = [m.param_value for m in msgs if m.get_type() == "PARAM_VALUE" and m.param_id == prof.PARAM_GUID_TIMEOUT]
+    assert timeouts and abs(timeouts[-1] - 0.2) < 1e-6 and "setpoint-loss timeout: GUID_TIMEOUT 0.2 s" in out
 
     e = max_errors(report)
     assert len(e) == 2 and not any(it["aborted"] for it in report["iterations"])
     assert e[1] < e[0]
+
+
+def test_iteration_end_repeats_the_last_target_without_body_rates(tmp_path: Path) -> None:
+    """When an iteration's stream ends, its last target goes out again at once with zero body rates: ArduCopter
+    rotates its attitude target at the last setpoint's body rates until the next setpoint, and the end-of-iteration
+    work pauses the stream for 0.4-1 s (its roll ramped to 46.8 deg at x1, 70.8 deg at x5: docs/real_autopilots.md).
+    A 1 m diagonal move, so that the learner's last setpoint has body rates."""
+    diagonal = 'name = "hop"\n[[segment]]\nduration_s = 2.0\nfrom = [0.0, 0.0, 0.0]\nto = [1.0, 1.0, 0.0]\n'
+    _, _, _, msgs = _fly(tmp_path, "ardupilot", 2, diagonal)
+    # a target with body rates, then the same attitude and thrust with zero rates (a hold's own commands change)
+    sent = [m for m in msgs if m.get_type() == "SET_ATTITUDE_TARGET"]
+    held = [b for a, b in zip(sent, sent[1:]) if list(a.q) == list(b.q) and a.thrust == b.thrust and b.type_mask == 0
+            and (a.body_roll_rate, a.body_pitch_rate) != (0.0, 0.0)
+            and (b.body_roll_rate, b.body_pitch_rate, b.body_yaw_rate) == (0.0, 0.0, 0.0)]
+    assert len(held) == 2, f"{len(held)} rate-free repeats of an iteration's last target (2 iterations)"
 
 
 def test_plant_profile_in_real_time_learns_as_in_lockstep(tmp_path: Path) -> None:
