@@ -202,6 +202,7 @@ class VehicleClockStepper:
             self._drain()
             a, p = self._resolved(self._att, target, tol), self._resolved(self._pos, target, tol)
             if a is not None and p is not None:
+                self._note_behind(target)
                 self._track_bias(p[0])
                 return self._guarded(self._state(a[2], p[2]))
             newest = max(self._att[-1][0] if self._att else -1, self._pos[-1][0] if self._pos else -1)
@@ -211,12 +212,21 @@ class VehicleClockStepper:
             if left <= 0:
                 break
             self._poll(min(left, self.dt_s))
+        self._note_behind(target)
         self.late_steps += 1
         if not self._late_warned:
             self._late_warned = True
             link.warn(f"no telemetry stamped {target:.0f} ms (the vehicle's clock went past it, or nothing came "
                       f"within {self.state_timeout_s:g} s): using the newest, extrapolated to that stamp (counted)")
         return self._guarded(self._extrapolated(target))
+
+    def _note_behind(self, target_ms: float) -> None:
+        """max_behind_ms also from what came in while waiting for the state at target_ms: a ground station that
+        stalled finds the vehicle seconds ahead here, one step before its next setpoint would show it, and the
+        runner stops the iteration before the state (old, or extrapolated across the stall) is judged against the
+        reference (ArduCopter x5 at load 9: a 2.9 s stall held by GUID_TIMEOUT, then a 3.4 m 'position error')."""
+        newest = max(self._att[-1][0] if self._att else -1, self._pos[-1][0] if self._pos else -1)
+        self.max_behind_ms = max(self.max_behind_ms, newest - target_ms)
 
     def _track_bias(self, stamp_ms: int) -> None:
         if self.bias_tau_s is None:
