@@ -109,7 +109,7 @@ def build_specs(cfg: PlantConfig, quad: QuadParams, stream_defaults_hz: dict[str
             ParamSpec(prof.PARAM_GUID_OPTIONS, 0.0, 0.0, 65535.0, "live",
                       "bit 3 (8): thrust is thrust, not climb rate"),
             ParamSpec(prof.PARAM_GUID_TIMEOUT, 3.0, *prof.GUID_TIMEOUT_RANGE_S, "live",
-                      "setpoint loss: level and hold after (s), ArduCopter's; the shorter of it and PLT_FS_HOLD_S"),
+                      "no setpoint this long: level and hold, quietly (ArduCopter's GUID_TIMEOUT, s)"),
             ParamSpec("PILOT_SPEED_UP", 250.0, 10.0, 1000.0, "live", "climb rate at thrust 1 (cm/s)"),
             ParamSpec("PILOT_SPEED_DN", 150.0, 10.0, 500.0, "live", "descent rate at thrust 0 (cm/s)"),
         ]

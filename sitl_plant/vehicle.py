@@ -56,6 +56,7 @@ class Vehicle:
         self.mission_start_us = 0
         self.modes = ModesAndArming(pers, params)
         self.failsafe = SetpointFailsafe()
+        self.guided_timed_out = False          # ardupilot: no setpoint for GUID_TIMEOUT (levels and holds, quietly)
         self.ground = GroundContact()
         self.battery = Battery(params)
         self.outbox: list[StatusText] = []
@@ -180,6 +181,7 @@ class Vehicle:
         t = self.t_us
         self.modes.setpoint_received(t)
         self.setpoint = sp
+        self.guided_timed_out = False
         ev = self.failsafe.setpoint_received(t)
         if ev is not None:
             self._announce_failsafe(ev)
@@ -232,7 +234,7 @@ class Vehicle:
     def _command(self, dt_s: float) -> tuple[float, float, float, float, float, float, float]:
         """(roll, pitch, yaw, droll, dpitch, dyaw, thrust_n) for this control period."""
         behaviour = self.mode.behaviour
-        if behaviour == prof.MODE_CLASS_SETPOINT and self.failsafe.stage == STAGE_HOLD:
+        if behaviour == prof.MODE_CLASS_SETPOINT and (self.failsafe.stage == STAGE_HOLD or self.guided_timed_out):
             behaviour = prof.MODE_CLASS_HOLD
         if behaviour == prof.MODE_CLASS_SETPOINT:
             sp = self.setpoint
@@ -281,11 +283,15 @@ class Vehicle:
         t = self.t_us
         active = self.armed and self.modes.in_setpoint_mode()
         hold_s, land_s = self.params.get(prof.PARAM_FS_HOLD_S), self.params.get(prof.PARAM_FS_LAND_S)
-        if prof.PARAM_GUID_TIMEOUT in self.params:         # the ardupilot personality: ArduCopter's GUID_TIMEOUT
-            hold_s = min(hold_s, self.params.get(prof.PARAM_GUID_TIMEOUT))
         ev = self.failsafe.update(t, active, hold_s, land_s)
         if ev is not None:
             self._announce_failsafe(ev)
+        if prof.PARAM_GUID_TIMEOUT in self.params:     # the ardupilot personality: ArduCopter's GUID_TIMEOUT, quiet
+            age_s = (t - self.failsafe.last_setpoint_us) * 1e-6
+            timed_out = active and age_s > self.params.get(prof.PARAM_GUID_TIMEOUT)
+            if timed_out and not self.guided_timed_out:
+                self.hold.capture(self.plant)          # level, hold the height (ModeGuided::angle_control_run)
+            self.guided_timed_out = timed_out
         if not (self.armed and self.ground.on_ground):
             return
         on_ground_s = self.ground.on_ground_s(t)
