@@ -107,8 +107,10 @@ def assert_learns(rc: int, out: str, err: str, report: dict[str, Any]) -> None:
     its = report["iterations"]
     if rc == 1 and len(its) > 5 and its[-1]["aborted"] and "position error" in report["reason"]:
         pytest.xfail(f"measured: iteration {len(its)} blew up after {len(its) - 1} completed ({shown} mm): "
-                     f"{report['reason'][:200]}; 1 of 8 ten-iteration ArduCopter runs of this file on a loaded machine, "
-                     "the calibrated plant likewise (docs/real_autopilots.md); the abort itself is the safety rule working")
+                     f"{report['reason'][:200]}; session 5: at x5 on a loaded machine (load 4-9 on 2 cores) the z loop "
+                     "runs away within an iteration (thrust 0 and 1) and ground-station stalls of 0.1-0.6 s of wall "
+                     "time (0.5-3 s of vehicle time) come between setpoints (docs/real_autopilots.md); "
+                     "the abort itself is the safety rule working")
     assert rc == 0 and report["exit_status"] == 0, f"exit {rc}: {report['reason']}; {what}"
     assert len(e) == ITERATIONS and not any(it["aborted"] for it in report["iterations"]), what
     late, early = np.array(e[5:]), np.array(e[2:5])
