@@ -76,12 +76,16 @@ keys, wrong types and bad values are errors that name the file, section and key:
     min_height_m = 0.7        # floor above ground (the down position at arming), once above it
     land = true               # land at the end / after an abort (false: hand over to a hold mode)
     abort_hover_s = 1.0
+    max_behind_s = 0.2        # an iteration with a setpoint this far behind the vehicle's clock is flown again (s)
+    max_stall_s = 0.5         # ... or with a step that waited this long (wall s) for the vehicle's state (a stall)
+    max_reflights = 3         # ... at most this many times in a row, then the run aborts
 
     [settle]                  # vehicles without a reset: when they are back at the initial state
     position_tol_m = 0.003    # floors: raised to k_sigma x the noise measured at rest (vehicles/settle.py)
     speed_tol_m_s = 0.01      # speed from position (reported velocity is biased on real EKFs)
     k_sigma = 3.0
-    rest_s = 3.0              # vehicle seconds at rest to measure the noise; 0: fixed tolerances
+    rest_s = 3.0              # vehicle seconds at rest to measure the noise; 0: fixed tolerances (px4: 20)
+    rest_detrend = true       # the rest noise's sd about a fitted line (a drift not counted); px4: false
     tilt_deg = 2.0
     hold_s = 0.5
     timeout_s = 30.0
@@ -159,9 +163,10 @@ SCHEMA: dict[str, dict[str, str]] = {
     "link": {"connect": STR, "vehicle": STR, "target_system": INT, "heartbeat_timeout_s": NUM, "loss_timeout_s": NUM,
              "request_timeout_s": NUM, "request_tries": INT},
     "safety": {"max_position_error_m": NUM, "land": BOOL, "abort_hover_s": NUM, "max_tilt_deg": NUM,
-               "min_height_m": NUM},
+               "min_height_m": NUM, "max_behind_s": NUM, "max_stall_s": NUM, "max_reflights": INT},
     "settle": {"position_tol_m": NUM, "speed_tol_m_s": NUM, "tilt_deg": NUM, "hold_s": NUM, "timeout_s": NUM,
-               "k_sigma": NUM, "rest_s": NUM},
+               "k_sigma": NUM, "rest_s": NUM,
+               "rest_detrend": BOOL},
 }
 
 

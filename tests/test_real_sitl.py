@@ -286,3 +286,45 @@ def test_px4_learns_x4(px4_x4: Any, px4_takeoff: tuple[int, str, str, dict[str, 
 def test_px4_learns_in_real_time(px4_x1: Any, tmp_path: Path, mission: str) -> None:
     """PX4_SIM_SPEED_FACTOR=1; the first run started together with the SITL (opt-in: MAVILC_SITL_REALTIME=1)."""
     assert_px4_learns(*fly(px4_x1, tmp_path, mission))
+
+
+STALL_LISTENER = """
+import os, signal, sys, time
+from pymavlink import mavutil
+pgid, stall_s, deadline = int(sys.argv[1]), float(sys.argv[2]), time.monotonic() + float(sys.argv[3])
+link = mavutil.mavlink_connection("udpin:127.0.0.1:14550")     # PX4's GCS link: nobody else listens there
+while time.monotonic() < deadline:
+    m = link.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=1.0)
+    if m is not None and m.z < -3.0 and m.vz < -1.0:              # above 3 m and climbing: the take-off iteration
+        os.killpg(pgid, signal.SIGSTOP)
+        try:
+            time.sleep(stall_s)
+        finally:
+            os.killpg(pgid, signal.SIGCONT)
+        print(f"stalled the SITL for {stall_s:g} s at its stamp {m.time_boot_ms} ms, height {-m.z:.2f} m", flush=True)
+        break
+"""
+
+
+def test_px4_sitl_stall_in_an_iteration_is_flown_again_x4(px4_x4: Any, tmp_path: Path) -> None:
+    """The SITL itself stalls (its process group stopped with SIGSTOP for 1.5 s, as a busy machine can; its clock
+    and telemetry stop: measured, it resumes 32 ms of vehicle time after a 2 s stop) once the take-off's first
+    iteration has climbed past 3 m. Not a loss of control: that iteration is not learned from, said so and flown
+    again; the run completes (exit 0), the memory holds the completed iterations only."""
+    listener = subprocess.Popen(px4_x4.command([sys.executable, "-c", STALL_LISTENER, str(px4_x4.proc.pid), "1.5",
+                                                str(RUN_TIMEOUT_S)]), stdout=subprocess.PIPE, text=True)
+    try:
+        rc, out, err, report = fly(px4_x4, tmp_path, "takeoff", 2)
+    finally:
+        try:
+            said, _ = listener.communicate(timeout=10)
+        except subprocess.TimeoutExpired:
+            listener.kill()
+            said, _ = listener.communicate()
+    assert "stalled the SITL" in said, f"the stall did not happen: {said}\n{out[-3000:]}"
+    assert rc == 0 and report["exit_status"] == 0, \
+        f"exit {rc}: {report['reason']}; {said}\n{out[-3000:]}\n{err[-2000:]}"
+    assert re.search(r"iteration 1 not learned from, flown again: the vehicle's telemetry stalled", out), out[-3000:]
+    assert report["stall_reflights"] >= 1 and "(the vehicle's telemetry stalled for more than 0.5 s): " in out
+    assert [it["k"] for it in report["iterations"]] == [1, 2] and not any(it["aborted"] for it in report["iterations"])
+    assert report["completed_iterations"] == 2 and report["memory_k"] == 2

@@ -110,7 +110,7 @@ def _learner_config(args: argparse.Namespace, cfg: GcsConfig, max_specific_thrus
 
 def _settle(cfg: GcsConfig, d: SettleCriterion = SettleCriterion()) -> SettleCriterion:
     """[settle] over the defaults ``d`` (a vehicle profile's own)."""
-    same_names = ("position_tol_m", "speed_tol_m_s", "hold_s", "timeout_s", "k_sigma", "rest_s")
+    same_names = ("position_tol_m", "speed_tol_m_s", "hold_s", "timeout_s", "k_sigma", "rest_s", "rest_detrend")
     return replace(cfg.overlay("settle", d, same_names),
                    tilt_tol_rad=math.radians(cfg.get("settle", "tilt_deg", math.degrees(d.tilt_tol_rad))),
                    axis_tol_m=None)      # the per-axis tolerances come from scaled(), at each settle
@@ -153,7 +153,10 @@ def fly(args: argparse.Namespace, initial_memory: IterationMemory | None = None,
                                cfg.get("safety", "abort_hover_s", d.abort_hover_s),
                                False if args.no_land else cfg.get("safety", "land", d.land),
                                _pick(args.max_tilt_deg, cfg, "safety", "max_tilt_deg", d.max_tilt_deg),
-                               _pick(args.min_height_m, cfg, "safety", "min_height_m", d.min_height_m))
+                               _pick(args.min_height_m, cfg, "safety", "min_height_m", d.min_height_m),
+                               cfg.get("safety", "max_behind_s", d.max_behind_s),
+                               cfg.get("safety", "max_reflights", d.max_reflights),
+                               cfg.get("safety", "max_stall_s", d.max_stall_s))
         vehicle = _pick(args.vehicle, cfg, "link", "vehicle", "auto")
         settle = _settle(cfg)
         _learner_config(args, cfg, 40.0)          # validate before connecting
@@ -265,6 +268,8 @@ def _fly_connected(args: argparse.Namespace, plan: FlyPlan, memory: FlyMemory | 
               "sent on the newest telemetry, not on its stamp)")
         print(f"iterations flown again (a setpoint more than {safety.max_behind_s * 1e3:.0f} ms behind the vehicle's "
               f"clock): {result.reflights}")
+        print(f"iterations flown again (the vehicle's telemetry stalled for more than {safety.max_stall_s:g} s): "
+              f"{result.stall_reflights}")
         skips = runner.stepper.skips if isinstance(runner.stepper, VehicleClockStepper) else 0
         print(f"fly-back and hold skips to the vehicle's newest state (more than 0.1 s behind it): {skips}")
     status = EXIT_ABORTED if result.abort_reason is not None else EXIT_OK

@@ -42,6 +42,7 @@ def write_report(result: FlyResult, path: Path, mission: str, law: str, gains: d
             "wall_time_s": result.wall_time_s, "speed_ratio": result.speed_ratio,
             "abort_reason": result.abort_reason, "completed_iterations": len(result.outcomes),
             "late_setpoints": result.late_setpoints, "setpoints": result.setpoints, "reflights": result.reflights,
+            "stall_reflights": result.stall_reflights,
             **extra}
     RunReport(mission, law, gains, list(result.summaries), info).write_json(path)
 
@@ -59,7 +60,8 @@ def profile_report(profile: Any) -> dict[str, Any]:
     if noise is not None:
         out["rest_noise"] = {"position_sd_m": list(noise.position_sd_m),
                              "velocity_mean_m_s": list(noise.velocity_mean_m_s),
-                             "velocity_sd_m_s": list(noise.velocity_sd_m_s), "samples": noise.samples}
+                             "velocity_sd_m_s": list(noise.velocity_sd_m_s), "samples": noise.samples,
+                             "duration_s": noise.duration_s, "detrended": noise.detrended}
     hover = getattr(profile, "hover_noise", None)
     if hover is not None:
         out["hover_noise"] = {"position_rms_m": list(hover.position_rms_m), "speed_rms_m_s": hover.speed_rms_m_s,

@@ -51,13 +51,17 @@ class SafetyOptions:
     # up to max_reflights times in a row (measured: blow-ups of 0.1-10 m in z followed such 300-360 ms jumps)
     max_behind_s: float = 0.2
     max_reflights: int = 3
+    # real time: an iteration in which a step waited longer than this (wall s) for the vehicle's state (its clock
+    # or its telemetry stalled: a SITL that lost the CPU; PX4 SIH stopped sending 0.45 s into an xy iteration on a
+    # loaded machine, session 4, and the iteration was flown on extrapolated states) is flown again in the same way
+    max_stall_s: float = 0.5
 
     def __post_init__(self) -> None:
         self.limits()           # validates
         if not self.abort_hover_s >= 0:
             raise ValueError("abort_hover_s must be >= 0")
-        if not (self.max_behind_s > 0 and self.max_reflights >= 1):
-            raise ValueError("max_behind_s must be > 0 and max_reflights >= 1")
+        if not (self.max_behind_s > 0 and self.max_reflights >= 1 and self.max_stall_s > 0):
+            raise ValueError("max_behind_s and max_stall_s must be > 0 and max_reflights >= 1")
 
     def limits(self) -> SafetyLimits:
         return SafetyLimits(self.max_position_error_m, self.max_tilt_deg, self.min_height_m)
@@ -81,6 +85,7 @@ class FlyResult:
     vehicle: str = ""
     late_setpoints: int = 0         # real time: setpoints sent on the newest telemetry, not on their stamp
     reflights: int = 0              # iterations flown again: setpoints too far behind the vehicle's clock
+    stall_reflights: int = 0        # iterations flown again: the vehicle's clock or telemetry stalled
     setpoints: int = 0
 
     @property
@@ -129,12 +134,25 @@ class FlyRunner:
             state = stepper.step(target.roll_rad, target.pitch_rad, target.yaw_rad,
                                  (target.roll_rate_rad_s, target.pitch_rate_rad_s, target.yaw_rate_rad_s),
                                  thrust.normalized(target.specific_thrust_m_s2))
-            if isinstance(stepper, VehicleClockStepper) and stepper.max_behind_ms > self.safety.max_behind_s * 1e3:
+            if isinstance(stepper, VehicleClockStepper) and self._refly_reason(stepper) is not None:
                 # it will be flown again, not learned from: stop now rather than fly the rest on stale states
                 # (the z loop, Kp_z g 118 1/s^2, answered such a backlog with thrust 0 and 1: ArduCopter and
-                # the calibrated plant at x5, session 4); the fly-back skips to the newest state
+                # the calibrated plant at x5, session 4) or on states extrapolated over a stall; the fly-back
+                # skips to the newest state
                 return i + 1
         return len(learner.grid_t_s)
+
+    def _refly_reason(self, stepper: VehicleClockStepper) -> str | None:
+        """Why the iteration in progress must be flown again (not learned from), or None: a setpoint went out
+        more than max_behind_s behind the vehicle's clock, or a step waited more than max_stall_s for its state."""
+        if stepper.max_behind_ms > self.safety.max_behind_s * 1e3:
+            return (f"a setpoint went out {stepper.max_behind_ms:.0f} ms behind the vehicle's clock (it flew that "
+                    "long on the previous one)")
+        if stepper.max_wait_s > self.safety.max_stall_s:
+            return (f"the vehicle's telemetry stalled: no state stamped {stepper.max_wait_stamp_ms:.0f} ms for "
+                    f"{stepper.max_wait_s:.2f} s of wall time (its clock or its link stopped; the iteration would "
+                    "have flown on extrapolated states)")
+        return None
 
     def _aborted_summary(self, k: int, rec: NDArray[np.float64], n: int, wall_s: float,
                          reason: str) -> IterationSummary:
@@ -159,7 +177,8 @@ class FlyRunner:
             if self._run_iteration(stepper, result):
                 return
         raise IterationAborted(f"{self.safety.max_reflights} flights in a row had setpoints more than "
-                               f"{self.safety.max_behind_s * 1e3:.0f} ms behind the vehicle's clock")
+                               f"{self.safety.max_behind_s * 1e3:.0f} ms behind the vehicle's clock or its telemetry "
+                               f"stalled for more than {self.safety.max_stall_s:g} s")
 
     def _run_iteration(self, stepper: Stepper, result: FlyResult) -> bool:
         learner = self.learner
@@ -184,13 +203,17 @@ class FlyRunner:
         except BaseException as exc:
             learner.abort_iteration(f"{type(exc).__name__}: {exc}")
             raise
-        behind_ms = stepper.max_behind_ms if isinstance(stepper, VehicleClockStepper) else 0.0
-        if behind_ms > self.safety.max_behind_s * 1e3:
-            learner.abort_iteration("stale setpoints")
+        refly = self._refly_reason(stepper) if isinstance(stepper, VehicleClockStepper) else None
+        if refly is not None:
+            assert isinstance(stepper, VehicleClockStepper)
+            stalled = stepper.max_behind_ms <= self.safety.max_behind_s * 1e3
+            learner.abort_iteration("stalled telemetry" if stalled else "stale setpoints")
             result.sim_time_s += float(learner.grid_t_s[-1]) + 1.0 / self.control_rate_hz
-            result.reflights += 1
-            self.print(f"  iteration {k} not learned from, flown again: a setpoint went out {behind_ms:.0f} ms behind "
-                       "the vehicle's clock (it flew that long on the previous one)")
+            if stalled:
+                result.stall_reflights += 1
+            else:
+                result.reflights += 1
+            self.print(f"  iteration {k} not learned from, flown again: {refly}")
             return False
         outcome = learner.end_iteration(time.perf_counter() - wall0)
         if self.annotate is not None:

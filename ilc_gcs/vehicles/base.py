@@ -62,6 +62,10 @@ class SettleCriterion:
     timeout_s: float = 30.0
     k_sigma: float = 3.0
     rest_s: float = 3.0               # vehicle seconds of telemetry at rest to measure the noise (0: don't)
+    # the rest noise's position sd about a least-squares line (True: a steady drift, as ArduCopter's estimate
+    # converging after readiness, is not counted) or about the mean (False: an estimate that wanders below
+    # 0.1 Hz, PX4 SIH's, wanders in flight too: that wander is its noise; settle.measure_rest_noise)
+    rest_detrend: bool = True
     axis_tol_m: tuple[float, float, float] | None = None    # per axis (N, E, D), set by scaled()
 
     def position_tols_m(self) -> tuple[float, float, float]:

@@ -63,6 +63,11 @@ class VehicleClockStepper:
         # the most the vehicle's clock was ahead of the sample a setpoint was for, since the last anchor (ms):
         # a SITL catching up after a CPU stall flies that long on the previous setpoint
         self.max_behind_ms = 0.0
+        # the longest wall time a step waited for its state since the last anchor (s), and the vehicle stamp it
+        # waited for (ms): a vehicle whose clock or telemetry stalled (a SITL that lost the CPU: PX4 SIH stopped
+        # sending 0.45 s into an xy iteration on a loaded machine, session 4) leaves the ground station waiting
+        self.max_wait_s = 0.0
+        self.max_wait_stamp_ms = 0.0
         # catch_up_ms (set while flying back or hovering, not in an iteration): when the vehicle's clock is
         # more than this ahead of the next sample, skip to its newest state instead of replaying the history
         # (a ground station that fell behind a SITL at x5 flew a fly-back on states 1-2 s old and put
@@ -148,6 +153,8 @@ class VehicleClockStepper:
         self._anchor_ms = float(round(state.t_s * 1e3) + link.state.t0_ms)
         self._n = 0
         self.max_behind_ms = 0.0
+        self.max_wait_s = 0.0
+        self.max_wait_stamp_ms = 0.0
         # forget what came before: after our plant's reset a stale message can carry the same stamp as a new one
         self._att.clear()
         self._pos.clear()
@@ -197,11 +204,13 @@ class VehicleClockStepper:
         tol = self.dt_ms    # vehicles on their own tick (PX4 SIH: 4 ms grid, 8-16 ms apart) rarely stamp t exactly
         # wait as long as the vehicle's clock has not passed the stamp: a SITL that stalls (a busy machine, a
         # speedup it cannot keep) has not used that time either; bounded by state_timeout_s of wall time
-        deadline = time.monotonic() + self.state_timeout_s
+        start = time.monotonic()
+        deadline = start + self.state_timeout_s
         while True:
             self._drain()
             a, p = self._resolved(self._att, target, tol), self._resolved(self._pos, target, tol)
             if a is not None and p is not None:
+                self._waited(start, target)
                 self._track_bias(p[0])
                 return self._guarded(self._state(a[2], p[2]))
             newest = max(self._att[-1][0] if self._att else -1, self._pos[-1][0] if self._pos else -1)
@@ -211,12 +220,18 @@ class VehicleClockStepper:
             if left <= 0:
                 break
             self._poll(min(left, self.dt_s))
+        self._waited(start, target)
         self.late_steps += 1
         if not self._late_warned:
             self._late_warned = True
             link.warn(f"no telemetry stamped {target:.0f} ms (the vehicle's clock went past it, or nothing came "
                       f"within {self.state_timeout_s:g} s): using the newest, extrapolated to that stamp (counted)")
         return self._guarded(self._extrapolated(target))
+
+    def _waited(self, start_s: float, target_ms: float) -> None:
+        waited = time.monotonic() - start_s
+        if waited > self.max_wait_s:
+            self.max_wait_s, self.max_wait_stamp_ms = waited, target_ms
 
     def _track_bias(self, stamp_ms: int) -> None:
         if self.bias_tau_s is None:

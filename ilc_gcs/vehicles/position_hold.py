@@ -26,7 +26,7 @@ from ..link.connection import mavlink
 from ..link.listening import subscribe
 from .base import SettleCriterion
 from .clocked import VehicleClockStepper
-from .hold import settle_by
+from .hold import catching_up, settle_by
 from .settle import SettleJudge
 
 # POSITION_TARGET_TYPEMASK: use x, y, z and yaw; ignore velocity, acceleration and yaw rate
@@ -70,17 +70,23 @@ def send_position_target(link: VehicleLink, target_ned_m: NDArray[np.float64], y
 
 def fly_back_on_position(stepper: VehicleClockStepper, target_ned_m: NDArray[np.float64], yaw_rad: float,
                          criterion: SettleCriterion) -> tuple[VehicleState, SettleJudge]:
-    """Stream the target position until the vehicle's estimate settles there (hold.settle_by)."""
+    """Stream the target position until the vehicle's estimate settles there (hold.settle_by), on the vehicle's
+    newest states (hold.catching_up): a ground station behind PX4 SIH at x4 (load 3-4) judged the settle on states
+    seconds old, anchored iteration 1 on one (a re-flight) and extrapolated another back by 10 s into a height-floor
+    abort, 0.13 m 'above ground' while PX4 held 1.9 m (session 5, docs/real_autopilots.md)."""
     target = np.asarray(target_ned_m, dtype=float)
-    return settle_by(stepper, target, criterion,
-                     lambda _state: stepper.step_with(lambda: send_position_target(stepper.link, target, yaw_rad)))
+    with catching_up(stepper):
+        return settle_by(stepper, target, criterion,
+                         lambda _state: stepper.step_with(lambda: send_position_target(stepper.link, target, yaw_rad)))
 
 
 def hold_on_position(stepper: VehicleClockStepper, target_ned_m: NDArray[np.float64], yaw_rad: float,
                      duration_s: float) -> VehicleState:
-    """Hold a position on the vehicle's own controller for duration_s of control periods."""
+    """Hold a position on the vehicle's own controller for duration_s of control periods, on its newest states
+    (hold.catching_up)."""
     target = np.asarray(target_ned_m, dtype=float)
     state = stepper.current()
-    for _ in range(max(1, int(round(duration_s / stepper.dt_s)))):
-        state = stepper.step_with(lambda: send_position_target(stepper.link, target, yaw_rad))
+    with catching_up(stepper):
+        for _ in range(max(1, int(round(duration_s / stepper.dt_s)))):
+            state = stepper.step_with(lambda: send_position_target(stepper.link, target, yaw_rad))
     return state

@@ -92,9 +92,11 @@ class Px4Profile:
 
     name = "px4"
     lockstep = False
-    # PX4 SIH's estimate wanders by centimetres (sd 2-6 cm at rest, z over 0.5 m in 8 s; sitl/README):
-    # a longer rest measurement and window, and more time (docs/real_autopilots.md)
-    default_settle = SettleCriterion(tilt_tol_rad=math.radians(3.0), hold_s=1.0, timeout_s=60.0, rest_s=5.0)
+    # PX4 SIH's estimate wanders by centimetres at rest, below 0.1 Hz (sd 1.2-1.4 cm over 3 s, 3.0-6.0 cm over
+    # 20 s, 3.1-5.8 over 40 s: session 5): the rest noise over 20 s, about the mean (the wander is its noise);
+    # a longer settle window, and more time (docs/real_autopilots.md)
+    default_settle = SettleCriterion(tilt_tol_rad=math.radians(3.0), hold_s=1.0, timeout_s=60.0, rest_s=20.0,
+                                     rest_detrend=False)
     # its reported velocity and position disagree by up to 0.4 m/s for seconds in hover: track the bias
     velocity_bias_tau_s: float | None = 2.0
     setpoint_modes = frozenset({prof.PX4_CUSTOM_MODE_OFFBOARD})    # heartbeat custom_mode while we fly (safety)
@@ -170,7 +172,8 @@ class Px4Profile:
         """Measure the noise at rest (settle.rest_s of vehicle time) and scale the settle criterion to it."""
         if self.settle.rest_s <= 0:
             return
-        self.noise = measure_rest_noise(link, self.settle.rest_s, timeout_s=max(30.0, 3 * self.settle.rest_s))
+        self.noise = measure_rest_noise(link, self.settle.rest_s, timeout_s=max(30.0, 3 * self.settle.rest_s),
+                                        detrend=self.settle.rest_detrend)
         self.settle = self.settle.scaled(self.noise)
         if self.vertical_floor_m is not None:
             n, e, d = self.settle.position_tols_m()

@@ -42,16 +42,22 @@ class VehicleNoise:
     samples: int
     duration_s: float
     velocity_bias_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)   # significant part of mean v - slope(p)
+    detrended: bool = True             # position sd about a least-squares line (else about the mean)
 
     def describe(self) -> str:
         f = lambda v: "(" + ", ".join(f"{x * 100:.2f}" for x in v) + ")"  # noqa: E731
         return (f"position sd {f(self.position_sd_m)} cm, velocity mean {f(self.velocity_mean_m_s)} cm/s, "
                 f"sd {f(self.velocity_sd_m_s)} cm/s, bias beyond the position's drift {f(self.velocity_bias_m_s)} cm/s "
-                f"(N, E, D; {self.samples} samples over {self.duration_s:.1f} s; position sd detrended)")
+                f"(N, E, D; {self.samples} samples over {self.duration_s:.1f} s; position sd "
+                + ("detrended)" if self.detrended else "about the mean, not detrended)"))
 
 
-def measure_rest_noise(link: VehicleLink, rest_s: float, timeout_s: float = 30.0) -> VehicleNoise:
-    """LOCAL_POSITION_NED statistics over ``rest_s`` of vehicle time (time_boot_ms), bounded by timeout_s wall."""
+def measure_rest_noise(link: VehicleLink, rest_s: float, timeout_s: float = 30.0, detrend: bool = True) -> VehicleNoise:
+    """LOCAL_POSITION_NED statistics over ``rest_s`` of vehicle time (time_boot_ms), bounded by timeout_s wall.
+    ``detrend``: the position sd about a least-squares line, else about the mean. The window has to be long
+    enough to see the estimate's own slow wander: PX4 SIH's sd at rest, detrended, grew with the window, 1.2-1.4 cm
+    over 3 s, 1.9-2.1 over 5 s, 2.7-3.2 over 10 s, 2.7-4.5 over 20 s, 3.1-5.8 over 40 s (raw 20 s: 3.0-6.0 cm);
+    ArduCopter's stayed at 0.01-0.03 cm from 3 s to 40 s (session 5, docs/real_autopilots.md)."""
     seen: list[tuple[int, float, float, float, float, float, float]] = []
 
     def on_msg(m: MavMessage) -> None:
@@ -74,8 +80,9 @@ def measure_rest_noise(link: VehicleLink, rest_s: float, timeout_s: float = 30.0
     slope, se = _slope(t, pos)
     bias = vel.mean(axis=0) - slope          # what the velocity says beyond the position's own drift
     bias = np.where(np.abs(bias) > 3.0 * (se + vel.std(axis=0) / np.sqrt(len(t))), bias, 0.0)
-    return VehicleNoise(tuple(np.std(pos - np.outer(t - t.mean(), slope), axis=0)), tuple(np.mean(vel, axis=0)),
-                        tuple(np.std(vel, axis=0)), len(seen), float(t[-1]), vec3(bias))
+    about = pos - np.outer(t - t.mean(), slope) if detrend else pos
+    return VehicleNoise(vec3(np.std(about, axis=0)), vec3(np.mean(vel, axis=0)),
+                        vec3(np.std(vel, axis=0)), len(seen), float(t[-1]), vec3(bias), detrend)
 
 
 def _slope(t_s: NDArray[np.float64], pos: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
