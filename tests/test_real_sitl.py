@@ -324,7 +324,11 @@ def test_px4_sitl_stall_in_an_iteration_is_flown_again_x4(px4_x4: Any, tmp_path:
     assert "stalled the SITL" in said, f"the stall did not happen: {said}\n{out[-3000:]}"
     assert rc == 0 and report["exit_status"] == 0, \
         f"exit {rc}: {report['reason']}; {said}\n{out[-3000:]}\n{err[-2000:]}"
-    assert re.search(r"iteration 1 not learned from, flown again: the vehicle's telemetry stalled", out), out[-3000:]
-    assert report["stall_reflights"] >= 1 and "(the vehicle's telemetry stalled for more than 0.5 s): " in out
+    # the stalled flight is flown again; at load 6 the ground station (400 steps per wall second at x4) was already
+    # more than 200 ms behind the vehicle when the stall came in one run, and that reason was given first
+    assert re.search(r"iteration 1 not learned from, flown again: (the vehicle's telemetry stalled|a setpoint went "
+                     r"out \d+ ms behind)", out), out[-3000:]
+    assert report["stall_reflights"] + report["reflights"] >= 1
+    assert "(the vehicle's telemetry stalled for more than 0.5 s): " in out
     assert [it["k"] for it in report["iterations"]] == [1, 2] and not any(it["aborted"] for it in report["iterations"])
     assert report["completed_iterations"] == 2 and report["memory_k"] == 2

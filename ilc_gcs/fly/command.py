@@ -38,7 +38,7 @@ from .memory_link import FlyMemory, MemorySetupError, add_memory_arguments, reco
 from .mission import ShiftedTrajectory, place_mission, resolve_mission
 from .output import profile_report, save_memory, table_text, write_failure_report, write_plots, write_report
 from .runner import FlyRunner, IterationSink, SafetyOptions
-from .tuning import default_response, tune
+from .tuning import default_response, profile_safety, tune
 
 EXIT_OK, EXIT_ABORTED, EXIT_BAD_INPUT, EXIT_LINK = 0, 1, 2, 3
 LAW_ALIASES = {"pd": "pd_on"}
@@ -209,6 +209,7 @@ def _fly_connected(args: argparse.Namespace, plan: FlyPlan, memory: FlyMemory | 
             if isinstance(profile, Px4Profile):         # [settle] over the profile's measured defaults
                 profile.settle = _settle(cfg, profile.default_settle)
             profile.prepare(link, rate)
+            safety = profile_safety(safety, cfg, profile.name, lambda s: print(s, flush=True))
             print(f"vehicle profile {profile.name}{' (lockstep)' if profile.lockstep else ''}, hover thrust "
                   f"{profile.thrust.hover_thrust_norm:.4f}, control rate {rate:g} Hz", flush=True)
             base_lcfg = _learner_config(args, cfg, profile.thrust.max_specific_thrust_m_s2)

@@ -35,6 +35,7 @@ from ..vehicles.clocked import VehicleClockStepper
 from .safety import SafetyAbort, SafetyLimits, SafetyMonitor
 
 IterationSink = Callable[[int, IterationMemory, IterationOutcome], None]
+LAG_SAID_MS = 50.0          # a completed iteration whose setpoints fell further behind the vehicle says so
 
 
 @dataclass(frozen=True)
@@ -199,6 +200,9 @@ class FlyRunner:
             result.summaries.append(summary)
             result.sim_time_s += flown / self.control_rate_hz
             self.print(summary.progress_line(self.label))
+            if isinstance(stepper, VehicleClockStepper):        # was the ground station keeping up?
+                self.print(f"  its setpoints went out up to {stepper.max_behind_ms:.0f} ms behind the vehicle's clock; "
+                           f"the longest wait for a state {stepper.max_wait_s:.2f} s")
             raise IterationAborted(reason) from exc
         except BaseException as exc:
             learner.abort_iteration(f"{type(exc).__name__}: {exc}")
@@ -227,6 +231,9 @@ class FlyRunner:
             except OSError as exc:
                 raise IterationAborted(f"iteration {outcome.summary.k} could not be saved: {exc}") from exc
         self.print(outcome.summary.progress_line(self.label))
+        if isinstance(stepper, VehicleClockStepper) and stepper.max_behind_ms > LAG_SAID_MS:
+            self.print(f"  iteration {outcome.summary.k}: setpoints up to {stepper.max_behind_ms:.0f} ms behind the "
+                       "vehicle's clock")
         if isinstance(stepper, VehicleClockStepper) and stepper.late_steps > late0:
             self.print(f"  iteration {outcome.summary.k}: {stepper.late_steps - late0} of {len(learner.grid_t_s)} "
                        "setpoints late (telemetry of their stamp not there in time: sent on the newest)")

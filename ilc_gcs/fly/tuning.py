@@ -17,6 +17,7 @@ from ..config import GcsConfig
 from ..learning.quad_learner import LearnerConfig, OuterGains
 from ..vehicles.gains import PROFILE_RESPONSES, ChosenGains, choose_gains
 from ..vehicles.identify import AttitudeResponse
+from .runner import SafetyOptions
 
 DEFAULT_PHASE_MARGIN_DEG = 40.0
 DEFAULT_KP_OVER_KD = 0.5
@@ -38,6 +39,12 @@ PROFILE_ESTIMATOR: dict[str, dict[str, Any]] = {
 # t = 1.95 s and aborted in iteration 1; the reference's vertical thrust made the take-off's z worse there
 # (0.14-0.38 m against 0.04-0.18 m from hover; docs/real_autopilots.md). [learner] initial_feedforward wins.
 PROFILE_INITIAL_FEEDFORWARD: dict[str, str] = {"px4": "horizontal"}
+# [safety] per profile where the default does not fit the vehicle. PX4: an iteration whose setpoints fell 110 and
+# 136 ms behind the vehicle's clock (the ground station at load 6 could not keep x4's 400 steps per wall second)
+# lost control (thrust saturated half the time, position bound at 1.5-2.6 s): its z loop's margin (Kp_z 12, Kd_z 3,
+# about 46 deg at 4.2 rad/s) loses 19 deg at 80 ms. Such an iteration is flown again instead (runner.py);
+# [safety] max_behind_s in the config wins.
+PROFILE_MAX_BEHIND_S: dict[str, float] = {"px4": 0.08}
 
 
 def default_response(profile_name: str) -> AttitudeResponse | None:
@@ -80,3 +87,12 @@ def tune(lcfg: LearnerConfig, cfg: GcsConfig, response: AttitudeResponse,
              f"{chosen.describe()}; in use: kp_xyz {list(out.gains.kp_xyz)}, kd_xyz {list(out.gains.kd_xyz)}, "
              f"SPD cap {out.schedule_s_max:g}, Q-filter {out.qfilter_hz} Hz, leads {list(out.leads)}")
     return out, chosen
+
+
+def profile_safety(safety: SafetyOptions, cfg: GcsConfig, profile_name: str,
+                   print_fn: Callable[[str], None] = print) -> SafetyOptions:
+    """``safety`` with the PROFILE_MAX_BEHIND_S default of ``profile_name``, unless the config file sets it."""
+    if profile_name not in PROFILE_MAX_BEHIND_S or cfg.has("safety", "max_behind_s"):
+        return safety
+    print_fn(f"safety: max_behind_s = {PROFILE_MAX_BEHIND_S[profile_name]:g} s (the {profile_name} profile's default)")
+    return replace(safety, max_behind_s=PROFILE_MAX_BEHIND_S[profile_name])

@@ -88,6 +88,10 @@ class VehicleClockStepper:
         if msg is not None:
             self._record(msg)
 
+    def drain(self) -> None:
+        """Take in every message waiting on the link (the newest state becomes link.state's)."""
+        self._drain()
+
     def _drain(self) -> None:
         for _ in range(DRAIN_MAX):
             msg = self.link.poll(0.0)

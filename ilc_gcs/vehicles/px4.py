@@ -92,11 +92,11 @@ class Px4Profile:
 
     name = "px4"
     lockstep = False
-    # PX4 SIH's estimate wanders by centimetres at rest, below 0.1 Hz (sd 1.2-1.4 cm over 3 s, 3.0-6.0 cm over
-    # 20 s, 3.1-5.8 over 40 s: session 5): the rest noise over 20 s, about the mean (the wander is its noise);
-    # a longer settle window, and more time (docs/real_autopilots.md)
-    default_settle = SettleCriterion(tilt_tol_rad=math.radians(3.0), hold_s=1.0, timeout_s=60.0, rest_s=20.0,
-                                     rest_detrend=False)
+    # PX4 SIH's estimate wanders by centimetres at rest, below 0.1 Hz (detrended sd 0.9-1.4 cm over 3 s, 1.3-2.1 over
+    # 5 s, 2.7-4.5 over 20 s, 3.1-5.8 over 40 s: session 5): the rest noise over 20 s, detrended (about the mean,
+    # a vehicle that has just landed and disarmed read 17.5 cm in D: its estimate still settling); a longer settle
+    # window, and more time (docs/real_autopilots.md)
+    default_settle = SettleCriterion(tilt_tol_rad=math.radians(3.0), hold_s=1.0, timeout_s=60.0, rest_s=20.0)
     # its reported velocity and position disagree by up to 0.4 m/s for seconds in hover: track the bias
     velocity_bias_tau_s: float | None = 2.0
     setpoint_modes = frozenset({prof.PX4_CUSTOM_MODE_OFFBOARD})    # heartbeat custom_mode while we fly (safety)
@@ -249,6 +249,12 @@ class Px4Profile:
         state, judge = self._fly_back(stepper, initial_ned_m, yaw_rad)
         self._correct_bias(stepper, judge, say=True)
         if isinstance(stepper, VehicleClockStepper):        # mission time 0 = the stamp of this state
+            if self.position_targets:
+                # the vehicle's newest state (at most catch-up's 0.1 s after the settled one): a ground station
+                # that flew back behind the vehicle would otherwise start the iteration as far behind it, and
+                # PX4's z loop lost control at 110-136 ms of lag (thrust saturated half the time; session 5)
+                stepper.drain()
+                state = stepper.current_newest()
             stepper.anchor(state)
             link.state.t0_ms = stepper.sample_stamp_ms
             return stepper.current()
