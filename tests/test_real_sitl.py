@@ -254,6 +254,17 @@ realtime_only = pytest.mark.skipif(not REALTIME, reason="real time (PX4_SIM_SPEE
                                    "per mission: set MAVILC_SITL_REALTIME=1 (figures in docs/real_autopilots.md)")
 
 
+def xfail_if_overloaded(report: dict[str, Any]) -> None:
+    """The run stopped because the ground station could not keep the vehicle's clock (its re-flight rule, three
+    flights in a row more than max_behind_s behind): the machine, not the learner; recorded with the figures."""
+    if "flights in a row had setpoints more than" in report["reason"]:
+        e = ", ".join(f"{v * 1e3:.0f}" for v in max_errors(report))
+        load = ", ".join(f"{v:.1f}" for v in os.getloadavg())
+        pytest.xfail(f"measured: {report['reason']} ({report['reflights']} + {report['stall_reflights']} re-flights, "
+                     f"[{e}] mm) at load {load}: at x4 the ground station needs 400 steps per wall second; session 5, "
+                     "load 6-9 on 2 cores: setpoints 90-136 ms behind (docs/real_autopilots.md)")
+
+
 def assert_px4_learns(rc: int, out: str, err: str, report: dict[str, Any]) -> None:
     """PX4 SIH: the fly-back on PX4's own position controller and the settle against the noise it shows in
     that hover, iteration 1 from the reference's flat inputs and flown to its end (no abort: on feedback
@@ -262,13 +273,15 @@ def assert_px4_learns(rc: int, out: str, err: str, report: dict[str, Any]) -> No
     assert "fly-back: the vehicle's own position controller" in out and "noise in hover:" in out, out[-3000:]
     assert "online estimator: none" in out and "iteration 1 feed-forward: horizontal" in out
     assert rc in (0, 1), f"exit {rc}: {report['reason']}\n{out[-3000:]}\n{err[-2000:]}"
+    xfail_if_overloaded(report)
     its = report["iterations"]
     assert its and not its[0]["aborted"], f"iteration 1 aborted: {report['reason']}\n{out[-3000:]}"
     if rc == 1:
         e = ", ".join(f"{v * 1e3:.0f}" for v in max_errors(report))
         pytest.xfail(f"measured: aborted after {len(report['iterations'])} iteration(s) [{e} mm]: {report['reason'][:300]} "
-                     "(PX4 SIH's EKF estimate wanders by decimetres within an iteration, the vehicle with it: "
-                     "docs/real_autopilots.md)")
+                     "(PX4 SIH's EKF estimate wanders by decimetres within an iteration, the vehicle with it; at load "
+                     "6-9, session 5, fly-backs on PX4's own position controller also went below the 0.7 m floor and "
+                     "its simulated sensors timed out, 'BARO #0 failed: TIMEOUT!': docs/real_autopilots.md)")
     assert_learns(rc, out, err, report)
 
 
@@ -295,3 +308,50 @@ def test_px4_learns_x4(px4_x4: Any, px4_takeoff: tuple[int, str, str, dict[str, 
 def test_px4_learns_in_real_time(px4_x1: Any, tmp_path: Path, mission: str) -> None:
     """PX4_SIM_SPEED_FACTOR=1; the first run started together with the SITL (opt-in: MAVILC_SITL_REALTIME=1)."""
     assert_px4_learns(*fly(px4_x1, tmp_path, mission))
+
+
+STALL_LISTENER = """
+import os, signal, sys, time
+from pymavlink import mavutil
+pgid, stall_s, deadline = int(sys.argv[1]), float(sys.argv[2]), time.monotonic() + float(sys.argv[3])
+link = mavutil.mavlink_connection("udpin:127.0.0.1:14550")     # PX4's GCS link: nobody else listens there
+while time.monotonic() < deadline:
+    m = link.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=1.0)
+    if m is not None and m.z < -3.0 and m.vz < -1.0:              # above 3 m and climbing: the take-off iteration
+        os.killpg(pgid, signal.SIGSTOP)
+        try:
+            time.sleep(stall_s)
+        finally:
+            os.killpg(pgid, signal.SIGCONT)
+        print(f"stalled the SITL for {stall_s:g} s at its stamp {m.time_boot_ms} ms, height {-m.z:.2f} m", flush=True)
+        break
+"""
+
+
+def test_px4_sitl_stall_in_an_iteration_is_flown_again_x4(px4_x4: Any, tmp_path: Path) -> None:
+    """The SITL itself stalls (its process group stopped with SIGSTOP for 1.5 s, as a busy machine can; its clock
+    and telemetry stop: measured, it resumes 32 ms of vehicle time after a 2 s stop) once the take-off's first
+    iteration has climbed past 3 m. Not a loss of control: that iteration is not learned from, said so and flown
+    again; the run completes (exit 0), the memory holds the completed iterations only."""
+    listener = subprocess.Popen(px4_x4.command([sys.executable, "-c", STALL_LISTENER, str(px4_x4.proc.pid), "1.5",
+                                                str(RUN_TIMEOUT_S)]), stdout=subprocess.PIPE, text=True)
+    try:
+        rc, out, err, report = fly(px4_x4, tmp_path, "takeoff", 2)
+    finally:
+        try:
+            said, _ = listener.communicate(timeout=10)
+        except subprocess.TimeoutExpired:
+            listener.kill()
+            said, _ = listener.communicate()
+    assert "stalled the SITL" in said, f"the stall did not happen: {said}\n{out[-3000:]}"
+    xfail_if_overloaded(report)
+    assert rc == 0 and report["exit_status"] == 0, \
+        f"exit {rc}: {report['reason']}; {said}\n{out[-3000:]}\n{err[-2000:]}"
+    # the stalled flight is flown again; at load 6 the ground station (400 steps per wall second at x4) was already
+    # more than 200 ms behind the vehicle when the stall came in one run, and that reason was given first
+    assert re.search(r"iteration 1 not learned from, flown again: (the vehicle's telemetry stalled|a setpoint went "
+                     r"out \d+ ms behind)", out), out[-3000:]
+    assert report["stall_reflights"] + report["reflights"] >= 1
+    assert "(the vehicle's telemetry stalled for more than 0.5 s): " in out
+    assert [it["k"] for it in report["iterations"]] == [1, 2] and not any(it["aborted"] for it in report["iterations"])
+    assert report["completed_iterations"] == 2 and report["memory_k"] == 2
