@@ -24,8 +24,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from protocol.frames import thesis_to_ned_position
+from protocol.mavlink_profile import GUID_TIMEOUT_RANGE_S
 from protocol.summary import IterationSummary, summarize
-from protocol.types import VehicleState
+from protocol.types import AttitudeThrustTarget, VehicleState
 
 from ..learning.learner import IterationOutcome, Learner
 from ..learning.memory import IterationMemory
@@ -35,6 +36,7 @@ from ..vehicles.clocked import VehicleClockStepper
 from .safety import SafetyAbort, SafetyLimits, SafetyMonitor
 
 IterationSink = Callable[[int, IterationMemory, IterationOutcome], None]
+LAG_SAID_MS = 50.0          # a completed iteration whose setpoints fell further behind the vehicle says so
 
 
 @dataclass(frozen=True)
@@ -51,13 +53,27 @@ class SafetyOptions:
     # up to max_reflights times in a row (measured: blow-ups of 0.1-10 m in z followed such 300-360 ms jumps)
     max_behind_s: float = 0.2
     max_reflights: int = 3
+    # real time: an iteration in which a step waited longer than this (wall s) for the vehicle's state (its clock
+    # or its telemetry stalled: a SITL that lost the CPU; PX4 SIH stopped sending 0.45 s into an xy iteration on a
+    # loaded machine, session 4, and the iteration was flown on extrapolated states) is flown again in the same way
+    max_stall_s: float = 0.5
+    # the vehicle's own setpoint-loss timeout (s of vehicle time), where the profile can set it (ArduCopter's
+    # GUID_TIMEOUT, 0.1-5 s; its default 3 s): a ground station that stalls leaves the vehicle levelled, its body
+    # rates zeroed and its climb rate held at 0 by its own z controller after this long, not flying on the last
+    # thrust and rates (a 1.15 s stall at x5 left ArduCopter on thrust 0.17 into the ground at 5.7 m/s). As
+    # max_behind_s: a stall that long stops the iteration too. 0 leaves the vehicle's own value.
+    vehicle_setpoint_timeout_s: float = 0.2
 
     def __post_init__(self) -> None:
         self.limits()           # validates
         if not self.abort_hover_s >= 0:
             raise ValueError("abort_hover_s must be >= 0")
-        if not (self.max_behind_s > 0 and self.max_reflights >= 1):
-            raise ValueError("max_behind_s must be > 0 and max_reflights >= 1")
+        if not (self.max_behind_s > 0 and self.max_reflights >= 1 and self.max_stall_s > 0):
+            raise ValueError("max_behind_s and max_stall_s must be > 0 and max_reflights >= 1")
+        lo, hi = GUID_TIMEOUT_RANGE_S
+        if not (self.vehicle_setpoint_timeout_s == 0 or lo <= self.vehicle_setpoint_timeout_s <= hi):
+            raise ValueError(f"vehicle_setpoint_timeout_s must be 0 (the vehicle's own) or within {lo:g}..{hi:g} s, "
+                             f"got {self.vehicle_setpoint_timeout_s:g}")
 
     def limits(self) -> SafetyLimits:
         return SafetyLimits(self.max_position_error_m, self.max_tilt_deg, self.min_height_m)
@@ -81,6 +97,7 @@ class FlyResult:
     vehicle: str = ""
     late_setpoints: int = 0         # real time: setpoints sent on the newest telemetry, not on their stamp
     reflights: int = 0              # iterations flown again: setpoints too far behind the vehicle's clock
+    stall_reflights: int = 0        # iterations flown again: the vehicle's clock or telemetry stalled
     setpoints: int = 0
 
     @property
@@ -121,6 +138,7 @@ class FlyRunner:
         (thesis Z up = -down, protocol.frames)."""
         learner, thrust, monitor, desired_ned_m = self.learner, self.profile.thrust, self.monitor, self._desired_ned_m
         rate_hz = self.control_rate_hz
+        clocked = isinstance(stepper, VehicleClockStepper)
         for i in range(len(learner.grid_t_s)):
             rec[i] = (state.north_m, state.east_m, -state.down_m, state.roll_rad, state.pitch_rad, state.yaw_rad)
             monitor.check(state)
@@ -129,12 +147,39 @@ class FlyRunner:
             state = stepper.step(target.roll_rad, target.pitch_rad, target.yaw_rad,
                                  (target.roll_rate_rad_s, target.pitch_rate_rad_s, target.yaw_rate_rad_s),
                                  thrust.normalized(target.specific_thrust_m_s2))
-            if isinstance(stepper, VehicleClockStepper) and stepper.max_behind_ms > self.safety.max_behind_s * 1e3:
+            if isinstance(stepper, VehicleClockStepper) and self._refly_reason(stepper) is not None:
                 # it will be flown again, not learned from: stop now rather than fly the rest on stale states
                 # (the z loop, Kp_z g 118 1/s^2, answered such a backlog with thrust 0 and 1: ArduCopter and
-                # the calibrated plant at x5, session 4); the fly-back skips to the newest state
+                # the calibrated plant at x5, session 4) or on states extrapolated over a stall; the fly-back
+                # skips to the newest state
+                self._hold_attitude(target)
                 return i + 1
+        if clocked:
+            self._hold_attitude(target)
         return len(learner.grid_t_s)
+
+    def _refly_reason(self, stepper: VehicleClockStepper) -> str | None:
+        """Why the iteration in progress must be flown again (not learned from), or None: a setpoint went out
+        more than max_behind_s behind the vehicle's clock, or a step waited more than max_stall_s for its state."""
+        if stepper.max_behind_ms > self.safety.max_behind_s * 1e3:
+            return (f"a setpoint went out {stepper.max_behind_ms:.0f} ms behind the vehicle's clock (it flew that "
+                    "long on the previous one)")
+        if stepper.max_wait_s > self.safety.max_stall_s:
+            return (f"the vehicle's telemetry stalled: no state stamped {stepper.max_wait_stamp_ms:.0f} ms for "
+                    f"{stepper.max_wait_s:.2f} s of wall time (its clock or its link stopped; the iteration would "
+                    "have flown on extrapolated states)")
+        return None
+
+    def _hold_attitude(self, target: AttitudeThrustTarget) -> None:
+        """Real time, when the iteration's stream ends: the last target again with zero body rates, at once.
+        The end-of-iteration work (the learning update, the store) keeps the ground station from streaming
+        for 0.4-1.0 s of wall time, and ArduCopter keeps rotating its attitude target at the last setpoint's
+        body rates until the next one comes (AC_AttitudeControl::input_quaternion advances the target by
+        rate x dt every loop): the xy mission ends with the learner's 15-46 deg/s, and ArduCopter's roll
+        ramped to 46.8 deg in a 957 ms gap (x1) and 70.8 deg at x5 before the fly-back's first setpoint
+        came (the 'fly-back flips' of session 4, measured from its dataflash log, session 5)."""
+        self.link.send_attitude_target(target.roll_rad, target.pitch_rad, target.yaw_rad, (0.0, 0.0, 0.0),
+                                       self.profile.thrust.normalized(target.specific_thrust_m_s2))
 
     def _aborted_summary(self, k: int, rec: NDArray[np.float64], n: int, wall_s: float,
                          reason: str) -> IterationSummary:
@@ -159,7 +204,8 @@ class FlyRunner:
             if self._run_iteration(stepper, result):
                 return
         raise IterationAborted(f"{self.safety.max_reflights} flights in a row had setpoints more than "
-                               f"{self.safety.max_behind_s * 1e3:.0f} ms behind the vehicle's clock")
+                               f"{self.safety.max_behind_s * 1e3:.0f} ms behind the vehicle's clock or its telemetry "
+                               f"stalled for more than {self.safety.max_stall_s:g} s")
 
     def _run_iteration(self, stepper: Stepper, result: FlyResult) -> bool:
         learner = self.learner
@@ -180,17 +226,24 @@ class FlyRunner:
             result.summaries.append(summary)
             result.sim_time_s += flown / self.control_rate_hz
             self.print(summary.progress_line(self.label))
+            if isinstance(stepper, VehicleClockStepper):        # was the ground station keeping up?
+                self.print(f"  its setpoints went out up to {stepper.max_behind_ms:.0f} ms behind the vehicle's clock; "
+                           f"the longest wait for a state {stepper.max_wait_s:.2f} s")
             raise IterationAborted(reason) from exc
         except BaseException as exc:
             learner.abort_iteration(f"{type(exc).__name__}: {exc}")
             raise
-        behind_ms = stepper.max_behind_ms if isinstance(stepper, VehicleClockStepper) else 0.0
-        if behind_ms > self.safety.max_behind_s * 1e3:
-            learner.abort_iteration("stale setpoints")
+        refly = self._refly_reason(stepper) if isinstance(stepper, VehicleClockStepper) else None
+        if refly is not None:
+            assert isinstance(stepper, VehicleClockStepper)
+            stalled = stepper.max_behind_ms <= self.safety.max_behind_s * 1e3
+            learner.abort_iteration("stalled telemetry" if stalled else "stale setpoints")
             result.sim_time_s += float(learner.grid_t_s[-1]) + 1.0 / self.control_rate_hz
-            result.reflights += 1
-            self.print(f"  iteration {k} not learned from, flown again: a setpoint went out {behind_ms:.0f} ms behind "
-                       "the vehicle's clock (it flew that long on the previous one)")
+            if stalled:
+                result.stall_reflights += 1
+            else:
+                result.reflights += 1
+            self.print(f"  iteration {k} not learned from, flown again: {refly}")
             return False
         outcome = learner.end_iteration(time.perf_counter() - wall0)
         if self.annotate is not None:
@@ -204,6 +257,9 @@ class FlyRunner:
             except OSError as exc:
                 raise IterationAborted(f"iteration {outcome.summary.k} could not be saved: {exc}") from exc
         self.print(outcome.summary.progress_line(self.label))
+        if isinstance(stepper, VehicleClockStepper) and stepper.max_behind_ms > LAG_SAID_MS:
+            self.print(f"  iteration {outcome.summary.k}: setpoints up to {stepper.max_behind_ms:.0f} ms behind the "
+                       "vehicle's clock")
         if isinstance(stepper, VehicleClockStepper) and stepper.late_steps > late0:
             self.print(f"  iteration {outcome.summary.k}: {stepper.late_steps - late0} of {len(learner.grid_t_s)} "
                        "setpoints late (telemetry of their stamp not there in time: sent on the newest)")
