@@ -5,7 +5,7 @@
   against unsigned, alternately: speed and both sides' CPU per step, medians;
 - the same loop with both ends in one process (the plant's own server and the client, over UDP on
   127.0.0.1, no wake-ups): CPU per step, least of 7 blocks, which the load hardly moves;
-- pymavlink's own sign and check CPU per message (timeit).
+- the sign and check CPU per message (timeit), on the wire path and on pymavlink's.
 """
 from __future__ import annotations
 
@@ -86,34 +86,47 @@ def _pack_all(msgs: list, mav: object) -> None:
         x.pack(mav)
 
 
-def _parse_all(frames: list[bytearray], mav: object) -> None:
+def _wire_pack_all(msgs: list, packer: Any) -> None:
+    for x in msgs:
+        packer.pack(x)
+
+
+def _parse_all(frames: list[bytearray], mav: Any, decode: Callable[[bytearray], Any]) -> None:
     for b in frames:
         mav.signing.stream_timestamps.clear()     # each frame counts as new (no replay refusal)
-        mav.decode(b)
+        decode(b)
 
 
-def signing_cpu_us() -> tuple[float, float]:
-    """pymavlink's CPU per message for signing (pack) and for checking (parse), signed minus unsigned, from
-    timeit on ATTITUDE and LOCAL_POSITION_NED: a figure that the machine's load does not move. (Since session 5
-    the plant packs its telemetry and both sides decode the step's messages with protocol.wire_pack /
-    wire_decode: scripts/bench_wire.py times those, signed and unsigned.)"""
-    from pymavlink.dialects.v20 import common as m
+def signing_cpu_us(wire: bool) -> tuple[float, float]:
+    """CPU per message for signing (pack) and for checking (decode), signed minus unsigned, from timeit on
+    ATTITUDE and LOCAL_POSITION_NED: a figure that the machine's load hardly moves. ``wire``: the path the
+    plant and the ground station take since session 5 (protocol.wire_pack / wire_decode), else pymavlink's."""
+    from protocol.wire_decode import WireDecoder
+    from protocol.wire_pack import WireMessage, WirePacker, WireType
 
-    def endpoint(key: bytes | None) -> object:
-        mav = m.MAVLink(None, srcSystem=1, srcComponent=1)
+    def endpoint(key: bytes | None) -> Any:
+        mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
         if key is not None:
             mav.signing.secret_key, mav.signing.sign_outgoing, mav.signing.timestamp = key, True, 1
         return mav
 
-    msgs = [m.MAVLink_attitude_message(1, .1, .2, .3, .01, .02, .03),
-            m.MAVLink_local_position_ned_message(1, 1.0, 2.0, 3.0, .1, .2, .3)]
+    fields = [(mavlink.MAVLink_attitude_message, (1, .1, .2, .3, .01, .02, .03)),
+              (mavlink.MAVLink_local_position_ned_message, (1, 1.0, 2.0, 3.0, .1, .2, .3))]
+    msgs = [cls(*f) for cls, f in fields]
+    wires = [WireMessage(WireType.of(cls), f) for cls, f in fields]
     out: dict[bool, tuple[float, float]] = {}
     for signed in (False, True):
         key = b"k" * 32 if signed else None
         tx, rx = endpoint(key), endpoint(key)
         frames = [bytearray(x.pack(tx)) for x in msgs]
-        pack_s = min(timeit.repeat(partial(_pack_all, msgs, tx), number=3000, repeat=5)) / 3000 / len(msgs)
-        parse_s = min(timeit.repeat(partial(_parse_all, frames, rx), number=3000, repeat=5)) / 3000 / len(msgs)
+        if wire:
+            packer, decoder = WirePacker(tx), WireDecoder(rx, (msgs[0].id, msgs[1].id))
+            pack = partial(_wire_pack_all, wires, packer)
+            parse = partial(_parse_all, frames, rx, decoder.decode)
+        else:
+            pack, parse = partial(_pack_all, msgs, tx), partial(_parse_all, frames, rx, rx.decode)
+        pack_s = min(timeit.repeat(pack, number=3000, repeat=5)) / 3000 / len(msgs)
+        parse_s = min(timeit.repeat(parse, number=3000, repeat=5)) / 3000 / len(msgs)
         out[signed] = (pack_s, parse_s)
     return 1e6 * (out[True][0] - out[False][0]), 1e6 * (out[True][1] - out[False][1])
 
@@ -150,9 +163,11 @@ def report_signing(rounds: int, n: int, autopilot: str, extra: list[str], rate_h
           f"{rounds}): {s_us:.1f} us CPU per step signed against {p_us:.1f} unsigned: signing costs "
           f"{100 * (s_us / p_us - 1):+.1f} % of the loop's CPU (a lockstep loop's speed is its CPU plus the wake-ups)")
     per_step = base.messages_per_step
-    sign_us, check_us = signing_cpu_us()
+    py_sign_us, py_check_us = signing_cpu_us(wire=False)
+    sign_us, check_us = signing_cpu_us(wire=True)
     per_step_us = per_step * sign_us + check_us          # it signs what it sends, checks the one setpoint
-    print(f"signing's own CPU (pymavlink, timeit): +{sign_us:.2f} us to sign and +{check_us:.2f} us to check a "
-          f"message; at {per_step:.1f} messages sent per lockstep step the plant spends {per_step_us:.1f} us per step "
-          f"on it, {100 * per_step_us / plain_us:.1f} % of its {plain_us:.0f} us")
+    print(f"signing's own CPU (timeit): +{sign_us:.2f} us to sign and +{check_us:.2f} us to check a message on the "
+          f"wire path (pymavlink's: +{py_sign_us:.2f} and +{py_check_us:.2f}); at {per_step:.1f} messages sent per "
+          f"lockstep step the plant spends {per_step_us:.1f} us per step on it, {100 * per_step_us / plain_us:.1f} % "
+          f"of its {plain_us:.0f} us")
 
