@@ -25,6 +25,15 @@ keys, wrong types and bad values are errors that name the file, section and key:
     max_tilt_rate_step_rad_s = 0.5  # largest change of du_x, du_y from one sample to the next (rad/s)
     slewed_schedule_s_max = 1.0     # cap of s(k) after an iteration in which that bound acted
     height_first = true       # tilt bounded by the thrust the z channel leaves (sin tilt <= sqrt(1 - (u1/T)^2))
+    # once the thrust command has reached its limit (a vehicle short of thrust; never on a clean mission):
+    capped_height_reserve = 0.93   # height first reserves at most this share of the limit while z is on track
+    capped_height_full_m = 0.3     # ... all of it once z is this far too low (m),
+    capped_height_lookahead_s = 0.3  # predicted this far ahead at the vertical velocity error (s)
+    capped_tilt_gain_1_s = 5.0     # rate term pulling the angle to its command beyond the deadband (1/s)
+    capped_tilt_deadband_rad = 0.05
+    capped_learning_gain = 0.3     # cap of the iteration gain; samples at the limit are not learned
+    capped_schedule_s_max = 1.0    # cap of s(k)
+    capped_keep_best = true        # once an iteration is worse than the best: fly the best table, stop learning
     noisy_schedule_s_max = 2.0  # cap of the SPD factor s(k) while measurement noise is seen
     velocity_noise_schedule_s_max = 0.5  # its cap while velocity noise is seen
     tilt_rate_acceleration = "auto"  # du_x, du_y's acceleration: measured (differenced velocity), model
@@ -145,6 +154,9 @@ SCHEMA: dict[str, dict[str, str]] = {
                 "control_rate_hz": NUM, "qfilter_hz": NUM, "lead_samples": LEADS,
                 "learning_gain": NUM_AUTO, "min_learning_gain": NUM, "forgetting": NUM,
                 "thrust_headroom": NUM, "max_tilt_rate_rad_s": NUM, "height_first": BOOL,
+                "capped_height_reserve": NUM, "capped_height_full_m": NUM, "capped_tilt_gain_1_s": NUM,
+                "capped_tilt_deadband_rad": NUM, "capped_learning_gain": NUM, "capped_height_lookahead_s": NUM,
+                "capped_schedule_s_max": NUM, "capped_keep_best": BOOL,
                 "max_tilt_rate_step_rad_s": NUM, "slewed_schedule_s_max": NUM,
                 "noisy_schedule_s_max": NUM, "velocity_noise_schedule_s_max": NUM, "tilt_rate_acceleration": STR,
                 "heading_gain": NUM, "heading_lead_samples": INT,

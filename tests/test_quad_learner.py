@@ -68,8 +68,11 @@ def test_thrust_and_stored_u1_are_clipped_to_the_vehicle_limit() -> None:
         tgt = learner.setpoint(i, _state(float(t), d.pos_m[i] - np.array([0.0, 0.0, 5.0]), np.zeros(3)))
         thrusts.append(tgt.specific_thrust_m_s2)
     assert max(thrusts) == pytest.approx(15.0)
+    assert learner.thrust_capped
     learner.end_iteration(0.0)
-    assert learner.memory.channel("u1").max() == pytest.approx(15.0)
+    # at the limit the vehicle could not fly the update: those samples are not learned (capped_*)
+    assert learner.memory.channel("u1").max() <= 15.0
+    assert np.all(learner.memory.channel("u1")[1:] == pytest.approx(cfg.gravity_m_s2))
 
 
 def test_abort_leaves_memory_untouched() -> None:
@@ -94,7 +97,9 @@ def test_incomplete_iteration_cannot_be_ended() -> None:
 
 
 @pytest.mark.parametrize("kwargs", [{"lead_samples": -1}, {"lead_samples": (1, 2)},
-                                    {"max_specific_thrust_m_s2": 9.0}, {"thrust_headroom": 1.0}])
+                                    {"max_specific_thrust_m_s2": 9.0}, {"thrust_headroom": 1.0},
+                                    {"capped_height_reserve": 0.0}, {"capped_learning_gain": 1.5},
+                                    {"capped_height_full_m": 0.0}, {"capped_tilt_gain_1_s": -1.0}])
 def test_bad_config_is_rejected(kwargs: dict) -> None:
     with pytest.raises(ValueError):
         LearnerConfig(**kwargs)
@@ -155,3 +160,23 @@ def test_mission_yaw_is_commanded_with_its_rate():
     target = learner.setpoint(100, st)
     assert abs(target.yaw_rad - 0.2) < 1e-12
     assert abs(target.yaw_rate_rad_s - 0.2) < 1e-6
+
+
+def test_a_vehicle_short_of_thrust_keeps_x_y_and_its_attitude() -> None:
+    """In process, mass +30 %, inertia +20 %, full eq. 5.2, xy (the learner knows the true hover thrust, as
+    over MAVLink): the capped_* rules (LearnerConfig) keep iterations 1-3 at 0.43, 0.38, 0.43 m (was 1.78 m, 64 %
+    saturated, aborted at the position bound over MAVLink in iteration 2); a clean vehicle never reaches
+    its thrust limit, so none of them acts there (the clean figures are bit for bit those of before)."""
+    from ilc_gcs.runner.inprocess import InProcessRunner, PlantSetup
+    from sitl_plant.params import QuadParams
+
+    p = QuadParams(mass_kg=0.676, ixx_kg_m2=0.007474, iyy_kg_m2=0.00747, izz_kg_m2=0.013452)
+    traj = get_mission("xy")
+    learner = QuadLearner(traj, LearnerConfig(max_specific_thrust_m_s2=p.gravity_m_s2 / p.hover_thrust_fraction))
+    runner = InProcessRunner(learner, traj.initial_pos_m, PlantSetup(params=p))
+    errs = [runner.run_iteration().outcome.summary.max_position_error_m for _ in range(3)]
+    assert learner.thrust_capped
+    assert max(errs) < 1.0, errs
+    clean = QuadLearner(traj, LearnerConfig())
+    InProcessRunner(clean, traj.initial_pos_m, PlantSetup()).run_iteration()
+    assert not clean.thrust_capped

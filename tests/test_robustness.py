@@ -8,6 +8,8 @@ iteration 10" part) on the other four missions; the random disturbance over 30 i
 take-off, landing, xy and xy_long (the translations add about 50 s; the heading xfail became the
 heading test, 12 s less). Everything over all missions and 50 iterations: scripts/bench_robustness.py.
 Where a target is not reached the test is a strict xfail whose reason gives the figure measured.
+Session 5: the heavier vehicle's xy now flies (8 iterations, shared by two tests); circle and xy_long
+are a strict xfail (3 iterations, each aborts in iteration 1, about 15 s).
 """
 from __future__ import annotations
 
@@ -170,27 +172,46 @@ def test_heavier_vehicle_take_off_is_reported_infeasible_and_does_not_grow(tmp_p
     assert out.count("mission looks infeasible for this vehicle") == 1
 
 
-@pytest.mark.xfail(strict=True, reason="measured (session 4, with the rate slew): mass +30 %, inertia +20 %, full"
-                   " eq. 5.2: xy iteration 1 completes at 1.77 m, rotors saturated 64 %, iteration 2 aborts at the"
-                   " position bound (1.42 m > 1.41 m at t = 2.16 s, 84 %); before the slew iteration 1 aborted (1.29 m"
-                   " at t = 1.77 s, 88 %). The ground station"
-                   " does know the 14.4 m/s^2 (hover thrust 0.6805 read from the plant). At D = 30 rad/s^2 the"
-                   " roll/pitch differentials leave 10.98 m/s^2 of collective against 12.8 to hover: short 31 % of"
-                   " every second before any x-y acceleration; tilt floor, rate limit, headroom and an actuator-output"
-                   " thrust cap all tried in process (2.1-19 m, docs/gcs_gains.md)")
-def test_heavier_vehicle_xy_keeps_control(tmp_path: Path) -> None:
-    its, _ = fly(tmp_path, [*EQ52, *HEAVY], "xy", 5)
-    assert not any(it["aborted"] for it in its)
+@pytest.fixture(scope="module")
+def heavy_xy(tmp_path_factory: pytest.TempPathFactory) -> tuple[list[dict], str]:
+    """xy on the heavier vehicle at full eq. 5.2: one flight of 8 iterations for the tests below."""
+    return fly(tmp_path_factory.mktemp("heavyxy"), [*EQ52, *HEAVY], "xy", 8)
 
 
-def test_heavier_vehicle_xy_infeasibility_is_said_once(tmp_path: Path) -> None:
-    """Until xy flies on the heavier vehicle (xfail above), its first iteration, on feedback alone, has the
-    rotors saturated most of the time (since the rate slew it completes, at 1.8 m and 64 %; before, it was
-    aborted at the position bound at 88 %): fly must say once that the mission looks infeasible."""
-    its, out = fly(tmp_path, [*EQ52, *HEAVY], "xy", 2)
+def test_heavier_vehicle_xy_keeps_control_and_does_not_grow(heavy_xy: tuple[list[dict], str]) -> None:
+    """Before (session 4): iteration 1 at 1.77 m (rotors saturated 64 %), iteration 2 aborted at the position
+    bound. With the rules for a vehicle short of thrust (LearnerConfig capped_*: height first reserves 93 %
+    of the thrust while z is on track, a rate term pulls the angle to its command, samples at the thrust
+    limit are not learned, and once an iteration is worse than the best its table is kept): measured
+    (2026-12-18) 0.534, 0.388, 0.433 m, then 0.388 m in every iteration, rotors saturated 75-78 %."""
+    its, out = heavy_xy
+    assert len(its) == 8 and not any(it["aborted"] for it in its)
+    e = true_errors(its)
+    assert max(e) < 1.0, e
+    assert all(e[k + 1] <= e[k] * 1.02 for k in range(2, 7)), e
+    assert out.count("without learning (the best feasible version found)") == 1
+
+
+def test_heavier_vehicle_xy_infeasibility_is_said_once(heavy_xy: tuple[list[dict], str]) -> None:
+    """Its first iteration, on feedback alone, has the rotors saturated most of the time (75 %): fly must
+    say once that the mission looks infeasible, and keep flying."""
+    its, out = heavy_xy
     assert its[0]["saturated_fraction"] > 0.5
     assert out.count("mission looks infeasible for this vehicle") == 1
     assert "of iteration 1 on feedback alone" in out
+
+
+@pytest.mark.xfail(strict=True, reason="measured (2026-12-18, with the capped_* rules): mass +30 %, inertia +20 %,"
+                   " full eq. 5.2: the circle's iteration 1 aborts at the position bound (1.76 m > 1.72 m at t = 7.40 s,"
+                   " rotors saturated 76 %), xy_long's too (1.76 m > 1.75 m at t = 4.66 s, 85 %); in process without"
+                   " the bound both lose attitude in iteration 1 (circle 136 m, tilt beyond 90 deg; xy_long 20 m). The"
+                   " circle needs 29 deg of roll all the way round, and at the D = 30 rad/s^2 peaks the collective left"
+                   " (10.98 m/s^2) cannot even hold height level: the best feasible version would be a slower or smaller"
+                   " path, which the ground station does not plan (docs/gcs_gains.md)")
+@pytest.mark.parametrize("mission", ["circle", "xy_long"])
+def test_heavier_vehicle_circle_and_xy_long_keep_control(tmp_path: Path, mission: str) -> None:
+    its, _ = fly(tmp_path, [*EQ52, *HEAVY], mission, 3)
+    assert len(its) == 3 and not any(it["aborted"] for it in its)
 
 
 @pytest.mark.parametrize("plant", [["--param", "MDL_MASS_KG=0.598"],

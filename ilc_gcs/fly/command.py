@@ -98,7 +98,9 @@ def _learner_config(args: argparse.Namespace, cfg: GcsConfig, max_specific_thrus
     same_names = ("control_rate_hz", "schedule", "schedule_s_max", "schedule_error_threshold_m", "feedback_learning",
                   "lead_samples", "thrust_headroom", "max_tilt_rate_rad_s", "height_first", "noisy_schedule_s_max",
                   "tilt_rate_acceleration", "velocity_noise_schedule_s_max", "initial_feedforward",
-                  "max_tilt_rate_step_rad_s", "slewed_schedule_s_max")
+                  "max_tilt_rate_step_rad_s", "slewed_schedule_s_max",
+                  "capped_height_reserve", "capped_height_full_m", "capped_tilt_gain_1_s", "capped_tilt_deadband_rad",
+                  "capped_learning_gain", "capped_height_lookahead_s", "capped_schedule_s_max", "capped_keep_best")
     return replace(
         cfg.overlay("learner", d, same_names), law=law, gains=gains,
         learning=LearningGains(cfg.get("learner", "learning_kp_xyz", d.learning.kp_xyz),
@@ -235,7 +237,8 @@ def _fly_connected(args: argparse.Namespace, plan: FlyPlan, memory: FlyMemory | 
             runner = FlyRunner(link, profile, learner, traj.initial_pos_m, desired, rate, learner.initial_yaw_rad,
                                safety, sink, lambda s: print(s, flush=True), label=traj.name,
                                annotate=lambda summary: observer.annotate(summary, runner.iteration_t0_ms(),
-                                                                          learner.repeat_note))
+                                                                          learner.repeat_note,
+                                                                          learner.capped_note))
 
             def retune() -> None:           # --identify: the response measured after arming replaces the default
                 nonlocal lcfg, tuned, learner

@@ -59,6 +59,25 @@ class LearnerConfig:
 
     ``height_first``: bound the tilt by the thrust the z channel leaves (``tilt_limit``).
 
+    Once the thrust command has reached ``thrust_limit_m_s2`` (the vehicle is short of thrust: the
+    heavier OS4 at full eq. 5.2; never on a clean mission, whose u1 peaks at 15.3 of 18.75 m/s^2), for the
+    rest of the run (quad_learner, ``thrust_capped``):
+
+    * ``capped_height_reserve`` (dimensionless, of the thrust limit): height first reserves at most this
+      share of the thrust for z, so that the z feedback's transient demand (g Kp_z = 118 m/s^2 per m) does
+      not starve x-y at the MIN_TILT_SINE floor while z is on track; the reserve ramps up to the whole
+      limit as the height error (too low) predicted ``capped_height_lookahead_s`` (s) ahead at the vertical
+      velocity error grows to ``capped_height_full_m`` (m).
+    * ``capped_tilt_gain_1_s`` (1/s): the roll and pitch rate commands get a term pulling the measured
+      angle to the commanded one beyond ``capped_tilt_deadband_rad``: an eq. 4.78 attitude law follows the
+      rate command (Kd) far more than the angle (Kp / Kd = 0.67 1/s on the OS4), so a clamped angle
+      command alone left the heavier vehicle at 15-25 deg against 4 deg commanded.
+    * the learning is frozen at the samples whose thrust command was at the limit (the table there keeps
+      the last iteration's value: an update the vehicle could not fly is not learned), and the iteration
+      gain is capped at ``capped_learning_gain``, s(k) at ``capped_schedule_s_max``.
+    * ``capped_keep_best``: once an iteration is worse than the best so far, the best iteration's table is
+      flown from then on, without learning (quad_learner ``_keep_best``).
+
     ``noisy_schedule_s_max``: the SPD factor s(k) is capped here while the estimator sees measurement
     noise (the online gain multiplies the noise it feeds back, and the filter's lag eats into the
     sampled loop's margin: at s = 3 the circle with 5 mm noise ran away in iteration 3, at 2 it did not).
@@ -107,6 +126,14 @@ class LearnerConfig:
     max_tilt_rate_step_rad_s: float = 0.5
     slewed_schedule_s_max: float = 1.0
     height_first: bool = True
+    capped_height_reserve: float = 0.93
+    capped_height_full_m: float = 0.3
+    capped_height_lookahead_s: float = 0.3
+    capped_tilt_gain_1_s: float = 5.0
+    capped_tilt_deadband_rad: float = 0.05
+    capped_learning_gain: float = 0.3
+    capped_schedule_s_max: float = 1.0
+    capped_keep_best: bool = True
     noisy_schedule_s_max: float = 2.0
     tilt_rate_acceleration: str = "auto"
     velocity_noise_schedule_s_max: float = 0.5
@@ -133,6 +160,15 @@ class LearnerConfig:
         if self.tilt_rate_acceleration not in TILT_RATE_ACCELERATIONS:
             raise ValueError(f"tilt_rate_acceleration must be one of {', '.join(TILT_RATE_ACCELERATIONS)},"
                              f" got {self.tilt_rate_acceleration!r}")
+        if not (0.0 < self.capped_height_reserve <= 1.0 and 0.0 < self.capped_learning_gain <= 1.0):
+            raise ValueError(f"capped_height_reserve and capped_learning_gain must lie in (0, 1], got "
+                             f"{self.capped_height_reserve}, {self.capped_learning_gain}")
+        for name in ("capped_height_full_m", "capped_tilt_deadband_rad", "capped_schedule_s_max"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be finite and > 0, got {v}")
+        if not (math.isfinite(self.capped_tilt_gain_1_s) and self.capped_tilt_gain_1_s >= 0):
+            raise ValueError(f"capped_tilt_gain_1_s must be finite and >= 0, got {self.capped_tilt_gain_1_s}")
         for name in ("max_tilt_rate_rad_s", "max_tilt_rate_step_rad_s", "slewed_schedule_s_max", "noisy_schedule_s_max",
                      "velocity_noise_schedule_s_max"):
             v = getattr(self, name)

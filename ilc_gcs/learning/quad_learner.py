@@ -22,6 +22,10 @@ enters the table only through the zero-phase Q-filter (sosfiltfilt) and the iter
 and the summaries' errors are the estimate's (the plant's ground truth gives the true ones).
 
 du_x, du_y are roll and pitch *rates*: their acceleration error and slew are ``tilt_rate.TiltRateChannels``.
+
+A vehicle short of thrust (the thrust command at its limit, ``thrust_capped``): height first with a reserve,
+a rate term pulling the angle to its command, no learning at the samples at the limit, and the best
+iteration's table kept once an iteration is worse (LearnerConfig ``capped_*``; docs/gcs_gains.md).
 """
 from __future__ import annotations
 
@@ -105,6 +109,10 @@ class QuadLearner:
         self._u_before: NDArray[np.float64] | None = None
         self._heading = HeadingLearner(self.config.heading, n, dt, qf)
         self._repeat = RepeatMeter(self.config.repeat, self.config.control_rate_hz)
+        self.thrust_capped = False      # the thrust command has reached its limit (LearnerConfig: capped_*)
+        self._best: tuple[int, float, NDArray[np.float64]] | None = None   # capped: (k, error, table flown)
+        self.capped_note: str | None = None     # set once the best table is kept (capped_keep_best)
+        self._kept: NDArray[np.float64] | None = None
 
     @property
     def grid_t_s(self) -> NDArray[np.float64]:
@@ -142,6 +150,8 @@ class QuadLearner:
             self._law.limit_factor(self.config.repeat.schedule_s_max)
         if self.slewed_fraction:
             self._law.limit_factor(self.config.slewed_schedule_s_max)
+        if self.thrust_capped:
+            self._law.limit_factor(self.config.capped_schedule_s_max)
         return self._law.k_next
 
     @property
@@ -193,13 +203,14 @@ class QuadLearner:
         de = np.array([e_vel[2], e_vel[0], e_vel[1], e_acc[0], e_acc[1]])
         u = self._law.propose(i, e, de)
         u[3:5] = self._tilt.slew(u[3:5], self.config.max_tilt_rate_step_rad_s)
-        lim = self.tilt_limit(u[0])
+        lim = self.tilt_limit(u[0], float(e_pos[2] + self.config.capped_height_lookahead_s * e_vel[2]))
         if self.config.compensate_yaw:
             att = desired_attitude(u[1], u[2], u[3], u[4], state.roll_rad, droll, lim=lim,
                                    yaw_rad=state.yaw_rad, yaw_rate_rad_s=dyaw)
         else:
             att = desired_attitude(u[1], u[2], u[3], u[4], state.roll_rad, droll, lim=lim)
         thrust = min(max(u[0], 0.0), self.config.thrust_limit_m_s2)
+        self.thrust_capped = self.thrust_capped or thrust >= self.config.thrust_limit_m_s2
         # the attitude over the coming period: the measured one, advanced half a period at its rates
         half = 0.5 * self.config.dt_s
         accel = accel_command_thesis(thrust, state.roll_rad + half * droll, state.pitch_rad + half * dpitch,
@@ -222,17 +233,33 @@ class QuadLearner:
         self._heading.record(i, yaw_d, state.yaw_rad)
         yaw, yaw_rate = self._heading.command(i, yaw_d, float(self._yaw_rate[i]))
         lim = self.config.max_tilt_rate_rad_s
-        p, q, r = body_rates_from_euler_rates(att.roll_rad, att.pitch_rad, min(max(att.roll_rate_rad_s, -lim), lim),
-                                              min(max(att.pitch_rate_rad_s, -lim), lim), yaw_rate)
+        roll_rate = att.roll_rate_rad_s + self._tilt_pull(att.roll_rad - state.roll_rad)
+        pitch_rate = att.pitch_rate_rad_s + self._tilt_pull(att.pitch_rad - state.pitch_rad)
+        p, q, r = body_rates_from_euler_rates(att.roll_rad, att.pitch_rad, min(max(roll_rate, -lim), lim),
+                                              min(max(pitch_rate, -lim), lim), yaw_rate)
         return AttitudeThrustTarget(att.roll_rad, att.pitch_rad, yaw, p, q, r, thrust)
 
-    def tilt_limit(self, u1_m_s2: float) -> float:
+    def _tilt_pull(self, err_rad: float) -> float:
+        """Once thrust-capped: the rate (rad/s) that pulls an angle error beyond the deadband back
+        (LearnerConfig ``capped_tilt_gain_1_s``); else 0."""
+        band = self.config.capped_tilt_deadband_rad
+        if not self.thrust_capped or abs(err_rad) <= band:
+            return 0.0
+        return self.config.capped_tilt_gain_1_s * (err_rad - math.copysign(band, err_rad))
+
+    def tilt_limit(self, u1_m_s2: float, e_z_m: float = 0.0) -> float:
         """The bound on the normalized horizontal inputs (sine of the tilt): the listing's 0.95, or less
         when the thrust the z channel asks for (u1) leaves less: height first, so that a vehicle short
         of thrust gives up some x-y tracking instead of falling. With tilt theta at the thrust limit
-        T_max the lift is T_max cos(theta), which must stay >= min(u1, T_max) cos_margin."""
+        T_max the lift is T_max cos(theta), which must stay >= min(u1, T_max) cos_margin. Once
+        thrust-capped, z is given at most ``capped_height_reserve`` T_max while its error ``e_z_m`` (too
+        low, m) is small, all of T_max from ``capped_height_full_m`` on (LearnerConfig)."""
         t_max = self.config.thrust_limit_m_s2
-        need = min(max(u1_m_s2, 0.0), t_max) / t_max
+        reserve = t_max
+        if self.thrust_capped:
+            ramp = min(max(e_z_m / self.config.capped_height_full_m, 0.0), 1.0)
+            reserve = t_max * (self.config.capped_height_reserve + (1.0 - self.config.capped_height_reserve) * ramp)
+        need = min(max(u1_m_s2, 0.0), reserve) / t_max
         if not self.config.height_first:
             return LIM_U
         return min(LIM_U, math.sqrt(max(1.0 - need * need, MIN_TILT_SINE ** 2)))
@@ -251,6 +278,9 @@ class QuadLearner:
         share = self.config.feedback_learning
         for c, lead in enumerate(self.config.leads):
             table[:, c] += share * fb[np.minimum(rows + lead, n - 1), c]
+        if self.thrust_capped:      # what the vehicle could not fly is not learned (LearnerConfig: capped_*)
+            at_limit = self._applied[:, 0] >= self.config.thrust_limit_m_s2
+            table[at_limit] = self._ff[at_limit]
         for i in range(n):
             self._law.record(i, self._e[i], self._de[i], table[i])
 
@@ -275,12 +305,34 @@ class QuadLearner:
             self.noise = est
         self._repeat.add(self._meter.residual_accel())
         cap = 1.0 if self._repeat.repeating else self.config.repeat.learning_gain
+        if self.thrust_capped:
+            cap = min(cap, self.config.capped_learning_gain)
         assert self._u_before is not None
         power = self.noise_power(factor)
         self.memory.u = self._iteration.blend(self._u_before, self.memory.u, power, cap)
+        if self.thrust_capped and self.config.capped_keep_best:
+            self._keep_best(k, summary.max_position_error_m, self._u_before)
         errors = {"e_x_m": err[:, 0].copy(), "e_y_m": err[:, 1].copy(), "e_z_m": err[:, 2].copy()}
         return IterationOutcome(summary, self.grid_t_s.copy(), self._pos.copy(), self._des.pos_m.copy(),
                                 self._ang.copy(), errors)
+
+    def _keep_best(self, k: int, error_m: float, flown: NDArray[np.float64]) -> None:
+        """Short of thrust, learning cannot reach zero error and the flights are sensitive to small changes of
+        the table (heavier vehicle, xy: 0.3-0.8 m from one iteration to the next): once an iteration is worse
+        than the best so far, the best iteration's table is flown from then on, without learning
+        (``capped_keep_best``): the best feasible version found, and the error never grows again."""
+        if self._kept is not None:
+            self.memory.u = self._kept.copy()
+            return
+        if self._best is None or error_m <= self._best[1]:
+            self._best = (k, error_m, flown.copy())
+            return
+        k_best, e_best, table = self._best
+        self._kept = table
+        self.memory.u = table.copy()
+        self.capped_note = (f"iteration {k} ({error_m:.3g} m) is worse than iteration {k_best} ({e_best:.3g} m)"
+                            f" with the thrust at its limit: flying iteration {k_best}'s table from now on,"
+                            " without learning (the best feasible version found)")
 
     def abort_iteration(self, reason: str) -> None:
         self._law.abort_iteration()

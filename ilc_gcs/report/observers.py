@@ -186,17 +186,21 @@ class IterationObserver:
         self.saturation = SaturationMonitor(limits)
         self.infeasible = InfeasibilityWatch(print_fn)
         self.repeat = NoteOnce(print_fn)
+        self.kept = NoteOnce(print_fn)
 
     def feed(self, msg: Any) -> None:
         self.truth.feed(msg)
         self.saturation.feed(msg)
 
-    def annotate(self, summary: IterationSummary, t0_ms: int, note: str | None = None) -> IterationSummary:
+    def annotate(self, summary: IterationSummary, t0_ms: int, note: str | None = None,
+                 kept_note: str | None = None) -> IterationSummary:
         """The summary with true_max_position_error_m and saturated_fraction where known; ``note``
-        (the learner's, e.g. that the disturbance does not repeat) is printed once."""
+        (the learner's, e.g. that the disturbance does not repeat) and ``kept_note`` (that the best table
+        is kept, QuadLearner.capped_note) are each printed once."""
         if self.flush is not None:
             self.flush()
         self.repeat.check(note)
+        self.kept.check(kept_note)
         n = len(self.desired_pos_m)
         true = self.truth.true_positions(t0_ms, self.dt_ms, n, self.period_ms) if not summary.aborted else None
         true_err = None if true is None else float(np.nanmax(np.abs(self.desired_pos_m - true)))
