@@ -59,9 +59,10 @@ class LearnerConfig:
 
     ``height_first``: bound the tilt by the thrust the z channel leaves (``tilt_limit``).
 
-    Once the thrust command has reached ``thrust_limit_m_s2`` (the vehicle is short of thrust: the
-    heavier OS4 at full eq. 5.2; never on a clean mission, whose u1 peaks at 15.3 of 18.75 m/s^2), for the
-    rest of the run (quad_learner, ``thrust_capped``):
+    Once the thrust command has reached ``thrust_limit_m_s2`` in the run's first iteration (the vehicle is
+    short of thrust for the mission: the heavier OS4 at full eq. 5.2; never on a clean mission, whose u1
+    peaks at 15.3 of 18.75 m/s^2; a limit first reached by a later iteration is the learning's or a
+    non-repeating disturbance's doing, not the vehicle's), for the rest of the run (``thrust_capped``):
 
     * ``capped_height_reserve`` (dimensionless, of the thrust limit): height first reserves at most this
       share of the thrust for z, so that the z feedback's transient demand (g Kp_z = 118 m/s^2 per m) does

@@ -23,7 +23,8 @@ and the summaries' errors are the estimate's (the plant's ground truth gives the
 
 du_x, du_y are roll and pitch *rates*: their acceleration error and slew are ``tilt_rate.TiltRateChannels``.
 
-A vehicle short of thrust (the thrust command at its limit, ``thrust_capped``): height first with a reserve,
+A vehicle short of thrust (the thrust command at its limit in the run's first iteration, on feedback alone
+or the stored table: ``thrust_capped``): height first with a reserve,
 a rate term pulling the angle to its command, no learning at the samples at the limit, and the best
 iteration's table kept once an iteration is worse (LearnerConfig ``capped_*``; docs/gcs_gains.md).
 """
@@ -109,7 +110,8 @@ class QuadLearner:
         self._u_before: NDArray[np.float64] | None = None
         self._heading = HeadingLearner(self.config.heading, n, dt, qf)
         self._repeat = RepeatMeter(self.config.repeat, self.config.control_rate_hz)
-        self.thrust_capped = False      # the thrust command has reached its limit (LearnerConfig: capped_*)
+        self.thrust_capped = False      # the thrust command reached its limit in the run's first iteration (capped_*)
+        self._iterations_begun = 0
         self._best: tuple[int, float, NDArray[np.float64]] | None = None   # capped: (k, error, table flown)
         self.capped_note: str | None = None     # set once the best table is kept (capped_keep_best)
         self._kept: NDArray[np.float64] | None = None
@@ -132,6 +134,7 @@ class QuadLearner:
 
     def begin_iteration(self) -> int:
         self._law.begin_iteration()
+        self._iterations_begun += 1
         self._pos[:] = np.nan
         self._ang[:] = np.nan
         self._tilt.begin()
@@ -210,7 +213,8 @@ class QuadLearner:
         else:
             att = desired_attitude(u[1], u[2], u[3], u[4], state.roll_rad, droll, lim=lim)
         thrust = min(max(u[0], 0.0), self.config.thrust_limit_m_s2)
-        self.thrust_capped = self.thrust_capped or thrust >= self.config.thrust_limit_m_s2
+        if self._iterations_begun == 1 and thrust >= self.config.thrust_limit_m_s2:
+            self.thrust_capped = True
         # the attitude over the coming period: the measured one, advanced half a period at its rates
         half = 0.5 * self.config.dt_s
         accel = accel_command_thesis(thrust, state.roll_rad + half * droll, state.pitch_rad + half * dpitch,
