@@ -32,13 +32,13 @@ from ..link import LinkError, LinkOptions, VehicleLink
 from ..memory.sync import InputLimits, trajectory_digest
 from ..missions import MISSION_NAMES, TrajectoryFileError, UnknownMissionError, get_mission, sample_on_grid
 from ..report.observers import IterationObserver, request_observations
-from ..vehicles import VEHICLE_CHOICES, Px4Profile, SettleCriterion, select_profile
+from ..vehicles import VEHICLE_CHOICES, ArduPilotProfile, Px4Profile, SettleCriterion, select_profile
 from ..vehicles.clocked import VehicleClockStepper
 from .memory_link import FlyMemory, MemorySetupError, add_memory_arguments, record_context, refuse_out_of_limits
 from .mission import ShiftedTrajectory, place_mission, resolve_mission
 from .output import profile_report, save_memory, table_text, write_failure_report, write_plots, write_report
 from .runner import FlyRunner, IterationSink, SafetyOptions
-from .tuning import default_response, tune
+from .tuning import default_response, profile_safety, tune
 
 EXIT_OK, EXIT_ABORTED, EXIT_BAD_INPUT, EXIT_LINK = 0, 1, 2, 3
 LAW_ALIASES = {"pd": "pd_on"}
@@ -64,7 +64,7 @@ def add_fly_parser(subparsers: argparse._SubParsersAction) -> argparse.ArgumentP
                         "64 hex characters or a MAVProxy passphrase; chmod 600)")
     p.add_argument("--memory-out", type=Path, help="save the learner's memory (.npz) after each completed iteration")
     p.add_argument("--target-system", type=int, help="MAVLink system id of the vehicle (default: first heartbeat)")
-    p.add_argument("--heartbeat-timeout", type=float, help="seconds to wait for the vehicle's heartbeat (default: 10)")
+    p.add_argument("--heartbeat-timeout", type=float, help="seconds to wait for the first heartbeat (default: 60)")
     p.add_argument("--origin-up-m", help='shift the mission up by this many metres, or "auto" (default: auto, '
                    "lowest point 2 m above ground)")
     p.add_argument("--max-error-m", type=float, help="abort an iteration beyond this position error (default: 5 m; "
@@ -112,7 +112,7 @@ def _learner_config(args: argparse.Namespace, cfg: GcsConfig, max_specific_thrus
 
 def _settle(cfg: GcsConfig, d: SettleCriterion = SettleCriterion()) -> SettleCriterion:
     """[settle] over the defaults ``d`` (a vehicle profile's own)."""
-    same_names = ("position_tol_m", "speed_tol_m_s", "hold_s", "timeout_s", "k_sigma", "rest_s")
+    same_names = ("position_tol_m", "speed_tol_m_s", "hold_s", "timeout_s", "k_sigma", "rest_s", "rest_detrend")
     return replace(cfg.overlay("settle", d, same_names),
                    tilt_tol_rad=math.radians(cfg.get("settle", "tilt_deg", math.degrees(d.tilt_tol_rad))),
                    axis_tol_m=None)      # the per-axis tolerances come from scaled(), at each settle
@@ -155,7 +155,12 @@ def fly(args: argparse.Namespace, initial_memory: IterationMemory | None = None,
                                cfg.get("safety", "abort_hover_s", d.abort_hover_s),
                                False if args.no_land else cfg.get("safety", "land", d.land),
                                _pick(args.max_tilt_deg, cfg, "safety", "max_tilt_deg", d.max_tilt_deg),
-                               _pick(args.min_height_m, cfg, "safety", "min_height_m", d.min_height_m))
+                               _pick(args.min_height_m, cfg, "safety", "min_height_m", d.min_height_m),
+                               cfg.get("safety", "max_behind_s", d.max_behind_s),
+                               cfg.get("safety", "max_reflights", d.max_reflights),
+                               cfg.get("safety", "max_stall_s", d.max_stall_s),
+                               vehicle_setpoint_timeout_s=cfg.get("safety", "vehicle_setpoint_timeout_s",
+                                                                  d.vehicle_setpoint_timeout_s))
         vehicle = _pick(args.vehicle, cfg, "link", "vehicle", "auto")
         settle = _settle(cfg)
         _learner_config(args, cfg, 40.0)          # validate before connecting
@@ -207,7 +212,10 @@ def _fly_connected(args: argparse.Namespace, plan: FlyPlan, memory: FlyMemory | 
             profile = select_profile(link, vehicle)
             if isinstance(profile, Px4Profile):         # [settle] over the profile's measured defaults
                 profile.settle = _settle(cfg, profile.default_settle)
+            if isinstance(profile, ArduPilotProfile):
+                profile.setpoint_timeout_s = safety.vehicle_setpoint_timeout_s
             profile.prepare(link, rate)
+            safety = profile_safety(safety, cfg, profile.name, lambda s: print(s, flush=True))
             print(f"vehicle profile {profile.name}{' (lockstep)' if profile.lockstep else ''}, hover thrust "
                   f"{profile.thrust.hover_thrust_norm:.4f}, control rate {rate:g} Hz", flush=True)
             base_lcfg = _learner_config(args, cfg, profile.thrust.max_specific_thrust_m_s2)
@@ -268,6 +276,8 @@ def _fly_connected(args: argparse.Namespace, plan: FlyPlan, memory: FlyMemory | 
               "sent on the newest telemetry, not on its stamp)")
         print(f"iterations flown again (a setpoint more than {safety.max_behind_s * 1e3:.0f} ms behind the vehicle's "
               f"clock): {result.reflights}")
+        print(f"iterations flown again (the vehicle's telemetry stalled for more than {safety.max_stall_s:g} s): "
+              f"{result.stall_reflights}")
         skips = runner.stepper.skips if isinstance(runner.stepper, VehicleClockStepper) else 0
         print(f"fly-back and hold skips to the vehicle's newest state (more than 0.1 s behind it): {skips}")
     status = EXIT_ABORTED if result.abort_reason is not None else EXIT_OK
