@@ -111,7 +111,7 @@ class QuadLearner:
         self._heading = HeadingLearner(self.config.heading, n, dt, qf)
         self._repeat = RepeatMeter(self.config.repeat, self.config.control_rate_hz)
         self.thrust_capped = False      # the thrust command reached its limit in the run's first iteration (capped_*)
-        self._iterations_begun = 0
+        self._iterations_done = 0       # completed by this learner (an aborted or re-flown one is not)
         self._best: tuple[int, float, NDArray[np.float64]] | None = None   # capped: (k, error, table flown)
         self.capped_note: str | None = None     # set once the best table is kept (capped_keep_best)
         self._kept: NDArray[np.float64] | None = None
@@ -134,7 +134,6 @@ class QuadLearner:
 
     def begin_iteration(self) -> int:
         self._law.begin_iteration()
-        self._iterations_begun += 1
         self._pos[:] = np.nan
         self._ang[:] = np.nan
         self._tilt.begin()
@@ -213,7 +212,7 @@ class QuadLearner:
         else:
             att = desired_attitude(u[1], u[2], u[3], u[4], state.roll_rad, droll, lim=lim)
         thrust = min(max(u[0], 0.0), self.config.thrust_limit_m_s2)
-        if self._iterations_begun == 1 and thrust >= self.config.thrust_limit_m_s2:
+        if self._iterations_done == 0 and thrust >= self.config.thrust_limit_m_s2:
             self.thrust_capped = True
         # the attitude over the coming period: the measured one, advanced half a period at its rates
         half = 0.5 * self.config.dt_s
@@ -299,6 +298,7 @@ class QuadLearner:
             raise RuntimeError(f"iteration incomplete: no setpoint at sample {int(np.argmax(missing))}; "
                                "abort it instead")
         self._commit_table()
+        self._iterations_done += 1
         self.slewed_fraction = self._tilt.slewed / len(self._applied)
         self._heading.end()
         factor = self._law.factor
