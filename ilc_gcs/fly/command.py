@@ -32,7 +32,7 @@ from ..link import LinkError, LinkOptions, VehicleLink
 from ..memory.sync import InputLimits, trajectory_digest
 from ..missions import MISSION_NAMES, TrajectoryFileError, UnknownMissionError, get_mission, sample_on_grid
 from ..report.observers import IterationObserver, request_observations
-from ..vehicles import VEHICLE_CHOICES, Px4Profile, SettleCriterion, select_profile
+from ..vehicles import VEHICLE_CHOICES, ArduPilotProfile, Px4Profile, SettleCriterion, select_profile
 from ..vehicles.clocked import VehicleClockStepper
 from .memory_link import FlyMemory, MemorySetupError, add_memory_arguments, record_context, refuse_out_of_limits
 from .mission import ShiftedTrajectory, place_mission, resolve_mission
@@ -98,7 +98,9 @@ def _learner_config(args: argparse.Namespace, cfg: GcsConfig, max_specific_thrus
     same_names = ("control_rate_hz", "schedule", "schedule_s_max", "schedule_error_threshold_m", "feedback_learning",
                   "lead_samples", "thrust_headroom", "max_tilt_rate_rad_s", "height_first", "noisy_schedule_s_max",
                   "tilt_rate_acceleration", "velocity_noise_schedule_s_max", "initial_feedforward",
-                  "max_tilt_rate_step_rad_s", "slewed_schedule_s_max")
+                  "max_tilt_rate_step_rad_s", "slewed_schedule_s_max",
+                  "capped_height_reserve", "capped_height_full_m", "capped_tilt_gain_1_s", "capped_tilt_deadband_rad",
+                  "capped_learning_gain", "capped_height_lookahead_s", "capped_schedule_s_max", "capped_keep_best")
     return replace(
         cfg.overlay("learner", d, same_names), law=law, gains=gains,
         learning=LearningGains(cfg.get("learner", "learning_kp_xyz", d.learning.kp_xyz),
@@ -156,7 +158,9 @@ def fly(args: argparse.Namespace, initial_memory: IterationMemory | None = None,
                                _pick(args.min_height_m, cfg, "safety", "min_height_m", d.min_height_m),
                                cfg.get("safety", "max_behind_s", d.max_behind_s),
                                cfg.get("safety", "max_reflights", d.max_reflights),
-                               cfg.get("safety", "max_stall_s", d.max_stall_s))
+                               cfg.get("safety", "max_stall_s", d.max_stall_s),
+                               vehicle_setpoint_timeout_s=cfg.get("safety", "vehicle_setpoint_timeout_s",
+                                                                  d.vehicle_setpoint_timeout_s))
         vehicle = _pick(args.vehicle, cfg, "link", "vehicle", "auto")
         settle = _settle(cfg)
         _learner_config(args, cfg, 40.0)          # validate before connecting
@@ -208,6 +212,8 @@ def _fly_connected(args: argparse.Namespace, plan: FlyPlan, memory: FlyMemory | 
             profile = select_profile(link, vehicle)
             if isinstance(profile, Px4Profile):         # [settle] over the profile's measured defaults
                 profile.settle = _settle(cfg, profile.default_settle)
+            if isinstance(profile, ArduPilotProfile):
+                profile.setpoint_timeout_s = safety.vehicle_setpoint_timeout_s
             profile.prepare(link, rate)
             safety = profile_safety(safety, cfg, profile.name, lambda s: print(s, flush=True))
             print(f"vehicle profile {profile.name}{' (lockstep)' if profile.lockstep else ''}, hover thrust "
@@ -239,7 +245,8 @@ def _fly_connected(args: argparse.Namespace, plan: FlyPlan, memory: FlyMemory | 
             runner = FlyRunner(link, profile, learner, traj.initial_pos_m, desired, rate, learner.initial_yaw_rad,
                                safety, sink, lambda s: print(s, flush=True), label=traj.name,
                                annotate=lambda summary: observer.annotate(summary, runner.iteration_t0_ms(),
-                                                                          learner.repeat_note))
+                                                                          learner.repeat_note,
+                                                                          learner.capped_note))
 
             def retune() -> None:           # --identify: the response measured after arming replaces the default
                 nonlocal lcfg, tuned, learner
