@@ -137,7 +137,10 @@ def test_iteration_end_repeats_the_last_target_without_body_rates(tmp_path: Path
 
 def test_plant_profile_in_real_time_learns_as_in_lockstep(tmp_path: Path) -> None:
     """Our plant in real time (not lockstep): the reset command, then the vehicle-clocked stepper
-    pairs sample n with the plant's state at t0 + n T, so learning is as clean as in lockstep."""
+    pairs sample n with the plant's state at t0 + n T, so the hop learns as in lockstep: 10.4 mm, then
+    0.28 mm. Below that the plant applies each setpoint when it arrives, so a busy machine's latency
+    jitter is a non-repeating error: quiet, iteration 3 flies 0.017 mm; with two CPU hogs 0.28-0.30 mm
+    (1 of 3 runs above iteration 2's), never back near iteration 1's."""
     mission = tmp_path / "hop.toml"
     mission.write_text(HOP_TOML)
     report = tmp_path / "run.json"
@@ -147,4 +150,4 @@ def test_plant_profile_in_real_time_learns_as_in_lockstep(tmp_path: Path) -> Non
     assert rc == 0, (out[-2000:], err[-2000:])
     e = max_errors(read_report(report))
     assert read_report(report)["lockstep"] is False
-    assert e[1] < 0.1 * e[0] and e[2] < e[1], e
+    assert e[1] < 0.1 * e[0] and e[2] < 0.1 * e[0], (e, out[-1500:])
