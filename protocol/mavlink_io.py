@@ -8,15 +8,11 @@ process-wide environment switch or on import order.
 
 - Sending: one packer (sequence numbers, signing) writes to a :class:`Writer` of this module: on
   datagram links it sends to the bound peer only (protocol.peer_binding.PeerWriter); a batch is
-  packed into as few datagrams of whole packets as fit :data:`MAX_DATAGRAM_BYTES`. A
-  protocol.wire_pack.WireMessage (the plant's telemetry, the ground station's setpoint) is packed
-  straight to bytes with the same sequence and signing state, pymavlink's message objects otherwise
-  (and with a tlog, which records objects).
+  packed into as few datagrams of whole packets as fit :data:`MAX_DATAGRAM_BYTES`.
 - Receiving: bounded waits (:meth:`Endpoint.receive`), whole datagrams admitted by the link's
   :class:`~protocol.peer_binding.PeerBinding` before they are parsed. A datagram holds whole
   packets: :func:`datagram_packets` frames them by their length fields, as pymavlink's parser does,
-  and each is decoded by pymavlink's ``MAVLink.decode`` (CRC, signature, payload), or, for the ids of
-  :data:`FAST_DECODE_IDS`, by protocol.wire_decode to the same objects; a truncated
+  and each is decoded by pymavlink's ``MAVLink.decode`` (CRC, signature, payload); a truncated
   packet at the end is dropped with its datagram, with no parser state carried to the next one.
   pymavlink's byte-stream parser (kept for TCP and serial) took 29 us for a lockstep answer of four
   messages, this 22 us (timeit, best of 7, loaded machine).
@@ -49,23 +45,16 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from protocol.lockstep import wait_readable
 from protocol.peer_binding import PeerBinding, PeerWriter, StreamPeer, recv_datagram, resolve_address
-from protocol.wire_decode import WireDecoder, datagram_packets, packet_msgid
-from protocol.wire_pack import WireMessage, WirePacker
 
-__all__ = ["FAST_DECODE_IDS", "MAX_DATAGRAM_BYTES", "MAVError", "Endpoint", "Parser", "PeerRule", "TlogWriter",
-           "Writer", "datagram_packets", "mavlink", "packet_msgid"]
+__all__ = ["MAX_DATAGRAM_BYTES", "MAVError", "Endpoint", "Parser", "PeerRule", "TlogWriter", "Writer",
+           "datagram_packets", "mavlink", "packet_msgid"]
 
 MAVError = mavlink.MAVError
-MARKER_V2 = mavlink.PROTOCOL_MARKER_V2
+MARKER_V1, MARKER_V2 = mavlink.PROTOCOL_MARKER_V1, mavlink.PROTOCOL_MARKER_V2
 IFLAG_SIGNED = mavlink.MAVLINK_IFLAG_SIGNED
 MAX_DATAGRAM_BYTES = 1200      # below a typical 1500-byte MTU with headroom
 MAX_READS = 64                 # datagrams (or stream chunks) read per receive call at most
 MAX_DEFERRED = 20_000          # packets kept undecoded (Endpoint.defer) before receive decodes them anyway
-# decoded by protocol.wire_decode (to pymavlink's objects, without its general decode): a lockstep step's
-# setpoint (the plant's) and state (the ground station's), and the report's rotor outputs
-FAST_DECODE_IDS = (mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET, mavlink.MAVLINK_MSG_ID_ATTITUDE,
-                   mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
-                   mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS)
 
 MavMessage = Any   # a decoded pymavlink message: pymavlink ships no type stubs
 SignatureCheck = Callable[[MavMessage, bytearray, int, int], bool]
@@ -80,6 +69,38 @@ class Parser(mavlink.MAVLink):  # type: ignore[misc]   # pymavlink's generated c
         if self.signature_check is None:
             return bool(super().check_signature(msgbuf, srcSystem, srcComponent))
         return self.signature_check(self, msgbuf, srcSystem, srcComponent)
+
+
+def datagram_packets(data: bytes) -> list[bytearray]:
+    """The whole packets of one datagram, framed by their length fields as pymavlink's robust parser
+    frames a stream: bytes before a start marker are skipped, a truncated packet at the end is dropped."""
+    buf = bytearray(data)
+    out: list[bytearray] = []
+    i, n = 0, len(buf)
+    while i + 3 <= n:
+        magic = buf[i]
+        if magic == MARKER_V2:
+            size = mavlink.HEADER_LEN_V2 + 2 + buf[i + 1]
+            if buf[i + 2] & IFLAG_SIGNED:
+                size += mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
+        elif magic == MARKER_V1:
+            size = mavlink.HEADER_LEN_V1 + 2 + buf[i + 1]
+        else:
+            starts = [j for j in (buf.find(MARKER_V2, i), buf.find(MARKER_V1, i)) if j >= 0]
+            i = min(starts) if starts else n
+            continue
+        if i + size > n:
+            break
+        out.append(buf[i:i + size])
+        i += size
+    return out
+
+
+def packet_msgid(packet: bytearray) -> int:
+    """The message id in a whole packet's header (MAVLink 2: 24 bits at bytes 7-9; MAVLink 1: byte 5)."""
+    if packet[0] == MARKER_V2:
+        return packet[7] | packet[8] << 8 | packet[9] << 16
+    return packet[5]
 
 
 class TlogWriter:
@@ -170,13 +191,10 @@ class Endpoint:
         self.tlog = tlog
         if tlog is not None:
             self.mav.set_send_callback(tlog.record)
-        # WireMessages packed straight to bytes (protocol.wire_pack); with a tlog as pymavlink objects, recorded
-        self._packer = WirePacker(self.mav) if tlog is None else None
         self.signing = signing
         if signing is not None:
             signing.install(self.conn, link_id)
         self._rx = self._parser()
-        self._decode = WireDecoder(self._rx, FAST_DECODE_IDS).decode
         self._accept: frozenset[int] | None = None
         self.unread = 0                         # packets dropped by msgid, unread (accept_only)
         self._defer: frozenset[int] | None = None
@@ -223,34 +241,23 @@ class Endpoint:
         out = []
         for packet in packets:
             try:
-                out.append(self._decode(packet))
+                out.append(self._rx.decode(packet))
             except MAVError:
                 continue
         return out
 
     # ----- sending -----
-    def _send_one(self, msg: Any) -> None:
-        """A pymavlink message or a protocol.wire_pack.WireMessage, packed and written (under _send_lock)."""
-        if type(msg) is WireMessage:
-            if self._packer is not None:
-                self.writer.write(self._packer.pack(msg))
-                return
-            msg = msg.message()
-        self.mav.send(msg)
-
     def send(self, msg: Any) -> None:
-        """Pack with this endpoint's sequence number and write; a failed write is a lost datagram.
-        ``msg``: a pymavlink message or a protocol.wire_pack.WireMessage."""
+        """Pack with this endpoint's sequence number and write; a failed write is a lost datagram."""
         with self._send_lock:
             try:
-                self._send_one(msg)
+                self.mav.send(msg)
             except OSError:
                 pass
 
     def send_batch(self, msgs: Sequence[Any]) -> None:
-        """Several messages (as :meth:`send` takes them); on datagram links packed into as few datagrams of
-        whole packets as fit MAX_DATAGRAM_BYTES (as every MAVLink parser reads them): one sendto per lockstep
-        step."""
+        """Several messages; on datagram links packed into as few datagrams of whole packets as fit
+        MAX_DATAGRAM_BYTES (as every MAVLink parser reads them): one sendto per lockstep step."""
         if not self.datagrams or len(msgs) < 2:
             for m in msgs:
                 self.send(m)
@@ -259,7 +266,7 @@ class Endpoint:
             self.writer.begin_batch()
             try:
                 for m in msgs:
-                    self._send_one(m)
+                    self.mav.send(m)
             finally:
                 chunks = self.writer.end_batch(MAX_DATAGRAM_BYTES)
             for chunk in chunks:
@@ -324,7 +331,7 @@ class Endpoint:
     def _parse_datagram(self, data: bytes) -> list[Any]:
         """The packets of one datagram, decoded; one that fails (CRC, signature, flags) is skipped, one
         of an id not accepted (accept_only) is dropped unread, one of an id deferred (defer) is kept whole."""
-        decode = self._decode
+        rx = self._rx
         accept, defer = self._accept, self._defer
         msgs = []
         for packet in datagram_packets(data):
@@ -339,7 +346,7 @@ class Endpoint:
                     self._deferred.append(packet)
                     continue
             try:
-                msgs.append(decode(packet))
+                msgs.append(rx.decode(packet))
             except MAVError:
                 continue
         return msgs

@@ -27,29 +27,28 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import io
 import os
 import re
 import select
 import socket
+import statistics
 import subprocess
 import sys
 import tempfile
 import time
+import timeit
 from dataclasses import dataclass
-from typing import Iterator
+from functools import partial
+from typing import Callable, Iterator
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from protocol import mavlink_profile as prof
-from protocol.mavlink_io import FAST_DECODE_IDS, datagram_packets, packet_msgid
-from protocol.wire_decode import WireDecoder
-from protocol.wire_pack import WireMessage, WirePacker, WireType
+from protocol.mavlink_io import datagram_packets, packet_msgid
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests"))
 from plant_process import PlantProcess, free_udp_port  # noqa: E402
-
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from bench_signing import report_signing  # noqa: E402
 
 ECHO_SERVER = r"""
 import socket, sys
@@ -72,14 +71,10 @@ while True:
 """
 
 
-SET_ATTITUDE_TARGET = WireType.of(mavlink.MAVLink_set_attitude_target_message)
-
-
 class RawClient:
     """A minimal GCS socket: pack with pymavlink, parse with mav.parse_buffer; or, given ``used`` message
-    ids, as the ground station's endpoint reads a datagram and sends its setpoint (protocol.mavlink_io):
-    framed by length, only the packets of those ids decoded (CRC, signature check, payload: by
-    protocol.wire_decode, to pymavlink's objects), the setpoint packed by protocol.wire_pack."""
+    ids, as the ground station's endpoint reads a datagram (protocol.mavlink_io): framed by length, and
+    only the packets of those ids decoded (CRC, signature check, payload: pymavlink's ``decode``)."""
 
     def __init__(self, port: int, sock: socket.socket | None = None, mav: object | None = None,
                  used: frozenset[int] | None = None) -> None:
@@ -88,8 +83,6 @@ class RawClient:
         self.mav = mav if mav is not None else mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
         self.used = used
         self.received = 0       # messages received (parsed, or dropped unread by msgid)
-        self._decode = WireDecoder(self.mav, FAST_DECODE_IDS).decode
-        self._packer = WirePacker(self.mav) if used is not None else None
 
     def _messages(self, data: bytes) -> list:
         if self.used is None:
@@ -102,15 +95,12 @@ class RawClient:
         for p in packets:
             if packet_msgid(p) in self.used:
                 with contextlib.suppress(mavlink.MAVError):
-                    out.append(self._decode(p))
+                    out.append(self.mav.decode(p))
         return out
 
-    def send_setpoint(self, thrust: float, stamp_ms: int = 0) -> None:
-        fields = (stamp_ms, 1, 1, 7, [1.0, 0.0, 0.0, 0.0], 0, 0, 0, thrust)
-        if self._packer is not None:
-            self.sock.sendto(self._packer.pack(WireMessage(SET_ATTITUDE_TARGET, fields)), self.addr)
-            return
-        self.sock.sendto(mavlink.MAVLink_set_attitude_target_message(*fields).pack(self.mav), self.addr)
+    def send_setpoint(self, thrust: float) -> None:
+        msg = mavlink.MAVLink_set_attitude_target_message(0, 1, 1, 7, [1.0, 0.0, 0.0, 0.0], 0, 0, 0, thrust)
+        self.sock.sendto(msg.pack(self.mav), self.addr)
 
     def wait_attitude(self, after_ms: int, timeout_s: float = 2.0) -> int:
         deadline = time.monotonic() + timeout_s
@@ -193,6 +183,63 @@ def lockstep(n: int, autopilot: str, extra: list[str], key: bytes | None = None)
                                1e6 * (time.process_time() - client0) / steps, c.received / steps)
 
 
+def in_process_cpu_us(autopilot: str, extra: list[str], key: bytes | None, steps: int = 300,
+                      blocks: int = 7) -> float:
+    """CPU us per step of the minimal lockstep loop with both ends in this one process: the plant's own
+    server (sitl_plant.server.PlantServer, its UDP link and telemetry) and the client's pack, send,
+    receive and decode, over 127.0.0.1, no other process in between: no wake-ups, no scheduler, so
+    the least of ``blocks`` blocks is a figure the machine's load hardly moves. Signed with ``key``
+    (the plant requiring it), as in :func:`lockstep`."""
+    from protocol.signing import now_ticks
+    from sitl_plant.__main__ import build_parser, config_from_args
+    from sitl_plant.server import PlantServer
+
+    with tempfile.TemporaryDirectory() as tmp, socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as client:
+        client.bind(("127.0.0.1", 0))
+        args = ["--out", f"udpout:127.0.0.1:{client.getsockname()[1]}", "--clock", "lockstep",
+                "--autopilot", autopilot, *extra]
+        mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+        if key is not None:
+            key_file = os.path.join(tmp, "key")
+            with open(os.open(key_file, os.O_WRONLY | os.O_CREAT, 0o600), "wb") as f:
+                f.write(key)
+            args += ["--signing-key", key_file, "--require-signing"]
+            mav.signing.secret_key, mav.signing.sign_outgoing, mav.signing.timestamp = key, True, now_ticks()
+        with contextlib.redirect_stdout(io.StringIO()):          # its start-up and closing log lines
+            srv = PlantServer(config_from_args(build_parser().parse_args(args)))
+        try:
+            srv.heartbeat()                                  # a udpout link binds its port on the first send
+            plant_addr = ("127.0.0.1", srv.links.links[0].conn.port.getsockname()[1])
+            srv.iteration_reset(0.0, 0.0, -10.0, 0.0, True)
+            client.setblocking(False)
+            c = RawClient(plant_addr[1], client, mav, frozenset({mavlink.MAVLINK_MSG_ID_ATTITUDE}))
+
+            def step() -> None:
+                stamp = srv.vehicle.t_us // 1000 + int(round(1000.0 / srv.params.get(prof.PARAM_CTRL_RATE_HZ)))
+                client.sendto(mavlink.MAVLink_set_attitude_target_message(
+                    stamp, 1, 1, 7, [1.0, 0.0, 0.0, 0.0], 0, 0, 0, 0.523).pack(mav), plant_addr)
+                srv.poll(0.1)
+                with contextlib.suppress(BlockingIOError):
+                    while True:
+                        c._messages(client.recv(4096))
+
+            for _ in range(WARMUP_STEPS):
+                step()
+            t0_ms = srv.vehicle.t_us // 1000
+            best = float("inf")
+            for _ in range(blocks):
+                c0 = time.process_time()
+                for _ in range(steps):
+                    step()
+                best = min(best, (time.process_time() - c0) / steps)
+            if srv.vehicle.t_us // 1000 - t0_ms < blocks * steps:       # every setpoint stepped it
+                raise RuntimeError("the in-process plant did not step on every setpoint")
+            return 1e6 * best
+        finally:
+            with contextlib.redirect_stdout(io.StringIO()):
+                srv.links.close()
+
+
 FLY_SPEED = re.compile(r"simulated ([0-9.]+) s in ([0-9.]+) s wall")
 
 
@@ -272,6 +319,41 @@ def cpu_hog(on: bool) -> Iterator[None]:
             hog.wait(timeout=5)
 
 
+def _pack_all(msgs: list, mav: object) -> None:
+    for x in msgs:
+        x.pack(mav)
+
+
+def _parse_all(frames: list[bytearray], mav: object) -> None:
+    for b in frames:
+        mav.signing.stream_timestamps.clear()     # each frame counts as new (no replay refusal)
+        mav.decode(b)
+
+
+def signing_cpu_us() -> tuple[float, float]:
+    """pymavlink's CPU per message for signing (pack) and for checking (parse), signed minus unsigned, from
+    timeit on ATTITUDE and LOCAL_POSITION_NED: a figure that the machine's load does not move."""
+    from pymavlink.dialects.v20 import common as m
+
+    def endpoint(key: bytes | None) -> object:
+        mav = m.MAVLink(None, srcSystem=1, srcComponent=1)
+        if key is not None:
+            mav.signing.secret_key, mav.signing.sign_outgoing, mav.signing.timestamp = key, True, 1
+        return mav
+
+    msgs = [m.MAVLink_attitude_message(1, .1, .2, .3, .01, .02, .03),
+            m.MAVLink_local_position_ned_message(1, 1.0, 2.0, 3.0, .1, .2, .3)]
+    out: dict[bool, tuple[float, float]] = {}
+    for signed in (False, True):
+        key = b"k" * 32 if signed else None
+        tx, rx = endpoint(key), endpoint(key)
+        frames = [bytearray(x.pack(tx)) for x in msgs]
+        pack_s = min(timeit.repeat(partial(_pack_all, msgs, tx), number=3000, repeat=5)) / 3000 / len(msgs)
+        parse_s = min(timeit.repeat(partial(_parse_all, frames, rx), number=3000, repeat=5)) / 3000 / len(msgs)
+        out[signed] = (pack_s, parse_s)
+    return 1e6 * (out[True][0] - out[False][0]), 1e6 * (out[True][1] - out[False][1])
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run both benchmarks and print the figures."""
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -305,8 +387,38 @@ def main(argv: list[str] | None = None) -> int:
               f"ping-pong floor {floor:6.0f}/s; ratio {x * args.rate_hz / floor:.2f} "
               f"(targets: >= 0.60 quiet, >= x20 with the hog); CPU per step: ground station {run.gcs_cpu_us:.0f} us "
               f"and plant {run.plant_cpu_us:.0f} us (in its flight loop)")
-    report_signing(args.signing_rounds, args.n, args.autopilot, extra, args.rate_hz, base, lockstep, RawClient,
-                   WARMUP_STEPS)
+    # signed against unsigned, alternately (a shared machine drifts within a run): medians of each
+    runs: dict[bool, list[LockstepRun]] = {False: [], True: []}
+    for _ in range(args.signing_rounds):
+        for signed in (False, True):
+            runs[signed].append(lockstep(args.n, args.autopilot, extra, key=os.urandom(32) if signed else None))
+
+    def median(signed: bool, what: Callable[[LockstepRun], float]) -> float:
+        return statistics.median(what(r) for r in runs[signed])
+
+    plain, signed = median(False, lambda r: r.steps_per_s), median(True, lambda r: r.steps_per_s)
+    plain_us, signed_us = median(False, lambda r: r.plant_cpu_us), median(True, lambda r: r.plant_cpu_us)
+    plain_cpu, signed_cpu = median(False, lambda r: r.cpu_us), median(True, lambda r: r.cpu_us)
+    print(f"lockstep plant with MAVLink 2 signing (required, both sides): {signed:8.0f} steps/s "
+          f"= {signed / args.rate_hz:.1f}x real time against {plain:.0f} unsigned (medians of {args.signing_rounds}, "
+          f"alternating); signing costs {100 * (1 - signed / plain):.1f} % of the speed (target < 15 %); "
+          f"CPU per step, both sides: {signed_cpu:.0f} against {plain_cpu:.0f} us "
+          f"({100 * (signed_cpu / plain_cpu - 1):+.1f} %), "
+          f"of it the plant's {signed_us:.0f} against {plain_us:.0f} us ({100 * (signed_us / plain_us - 1):+.1f} %)")
+    inproc: dict[bool, list[float]] = {False: [], True: []}
+    for _ in range(args.signing_rounds):
+        for signed in (False, True):
+            inproc[signed].append(in_process_cpu_us(args.autopilot, extra, os.urandom(32) if signed else None))
+    p_us, s_us = statistics.median(inproc[False]), statistics.median(inproc[True])
+    print(f"the same loop, both ends in one process (no wake-ups; least of 7 blocks of 300 steps, medians of "
+          f"{args.signing_rounds}): {s_us:.1f} us CPU per step signed against {p_us:.1f} unsigned: signing costs "
+          f"{100 * (s_us / p_us - 1):+.1f} % of the loop's CPU (a lockstep loop's speed is its CPU plus the wake-ups)")
+    per_step = base.messages_per_step
+    sign_us, check_us = signing_cpu_us()
+    per_step_us = per_step * sign_us + check_us          # it signs what it sends, checks the one setpoint
+    print(f"signing's own CPU (pymavlink, timeit): +{sign_us:.2f} us to sign and +{check_us:.2f} us to check a "
+          f"message; at {per_step:.1f} messages sent per lockstep step the plant spends {per_step_us:.1f} us per step "
+          f"on it, {100 * per_step_us / plain_us:.1f} % of its {plain_us:.0f} us")
     return 0
 
 

@@ -6,16 +6,14 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 from protocol.mavlink_profile import GROUND_TRUTH_NAME
-from protocol.wire_pack import WireMessage, WireType
 from sitl_plant.link import mavlink
 
 TRUTH_NAME = GROUND_TRUTH_NAME.encode()
-_DEBUG_VECT = WireType.of(mavlink.MAVLink_debug_vect_message)
 
 if TYPE_CHECKING:
     from sitl_plant.telemetry import TelemetryContext
 
 
-def ground_truth(c: "TelemetryContext") -> WireMessage:
+def ground_truth(c: "TelemetryContext") -> object:
     """DEBUG_VECT (250) TRUTH_NED: time_usec = simulation time, x, y, z = true NED position (m)."""
-    return WireMessage(_DEBUG_VECT, (TRUTH_NAME, c.v.t_us, *c.v.plant.pos_ned_m.tolist()))
+    return mavlink.MAVLink_debug_vect_message(TRUTH_NAME, c.v.t_us, *c.v.plant.pos_ned_m.tolist())

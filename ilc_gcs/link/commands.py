@@ -6,8 +6,7 @@ from typing import TYPE_CHECKING, Any
 
 from protocol import mavlink_profile as prof
 from protocol.frames import euler_to_quaternion
-from protocol.mavlink_io import Endpoint, mavlink
-from protocol.wire_pack import WireMessage, WireType
+from protocol.mavlink_io import mavlink
 
 from .errors import CommandRefused
 
@@ -18,7 +17,6 @@ if TYPE_CHECKING:
     from .statuslog import StatusLog
 
 REASON_WAIT_S = 0.3       # how long after a refusing ACK to wait for the STATUSTEXT reason
-_SET_ATTITUDE_TARGET = WireType.of(mavlink.MAVLink_set_attitude_target_message)
 
 
 class Commands:
@@ -26,7 +24,6 @@ class Commands:
 
     options: "LinkOptions"
     mav: Any
-    io: Endpoint
     target_system: int | None
     target_component: int
     acks: "deque[Any]"
@@ -100,7 +97,5 @@ class Commands:
         mask = 0 if rates_frd_rad_s is not None else prof.TYPEMASK_BODY_RATES_IGNORE
         p, qr, r = rates_frd_rad_s if rates_frd_rad_s is not None else (0.0, 0.0, 0.0)
         thrust = min(max(float(thrust_norm), 0.0), 1.0)
-        # packed straight to bytes (protocol.wire_pack), not through pymavlink's message object
-        self.io.send(WireMessage(_SET_ATTITUDE_TARGET, (int(time_boot_ms), self.target_system or 0,
-                                                        self.target_component, mask, list(q), float(p), float(qr),
-                                                        float(r), thrust)))
+        self.mav.set_attitude_target_send(int(time_boot_ms), self.target_system or 0, self.target_component, mask,
+                                          list(q), float(p), float(qr), float(r), thrust)
