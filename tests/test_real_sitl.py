@@ -46,9 +46,15 @@ ITERATIONS = 10
 RUN_TIMEOUT_S = 420.0
 # Real-time runs beyond ArduCopter's take-off take 4-5 min per mission: opt-in, so that CI (.ci/run) stays within
 # its 30 min; figures of every run in docs/real_autopilots.md.
+# By default (and in CI) each autopilot flies its take-off started together with it, the safety and
+# identification runs and PX4's stall: about 6 min. MAVILC_SITL_ALL=1 adds xy and landing at speedup (x5, x4)
+# and the calibrated plant's comparison (about 5 min more); MAVILC_SITL_REALTIME=1 the speedup-1 runs.
 REALTIME = os.environ.get("MAVILC_SITL_REALTIME") == "1"
-realtime_only = pytest.mark.skipif(not REALTIME, reason="real time (speedup 1) runs of xy and landing take 4-5 min "
-                                   "per mission: set MAVILC_SITL_REALTIME=1 (figures in docs/real_autopilots.md)")
+ALL = REALTIME or os.environ.get("MAVILC_SITL_ALL") == "1"
+realtime_only = pytest.mark.skipif(not REALTIME, reason="real time (speedup 1) runs take 4-5 min per mission: set "
+                                   "MAVILC_SITL_REALTIME=1 (figures in docs/real_autopilots.md)")
+all_only = pytest.mark.skipif(not ALL, reason="xy and landing at speedup and the calibrated plant add about 5 min: set "
+                              "MAVILC_SITL_ALL=1 (CI's 30 min; figures in docs/real_autopilots.md)")
 
 
 def _start(vehicle: str, speedup: float, tmp: Path) -> Iterator[Any]:
@@ -154,6 +160,7 @@ def test_ardupilot_started_together_waits_until_ready_then_learns_takeoff_x5(
     assert_learns(rc, out, err, report)
 
 
+@all_only
 @pytest.mark.parametrize("mission", ["xy", "landing"])
 def test_ardupilot_learns_x5(ardupilot_x5: Any, tmp_path: Path, mission: str) -> None:
     assert_learns(*fly(ardupilot_x5, tmp_path, mission))
@@ -209,6 +216,7 @@ def test_ardupilot_identify_at_the_start_chooses_gains_from_it_x5(ardupilot_x5: 
     assert len(report["iterations"]) == 1 and not report["iterations"][0]["aborted"]
 
 
+@realtime_only
 def test_ardupilot_learns_takeoff_in_real_time(ardupilot_x1: Any, tmp_path: Path) -> None:
     """Speedup 1, started together with the SITL (about 50 s until its EKF gives a position)."""
     rc, out, err, report = fly(ardupilot_x1, tmp_path, "takeoff")
@@ -223,6 +231,7 @@ def test_ardupilot_learns_in_real_time(ardupilot_x1: Any, tmp_path: Path, missio
     assert_learns(*fly(ardupilot_x1, tmp_path, mission))
 
 
+@all_only
 def test_calibrated_plant_predicts_arducopter(ardupilot_takeoff: tuple[int, str, str, dict[str, Any]],
                                              tmp_path: Path) -> None:
     """``sitl-plant --autopilot ardupilot --calibrated`` (at --speed 5, as the SITL): its take-off
@@ -310,6 +319,7 @@ def test_px4_started_together_learns_takeoff_x4(px4_takeoff: tuple[int, str, str
     assert_px4_learns(rc, out, err, report)
 
 
+@all_only
 @pytest.mark.parametrize("mission", ["xy", "landing"])
 def test_px4_learns_x4(px4_x4: Any, px4_takeoff: tuple[int, str, str, dict[str, Any]], tmp_path: Path, mission: str) -> None:
     """After the take-off (the SITL started together with it), on the same SITL boot."""
