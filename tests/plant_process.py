@@ -5,6 +5,7 @@ Every wait is bounded; the process is killed on exit even if the test fails.
 """
 from __future__ import annotations
 
+import itertools
 import os
 import socket
 import subprocess
@@ -20,11 +21,30 @@ mavlink = mavutil.mavlink
 GCS_SYSID = 255
 
 
+# Under pytest-xdist each worker takes its ports in turn from its own block below the kernel's ephemeral range
+# (32768 and up): a port handed out here and released is then never given to another worker's socket by the
+# kernel, nor picked by another worker (a plant failed to bind once, "Address already in use", with port 0).
+_XDIST_BLOCK_BASE, _XDIST_BLOCK_PORTS = 20000, 1000
+_next_in_block = itertools.count(os.getpid() % _XDIST_BLOCK_PORTS)
+
+
 def free_udp_port() -> int:
-    """A UDP port on 127.0.0.1 that was free a moment ago."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+    """A UDP port on 127.0.0.1 that was free a moment ago (in this xdist worker's own block, if any)."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER")
+    if worker is None:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.bind(("127.0.0.1", 0))
+            return int(s.getsockname()[1])
+    base = _XDIST_BLOCK_BASE + (int(worker.removeprefix("gw")) % 12) * _XDIST_BLOCK_PORTS
+    for _ in range(_XDIST_BLOCK_PORTS):
+        port = base + next(_next_in_block) % _XDIST_BLOCK_PORTS
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            try:
+                s.bind(("127.0.0.1", port))
+            except OSError:
+                continue
+            return port
+    raise RuntimeError(f"no free UDP port in {base}-{base + _XDIST_BLOCK_PORTS - 1}")
 
 
 class PlantProcess:
