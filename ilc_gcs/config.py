@@ -34,6 +34,7 @@ keys, wrong types and bad values are errors that name the file, section and key:
     capped_learning_gain = 0.3     # cap of the iteration gain; samples at the limit are not learned
     capped_schedule_s_max = 1.0    # cap of s(k)
     capped_keep_best = true        # once an iteration is worse than the best: fly the best table, stop learning
+    capped_tilt_keeps_direction = true  # the tilt bound shortens (u_x, u_y) along its direction, not per axis
     noisy_schedule_s_max = 2.0  # cap of the SPD factor s(k) while measurement noise is seen
     velocity_noise_schedule_s_max = 0.5  # its cap while velocity noise is seen
     tilt_rate_acceleration = "auto"  # du_x, du_y's acceleration: measured (differenced velocity), model
@@ -163,6 +164,7 @@ SCHEMA: dict[str, dict[str, str]] = {
                 "capped_height_reserve": NUM, "capped_height_full_m": NUM, "capped_tilt_gain_1_s": NUM,
                 "capped_tilt_deadband_rad": NUM, "capped_learning_gain": NUM, "capped_height_lookahead_s": NUM,
                 "capped_schedule_s_max": NUM, "capped_keep_best": BOOL,
+                "capped_tilt_keeps_direction": BOOL,
                 "max_tilt_rate_step_rad_s": NUM, "slewed_schedule_s_max": NUM,
                 "noisy_schedule_s_max": NUM, "velocity_noise_schedule_s_max": NUM, "tilt_rate_acceleration": STR,
                 "heading_gain": NUM, "heading_lead_samples": INT,

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from ilc_gcs.learning.quad_learner import CHANNELS, LearnerConfig, QuadLearner
-from ilc_gcs.learning.quad_outer import desired_attitude
+from ilc_gcs.learning.quad_outer import bound_direction, desired_attitude
 from ilc_gcs.missions.thesis import get_mission
 from protocol.frames import thesis_to_ned_position
 from protocol.types import VehicleState
@@ -129,6 +129,22 @@ def test_rate_does_not_push_past_the_tilt_clamp() -> None:
     back = desired_attitude(0.0, 2.0, 0.0, -0.5, 0.0, 0.0)       # turning back inside is allowed
     assert back.roll_rate_rad_s < 0.0
     assert desired_attitude(-2.0, 0.0, -0.5, 0.0, 0.0, 0.0).pitch_rate_rad_s == 0.0
+
+
+def test_a_tilt_bound_that_keeps_direction_shortens_the_horizontal_input_along_it() -> None:
+    """capped_tilt_keeps_direction: at the height-first floor (0.1) and a heading turned 20 deg, (0.3, 0.3)
+    clamped per axis points the acceleration 20 deg off the path; shortened along its direction it stays on
+    it, 0.1 long, and the outward part of its rate is dropped, the tangential kept."""
+    yaw = math.radians(-20.0)
+    box = desired_attitude(0.3, 0.3, 0.0, 0.0, 0.0, 0.0, lim=0.1, yaw_rad=yaw)
+    kept = desired_attitude(0.3, 0.3, 0.0, 0.0, 0.0, 0.0, lim=0.1, yaw_rad=yaw, keep_direction=True)
+    assert math.degrees(abs(math.atan2(box.uy_used, box.ux_used) - math.pi / 4)) > 15.0
+    assert math.atan2(kept.uy_used, kept.ux_used) == pytest.approx(math.pi / 4, abs=1e-9)
+    assert math.hypot(kept.ux_used, kept.uy_used) == pytest.approx(0.1, rel=1e-9)
+    ux, uy, dux, duy = bound_direction(0.3, 0.0, 0.5, 0.2, 0.1)
+    assert (ux, uy, dux, duy) == pytest.approx((0.1, 0.0, 0.0, 0.2 / 3))
+    assert bound_direction(0.3, 0.0, -0.5, 0.0, 0.1)[2] == pytest.approx(-0.5 / 3)    # back inside: kept
+    assert bound_direction(0.05, 0.05, 0.5, 0.2, 0.1) == (0.05, 0.05, 0.5, 0.2)       # inside: untouched
 
 
 def test_channels_are_the_thesis_five() -> None:

@@ -8,8 +8,8 @@ iteration 10" part) on the other four missions; the random disturbance over 30 i
 take-off, landing, xy and xy_long (the translations add about 50 s; the heading xfail became the
 heading test, 12 s less). Everything over all missions and 50 iterations: scripts/bench_robustness.py.
 Where a target is not reached the test is a strict xfail whose reason gives the figure measured.
-Session 5: the heavier vehicle's xy now flies (8 iterations, shared by two tests); circle and xy_long
-are a strict xfail (3 iterations, each aborts in iteration 1, about 15 s).
+Session 5: the heavier vehicle's xy now flies (8 iterations, shared by two tests); session 6: xy_long too
+(5 iterations); the circle is a strict xfail (it aborts in iteration 1, about 8 s).
 """
 from __future__ import annotations
 
@@ -183,7 +183,9 @@ def test_heavier_vehicle_xy_keeps_control_and_does_not_grow(heavy_xy: tuple[list
     bound. With the rules for a vehicle short of thrust (LearnerConfig capped_*: height first reserves 93 %
     of the thrust while z is on track, a rate term pulls the angle to its command, samples at the thrust
     limit are not learned, and once an iteration is worse than the best its table is kept): measured
-    (2026-12-18) 0.534, 0.388, 0.433 m, then 0.388 m in every iteration, rotors saturated 75-78 %."""
+    (2026-12-18) 0.534, 0.388, 0.433 m, then 0.388 m in every iteration, rotors saturated 75-78 %; with the tilt
+    bound on the length of (u_x, u_y) (capped_tilt_keeps_direction, 2026-12-23, load 8.4) 0.287, 0.290, then
+    0.311 m (iteration 1's table kept: its own iteration met the thrust limit only part way), 65-69 %."""
     its, out = heavy_xy
     assert len(its) == 8 and not any(it["aborted"] for it in its)
     e = true_errors(its)
@@ -201,16 +203,31 @@ def test_heavier_vehicle_xy_infeasibility_is_said_once(heavy_xy: tuple[list[dict
     assert "of iteration 1 on feedback alone" in out
 
 
-@pytest.mark.xfail(strict=True, reason="measured (2026-12-18, with the capped_* rules): mass +30 %, inertia +20 %,"
-                   " full eq. 5.2: the circle's iteration 1 aborts at the position bound (1.76 m > 1.72 m at t = 7.40 s,"
-                   " rotors saturated 76 %), xy_long's too (1.76 m > 1.75 m at t = 4.66 s, 85 %); in process without"
-                   " the bound both lose attitude in iteration 1 (circle 136 m, tilt beyond 90 deg; xy_long 20 m). The"
-                   " circle needs 29 deg of roll all the way round, and at the D = 30 rad/s^2 peaks the collective left"
-                   " (10.98 m/s^2) cannot even hold height level: the best feasible version would be a slower or smaller"
-                   " path, which the ground station does not plan (docs/gcs_gains.md)")
-@pytest.mark.parametrize("mission", ["circle", "xy_long"])
-def test_heavier_vehicle_circle_and_xy_long_keep_control(tmp_path: Path, mission: str) -> None:
-    its, _ = fly(tmp_path, [*EQ52, *HEAVY], mission, 3)
+def test_heavier_vehicle_xy_long_keeps_control_and_does_not_grow(tmp_path: Path) -> None:
+    """Before (session 5): iteration 1 aborted at the position bound (1.76 m > 1.75 m at t = 4.66 s, rotors 85 %
+    saturated); in process without the bound y fell 5 m behind x and the vehicle turned past 90 deg: the tilt
+    bound clamped u_x and u_y each at sin 0.1, which points the acceleration along the heading frame's diagonal,
+    20-30 deg off the path once d4 had turned the heading. With the bound on the length of (u_x, u_y)
+    (capped_tilt_keeps_direction), measured (2026-12-23, load 8): 0.433, 0.373, 0.408, then 0.373 m (iteration
+    2's table kept), rotors saturated 66-67 %."""
+    its, out = fly(tmp_path, [*EQ52, *HEAVY], "xy_long", 5)
+    assert len(its) == 5 and not any(it["aborted"] for it in its)
+    e = true_errors(its)
+    assert max(e) < 1.0, e
+    assert all(e[k + 1] <= e[k] * 1.02 for k in range(2, 4)), e
+    assert out.count("mission looks infeasible for this vehicle") == 1
+
+
+@pytest.mark.xfail(strict=True, reason="measured (2026-12-23, load 8.7, with the capped_* rules and the tilt"
+                   " bound on the length of (u_x, u_y)): mass +30 %, inertia +20 %, full eq. 5.2: the circle's"
+                   " iteration 1 aborts at the position bound (1.95 m > 1.95 m at t = 8.15 s, rotors saturated 69 %;"
+                   " was 1.76 m at 7.40 s); in process without the bound it no longer loses attitude (tilt at most"
+                   " 37 deg, was beyond 90) but falls 41 m behind: the height-first bound leaves |u| 0.33-0.37"
+                   " against the circle's 0.57 (29 deg of roll all the way round; the rotors' collective 11.9 m/s^2"
+                   " of 14.4 with the differentials taken out). The best feasible version would be a slower or"
+                   " smaller path, which the ground station does not plan (docs/gcs_gains.md)")
+def test_heavier_vehicle_circle_keeps_control(tmp_path: Path) -> None:
+    its, _ = fly(tmp_path, [*EQ52, *HEAVY], "circle", 3)
     assert len(its) == 3 and not any(it["aborted"] for it in its)
 
 

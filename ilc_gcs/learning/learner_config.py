@@ -76,6 +76,11 @@ class LearnerConfig:
     * the learning is frozen at the samples whose thrust command was at the limit (the table there keeps
       the last iteration's value: an update the vehicle could not fly is not learned), and the iteration
       gain is capped at ``capped_learning_gain``, s(k) at ``capped_schedule_s_max``.
+    * ``capped_tilt_keeps_direction``: the height-first tilt bound shortens (u_x, u_y) along its own direction
+      (quad_outer ``bound_direction``) before the listing's per-axis clamps: clamped per axis at the bound's
+      floor (sin 0.1 each) the acceleration points along the heading frame's diagonal, and once eq. 5.2's d4
+      has turned the heading 5-30 deg that is away from the path (heavier xy_long, iteration 1: y fell 5 m
+      behind x, then the vehicle overshot and turned past 90 deg).
     * ``capped_keep_best``: once an iteration is worse than the best so far, the best iteration's table is
       flown from then on, without learning (quad_learner ``_keep_best``).
 
@@ -135,6 +140,7 @@ class LearnerConfig:
     capped_learning_gain: float = 0.3
     capped_schedule_s_max: float = 1.0
     capped_keep_best: bool = True
+    capped_tilt_keeps_direction: bool = True
     noisy_schedule_s_max: float = 2.0
     tilt_rate_acceleration: str = "auto"
     velocity_noise_schedule_s_max: float = 0.5

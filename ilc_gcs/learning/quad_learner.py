@@ -25,8 +25,9 @@ du_x, du_y are roll and pitch *rates*: their acceleration error and slew are ``t
 
 A vehicle short of thrust (the thrust command at its limit in the run's first iteration, on feedback alone
 or the stored table: ``thrust_capped``): height first with a reserve,
-a rate term pulling the angle to its command, no learning at the samples at the limit, and the best
-iteration's table kept once an iteration is worse (LearnerConfig ``capped_*``; docs/gcs_gains.md).
+a rate term pulling the angle to its command, the tilt bound on the length of (u_x, u_y), not per axis,
+no learning at the samples at the limit, and the best iteration's table kept once an iteration is worse
+(LearnerConfig ``capped_*``; docs/gcs_gains.md).
 """
 from __future__ import annotations
 
@@ -206,11 +207,12 @@ class QuadLearner:
         u = self._law.propose(i, e, de)
         u[3:5] = self._tilt.slew(u[3:5], self.config.max_tilt_rate_step_rad_s)
         lim = self.tilt_limit(u[0], float(e_pos[2] + self.config.capped_height_lookahead_s * e_vel[2]))
+        keep = self.thrust_capped and self.config.capped_tilt_keeps_direction
         if self.config.compensate_yaw:
             att = desired_attitude(u[1], u[2], u[3], u[4], state.roll_rad, droll, lim=lim,
-                                   yaw_rad=state.yaw_rad, yaw_rate_rad_s=dyaw)
+                                   yaw_rad=state.yaw_rad, yaw_rate_rad_s=dyaw, keep_direction=keep)
         else:
-            att = desired_attitude(u[1], u[2], u[3], u[4], state.roll_rad, droll, lim=lim)
+            att = desired_attitude(u[1], u[2], u[3], u[4], state.roll_rad, droll, lim=lim, keep_direction=keep)
         thrust = min(max(u[0], 0.0), self.config.thrust_limit_m_s2)
         if self._iterations_done == 0 and thrust >= self.config.thrust_limit_m_s2:
             self.thrust_capped = True

@@ -46,11 +46,32 @@ def to_heading_frame(ux: float, uy: float, dux: float, duy: float, yaw_rad: floa
     return uxh, uyh, duxh, duyh
 
 
+def bound_direction(ux: float, uy: float, dux: float, duy: float, lim: float) -> tuple[float, float, float, float]:
+    """(u_x, u_y) no longer than ``lim`` (the sine of the tilt), shortened along its own direction, and its
+    rate: at the bound the radial part of the rate is dropped where it points outward (as the per-axis
+    clamps do), the rest scaled with the vector. A per-axis clamp of both at a small bound turns the
+    acceleration towards the diagonal of the heading frame, away from the one asked for once the heading
+    has drifted."""
+    norm = math.hypot(ux, uy)
+    if norm <= lim:
+        return ux, uy, dux, duy
+    rx, ry = ux / norm, uy / norm
+    radial = dux * rx + duy * ry
+    if radial > 0.0:
+        dux, duy = dux - radial * rx, duy - radial * ry
+    scale = lim / norm
+    return ux * scale, uy * scale, dux * scale, duy * scale
+
+
 def desired_attitude(ux: float, uy: float, dux: float, duy: float, roll_rad: float, roll_rate_rad_s: float,
-                     lim: float = LIM_U, yaw_rad: float = 0.0, yaw_rate_rad_s: float = 0.0) -> DesiredAttitude:
+                     lim: float = LIM_U, yaw_rad: float = 0.0, yaw_rate_rad_s: float = 0.0,
+                     keep_direction: bool = False) -> DesiredAttitude:
     """Eqs. 4.81 and 4.82 with the listing's clamps on u_y and u_x / cos(phi), in the heading frame
-    of the measured yaw (module doc)."""
+    of the measured yaw (module doc). With ``keep_direction`` a horizontal input longer than ``lim`` is
+    first shortened to it along its own direction (``bound_direction``)."""
     uxh, uyh, duxh, duyh = to_heading_frame(ux, uy, dux, duy, yaw_rad, yaw_rate_rad_s)
+    if keep_direction:
+        uxh, uyh, duxh, duyh = bound_direction(uxh, uyh, duxh, duyh, lim)
     uy_c = _clamp(uyh, lim)
     cphi = math.cos(roll_rad)
     uxc = _clamp(uxh / cphi, lim)
