@@ -185,12 +185,15 @@ def test_heavier_vehicle_xy_keeps_control_and_does_not_grow(heavy_xy: tuple[list
     limit are not learned, and once an iteration is worse than the best its table is kept): measured
     (2026-12-18) 0.534, 0.388, 0.433 m, then 0.388 m in every iteration, rotors saturated 75-78 %; with the tilt
     bound on the length of (u_x, u_y) (capped_tilt_keeps_direction, 2026-12-23, load 8.4) 0.287, 0.290, then
-    0.311 m (iteration 1's table kept: its own iteration met the thrust limit only part way), 65-69 %."""
+    0.311 m (iteration 1's table kept: that iteration met the thrust limit part way through, so its table under
+    the rules from the start is another flight); with only iterations flown under the rules from their start
+    as candidates (load 13.2) 0.287, 0.290, 0.299, then 0.290 m: iteration 2 replayed, 65-69 % saturated."""
     its, out = heavy_xy
     assert len(its) == 8 and not any(it["aborted"] for it in its)
     e = true_errors(its)
     assert max(e) < 1.0, e
     assert all(e[k + 1] <= e[k] * 1.02 for k in range(2, 7)), e
+    assert e[-1] == pytest.approx(min(e[1:]), rel=1e-2), e      # the best version flown under the rules, again
     assert out.count("without learning (the best feasible version found)") == 1
 
 
@@ -215,6 +218,7 @@ def test_heavier_vehicle_xy_long_keeps_control_and_does_not_grow(tmp_path: Path)
     e = true_errors(its)
     assert max(e) < 1.0, e
     assert all(e[k + 1] <= e[k] * 1.02 for k in range(2, 4)), e
+    assert e[-1] == pytest.approx(min(e[1:]), rel=1e-2), e
     assert out.count("mission looks infeasible for this vehicle") == 1
 
 

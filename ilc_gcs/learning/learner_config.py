@@ -82,7 +82,8 @@ class LearnerConfig:
       has turned the heading 5-30 deg that is away from the path (heavier xy_long, iteration 1: y fell 5 m
       behind x, then the vehicle overshot and turned past 90 deg).
     * ``capped_keep_best``: once an iteration is worse than the best so far, the best iteration's table is
-      flown from then on, without learning (quad_learner ``_keep_best``).
+      flown from then on, without learning (quad_learner ``_keep_best``); only iterations begun with these
+      rules on are candidates (the one that latched them part way through would not fly again as it did).
 
     ``noisy_schedule_s_max``: the SPD factor s(k) is capped here while the estimator sees measurement
     noise (the online gain multiplies the noise it feeds back, and the filter's lag eats into the

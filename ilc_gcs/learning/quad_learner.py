@@ -116,6 +116,7 @@ class QuadLearner:
         self._best: tuple[int, float, NDArray[np.float64]] | None = None   # capped: (k, error, table flown)
         self.capped_note: str | None = None     # set once the best table is kept (capped_keep_best)
         self._kept: NDArray[np.float64] | None = None
+        self._capped_throughout = False     # the iteration in progress began with the capped_* rules on
 
     @property
     def grid_t_s(self) -> NDArray[np.float64]:
@@ -155,6 +156,7 @@ class QuadLearner:
             self._law.limit_factor(self.config.slewed_schedule_s_max)
         if self.thrust_capped:
             self._law.limit_factor(self.config.capped_schedule_s_max)
+        self._capped_throughout = self.thrust_capped
         return self._law.k_next
 
     @property
@@ -317,18 +319,20 @@ class QuadLearner:
         power = self.noise_power(factor)
         self.memory.u = self._iteration.blend(self._u_before, self.memory.u, power, cap)
         if self.thrust_capped and self.config.capped_keep_best:
-            self._keep_best(k, summary.max_position_error_m, self._u_before)
+            self._keep_best(k, summary.max_position_error_m, self._u_before, self._capped_throughout)
         errors = {"e_x_m": err[:, 0].copy(), "e_y_m": err[:, 1].copy(), "e_z_m": err[:, 2].copy()}
         return IterationOutcome(summary, self.grid_t_s.copy(), self._pos.copy(), self._des.pos_m.copy(),
                                 self._ang.copy(), errors)
 
-    def _keep_best(self, k: int, error_m: float, flown: NDArray[np.float64]) -> None:
+    def _keep_best(self, k: int, error_m: float, flown: NDArray[np.float64], throughout: bool) -> None:
         """Short of thrust, learning cannot reach zero error and the flights are sensitive to small changes of
         the table (heavier vehicle, xy: 0.3-0.8 m from one iteration to the next): once an iteration is worse
         than the best so far, the best iteration's table is flown from then on, without learning
         (``capped_keep_best``): the best feasible version found, and the error never grows again."""
         if self._kept is not None:
             self.memory.u = self._kept.copy()
+            return
+        if not throughout:      # the rules latched part way through: its table under the rules is another flight
             return
         if self._best is None or error_m <= self._best[1]:
             self._best = (k, error_m, flown.copy())
