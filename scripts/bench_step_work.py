@@ -21,6 +21,7 @@ import sys
 import tempfile
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests"))
+from bench_loop import write_key_file  # noqa: E402
 from plant_process import free_udp_port  # noqa: E402
 
 COUNTER = r"""
@@ -68,21 +69,28 @@ sys.exit(main(argv))
 SAMPLES_PER_ITERATION = 501      # the take-off: 5 s at 100 Hz, both ends
 
 
-def count_side(side: str, iterations: int, top: int) -> tuple[float, float, list[tuple[float, str]]]:
-    """(bytecodes, C calls) per step of ``side`` ("gcs" or "plant") and its top functions by bytecodes per step."""
+def count_side(side: str, iterations: int, top: int,
+               signed: bool = False) -> tuple[float, float, list[tuple[float, str]]]:
+    """(bytecodes, C calls) per step of ``side`` ("gcs" or "plant") and its top functions by bytecodes per step;
+    ``signed``: MAVLink 2 signing on both sides (a fresh key; the plant requires it)."""
     port = free_udp_port()
     with tempfile.TemporaryDirectory() as tmp:
         out = os.path.join(tmp, "count")
+        plant_key, gcs_key = [], []
+        if signed:
+            key_file = write_key_file(tmp, os.urandom(32))
+            plant_key = ["--signing-key", key_file, "--require-signing"]
+            gcs_key = ["--signing-key", key_file]
         plant_cmd = ["-c", COUNTER, "plant", out, str(top)] if side == "plant" else ["-m", "sitl_plant"]
         gcs_cmd = ["-c", COUNTER, "gcs", out, str(top)] if side == "gcs" else ["-m", "ilc_gcs.cli"]
         plant = subprocess.Popen([sys.executable, *plant_cmd, "--out", f"udpout:127.0.0.1:{port}", "--clock",
-                                  "lockstep", "--disturbance", "repetitive", "--max-wall-s", "900"],
+                                  "lockstep", "--disturbance", "repetitive", "--max-wall-s", "900", *plant_key],
                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         try:
             run = subprocess.run([sys.executable, *gcs_cmd, "fly", "--connect", f"udpin:127.0.0.1:{port}",
                                   "--mission", "takeoff", "--law", "spd", "--iterations", str(iterations),
-                                  "--no-memory", "--heartbeat-timeout", "120"], capture_output=True, text=True,
-                                 timeout=900)
+                                  "--no-memory", "--heartbeat-timeout", "120", *gcs_key],
+                                 capture_output=True, text=True, timeout=900)
         finally:
             plant.terminate()
             plant.wait(timeout=30)
@@ -103,10 +111,12 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--iterations", type=int, default=3)
     p.add_argument("--top", type=int, default=0, help="print the N functions with the most bytecodes per step")
+    p.add_argument("--signing", action="store_true", help="MAVLink 2 signing on both sides (the plant requires it)")
     args = p.parse_args(argv)
+    signed = " (signed)" if args.signing else ""
     for side, label in (("gcs", "ground station, per flight sample"), ("plant", "plant, per datagram handled")):
-        ops, calls, tops = count_side(side, args.iterations, args.top)
-        print(f"{label}: {ops:7.0f} bytecodes, {calls:5.0f} C calls")
+        ops, calls, tops = count_side(side, args.iterations, args.top, args.signing)
+        print(f"{label}{signed}: {ops:7.0f} bytecodes, {calls:5.0f} C calls")
         for v, name in tops:
             print(f"    {v:7.1f}  {name}")
     return 0
