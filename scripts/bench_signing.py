@@ -59,9 +59,10 @@ def in_process_loop(autopilot: str, extra: list[str], key: bytes | None) -> Iter
         mav = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
         if key is not None:
             args += ["--signing-key", write_key_file(tmp, key), "--require-signing"]
-            mav.signing.secret_key, mav.signing.sign_outgoing, mav.signing.timestamp = key, True, now_ticks()
         with contextlib.redirect_stdout(io.StringIO()):          # its start-up and closing log lines
             srv = PlantServer(config_from_args(build_parser().parse_args(args)))
+        if key is not None:     # the clock after the plant's start-up (a minute under valgrind: "unknown link")
+            mav.signing.secret_key, mav.signing.sign_outgoing, mav.signing.timestamp = key, True, now_ticks()
         try:
             srv.heartbeat()                                  # a udpout link binds its port on the first send
             plant_addr = ("127.0.0.1", srv.links.links[0].conn.port.getsockname()[1])
