@@ -285,9 +285,7 @@ class Endpoint:
         for the first; bad bytes and rejected frames are skipped, other senders dropped unparsed.
         OSError from the socket propagates (a refused port, ICMP, reads as nothing)."""
         if self.signing is not None:
-            now = time.monotonic()
-            self.signing.maybe_save(now)
-            self.signing.maybe_report(now)
+            self.signing.tick(time.monotonic())
         if timeout_s > 0 and not wait_readable(self._datagram_fds or self.fds(), timeout_s):
             return []
         out: list[Any] = self.take_deferred() if len(self._deferred) >= MAX_DEFERRED else []

@@ -19,7 +19,6 @@ import hashlib
 import json
 import os
 import stat
-import struct
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,6 +31,8 @@ NEW_STREAM_MAX_AGE_TICKS = 60 * TICKS_PER_S
 REASONS = ("unsigned", "bad signature", "old timestamp", "unknown link")
 # The messages MAVLink's signing spec lets a signing system accept unsigned (a radio's own status).
 UNSIGNED_ALLOWED_MSG_IDS = frozenset({109})      # RADIO_STATUS
+SAVE_PERIOD_S = 10.0           # the timestamps are saved at most this often (SigningGuard.maybe_save)
+REPORT_PERIOD_S = 10.0         # a STATUSTEXT summary of rejections at most this often
 
 
 @dataclass(frozen=True)
@@ -101,6 +102,7 @@ class SigningGuard:
         self.on_first = on_first
         self.state_path = Path(state_path) if state_path is not None else None
         self.rejected = {r: 0 for r in REASONS}
+        self.rejected_total = 0                              # sum(rejected.values()), kept as frames are rejected
         self.accepted_unsigned = 0
         self._failed_check = False
         self._mavs: list[Any] = []
@@ -122,22 +124,25 @@ class SigningGuard:
 
     # ----- receiving -----
     def check_signature(self, mav: Any, msgbuf: bytearray, src_system: int, src_component: int) -> bool:
-        """The hash first, then the timestamp; a stream's timestamp moves only on a good frame."""
+        """The hash first, then the timestamp; a stream's timestamp moves only on a good frame. The
+        signature block is the last 13 bytes: link id, 48-bit little-endian timestamp, 6 bytes of
+        SHA-256(key + the frame up to them); read in place (no copies: it runs on every signed frame)."""
         signing = mav.signing
         self._failed_check = True
-        digest = hashlib.sha256(signing.secret_key + bytes(msgbuf[:-6])).digest()[:6]
-        if digest != bytes(msgbuf[-6:]):
+        if hashlib.sha256(signing.secret_key + msgbuf[:-6]).digest()[:6] != msgbuf[-6:]:
             return self._reject("bad signature", src_system, src_component)
-        tlow, thigh = struct.unpack("<IH", bytes(msgbuf[-12:-6]))
-        timestamp = tlow + (thigh << 32)
-        stream = (int(msgbuf[-13]), src_system, src_component)
-        if stream in signing.stream_timestamps:
-            if timestamp <= signing.stream_timestamps[stream]:
+        timestamp = int.from_bytes(msgbuf[-12:-6], "little")
+        stream = (msgbuf[-13], src_system, src_component)
+        streams = signing.stream_timestamps
+        last = streams.get(stream)
+        if last is not None:
+            if timestamp <= last:
                 return self._reject("old timestamp", src_system, src_component)
         elif timestamp + NEW_STREAM_MAX_AGE_TICKS < signing.timestamp:
             return self._reject("unknown link", src_system, src_component)
-        signing.stream_timestamps[stream] = timestamp
-        signing.timestamp = max(signing.timestamp, timestamp)
+        streams[stream] = timestamp
+        if timestamp > signing.timestamp:
+            signing.timestamp = timestamp
         self._failed_check = False
         return True
 
@@ -157,6 +162,7 @@ class SigningGuard:
 
     def _reject(self, reason: str, src_system: int | None, src_component: int | None) -> bool:
         self.rejected[reason] += 1
+        self.rejected_total += 1
         if self.rejected[reason] == 1:
             who = "" if src_system is None else f" from {src_system}/{src_component}"
             self.on_first(f"signing: rejecting frames: {reason}{who} (counted; reported once per reason)")
@@ -164,7 +170,7 @@ class SigningGuard:
 
     def summary(self) -> str | None:
         """``signing: rejected N (unsigned a, bad signature b, ...)`` or None if none was rejected."""
-        total = sum(self.rejected.values())
+        total = self.rejected_total
         if not total:
             return None
         return f"signing: rejected {total} frame(s) (" + ", ".join(f"{r} {n}" for r, n in self.rejected.items()) + ")"
@@ -181,15 +187,22 @@ class SigningGuard:
             raise SigningKeyError(f"signing state {self.state_path}: unreadable ({exc}); "
                                   "remove it to start the timestamps afresh") from None
 
-    def maybe_save(self, now_s: float, period_s: float = 10.0) -> None:
+    def tick(self, now_s: float) -> None:
+        """What an endpoint does on each receive: maybe_save, maybe_report (one comparison each, when not due)."""
+        if now_s >= self._next_save_s:
+            self.maybe_save(now_s)
+        if self.rejected_total != self._reported_total:
+            self.maybe_report(now_s)
+
+    def maybe_save(self, now_s: float, period_s: float = SAVE_PERIOD_S) -> None:
         """save_state at most every ``period_s`` (as ArduPilot stores its signing timestamp)."""
         if now_s >= self._next_save_s:
             self._next_save_s = now_s + period_s
             self.save_state()
 
-    def maybe_report(self, now_s: float, period_s: float = 10.0) -> None:
+    def maybe_report(self, now_s: float, period_s: float = REPORT_PERIOD_S) -> None:
         """A short summary through ``report`` (a STATUSTEXT) when more were rejected, at most every ``period_s``."""
-        total = sum(self.rejected.values())
+        total = self.rejected_total
         if self.report is None or total == self._reported_total or now_s < self._next_report_s:
             return
         self._next_report_s = now_s + period_s
