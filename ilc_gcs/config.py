@@ -37,6 +37,8 @@ keys, wrong types and bad values are errors that name the file, section and key:
     capped_tilt_keeps_direction = true  # the tilt bound shortens (u_x, u_y) along its direction, not per axis
     noisy_schedule_s_max = 2.0  # cap of the SPD factor s(k) while measurement noise is seen
     velocity_noise_schedule_s_max = 0.5  # its cap while velocity noise is seen
+    velocity_noise_rate_position_gain_1_s = 3.0  # while velocity noise is seen, du_x, du_y's error is
+                              # dX_d - dX + this x (X_d - X) (1/s; 0: off)
     tilt_rate_acceleration = "auto"  # du_x, du_y's acceleration: measured (differenced velocity), model
                               # (thrust along the measured attitude), auto (model once velocity is noisy)
     heading_gain = 0.0        # yaw feed-forward learned from the ground station (0 = off; take-off, landing: 6)
@@ -166,7 +168,8 @@ SCHEMA: dict[str, dict[str, str]] = {
                 "capped_schedule_s_max": NUM, "capped_keep_best": BOOL,
                 "capped_tilt_keeps_direction": BOOL,
                 "max_tilt_rate_step_rad_s": NUM, "slewed_schedule_s_max": NUM,
-                "noisy_schedule_s_max": NUM, "velocity_noise_schedule_s_max": NUM, "tilt_rate_acceleration": STR,
+                "noisy_schedule_s_max": NUM, "velocity_noise_schedule_s_max": NUM,
+                "velocity_noise_rate_position_gain_1_s": NUM, "tilt_rate_acceleration": STR,
                 "heading_gain": NUM, "heading_lead_samples": INT,
                 "heading_max_offset_rad": NUM, "phase_margin_deg": NUM, "kp_over_kd_xy": NUM,
                 "feedback_learning": NUM, "learning_kp_xyz": VEC3, "learning_kd_xyz": VEC3,

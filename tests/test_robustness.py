@@ -2,8 +2,8 @@
 on unless said otherwise. The true error comes from the plant's sim-only ground truth (DEBUG_VECT
 TRUTH_NED), never from the noisy measurement.
 
-CI budget (measured 4 min 30 s for this file, 14 passed, 3 xfailed, on the shared 2-core machine under load,
-five engineers running tests): the noise claim over 50 iterations on the take-off, over 12 iterations (the "by
+CI budget (measured 4 min 30 s for this file, 14 passed, 3 xfailed; session 6: 15 passed, 2 xfailed; on the shared
+2-core machine under load, five engineers running tests): the noise claim over 50 iterations on the take-off, over 12 iterations (the "by
 iteration 10" part) on the other four missions; the random disturbance over 30 iterations on
 take-off, landing, xy and xy_long (the translations add about 50 s; the heading xfail became the
 heading test, 12 s less). Everything over all missions and 50 iterations: scripts/bench_robustness.py.
@@ -74,7 +74,7 @@ def test_noise_other_missions_true_error_below_5_mm_by_iteration_10(tmp_path: Pa
 @pytest.fixture(scope="module")
 def velocity_noise_xy(tmp_path_factory: pytest.TempPathFactory) -> list[dict]:
     """xy with 1 cm/s of velocity noise on top of 5 mm, 0.2 deg: one flight of 20 iterations for both tests
-    (12 passed by chance: iterations 10-12 at 4.1-4.6 mm, 14 at 8.7 mm)."""
+    (12 iterations once passed by chance: iterations 10-12 at 4.1-4.6 mm, 14 at 8.7 mm)."""
     its, _ = fly(tmp_path_factory.mktemp("velnoise"), [*EQ52, *NOISE, "--noise-vel-m-s", "0.01"], "xy", 20)
     return its
 
@@ -83,7 +83,8 @@ def test_velocity_noise_keeps_control_and_the_rotors_free(velocity_noise_xy: lis
     """Before (session 3): the du_x, du_y channels differenced the noisy velocity into an acceleration and the
     rotors saturated 66-75 % of each iteration, xy at 1.3-4.4 m. With the model's acceleration once the
     velocity is noisy (quad_learner, tilt_rate_acceleration "auto") and the rate slew: measured 0.12 m, 9.4 mm,
-    then 3.8-8.7 mm, the rotors never saturated."""
+    then 3.8-8.7 mm, the rotors never saturated; session 6, with the rate channels' position term: 64, 10.7,
+    then 2.4-4.4 mm, never saturated."""
     its = velocity_noise_xy
     assert len(its) == 20 and not any(it["aborted"] for it in its)
     e = true_errors(its)
@@ -92,14 +93,11 @@ def test_velocity_noise_keeps_control_and_the_rotors_free(velocity_noise_xy: lis
     assert max(it["saturated_fraction"] for it in its) < 0.03, [it["saturated_fraction"] for it in its]
 
 
-@pytest.mark.xfail(strict=True, reason="measured (session 4): with the model's acceleration in du_x, du_y and the rate"
-                   " slew the true error levels off at 3.8-8.7 mm (iterations 10-20: 4.4, 4.1, 4.6, 3.9, 8.7, 5.5, 3.9,"
-                   " 3.8, 5.4, 6.1, 5.6 mm); in process over two noise seeds 2.4-7.4 mm to iteration 20. With the table"
-                   " frozen after iteration 8 the same level: the floor is the online feedback's answer to the"
-                   " filtered velocity's error, not the learning. Tried in process, none below 5 mm: s(k) cap 0.25 /"
-                   " 0.35 / 0.5 / 1, Q-filter 5 Hz, accel_noise 0.2, min_learning_gain 0.05, fixed learning gain 0.3"
-                   " / 0.5, x-y gains 1 / 1.5, attitude from a gyro complementary filter (docs/gcs_gains.md)")
 def test_noise_with_velocity_noise(velocity_noise_xy: list[dict]) -> None:
+    """Below 5 mm by iteration 10 (issue 10). Session 6: with a position term in the du_x, du_y errors while
+    velocity noise is seen ([learner] velocity_noise_rate_position_gain_1_s = 3): 64, 10.7, 4.4 mm, then
+    2.4-4.1 mm over iterations 10-20 (was 3.8-8.7 mm: the rate channels held the velocity, not the position,
+    and the position walked off over an iteration; frozen tables gave the same, so not the learning)."""
     assert max(true_errors(velocity_noise_xy)[9:]) < 5e-3
 
 

@@ -103,6 +103,11 @@ class LearnerConfig:
     ``noisy_schedule_s_max``: the online feedback answers the filtered velocity's error every
     iteration, and ILC cannot learn what does not repeat; measured on xy with 1 cm/s: s = 1 levels off at
     1-2 cm true error, s = 0.5 at 3-9 mm).
+    ``velocity_noise_rate_position_gain_1_s`` (1/s): while velocity noise is seen, the du_x, du_y errors are
+    dX_d - dX + c (X_d - X) instead of dX_d - dX. The attitude loop follows the rate command far more than
+    the angle, so the position term of u_x, u_y barely holds the position, and the velocity estimate's slow
+    error (with the model's acceleration along a noisy attitude) walked it off by up to 9 mm over an
+    iteration (xy, 1 cm/s, 5 mm, 0.2 deg). 0 turns it off; without velocity noise it never acts.
 
     ``initial_feedforward``: iteration 1's table, ``"hover"`` (the thesis: u1 = g, the rest 0),
     ``"reference"`` (the reference's own inputs by differential flatness) or ``"horizontal"`` (those
@@ -145,6 +150,7 @@ class LearnerConfig:
     noisy_schedule_s_max: float = 2.0
     tilt_rate_acceleration: str = "auto"
     velocity_noise_schedule_s_max: float = 0.5
+    velocity_noise_rate_position_gain_1_s: float = 3.0
     estimation: EstimatorSettings = field(default_factory=EstimatorSettings)
     iteration: IterationSettings = field(default_factory=IterationSettings)
     heading: HeadingSettings = field(default_factory=HeadingSettings)
@@ -177,6 +183,10 @@ class LearnerConfig:
                 raise ValueError(f"{name} must be finite and > 0, got {v}")
         if not (math.isfinite(self.capped_tilt_gain_1_s) and self.capped_tilt_gain_1_s >= 0):
             raise ValueError(f"capped_tilt_gain_1_s must be finite and >= 0, got {self.capped_tilt_gain_1_s}")
+        if not (math.isfinite(self.velocity_noise_rate_position_gain_1_s)
+                and self.velocity_noise_rate_position_gain_1_s >= 0):
+            raise ValueError("velocity_noise_rate_position_gain_1_s must be finite and >= 0, got "
+                             f"{self.velocity_noise_rate_position_gain_1_s}")
         for name in ("max_tilt_rate_rad_s", "max_tilt_rate_step_rad_s", "slewed_schedule_s_max", "noisy_schedule_s_max",
                      "velocity_noise_schedule_s_max"):
             v = getattr(self, name)

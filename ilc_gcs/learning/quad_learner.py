@@ -205,6 +205,8 @@ class QuadLearner:
         # position is never differenced twice), with velocity noise the model's (never a differenced velocity)
         e_acc = self._tilt.acceleration_error(e_vel, d.vel_m_s[i], d.vel_m_s[max(i - 1, 0)], self.model_acceleration)
         e = np.array([e_pos[2], e_pos[0], e_pos[1], e_vel[0], e_vel[1]])
+        if self._estimator.velocity_noisy:      # the rate channels hold the position too (LearnerConfig)
+            e[3:5] += self.config.velocity_noise_rate_position_gain_1_s * e_pos[0:2]
         de = np.array([e_vel[2], e_vel[0], e_vel[1], e_acc[0], e_acc[1]])
         u = self._law.propose(i, e, de)
         u[3:5] = self._tilt.slew(u[3:5], self.config.max_tilt_rate_step_rad_s)
