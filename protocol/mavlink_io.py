@@ -23,8 +23,10 @@ process-wide environment switch or on import order.
 - Read later: :meth:`Endpoint.defer` names ids that are read once in a while, not at every step (a
   report's rotor outputs and ground truth): their packets (from the bound peer) are kept whole and
   decoded when :meth:`Endpoint.take_deferred` asks, warm and in a row, or when MAX_DEFERRED are kept
-  (then :meth:`Endpoint.receive` returns them, first). Not on a signed link: a signature checked late
-  would find its stream's timestamp already moved past it (a replay, for the check).
+  (then :meth:`Endpoint.receive` returns them, first). On a signed link each kept packet carries its
+  stream's timestamp as it came, and its signature is checked when it is decoded, against that
+  (protocol.signing.SigningGuard.check_late): a checked-late frame is not taken for a replay of itself,
+  and a replayed copy still is.
 - Signing: protocol.signing.SigningGuard sets it up with mavutil's ``setup_signing`` and checks
   every signed frame through :meth:`Parser.check_signature`.
 - tlog: :class:`TlogWriter`, both directions, in mavutil's record format (big-endian Unix time in
@@ -195,10 +197,12 @@ class Endpoint:
         if signing is not None:
             signing.install(self.conn, link_id)
         self._rx = self._parser()
+        self._rx_late = self._late_parser()
         self._accept: frozenset[int] | None = None
         self.unread = 0                         # packets dropped by msgid, unread (accept_only)
         self._defer: frozenset[int] | None = None
-        self._deferred: list[bytearray] = []
+        self._deferred: list[tuple[bytearray, int]] = []     # (packet, its stream's timestamp as it came)
+        self._late_floor = -1                                 # the floor of the packet take_deferred decodes
         self._datagram_fds = [self.conn.port.fileno()] if self.datagrams else None   # never changes
         if isinstance(self.conn, mavutil.mavtcpin):
             self.binding = PeerBinding(conn_str, peer.kind, peer.hold_s, peer.is_peer_heartbeat, log)
@@ -219,6 +223,14 @@ class Endpoint:
             rx.signature_check = self.signing.check_signature
         return rx
 
+    def _late_parser(self) -> Parser:
+        """The parser of take_deferred: on a signed link its check is SigningGuard.check_late."""
+        rx = self._parser()
+        guard = self.signing
+        if guard is not None:
+            rx.signature_check = lambda mav, buf, src, comp: guard.check_late(mav, buf, src, comp, self._late_floor)
+        return rx
+
     def accept_only(self, msg_ids: frozenset[int] | None) -> None:
         """Decode only packets of these message ids (and HEARTBEAT, which binds the link); None: all.
         Ignored while a tlog records (it keeps every packet). Datagram links only: a stream's bytes go
@@ -230,18 +242,21 @@ class Endpoint:
 
     def defer(self, msg_ids: frozenset[int]) -> bool:
         """Keep packets of these ids undecoded until take_deferred (see the module docstring); returns
-        whether it is on: not with signing, a tlog, or on a stream link."""
-        on = bool(msg_ids) and self.signing is None and self.tlog is None and self.datagrams
+        whether it is on: not with a tlog, or on a stream link."""
+        on = bool(msg_ids) and self.tlog is None and self.datagrams
         self._defer = frozenset(msg_ids) if on else None
         return on
 
     def take_deferred(self) -> list[Any]:
-        """The packets kept by defer, decoded in the order they came (one that fails its CRC is skipped)."""
+        """The packets kept by defer, decoded in the order they came (one that fails its CRC, or its
+        signature checked late, is skipped)."""
         packets, self._deferred = self._deferred, []
+        rx = self._rx_late
         out = []
-        for packet in packets:
+        for packet, floor in packets:
+            self._late_floor = floor
             try:
-                out.append(self._rx.decode(packet))
+                out.append(rx.decode(packet))
             except MAVError:
                 continue
         return out
@@ -341,7 +356,9 @@ class Endpoint:
                     self.unread += 1
                     continue
                 if defer is not None and msg_id in defer:
-                    self._deferred.append(packet)
+                    guard = self.signing
+                    signed = guard is not None and packet[0] == MARKER_V2 and packet[2] & IFLAG_SIGNED
+                    self._deferred.append((packet, guard.stream_floor(rx, packet) if signed else -1))
                     continue
             try:
                 msgs.append(rx.decode(packet))

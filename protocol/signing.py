@@ -105,6 +105,7 @@ class SigningGuard:
         self.rejected_total = 0                              # sum(rejected.values()), kept as frames are rejected
         self.accepted_unsigned = 0
         self._failed_check = False
+        self._late_last: dict[tuple[int, int, int], int] = {}     # check_late: the last accepted per stream
         self._mavs: list[Any] = []
         self._next_save_s = 0.0
         self.report: Callable[[str], None] | None = None     # a STATUSTEXT sender for the periodic summary
@@ -123,28 +124,50 @@ class SigningGuard:
         self._mavs.append(conn.mav)
 
     # ----- receiving -----
-    def check_signature(self, mav: Any, msgbuf: bytearray, src_system: int, src_component: int) -> bool:
+    def check_signature(self, mav: Any, msgbuf: bytearray, src_system: int, src_component: int,
+                        late_floor: int | None = None) -> bool:
         """The hash first, then the timestamp; a stream's timestamp moves only on a good frame. The
         signature block is the last 13 bytes: link id, 48-bit little-endian timestamp, 6 bytes of
-        SHA-256(key + the frame up to them); read in place (no copies: it runs on every signed frame)."""
+        SHA-256(key + the frame up to them); read in place (no copies: it runs on every signed frame).
+        ``late_floor``: the frame was kept since it came (:meth:`check_late`)."""
         signing = mav.signing
         self._failed_check = True
         if hashlib.sha256(signing.secret_key + msgbuf[:-6]).digest()[:6] != msgbuf[-6:]:
             return self._reject("bad signature", src_system, src_component)
         timestamp = int.from_bytes(msgbuf[-12:-6], "little")
         stream = (msgbuf[-13], src_system, src_component)
-        streams = signing.stream_timestamps
-        last = streams.get(stream)
-        if last is not None:
-            if timestamp <= last:
-                return self._reject("old timestamp", src_system, src_component)
-        elif timestamp + NEW_STREAM_MAX_AGE_TICKS < signing.timestamp:
+        if late_floor is None:
+            last = signing.stream_timestamps.get(stream)
+            new = last is None
+        else:
+            last, new = max(late_floor, self._late_last.get(stream, -1)), late_floor < 0
+        if last is not None and timestamp <= last:
+            return self._reject("old timestamp", src_system, src_component)
+        if new and timestamp + NEW_STREAM_MAX_AGE_TICKS < signing.timestamp:
             return self._reject("unknown link", src_system, src_component)
-        streams[stream] = timestamp
-        if timestamp > signing.timestamp:
-            signing.timestamp = timestamp
+        if late_floor is None:
+            signing.stream_timestamps[stream] = timestamp
+            if timestamp > signing.timestamp:
+                signing.timestamp = timestamp
+        else:
+            self._late_last[stream] = timestamp
         self._failed_check = False
         return True
+
+    def stream_floor(self, mav: Any, packet: bytearray) -> int:
+        """A signed MAVLink 2 packet kept to be checked later (protocol.mavlink_io.Endpoint.defer): its
+        stream's last accepted timestamp as it arrives (-1: a new stream), for :meth:`check_late`."""
+        last = mav.signing.stream_timestamps.get((packet[-13], packet[5], packet[6]))
+        return -1 if last is None else int(last)
+
+    def check_late(self, mav: Any, msgbuf: bytearray, src_system: int, src_component: int, floor: int) -> bool:
+        """The check of a frame kept since it arrived, when its stream has moved on past it: the hash
+        first; then its timestamp must be newer than its stream's was when it came (``floor``, from
+        :meth:`stream_floor`) and than the last frame accepted late on that stream (late frames are
+        checked in the order they came). A replayed copy repeats a timestamp (refused as old), a frame
+        replayed after its stream moved on arrives with a newer floor (refused as old). A late frame never
+        moves its stream's timestamp (the frames checked at once do)."""
+        return self.check_signature(mav, msgbuf, src_system, src_component, floor)
 
     def allow_unsigned(self, _mav: Any, msg_id: int) -> bool:
         """pymavlink's callback: after a failed check (never accepted), or for an unsigned frame."""

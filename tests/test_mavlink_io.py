@@ -178,7 +178,7 @@ def test_a_packet_dropped_unread_is_not_signature_checked_a_used_one_is() -> Non
         tx.close()
 
 
-def test_deferred_packets_are_decoded_when_asked_in_order_and_not_on_a_signed_link() -> None:
+def test_deferred_packets_are_decoded_when_asked_in_order() -> None:
     rx, tx = _endpoint_pair()
     try:
         assert rx.defer(frozenset({mavlink.MAVLINK_MSG_ID_DEBUG_VECT}))
@@ -194,9 +194,59 @@ def test_deferred_packets_are_decoded_when_asked_in_order_and_not_on_a_signed_li
     finally:
         rx.close()
         tx.close()
-    signed, tx = _endpoint_pair(SigningGuard(b"k" * 32, False, lambda _: None))
+
+
+def test_deferred_packets_on_a_signed_link_are_checked_late_and_a_replay_is_still_refused() -> None:
+    """Required signing, DEBUG_VECT kept to be read later while the ATTITUDEs after each are checked at
+    once (their stream's timestamp moves past it): the three genuine DEBUG_VECTs are accepted when
+    taken, in order; a copy replayed at once (the same timestamp), a copy replayed after its stream moved
+    on, one read at once before deferring and replayed, and one forged with another key are refused and
+    counted; none moves the stream."""
+    guard = SigningGuard(b"k" * 32, True, lambda _: None)
+    rx, tx = _endpoint_pair(guard)
     try:
-        assert not signed.defer(frozenset({mavlink.MAVLINK_MSG_ID_DEBUG_VECT}))   # a late check would see a replay
+        good = tx.mav
+        good.signing.secret_key, good.signing.sign_outgoing, good.signing.timestamp = b"k" * 32, True, now_ticks()
+        forger = mavlink.MAVLink(None, srcSystem=2, srcComponent=1)
+        forger.signing.secret_key, forger.signing.sign_outgoing, forger.signing.timestamp = b"w" * 32, True, now_ticks()
+        sock, dest = tx.conn.port, ("127.0.0.1", rx.conn.port.getsockname()[1])
+
+        def packed(msg: object, mav: object = good) -> bytes:
+            return bytes(msg.pack(mav))  # type: ignore[attr-defined]
+
+        def attitude(k: int) -> bytes:
+            return packed(mavlink.MAVLink_attitude_message(k, 0.1, 0, 0, 0, 0, 0))
+
+        def truth(k: int) -> bytes:
+            return packed(mavlink.MAVLink_debug_vect_message(b"TRUTH_NED", k, 1.0, 2.0, 3.0))
+
+        sock.sendto(packed(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3)), dest)
+        assert [m.get_type() for m in _receive_all(rx, 1)] == ["HEARTBEAT"]     # type: ignore[attr-defined]
+        before = truth(9)                          # read at once (not deferred yet): checked, moves its stream
+        sock.sendto(before, dest)
+        assert [m.get_type() for m in _receive_all(rx, 1)] == ["DEBUG_VECT"]    # type: ignore[attr-defined]
+        assert rx.defer(frozenset({mavlink.MAVLINK_MSG_ID_DEBUG_VECT}))
+        sock.sendto(before, dest)                  # replayed, kept: refused by its stream's timestamp as it came
+        first = attitude(0)
+        truth0 = truth(0)                                                       # packed in the order sent
+        sock.sendto(first + truth0, dest)
+        sock.sendto(truth0, dest)                                               # replayed at once
+        sock.sendto(attitude(1), dest)
+        sock.sendto(truth(1) + truth0, dest)                                    # replayed after its stream moved on
+        sock.sendto(packed(mavlink.MAVLink_debug_vect_message(b"TRUTH_NED", 7, 0.0, 0.0, 0.0), forger), dest)
+        last = attitude(2)
+        truth2 = truth(2)
+        sock.sendto(last + truth2, dest)
+        got = _receive_all(rx, 3)
+        assert [m.get_type() for m in got] == ["ATTITUDE"] * 3                  # type: ignore[attr-defined]
+        stream_ts = dict(rx.mav.signing.stream_timestamps)
+        later = rx.take_deferred()
+        assert [(m.get_type(), m.time_usec) for m in later] == [("DEBUG_VECT", k) for k in range(3)]
+        assert guard.rejected["old timestamp"] == 3 and guard.rejected["bad signature"] == 1
+        assert dict(rx.mav.signing.stream_timestamps) == stream_ts
+        sock.sendto(attitude(3) + truth2, dest)                                 # replayed in a later batch
+        assert [m.get_type() for m in _receive_all(rx, 1)] == ["ATTITUDE"]      # type: ignore[attr-defined]
+        assert rx.take_deferred() == [] and guard.rejected["old timestamp"] == 4
     finally:
-        signed.close()
+        rx.close()
         tx.close()

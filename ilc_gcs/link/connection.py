@@ -169,8 +169,8 @@ class VehicleLink(Commands, Requests):
 
     def read_later(self, msg_ids: frozenset[int]) -> bool:
         """Messages that only a listener reads, once in a while (a report's, per iteration): kept undecoded on
-        arrival and dispatched by :meth:`flush_deferred` (protocol.mavlink_io.Endpoint.defer: not on a signed
-        link); returns whether it is on."""
+        arrival and dispatched by :meth:`flush_deferred` (protocol.mavlink_io.Endpoint.defer; on a signed link
+        their signatures are checked then, against their stream's timestamp as they came); returns whether it is on."""
         return self.io.defer(msg_ids)
 
     def flush_deferred(self) -> None:

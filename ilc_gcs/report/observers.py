@@ -11,8 +11,8 @@
 
 Both listen on :attr:`ilc_gcs.link.VehicleLink.listeners` and are indexed by the vehicle's own
 stamps, so they match sample n of an iteration (stamp t0 + n T) exactly in lockstep. They read once
-per iteration, so their messages are decoded then, not at every step (VehicleLink.read_later: on an
-unsigned link; the annotation flushes them first).
+per iteration, so their messages are decoded then, not at every step (VehicleLink.read_later, signed
+or not; the annotation flushes them first).
 """
 from __future__ import annotations
 
