@@ -54,6 +54,7 @@ MARKER_V1, MARKER_V2 = mavlink.PROTOCOL_MARKER_V1, mavlink.PROTOCOL_MARKER_V2
 IFLAG_SIGNED = mavlink.MAVLINK_IFLAG_SIGNED
 MAX_DATAGRAM_BYTES = 1200      # below a typical 1500-byte MTU with headroom
 MAX_READS = 64                 # datagrams (or stream chunks) read per receive call at most
+MAX_EMPTY_READS = 256          # reads per receive call that hand nothing over (deferred, dropped) read past at most
 MAX_DEFERRED = 20_000          # packets kept undecoded (Endpoint.defer) before receive decodes them anyway
 
 MavMessage = Any   # a decoded pymavlink message: pymavlink ships no type stubs
@@ -282,7 +283,9 @@ class Endpoint:
 
     def receive(self, timeout_s: float = 0.0, max_reads: int = MAX_READS) -> list[Any]:
         """The messages of up to ``max_reads`` datagrams (or stream reads), waiting up to ``timeout_s``
-        for the first; bad bytes and rejected frames are skipped, other senders dropped unparsed.
+        for the first; bad bytes and rejected frames are skipped, other senders dropped unparsed. A read
+        that hands nothing over (all its packets deferred or dropped unread, another sender's) does not
+        count: it is read past, up to MAX_EMPTY_READS of them, so that [] means nothing (more) is waiting.
         OSError from the socket propagates (a refused port, ICMP, reads as nothing)."""
         if self.signing is not None:
             now = time.monotonic()
@@ -291,16 +294,29 @@ class Endpoint:
         if timeout_s > 0 and not wait_readable(self._datagram_fds or self.fds(), timeout_s):
             return []
         out: list[Any] = self.take_deferred() if len(self._deferred) >= MAX_DEFERRED else []
-        for _ in range(max_reads):
+        reads, empty_left = 0, MAX_EMPTY_READS
+        while reads < max_reads:
             msgs = self._read_datagram() if self.datagrams else self._read_stream()
             if msgs is None:
                 break
+            kept = 0
             for m in msgs:
                 if m.get_type() == "BAD_DATA":
                     continue
                 if self.tlog is not None:
                     self.tlog.record(m)
                 out.append(m)
+                kept += 1
+            if kept == 0 and empty_left > 0:
+                # nothing to hand over from this read (its packets kept for later, dropped unread, or from
+                # another sender): not the read asked for, read on. Returning nothing here read as "nothing
+                # waiting" to a caller draining the link (vehicles/clocked.py), which then stopped at the first
+                # datagram of deferred rotor outputs: a backlog of seconds stayed in the socket unseen, and the
+                # ground station flew ArduCopter at x5 on states 0.6 s old while it measured 20 ms behind
+                # (thrust 0 for 1.6 s, into the ground at 8.7 m/s; docs/real_autopilots.md)
+                empty_left -= 1
+                continue
+            reads += 1
         return out
 
     def _read_datagram(self) -> Sequence[Any] | None:

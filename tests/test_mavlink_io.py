@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import random
 import struct
+import time
 from pathlib import Path
 
 from protocol.mavlink_io import (
@@ -16,6 +17,7 @@ from protocol.mavlink_io import (
     datagram_packets,
     mavlink,
     packet_msgid,
+    wait_readable,
 )
 from protocol.signing import SigningGuard, now_ticks
 
@@ -199,4 +201,35 @@ def test_deferred_packets_are_decoded_when_asked_in_order_and_not_on_a_signed_li
         assert not signed.defer(frozenset({mavlink.MAVLINK_MSG_ID_DEBUG_VECT}))   # a late check would see a replay
     finally:
         signed.close()
+        tx.close()
+
+
+def test_a_read_of_only_deferred_or_unread_packets_is_read_past_so_empty_means_nothing_waits() -> None:
+    """A datagram whose packets are all kept for later (defer) or dropped unread (accept_only) hands nothing over:
+    receive(0, max_reads=1) reads on to the next one instead of returning [] as if the socket were empty. A link
+    drained until [] (vehicles/clocked.py) stopped at the first datagram of deferred rotor outputs before: ArduCopter
+    sends them alone at 100 Hz, so a backlog of seconds stayed unread and unseen (docs/real_autopilots.md)."""
+    rx, tx = _endpoint_pair()
+    try:
+        rx.accept_only(frozenset({mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW}))
+        assert rx.defer(frozenset({mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW}))
+        tx.send(mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3))        # binds the link
+        assert [m.get_type() for m in _receive_all(rx, 1)] == ["HEARTBEAT"]  # type: ignore[attr-defined]
+        for k in range(5):          # one datagram each: rotor outputs (deferred), a text (unread), an attitude
+            tx.send(mavlink.MAVLink_servo_output_raw_message(k, 0, *([1500] * 8)))
+            tx.send(mavlink.MAVLink_statustext_message(4, b"not read", 0, 0))
+            tx.send(mavlink.MAVLink_attitude_message(k, 0.1, 0, 0, 0, 0, 0))
+        assert wait_readable(rx.fds(), 2.0)
+        time.sleep(0.2)             # all 15 datagrams in rx's socket (loopback), none read yet
+        got: list[object] = []
+        for _ in range(50):         # drained as clocked.py drains: one read at a time until [] (bounded)
+            batch = rx.receive(0.0, max_reads=1)
+            if not batch:
+                break
+            got += batch
+        assert [(m.get_type(), m.time_boot_ms) for m in got] == [("ATTITUDE", k) for k in range(5)]  # type: ignore
+        assert [m.time_usec for m in rx.take_deferred()] == list(range(5))
+        assert rx.unread == 5
+    finally:
+        rx.close()
         tx.close()
