@@ -86,6 +86,8 @@ keys, wrong types and bad values are errors that name the file, section and key:
     land = true               # land at the end / after an abort (false: hand over to a hold mode)
     abort_hover_s = 1.0
     max_behind_s = 0.2        # an iteration with a setpoint this far behind the vehicle's clock is flown again (s)
+    max_mean_behind_s = 0.2   # ... or whose setpoints were this far behind on average over 0.5 s (s; ardupilot: its
+                              # z loop's latency budget, printed; a latency held that long eats the z loop's margin)
     max_stall_s = 0.5         # ... or with a step that waited this long (wall s) for the vehicle's state (a stall)
     max_reflights = 3         # ... at most this many times in a row, then the run aborts
     vehicle_setpoint_timeout_s = 0.2   # the vehicle levels and holds height itself after this long without a
@@ -177,7 +179,8 @@ SCHEMA: dict[str, dict[str, str]] = {
     "link": {"connect": STR, "vehicle": STR, "target_system": INT, "heartbeat_timeout_s": NUM, "loss_timeout_s": NUM,
              "request_timeout_s": NUM, "request_tries": INT},
     "safety": {"max_position_error_m": NUM, "land": BOOL, "abort_hover_s": NUM, "max_tilt_deg": NUM,
-               "min_height_m": NUM, "max_behind_s": NUM, "max_stall_s": NUM, "max_reflights": INT,
+               "min_height_m": NUM, "max_behind_s": NUM, "max_mean_behind_s": NUM,
+               "max_stall_s": NUM, "max_reflights": INT,
                "vehicle_setpoint_timeout_s": NUM},
     "settle": {"position_tol_m": NUM, "speed_tol_m_s": NUM, "tilt_deg": NUM, "hold_s": NUM, "timeout_s": NUM,
                "k_sigma": NUM, "rest_s": NUM,

@@ -159,6 +159,7 @@ def fly(args: argparse.Namespace, initial_memory: IterationMemory | None = None,
                                cfg.get("safety", "max_behind_s", d.max_behind_s),
                                cfg.get("safety", "max_reflights", d.max_reflights),
                                cfg.get("safety", "max_stall_s", d.max_stall_s),
+                               max_mean_behind_s=cfg.get("safety", "max_mean_behind_s", d.max_mean_behind_s),
                                vehicle_setpoint_timeout_s=cfg.get("safety", "vehicle_setpoint_timeout_s",
                                                                   d.vehicle_setpoint_timeout_s))
         vehicle = _pick(args.vehicle, cfg, "link", "vehicle", "auto")
@@ -215,7 +216,6 @@ def _fly_connected(args: argparse.Namespace, plan: FlyPlan, memory: FlyMemory | 
             if isinstance(profile, ArduPilotProfile):
                 profile.setpoint_timeout_s = safety.vehicle_setpoint_timeout_s
             profile.prepare(link, rate)
-            safety = profile_safety(safety, cfg, profile.name, lambda s: print(s, flush=True))
             print(f"vehicle profile {profile.name}{' (lockstep)' if profile.lockstep else ''}, hover thrust "
                   f"{profile.thrust.hover_thrust_norm:.4f}, control rate {rate:g} Hz", flush=True)
             base_lcfg = _learner_config(args, cfg, profile.thrust.max_specific_thrust_m_s2)
@@ -225,6 +225,7 @@ def _fly_connected(args: argparse.Namespace, plan: FlyPlan, memory: FlyMemory | 
             response = default_response(profile.name)
             if response is not None:
                 lcfg, tuned = tune(base_lcfg, cfg, response, lambda s: print(s, flush=True), profile.name)
+            safety = profile_safety(safety, cfg, profile.name, lambda s: print(s, flush=True), lcfg)
             user_sink = on_iteration
 
             def build(lcfg_: LearnerConfig) -> tuple[QuadLearner, IterationSink | None]:
@@ -276,6 +277,8 @@ def _fly_connected(args: argparse.Namespace, plan: FlyPlan, memory: FlyMemory | 
               "sent on the newest telemetry, not on its stamp)")
         print(f"iterations flown again (a setpoint more than {safety.max_behind_s * 1e3:.0f} ms behind the vehicle's "
               f"clock): {result.reflights}")
+        print(f"  of them for a latency held (setpoints more than {safety.max_mean_behind_s * 1e3:.0f} ms behind on "
+              f"average over 0.5 s): {result.latency_reflights}")
         print(f"iterations flown again (the vehicle's telemetry stalled for more than {safety.max_stall_s:g} s): "
               f"{result.stall_reflights}")
         skips = runner.stepper.skips if isinstance(runner.stepper, VehicleClockStepper) else 0

@@ -42,7 +42,9 @@ def write_report(result: FlyResult, path: Path, mission: str, law: str, gains: d
             "wall_time_s": result.wall_time_s, "speed_ratio": result.speed_ratio,
             "abort_reason": result.abort_reason, "completed_iterations": len(result.outcomes),
             "late_setpoints": result.late_setpoints, "setpoints": result.setpoints, "reflights": result.reflights,
-            "stall_reflights": result.stall_reflights,
+            "stall_reflights": result.stall_reflights, "latency_reflights": result.latency_reflights,
+            "setpoint_latency_ms": [{"k": k, "max": mx, "worst_mean": mean, "learned": learned}
+                                    for k, mx, mean, learned in result.latencies_ms],
             **extra}
     RunReport(mission, law, gains, list(result.summaries), info).write_json(path)
 

@@ -63,13 +63,19 @@ class SafetyOptions:
     # thrust and rates (a 1.15 s stall at x5 left ArduCopter on thrust 0.17 into the ground at 5.7 m/s). As
     # max_behind_s: a stall that long stops the iteration too. 0 leaves the vehicle's own value.
     vehicle_setpoint_timeout_s: float = 0.2
+    # real time: an iteration is also flown again when its setpoints' latency averaged over 0.5 s (clocked.py
+    # LATENCY_WINDOW) exceeded this: a latency held that long, each setpoint under max_behind_s, eats the z loop's
+    # phase margin (tuning.py sets it for ArduCopter from the z gains, gains.z_delay_budget: 43 ms of vehicle time,
+    # 9 ms of the ground station's wall time at x5); the default never fires before max_behind_s
+    max_mean_behind_s: float = 0.2
 
     def __post_init__(self) -> None:
         self.limits()           # validates
         if not self.abort_hover_s >= 0:
             raise ValueError("abort_hover_s must be >= 0")
-        if not (self.max_behind_s > 0 and self.max_reflights >= 1 and self.max_stall_s > 0):
-            raise ValueError("max_behind_s and max_stall_s must be > 0 and max_reflights >= 1")
+        if not (self.max_behind_s > 0 and self.max_mean_behind_s > 0 and self.max_reflights >= 1
+                and self.max_stall_s > 0):
+            raise ValueError("max_behind_s, max_mean_behind_s and max_stall_s must be > 0 and max_reflights >= 1")
         lo, hi = GUID_TIMEOUT_RANGE_S
         if not (self.vehicle_setpoint_timeout_s == 0 or lo <= self.vehicle_setpoint_timeout_s <= hi):
             raise ValueError(f"vehicle_setpoint_timeout_s must be 0 (the vehicle's own) or within {lo:g}..{hi:g} s, "
@@ -99,6 +105,10 @@ class FlyResult:
     reflights: int = 0              # iterations flown again: setpoints too far behind the vehicle's clock
     stall_reflights: int = 0        # iterations flown again: the vehicle's clock or telemetry stalled
     setpoints: int = 0
+    latency_reflights: int = 0      # ... of those: the latency averaged over 0.5 s beyond max_mean_behind_s
+    # per iteration flown to its end or stopped for a re-flight: (k, the most a setpoint went out behind the vehicle's
+    # clock, the worst 0.5 s mean of that, ms; learned from or not)
+    latencies_ms: list[tuple[int, float, float, bool]] = field(default_factory=list)
 
     @property
     def speed_ratio(self) -> float:
@@ -164,6 +174,10 @@ class FlyRunner:
         if stepper.max_behind_ms > self.safety.max_behind_s * 1e3:
             return (f"a setpoint went out {stepper.max_behind_ms:.0f} ms behind the vehicle's clock (it flew that "
                     "long on the previous one)")
+        if stepper.max_mean_behind_ms > self.safety.max_mean_behind_s * 1e3:
+            return (f"its setpoints went out {stepper.max_mean_behind_ms:.0f} ms behind the vehicle's clock on average "
+                    f"over {stepper.latency_window * stepper.dt_ms / 1e3:g} s, beyond the z loop's latency budget "
+                    f"{self.safety.max_mean_behind_s * 1e3:.0f} ms (the ground station could not keep up)")
         if stepper.max_wait_s > self.safety.max_stall_s:
             return (f"the vehicle's telemetry stalled: no state stamped {stepper.max_wait_stamp_ms:.0f} ms for "
                     f"{stepper.max_wait_s:.2f} s of wall time (its clock or its link stopped; the iteration would "
@@ -204,7 +218,8 @@ class FlyRunner:
             if self._run_iteration(stepper, result):
                 return
         raise IterationAborted(f"{self.safety.max_reflights} flights in a row had setpoints more than "
-                               f"{self.safety.max_behind_s * 1e3:.0f} ms behind the vehicle's clock or its telemetry "
+                               f"{self.safety.max_behind_s * 1e3:.0f} ms behind the vehicle's clock (or "
+                               f"{self.safety.max_mean_behind_s * 1e3:.0f} ms on average) or its telemetry "
                                f"stalled for more than {self.safety.max_stall_s:g} s")
 
     def _run_iteration(self, stepper: Stepper, result: FlyResult) -> bool:
@@ -236,8 +251,12 @@ class FlyRunner:
         refly = self._refly_reason(stepper) if isinstance(stepper, VehicleClockStepper) else None
         if refly is not None:
             assert isinstance(stepper, VehicleClockStepper)
-            stalled = stepper.max_behind_ms <= self.safety.max_behind_s * 1e3
+            stalled = (stepper.max_behind_ms <= self.safety.max_behind_s * 1e3
+                       and stepper.max_mean_behind_ms <= self.safety.max_mean_behind_s * 1e3)
             learner.abort_iteration("stalled telemetry" if stalled else "stale setpoints")
+            result.latencies_ms.append((k, stepper.max_behind_ms, stepper.max_mean_behind_ms, False))
+            if not stalled and stepper.max_behind_ms <= self.safety.max_behind_s * 1e3:
+                result.latency_reflights += 1
             result.sim_time_s += float(learner.grid_t_s[-1]) + 1.0 / self.control_rate_hz
             if stalled:
                 result.stall_reflights += 1
@@ -246,6 +265,8 @@ class FlyRunner:
             self.print(f"  iteration {k} not learned from, flown again: {refly}")
             return False
         outcome = learner.end_iteration(time.perf_counter() - wall0)
+        if isinstance(stepper, VehicleClockStepper):
+            result.latencies_ms.append((k, stepper.max_behind_ms, stepper.max_mean_behind_ms, True))
         if self.annotate is not None:
             outcome = replace(outcome, summary=self.annotate(outcome.summary))
         result.summaries.append(outcome.summary)
@@ -259,7 +280,8 @@ class FlyRunner:
         self.print(outcome.summary.progress_line(self.label))
         if isinstance(stepper, VehicleClockStepper) and stepper.max_behind_ms > LAG_SAID_MS:
             self.print(f"  iteration {outcome.summary.k}: setpoints up to {stepper.max_behind_ms:.0f} ms behind the "
-                       "vehicle's clock")
+                       f"vehicle's clock ({stepper.max_mean_behind_ms:.0f} ms at worst on average over "
+                       f"{stepper.latency_window * stepper.dt_ms / 1e3:g} s)")
         if isinstance(stepper, VehicleClockStepper) and stepper.late_steps > late0:
             self.print(f"  iteration {outcome.summary.k}: {stepper.late_steps - late0} of {len(learner.grid_t_s)} "
                        "setpoints late (telemetry of their stamp not there in time: sent on the newest)")

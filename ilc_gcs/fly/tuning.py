@@ -15,7 +15,7 @@ from protocol.types import vec3
 
 from ..config import GcsConfig
 from ..learning.quad_learner import LearnerConfig, OuterGains
-from ..vehicles.gains import PROFILE_RESPONSES, ChosenGains, choose_gains
+from ..vehicles.gains import PROFILE_RESPONSES, ChosenGains, choose_gains, z_delay_budget
 from ..vehicles.identify import AttitudeResponse
 from .runner import SafetyOptions
 
@@ -45,6 +45,15 @@ PROFILE_INITIAL_FEEDFORWARD: dict[str, str] = {"px4": "horizontal"}
 # about 46 deg at 4.2 rad/s) loses 19 deg at 80 ms. Such an iteration is flown again instead (runner.py);
 # [safety] max_behind_s in the config wins.
 PROFILE_MAX_BEHIND_S: dict[str, float] = {"px4": 0.08}
+# Profiles whose iterations are also flown again when the setpoints' latency, averaged over 0.5 s (2.3 periods of
+# the z loop's 4.7 Hz crossover), exceeds what the z loop stands with Z_LATENCY_MARGIN_DEG of phase margin left
+# (gains.z_delay_budget; Kp_z 12, Kd_z 3: 43 ms of vehicle time, 9 ms of wall time at x5), each setpoint within
+# max_behind_s. A stop rule, not a design target: at 0 deg the loop stops damping. 20 deg (32 ms, over 0.25 s)
+# stopped iterations at load 7 that flew as well as the others (33-36 ms, 3-6 mm), and 3 re-flights in a row
+# ended the run; with 0 deg over 0.5 s, 3 take-offs x5 at load 7-10 had no such stop (docs/real_autopilots.md,
+# "A latency held"). [safety] max_mean_behind_s wins.
+PROFILE_Z_LATENCY_GUARD = frozenset({"ardupilot"})
+Z_LATENCY_MARGIN_DEG = 0.0
 
 
 def default_response(profile_name: str) -> AttitudeResponse | None:
@@ -90,9 +99,19 @@ def tune(lcfg: LearnerConfig, cfg: GcsConfig, response: AttitudeResponse,
 
 
 def profile_safety(safety: SafetyOptions, cfg: GcsConfig, profile_name: str,
-                   print_fn: Callable[[str], None] = print) -> SafetyOptions:
-    """``safety`` with the PROFILE_MAX_BEHIND_S default of ``profile_name``, unless the config file sets it."""
-    if profile_name not in PROFILE_MAX_BEHIND_S or cfg.has("safety", "max_behind_s"):
-        return safety
-    print_fn(f"safety: max_behind_s = {PROFILE_MAX_BEHIND_S[profile_name]:g} s (the {profile_name} profile's default)")
-    return replace(safety, max_behind_s=PROFILE_MAX_BEHIND_S[profile_name])
+                   print_fn: Callable[[str], None] = print, lcfg: LearnerConfig | None = None) -> SafetyOptions:
+    """``safety`` with the PROFILE_MAX_BEHIND_S default of ``profile_name`` and, for PROFILE_Z_LATENCY_GUARD, a
+    max_mean_behind_s from the z gains of ``lcfg`` (gains.z_delay_budget), unless the config file sets them."""
+    if profile_name in PROFILE_MAX_BEHIND_S and not cfg.has("safety", "max_behind_s"):
+        print_fn(f"safety: max_behind_s = {PROFILE_MAX_BEHIND_S[profile_name]:g} s (the {profile_name} profile's "
+                 "default)")
+        safety = replace(safety, max_behind_s=PROFILE_MAX_BEHIND_S[profile_name])
+    if profile_name in PROFILE_Z_LATENCY_GUARD and lcfg is not None and not cfg.has("safety", "max_mean_behind_s"):
+        budget = z_delay_budget(lcfg.gains.kp_xyz[2], lcfg.gains.kd_xyz[2], lcfg.dt_s, Z_LATENCY_MARGIN_DEG,
+                                lcfg.gravity_m_s2)
+        if budget.delay_s > 0:
+            print_fn(f"safety: max_mean_behind_s = {budget.delay_s:.3f} s (setpoint latency averaged over 0.5 s; "
+                     f"the z loop's budget, Kp_z {lcfg.gains.kp_xyz[2]:g}, Kd_z {lcfg.gains.kd_xyz[2]:g}: "
+                     f"{budget.describe()})")
+            safety = replace(safety, max_mean_behind_s=min(budget.delay_s, safety.max_behind_s))
+    return safety

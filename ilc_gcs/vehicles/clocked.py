@@ -35,13 +35,15 @@ from ..link.state import StateAssembler
 
 HISTORY = 128           # messages kept per type (1.28 s at 100 Hz)
 DRAIN_MAX = 400
+LATENCY_WINDOW = 50     # steps (0.5 s at 100 Hz) over which the setpoints' latency is averaged (max_mean_behind_ms)
 
 
 class VehicleClockStepper:
     """Setpoints at the control rate; sample n is the vehicle's state at anchor + n T (vehicle time)."""
 
     def __init__(self, link: VehicleLink, control_rate_hz: float, state_timeout_s: float = 1.0,
-                 bias_tau_s: float | None = None, bias_window_s: float = 0.5) -> None:
+                 bias_tau_s: float | None = None, bias_window_s: float = 0.5,
+                 latency_window: int = LATENCY_WINDOW) -> None:
         self.link = link
         self.dt_s = 1.0 / control_rate_hz
         self.dt_ms = 1000.0 / control_rate_hz
@@ -63,6 +65,13 @@ class VehicleClockStepper:
         # the most the vehicle's clock was ahead of the sample a setpoint was for, since the last anchor (ms):
         # a SITL catching up after a CPU stall flies that long on the previous setpoint
         self.max_behind_ms = 0.0
+        # the setpoints' latency (how far the vehicle's clock was ahead of each one's sample, ms) averaged over
+        # the last latency_window steps, its largest value since the last anchor: a latency held for a few
+        # tenths of a second eats the outer loop's phase margin (z: runner.py, gains.z_delay_budget_s), where a
+        # single late setpoint is only a bounded disturbance
+        self.latency_window = latency_window
+        self._latencies: deque[float] = deque(maxlen=latency_window)
+        self.max_mean_behind_ms = 0.0
         # the longest wall time a step waited for its state since the last anchor (s), and the vehicle stamp it
         # waited for (ms): a vehicle whose clock or telemetry stalled (a SITL that lost the CPU: PX4 SIH stopped
         # sending 0.45 s into an xy iteration on a loaded machine, session 4) leaves the ground station waiting
@@ -157,6 +166,8 @@ class VehicleClockStepper:
         self._anchor_ms = float(round(state.t_s * 1e3) + link.state.t0_ms)
         self._n = 0
         self.max_behind_ms = 0.0
+        self._latencies.clear()
+        self.max_mean_behind_ms = 0.0
         self.max_wait_s = 0.0
         self.max_wait_stamp_ms = 0.0
         # forget what came before: after our plant's reset a stale message can carry the same stamp as a new one
@@ -193,7 +204,9 @@ class VehicleClockStepper:
             self.anchor()
         assert self._anchor_ms is not None
         newest = max(self._att[-1][0] if self._att else -1, self._pos[-1][0] if self._pos else -1)
-        self.max_behind_ms = max(self.max_behind_ms, newest - (self._anchor_ms + self._n * self.dt_ms))
+        behind_ms = newest - (self._anchor_ms + self._n * self.dt_ms)
+        self.max_behind_ms = max(self.max_behind_ms, behind_ms)
+        self._note_latency(behind_ms)
         send()
         self.steps += 1
         self._n += 1
@@ -233,6 +246,12 @@ class VehicleClockStepper:
             link.warn(f"no telemetry stamped {target:.0f} ms (the vehicle's clock went past it, or nothing came "
                       f"within {self.state_timeout_s:g} s): using the newest, extrapolated to that stamp (counted)")
         return self._guarded(self._extrapolated(target))
+
+    def _note_latency(self, behind_ms: float) -> None:
+        lat = self._latencies
+        lat.append(max(0.0, behind_ms))
+        if len(lat) == lat.maxlen:
+            self.max_mean_behind_ms = max(self.max_mean_behind_ms, sum(lat) / len(lat))
 
     def _note_behind(self, target_ms: float) -> None:
         """max_behind_ms also from what came in while waiting for the state at target_ms: a ground station that

@@ -112,3 +112,37 @@ def choose_gains(resp: AttitudeResponse, dt_s: float, phase_margin_deg: float = 
     l1, lx, ly, ldx, ldy = (int(b) + max(0, extra) for b in base_leads)
     q = min(qfilter_max_hz, max(1.0, round(2.0 * m.crossover_rad_s / (2 * math.pi), 1)))
     return ChosenGains(kp_over_kd * kd, kd, cap, q, (l1, lx, ly, ldx, ldy), m, resp)
+
+
+@dataclass(frozen=True)
+class ZLoopBudget:
+    """How much setpoint latency the z loop stands: the extra delay (s) at which it keeps ``phase_margin_deg``."""
+
+    delay_s: float
+    phase_margin_deg: float
+    crossover_rad_s: float
+    margin_without_delay_deg: float
+
+    def describe(self) -> str:
+        hz = self.crossover_rad_s / (2 * math.pi)
+        return (f"{self.delay_s * 1e3:.0f} ms: beyond it the z loop has less than {self.phase_margin_deg:g} deg of "
+                f"phase margin at {hz:.1f} Hz ({self.margin_without_delay_deg:.0f} deg with no latency)")
+
+
+def z_delay_budget(kp_z: float, kd_z: float, dt_s: float, phase_margin_deg: float,
+                   g: float = 9.81) -> ZLoopBudget:
+    """The z channel's loop through the ground station: u1 = g (Kp_z e + Kd_z de) (quad_learner, eq. 4.79,
+    sampled) acts on the acceleration at once (thrust does not go through the attitude loop), so
+
+        L(jw) = g (Kd jw + Kp) e^(-jw (T/2 + d)) / (jw)^2,
+
+    whose gain crosses 1 at w_c^2 = g sqrt(Kp^2 + Kd^2 w_c^2) whatever the delay d. Its phase margin is
+    atan(Kd w_c / Kp) - w_c (T/2 + d); the d that leaves ``phase_margin_deg`` is returned (0 if none is left).
+    Kp_z 12, Kd_z 3 (x g: 118 1/s^2, 29 1/s) cross over at 4.7 Hz with 82 deg: 30 deg is left at 26 ms of
+    delay beyond the hold's half period, none at 43 ms. At x5 that is 5 and 9 ms of the ground station's own
+    wall time (docs/real_autopilots.md)."""
+    a, b = (g * kd_z) ** 2, (g * kp_z) ** 2
+    wc = math.sqrt((a + math.sqrt(a * a + 4.0 * b)) / 2.0)
+    lead = math.atan2(kd_z * wc, kp_z)
+    delay = (lead - math.radians(phase_margin_deg)) / wc - dt_s / 2.0
+    return ZLoopBudget(max(0.0, delay), phase_margin_deg, wc, math.degrees(lead - wc * dt_s / 2.0))
