@@ -121,6 +121,12 @@ def assert_learns(rc: int, out: str, err: str, report: dict[str, Any]) -> None:
         pytest.xfail(f"measured: {report['reason']} ({report['reflights']} re-flights, [{shown}] mm) at load {load}: "
                      "the ground station could not keep the vehicle's clock (at x5 it needs 500 steps per wall second; "
                      "session 5, load 4-9 on 2 cores: stalls of 0.1-0.6 s of wall time, docs/real_autopilots.md)")
+    if rc == 1 and "the ground station could not keep up" in report["reason"]:
+        load = ", ".join(f"{v:.1f}" for v in os.getloadavg())
+        pytest.xfail(f"measured: {report['reason'][-300:]} ([{shown}] mm, {report['reflights']} re-flights) at load "
+                     f"{load}: it fell behind the vehicle's clock so often that no settle window was judged (session 6: a "
+                     "ground station stopped 30 ms of every 50 did not settle in 45 s; before the drain fix it flew "
+                     "on states up to 0.6 s old instead and lost control, docs/real_autopilots.md)")
     if rc == 1 and len(its) > 5 and its[-1]["aborted"] and "position error" in report["reason"]:
         pytest.xfail(f"measured: iteration {len(its)} blew up after {len(its) - 1} completed ({shown} mm): "
                      f"{report['reason'][:200]}; session 5: at x5 on a loaded machine (load 4-9 on 2 cores) the z loop "

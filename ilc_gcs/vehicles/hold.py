@@ -172,6 +172,7 @@ def settle_by(stepper: Stepper, target_ned_m: NDArray[np.float64], criterion: Se
                         criterion.hold_s, stepper.dt_s)
     target = np.asarray(target_ned_m, dtype=float)
     deadline = time.monotonic() + criterion.timeout_s
+    skips0 = stepper.skips if isinstance(stepper, VehicleClockStepper) else 0
     for i in range(int(math.ceil(criterion.timeout_s / stepper.dt_s))):
         if judge.feed(state, target):
             return state, judge
@@ -183,8 +184,13 @@ def settle_by(stepper: Stepper, target_ned_m: NDArray[np.float64], criterion: Se
         state = step_toward(state)
         if isinstance(stepper, VehicleClockStepper) and stepper.skips != skips:
             judge.window.clear()            # the window's samples are one period apart: start it again
+    skipped = (stepper.skips if isinstance(stepper, VehicleClockStepper) else 0) - skips0
+    behind = ""
+    if skipped:         # each skip starts the window again: a ground station always behind never judges one
+        behind = (f"; {'the ground station could not keep up: ' if judge.best is None else ''}it fell more than "
+                  f"{FLYBACK_MAX_LAG_S:g} s behind the vehicle's clock {skipped} times (skipped to its newest state)")
     raise LinkError(f"did not settle at the initial state {np.round(target, 3).tolist()} (NED) within "
-                    f"{criterion.timeout_s:g} s: {judge.failure()} (criterion: {criterion.describe()})")
+                    f"{criterion.timeout_s:g} s: {judge.failure()} (criterion: {criterion.describe()}){behind}")
 
 
 def fly_back(stepper: Stepper, thrust: ThrustModel, target_ned_m: NDArray[np.float64], yaw_rad: float,
