@@ -288,9 +288,7 @@ class Endpoint:
         count: it is read past, up to MAX_EMPTY_READS of them, so that [] means nothing (more) is waiting.
         OSError from the socket propagates (a refused port, ICMP, reads as nothing)."""
         if self.signing is not None:
-            now = time.monotonic()
-            self.signing.maybe_save(now)
-            self.signing.maybe_report(now)
+            self.signing.tick(time.monotonic())
         if timeout_s > 0 and not wait_readable(self._datagram_fds or self.fds(), timeout_s):
             return []
         out: list[Any] = self.take_deferred() if len(self._deferred) >= MAX_DEFERRED else []
