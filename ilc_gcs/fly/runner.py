@@ -217,10 +217,11 @@ class FlyRunner:
         for _ in range(self.safety.max_reflights):
             if self._run_iteration(stepper, result):
                 return
-        raise IterationAborted(f"{self.safety.max_reflights} flights in a row had setpoints more than "
-                               f"{self.safety.max_behind_s * 1e3:.0f} ms behind the vehicle's clock (or "
-                               f"{self.safety.max_mean_behind_s * 1e3:.0f} ms on average) or its telemetry "
-                               f"stalled for more than {self.safety.max_stall_s:g} s")
+        s = self.safety
+        mean = f" (or {s.max_mean_behind_s * 1e3:.0f} ms on average)" if s.max_mean_behind_s < s.max_behind_s else ""
+        raise IterationAborted(f"{s.max_reflights} flights in a row had setpoints more than {s.max_behind_s * 1e3:.0f} "
+                               f"ms behind the vehicle's clock{mean} or its telemetry stalled for more than "
+                               f"{s.max_stall_s:g} s")
 
     def _run_iteration(self, stepper: Stepper, result: FlyResult) -> bool:
         learner = self.learner
