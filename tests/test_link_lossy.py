@@ -102,7 +102,11 @@ def test_lockstep_through_a_lossy_link_flies_the_clean_table(tmp_path: Path) -> 
                    "(vehicles/hold.py) does not settle at the start within 60 s: x/y 8.9/3.1 mm (were 52/45 mm, "
                    "diverging, before the hold sent its rate feed-forward), z 30 mm at 9.8 cm/s: eq. 5.2's 1 Hz "
                    "+-1 m/s^2 vertical push runs on the plant's clock (no reset) and the delay caps the z loop "
-                   "far below the ~50 rad/s that 3 mm would take (docs/gcs_gains.md)")
+                   "far below the ~50 rad/s that 3 mm would take (docs/gcs_gains.md). Re-measured session 6 (load"
+                   " 5.5-6.5): the same, 6.9/3.4/29.5 mm, 9.78 cm/s. The hold's z loop (Kp 2.5, Kv 5, Ki 4) leaves"
+                   " 1/|-w^2 + j Kv w + Kv Kp - j Ki/w| = 24 mm of that push's amplitude at 1 Hz before any delay;"
+                   " a criterion widened to the measured hover would start each iteration up to 30 mm off at a"
+                   " random phase of the push, which no table learns (the start would have to keep its phase)")
 def test_px4_profile_in_real_time_through_a_delayed_link_learns_without_growth(tmp_path: Path) -> None:
     proc, counts = _fly(tmp_path, ["--autopilot", "px4", "--clock", "realtime", "--disturbance", "repetitive"],
                         ["--mission", "takeoff", "--law", "spd", "--vehicle", "px4", "--iterations", "15"],
