@@ -39,3 +39,14 @@ def test_asking_for_an_unknown_key_is_an_error_not_a_default(tmp_path: Path) -> 
     cfg = load_config(_write(tmp_path, "[learner]\nlaw = 'spd'\n"))
     with pytest.raises(KeyError, match="lead_sample"):
         cfg.get("learner", "lead_sample", 1)
+
+
+def test_the_rate_channels_position_gain_is_read_and_checked(tmp_path: Path) -> None:
+    from ilc_gcs.learning.learner_config import LearnerConfig
+    cfg = load_config(_write(tmp_path, "[learner]\nvelocity_noise_rate_position_gain_1_s = 0\n"))
+    assert cfg.get("learner", "velocity_noise_rate_position_gain_1_s", None) == 0
+    assert cfg.overlay("learner", LearnerConfig(), ("velocity_noise_rate_position_gain_1_s",)
+                       ).velocity_noise_rate_position_gain_1_s == 0
+    assert LearnerConfig().velocity_noise_rate_position_gain_1_s == 3.0
+    with pytest.raises(ValueError, match="velocity_noise_rate_position_gain_1_s"):
+        LearnerConfig(velocity_noise_rate_position_gain_1_s=-1.0)
