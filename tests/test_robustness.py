@@ -2,10 +2,10 @@
 on unless said otherwise. The true error comes from the plant's sim-only ground truth (DEBUG_VECT
 TRUTH_NED), never from the noisy measurement.
 
-CI budget (measured 4 min 30 s for this file, 14 passed, 3 xfailed; session 6: 15 passed, 2 xfailed; on the shared
-2-core machine under load, five engineers running tests): the noise claim over 50 iterations on the take-off, over 12 iterations (the "by
-iteration 10" part) on the other four missions; the random disturbance over 30 iterations on
-take-off, landing, xy and xy_long (the translations add about 50 s; the heading xfail became the
+CI budget (measured 4 min 30 s for this file, 14 passed, 3 xfailed, on the shared 2-core machine under load, five
+engineers running tests; session 6: the velocity-noise xfail passes): the noise claim over 50 iterations on the
+take-off, over 12 iterations (the "by iteration 10" part) on the other four missions; the random disturbance over 30
+iterations on take-off, landing, xy and xy_long (the translations add about 50 s; the heading xfail became the
 heading test, 12 s less). Everything over all missions and 50 iterations: scripts/bench_robustness.py.
 Where a target is not reached the test is a strict xfail whose reason gives the figure measured.
 Session 5: the heavier vehicle's xy now flies (8 iterations, shared by two tests); session 6: xy_long too
