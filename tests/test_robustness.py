@@ -97,7 +97,8 @@ def test_noise_with_velocity_noise(velocity_noise_xy: list[dict]) -> None:
     """Below 5 mm by iteration 10 (issue 10). Session 6: with a position term in the du_x, du_y errors while
     velocity noise is seen ([learner] velocity_noise_rate_position_gain_1_s = 3): 64, 10.7, 4.4 mm, then
     2.4-4.1 mm over iterations 10-20 (was 3.8-8.7 mm: the rate channels held the velocity, not the position,
-    and the position walked off over an iteration; frozen tables gave the same, so not the learning)."""
+    and the position walked off over an iteration; frozen tables gave the same, so not the learning). Over 50
+    iterations (scripts/bench_robustness.py's range, not this test's) 3 of 10-50 are above 5 mm, at most 7.15 mm."""
     assert max(true_errors(velocity_noise_xy)[9:]) < 5e-3
 
 
