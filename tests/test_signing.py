@@ -225,11 +225,14 @@ def test_setup_signing_only_over_a_signed_link(tmp_path: Path) -> None:
         assert plant.param(prof.PARAM_CTRL_RATE_HZ) is not None                      # the new key flies
 
 
-MAVPROXY = os.environ.get("MAVPROXY", "mavproxy.py")
+# MAVProxy is in the test extra: its mavproxy.py sits beside this interpreter (a venv's bin/), whether or not
+# the venv is activated; MAVPROXY=/path/to/mavproxy.py picks another
+_BESIDE = Path(sys.executable).parent / "mavproxy.py"
+MAVPROXY = os.environ.get("MAVPROXY", str(_BESIDE) if _BESIDE.exists() else "mavproxy.py")
 
 
 @pytest.mark.skipif(__import__("shutil").which(MAVPROXY) is None,
-                    reason="MAVProxy is not installed (not a dependency; MAVPROXY=/path/to/mavproxy.py to run this)")
+                    reason="MAVProxy is not installed (pip install -e '.[test]' installs it; MAVPROXY=/path/to/mavproxy.py)")
 @pytest.mark.parametrize("signed", [True, False], ids=["signing-setup", "no-signing"])
 def test_mavproxy_controls_a_signing_plant_only_with_signing_setup(tmp_path: Path, signed: bool) -> None:
     key = _key_file(tmp_path, b"staple-horse-42\n")          # MAVProxy hashes the first word only: no spaces
