@@ -180,6 +180,9 @@ def test_ardupilot_loss_of_control_aborts_on_tilt_before_the_ground(ardupilot_x5
     rc, out, err, report = fly(ardupilot_x5, tmp_path, "xy", 3, ["--config", str(cfg), "--tlog", str(tmp_path / "g.tlog")])
     assert rc == 1 and report["exit_status"] == 1, out + err
     assert "tilt" in report["reason"] and "beyond the limit 45 deg" in report["reason"], report["reason"]
+    # the abort must come from the absurd gain, in iteration 1: not from the take-off or fly-back before it (a
+    # 2-hog run before the backlog fix, 06e680b, lost control there with nothing flown)
+    assert report["iterations"], f"aborted before iteration 1 was flown: {report['reason']}\n{out[-3000:]}"
     assert report["completed_iterations"] == 0 and report["iterations"][0]["aborted"]
     memory = tmp_path / "xy.npz"                         # --memory-out: the learner's memory, nothing learned
     assert not memory.exists() or int(np.load(memory)["k"]) == 0
