@@ -41,8 +41,9 @@ PROFILE_ESTIMATOR: dict[str, dict[str, Any]] = {
 PROFILE_INITIAL_FEEDFORWARD: dict[str, str] = {"px4": "horizontal"}
 # [safety] per profile where the default does not fit the vehicle. PX4: an iteration whose setpoints fell 110 and
 # 136 ms behind the vehicle's clock (the ground station at load 6 could not keep x4's 400 steps per wall second)
-# lost control (thrust saturated half the time, position bound at 1.5-2.6 s): its z loop's margin (Kp_z 12, Kd_z 3,
-# about 46 deg at 4.2 rad/s) loses 19 deg at 80 ms. Such an iteration is flown again instead (runner.py);
+# lost control (thrust saturated half the time, position bound at 1.5-2.6 s): its z loop (Kp_z 12, Kd_z 3, times g:
+# 74 deg at 29.7 rad/s) has no margin left beyond 43 ms (vehicles/gains.py z_delay_budget; session 5 reckoned
+# 46 deg at 4.2 rad/s without g). Such an iteration is flown again instead (runner.py);
 # [safety] max_behind_s in the config wins.
 PROFILE_MAX_BEHIND_S: dict[str, float] = {"px4": 0.08}
 # Profiles whose iterations are also flown again when the setpoints' latency, averaged over 0.5 s (2.3 periods of
