@@ -375,8 +375,10 @@ def test_px4_sitl_stall_in_an_iteration_is_flown_again_x4(px4_x4: Any, tmp_path:
         except subprocess.TimeoutExpired:
             listener.kill()
             said, _ = listener.communicate()
-    assert "stalled the SITL" in said, f"the stall did not happen: {said}\n{out[-3000:]}"
+    # a ground station that cannot keep x4's clock at all (3 re-flights for late setpoints before iteration 1 climbed
+    # to the stall's 3 m: a 2-hog suite run, session 6) has not met the stall: recorded as overloaded, with figures
     xfail_if_overloaded(report)
+    assert "stalled the SITL" in said, f"the stall did not happen: {said}\n{out[-3000:]}"
     assert rc == 0 and report["exit_status"] == 0, \
         f"exit {rc}: {report['reason']}; {said}\n{out[-3000:]}\n{err[-2000:]}"
     # the stalled flight is flown again; at load 6 the ground station (400 steps per wall second at x4) was already
