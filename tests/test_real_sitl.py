@@ -46,14 +46,15 @@ ITERATIONS = 10
 RUN_TIMEOUT_S = 420.0
 # Real-time runs beyond ArduCopter's take-off take 4-5 min per mission: opt-in, so that CI (.ci/run) stays within
 # its 30 min; figures of every run in docs/real_autopilots.md.
-# By default (and in CI) each autopilot flies its take-off started together with it, the safety and
-# identification runs and PX4's stall: about 6 min. MAVILC_SITL_ALL=1 adds xy and landing at speedup (x5, x4)
-# and the calibrated plant's comparison (about 5 min more); MAVILC_SITL_REALTIME=1 the speedup-1 runs.
+# By default (and in CI) each autopilot flies its take-off started together with it, ArduCopter its xy and landing
+# at x5 too (session 6: 694 -> 23.8 mm, 28.9 -> 4.5 mm, about 100 s), the safety and identification runs and PX4's
+# stall: about 8 min. MAVILC_SITL_ALL=1 adds PX4's xy and landing at x4 and the calibrated plant's comparison
+# (about 4 min more); MAVILC_SITL_REALTIME=1 the speedup-1 runs.
 REALTIME = os.environ.get("MAVILC_SITL_REALTIME") == "1"
 ALL = REALTIME or os.environ.get("MAVILC_SITL_ALL") == "1"
 realtime_only = pytest.mark.skipif(not REALTIME, reason="real time (speedup 1) runs take 4-5 min per mission: set "
                                    "MAVILC_SITL_REALTIME=1 (figures in docs/real_autopilots.md)")
-all_only = pytest.mark.skipif(not ALL, reason="xy and landing at speedup and the calibrated plant add about 5 min: set "
+all_only = pytest.mark.skipif(not ALL, reason="PX4's xy and landing at x4 and the calibrated plant add about 4 min: set "
                               "MAVILC_SITL_ALL=1 (CI's 30 min; figures in docs/real_autopilots.md)")
 
 
@@ -166,7 +167,6 @@ def test_ardupilot_started_together_waits_until_ready_then_learns_takeoff_x5(
     assert_learns(rc, out, err, report)
 
 
-@all_only
 @pytest.mark.parametrize("mission", ["xy", "landing"])
 def test_ardupilot_learns_x5(ardupilot_x5: Any, tmp_path: Path, mission: str) -> None:
     assert_learns(*fly(ardupilot_x5, tmp_path, mission))
