@@ -105,6 +105,14 @@ keys, wrong types and bad values are errors that name the file, section and key:
     tilt_deg = 2.0
     hold_s = 0.5
     timeout_s = 30.0
+    periodic = true           # a periodic residual in the hold (a disturbance on the vehicle's clock): detect it,
+                              # cancel it in the hold, start each iteration at the first one's phase of it
+    periodic_window_s = 4.0   # vehicle seconds of hold per detection (at least 2 x periodic_max_period_s)
+    periodic_min_period_s = 0.2
+    periodic_max_period_s = 2.0
+    periodic_min_correlation = 0.8    # the position error's autocorrelation at the period (and an amplitude
+                              # above the settle tolerance on some axis)
+    periodic_feedforward_gain = 0.5   # per period, share of the residual's fundamental cancelled (0: detect only)
 """
 from __future__ import annotations
 
@@ -189,7 +197,8 @@ SCHEMA: dict[str, dict[str, str]] = {
                "vehicle_setpoint_timeout_s": NUM},
     "settle": {"position_tol_m": NUM, "speed_tol_m_s": NUM, "tilt_deg": NUM, "hold_s": NUM, "timeout_s": NUM,
                "k_sigma": NUM, "rest_s": NUM,
-               "rest_detrend": BOOL},
+               "rest_detrend": BOOL, "periodic": BOOL, "periodic_window_s": NUM, "periodic_min_period_s": NUM,
+               "periodic_max_period_s": NUM, "periodic_min_correlation": NUM, "periodic_feedforward_gain": NUM},
 }
 
 

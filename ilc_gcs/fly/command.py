@@ -34,6 +34,7 @@ from ..missions import MISSION_NAMES, TrajectoryFileError, UnknownMissionError, 
 from ..report.observers import IterationObserver, request_observations
 from ..vehicles import VEHICLE_CHOICES, ArduPilotProfile, Px4Profile, SettleCriterion, select_profile
 from ..vehicles.clocked import VehicleClockStepper
+from ..vehicles.periodic import PeriodicSettings
 from .memory_link import FlyMemory, MemorySetupError, add_memory_arguments, record_context, refuse_out_of_limits
 from .mission import ShiftedTrajectory, place_mission, resolve_mission
 from .output import profile_report, save_memory, table_text, write_failure_report, write_plots, write_report
@@ -120,6 +121,17 @@ def _settle(cfg: GcsConfig, d: SettleCriterion = SettleCriterion()) -> SettleCri
                    axis_tol_m=None)      # the per-axis tolerances come from scaled(), at each settle
 
 
+def _periodic(cfg: GcsConfig) -> PeriodicSettings:
+    """[settle] periodic_* over the defaults (vehicles/periodic.py); ConfigError for values it refuses."""
+    d = PeriodicSettings()
+    keys = ("window_s", "min_period_s", "max_period_s", "min_correlation", "feedforward_gain")
+    try:
+        return replace(d, enabled=cfg.get("settle", "periodic", d.enabled),
+                       **{k: cfg.get("settle", "periodic_" + k, getattr(d, k)) for k in keys})
+    except ValueError as exc:
+        raise ConfigError(f"{cfg.path}: [settle] {exc}") from None
+
+
 def _origin(args: argparse.Namespace, cfg: GcsConfig) -> float | str:
     value = _pick(args.origin_up_m, cfg, "mission", "origin_up_m", "auto")
     if value == "auto" or isinstance(value, float):
@@ -166,7 +178,8 @@ def fly(args: argparse.Namespace, initial_memory: IterationMemory | None = None,
                                                                   d.vehicle_setpoint_timeout_s))
         vehicle = _pick(args.vehicle, cfg, "link", "vehicle", "auto")
         settle = _settle(cfg)
-        _learner_config(args, cfg, 40.0)          # validate before connecting
+        _periodic(cfg)                            # validate before connecting
+        _learner_config(args, cfg, 40.0)
     except (ConfigError, TrajectoryFileError, UnknownMissionError, ValueError) as exc:
         return _error_exit(args, EXIT_BAD_INPUT, str(exc))
     try:
@@ -215,6 +228,7 @@ def _fly_connected(args: argparse.Namespace, plan: FlyPlan, memory: FlyMemory | 
             profile = select_profile(link, vehicle)
             if isinstance(profile, Px4Profile):         # [settle] over the profile's measured defaults
                 profile.settle = _settle(cfg, profile.default_settle)
+                profile.periodic_settings = _periodic(cfg)
             if isinstance(profile, ArduPilotProfile):
                 profile.setpoint_timeout_s = safety.vehicle_setpoint_timeout_s
             profile.prepare(link, rate)

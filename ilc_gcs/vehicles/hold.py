@@ -30,6 +30,7 @@ from protocol.types import VehicleState
 from ..link import LinkError, Stepper
 from .base import SettleCriterion, ThrustModel
 from .clocked import VehicleClockStepper
+from .periodic import PeriodicHold, PeriodicSettings, hold_response
 from .settle import SettleJudge
 
 FLYBACK_MAX_LAG_S = 0.1   # a fly-back or hover flies at most this long (vehicle time) on a stale state
@@ -90,9 +91,11 @@ class RateFeedforward:
 
 def hold_command(state: VehicleState, target_ned_m: NDArray[np.float64], yaw_rad: float, gains: HoldGains,
                  gravity_m_s2: float = 9.81, integral: NDArray[np.float64] | None = None,
-                 dt_s: float = 0.0) -> tuple[float, float, float]:
+                 dt_s: float = 0.0,
+                 extra_accel_ned_m_s2: NDArray[np.float64] | None = None) -> tuple[float, float, float]:
     """(roll, pitch, specific thrust) that pull the vehicle toward target_ned_m and stop it there.
-    ``integral`` (NED, m s) is updated in place by dt_s of position error (inside the zone), if given."""
+    ``integral`` (NED, m s) is updated in place by dt_s of position error (inside the zone), if given;
+    ``extra_accel_ned_m_s2`` is added to the commanded acceleration (a periodic residual's cancellation)."""
     pos = state.pos_ned_m()
     vel = state.vel_ned_m_s()
     err = np.asarray(target_ned_m) - pos
@@ -107,6 +110,8 @@ def hold_command(state: VehicleState, target_ned_m: NDArray[np.float64], yaw_rad
         integral += np.where(near, err * dt_s, 0.0)
         np.clip(integral, -gains.max_integral_m_s, gains.max_integral_m_s, out=integral)
         a = a + ki * integral
+    if extra_accel_ned_m_s2 is not None:
+        a = a + extra_accel_ned_m_s2
     # roll and pitch tilt the thrust in the heading the vehicle has, not the one it is told to hold: a yaw
     # that wanders (eq. 5.2's d4 turned the plant 24 deg in a hold) would rotate the feedback by as much
     a_fwd, a_right = rotate_to_heading(float(a[0]), float(a[1]), state.yaw_rad)
@@ -195,13 +200,37 @@ def settle_by(stepper: Stepper, target_ned_m: NDArray[np.float64], criterion: Se
 
 def fly_back(stepper: Stepper, thrust: ThrustModel, target_ned_m: NDArray[np.float64], yaw_rad: float,
              criterion: SettleCriterion, gains: HoldGains = HoldGains(),
-             on_window: Callable[[SettleJudge], None] | None = None) -> tuple[VehicleState, SettleJudge]:
-    """Fly to target_ned_m on our cascade (attitude + thrust setpoints) and settle there (settle_by)."""
+             on_window: Callable[[SettleJudge], None] | None = None,
+             periodic: PeriodicHold | None = None) -> tuple[VehicleState, SettleJudge]:
+    """Fly to target_ned_m on our cascade (attitude + thrust setpoints) and settle there (settle_by). With
+    ``periodic`` (periodic.py; a vehicle-clocked stepper only): a periodic residual of the hold is detected,
+    then cancelled in it, and the settled hold goes on until the residual's phase is the first iteration's."""
     integral = np.zeros(3)
     ff = RateFeedforward(stepper.dt_s, gains.rate_feedforward, gains.max_rate_feedforward_rad_s)
+    target = np.asarray(target_ned_m, dtype=float)
+    if periodic is not None:
+        periodic.restart()
 
     def toward(state: VehicleState) -> VehicleState:
-        roll, pitch, a = hold_command(state, target_ned_m, yaw_rad, gains, thrust.gravity_m_s2, integral, stepper.dt_s)
+        extra = None
+        if periodic is not None and isinstance(stepper, VehicleClockStepper):
+            t_s = stepper.sample_stamp_ms * 1e-3        # the vehicle's clock: the disturbance's, if it has one
+            periodic.observe(t_s, state.pos_ned_m() - target, criterion.position_tols_m(), stepper.dt_s)
+            extra = periodic.accel(t_s)
+        roll, pitch, a = hold_command(state, target, yaw_rad, gains, thrust.gravity_m_s2, integral, stepper.dt_s,
+                                      extra)
         return _step_hold(stepper, ff, roll, pitch, yaw_rad, thrust.normalized(a))
     with catching_up(stepper):
-        return settle_by(stepper, target_ned_m, criterion, toward, on_window)
+        state, judge = settle_by(stepper, target, criterion, toward, on_window)
+        if periodic is not None and isinstance(stepper, VehicleClockStepper):
+            for _ in range(periodic.start_wait_steps(stepper.sample_stamp_ms * 1e-3, stepper.dt_s)):
+                state = toward(state)
+        return state, judge
+
+
+def periodic_hold(settings: PeriodicSettings, gains: HoldGains, say: Callable[[str], None]) -> PeriodicHold:
+    """A PeriodicHold for this cascade: G(j w) from its gains (x, y alike, z), samples within its integral zone."""
+    def response_at(omega_rad_s: float) -> tuple[complex, complex, complex]:
+        xy = hold_response(omega_rad_s, gains.kp_xy_1_s, gains.kv_xy_1_s, gains.ki_xy_1_s3)
+        return xy, xy, hold_response(omega_rad_s, gains.kp_z_1_s, gains.kv_z_1_s, gains.ki_z_1_s3)
+    return PeriodicHold(settings, response_at, gains.integral_zone_m, say)

@@ -20,8 +20,9 @@ from ..link import CommandRefused, LinkError, Stepper, VehicleLink
 from ..link.connection import mavlink
 from .base import SettleCriterion, ThrustModel
 from .clocked import VehicleClockStepper
-from .hold import HoldGains, fly_back, hold_at
+from .hold import HoldGains, fly_back, hold_at, periodic_hold
 from .identify import AttitudeResponse, identify_attitude
+from .periodic import PeriodicHold, PeriodicSettings
 from .position_hold import fly_back_on_position, hold_on_position, takes_position_targets
 from .readiness import ReadinessOptions, arm_with_retries, wait_until_ready
 from .settle import HoverNoise, SettleJudge, VehicleNoise, hover_noise, measure_rest_noise
@@ -122,6 +123,8 @@ class Px4Profile:
         self.response: AttitudeResponse | None = None
         self.position_targets = False              # set by prepare(): fly-backs on the vehicle's position controller
         self.hover_noise: HoverNoise | None = None
+        self.periodic_settings = PeriodicSettings()   # [settle] periodic_*: a periodic residual in the hold
+        self._periodic: PeriodicHold | None = None
 
     def prepare(self, link: VehicleLink, control_rate_hz: float) -> None:
         self.thrust = ThrustModel(link.require_param(prof.HOVER_THRUST_PARAM["px4"]))
@@ -141,8 +144,10 @@ class Px4Profile:
         if self.position_targets and isinstance(stepper, VehicleClockStepper):
             self.calibrate_in_hover(stepper, initial_ned_m, yaw_rad)
             return fly_back_on_position(stepper, initial_ned_m, yaw_rad, self.settle)
+        if self._periodic is None:
+            self._periodic = periodic_hold(self.periodic_settings, self.hold_gains, self.print)
         return fly_back(stepper, self.thrust, initial_ned_m, yaw_rad, self.settle, self.hold_gains,
-                        partial(self._correct_bias_near, stepper))
+                        partial(self._correct_bias_near, stepper), self._periodic)
 
     def _correct_bias_near(self, stepper: Stepper, judge: SettleJudge) -> None:
         """While a settle has not passed: the bias correction, only once the window is near the target and
