@@ -113,6 +113,8 @@ keys, wrong types and bad values are errors that name the file, section and key:
     periodic_min_correlation = 0.8    # the position error's autocorrelation at the period (and an amplitude
                               # above the settle tolerance on some axis)
     periodic_feedforward_gain = 0.5   # per period, share of the residual's fundamental cancelled (0: detect only)
+    periodic_in_iteration = true      # that cancellation also while an iteration flies (the learner's Q-filter
+                              # cannot learn a push at its own cutoff: the px4 tuning's is 1 Hz, eq. 5.2's 1 Hz)
 """
 from __future__ import annotations
 
@@ -198,7 +200,8 @@ SCHEMA: dict[str, dict[str, str]] = {
     "settle": {"position_tol_m": NUM, "speed_tol_m_s": NUM, "tilt_deg": NUM, "hold_s": NUM, "timeout_s": NUM,
                "k_sigma": NUM, "rest_s": NUM,
                "rest_detrend": BOOL, "periodic": BOOL, "periodic_window_s": NUM, "periodic_min_period_s": NUM,
-               "periodic_max_period_s": NUM, "periodic_min_correlation": NUM, "periodic_feedforward_gain": NUM},
+               "periodic_max_period_s": NUM, "periodic_min_correlation": NUM, "periodic_feedforward_gain": NUM,
+               "periodic_in_iteration": BOOL},
 }
 
 

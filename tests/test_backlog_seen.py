@@ -38,13 +38,19 @@ class _Vehicle:
         self.mav.servo_output_raw_send(t_ms * 1000, 0, *([1500] * 8))
 
 
-def test_the_stepper_measures_a_backlog_behind_datagrams_read_later() -> None:
+def connected(autopilot: int) -> tuple[VehicleLink, _Vehicle]:
+    """A ground station link on a free port, bound to a _Vehicle whose heartbeat names ``autopilot``."""
     port = free_udp_port()
     link = VehicleLink(LinkOptions(connect=f"udpin:127.0.0.1:{port}", heartbeat_timeout_s=10.0))
     vehicle = _Vehicle(port)
+    vehicle.mav.heartbeat_send(mavlink.MAV_TYPE_QUADROTOR, autopilot, 0, 0, 3)
+    link.connect()
+    return link, vehicle
+
+
+def test_the_stepper_measures_a_backlog_behind_datagrams_read_later() -> None:
+    link, vehicle = connected(mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA)
     try:
-        vehicle.mav.heartbeat_send(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, 3)
-        link.connect()
         assert link.read_later(frozenset({mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW}))
         stepper = VehicleClockStepper(link, 100.0)
         vehicle.tick(0)

@@ -141,3 +141,23 @@ def test_the_periodic_keys_are_read_and_checked(tmp_path: Path) -> None:
     path.write_text("[settle]\nperiodic_window_s = 3\n")              # shorter than 2 x max_period_s
     with pytest.raises(ConfigError, match=r"\[settle\].*window_s"):
         _periodic(load_config(path))
+
+
+def test_an_iterations_setpoint_carries_the_cancellation_only_once_one_is_found() -> None:
+    from dataclasses import replace
+
+    from protocol.types import AttitudeThrustTarget
+    target = AttitudeThrustTarget(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 9.81)
+    hold = PeriodicHold(PeriodicSettings(), lambda w: (1 + 0j,) * 3, 0.3, lambda s: None)
+    assert hold.corrected(target, 3.0, 0.0, 9.81) == target                 # nothing detected: unchanged
+    ff = PeriodicFeedforward(1.0, (1 + 0j,) * 3, 0.5)
+    ff.coef[:], ff.updates = (0.2, -0.1j, 2.0), 3           # N 0.2 cos, E 0.1 sin, D 2 cos (m/s^2)
+    hold.feedforward = ff
+    out = hold.corrected(target, 2.0, 0.0, 9.81)                            # cos = 1, sin = 0 at whole periods
+    assert out.specific_thrust_m_s2 == pytest.approx(9.81 - 2.0)            # 2 m/s^2 down: less thrust
+    assert out.pitch_rad == pytest.approx(-0.2 / 9.81) and out.roll_rad == pytest.approx(0.0, abs=1e-12)
+    assert out.roll_rate_rad_s == pytest.approx(2 * math.pi * 0.1 / 9.81)   # E's rate: 0.1 w cos
+    turned = hold.corrected(target, 2.0, math.pi / 2, 9.81)                 # facing east: north is to the left
+    assert turned.roll_rad == pytest.approx(-0.2 / 9.81) and abs(turned.pitch_rad) < 1e-12
+    hold.settings = replace(hold.settings, in_iteration=False)
+    assert hold.corrected(target, 2.0, 0.0, 9.81) == target

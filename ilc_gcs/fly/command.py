@@ -124,7 +124,7 @@ def _settle(cfg: GcsConfig, d: SettleCriterion = SettleCriterion()) -> SettleCri
 def _periodic(cfg: GcsConfig) -> PeriodicSettings:
     """[settle] periodic_* over the defaults (vehicles/periodic.py); ConfigError for values it refuses."""
     d = PeriodicSettings()
-    keys = ("window_s", "min_period_s", "max_period_s", "min_correlation", "feedforward_gain")
+    keys = ("window_s", "min_period_s", "max_period_s", "min_correlation", "feedforward_gain", "in_iteration")
     try:
         return replace(d, enabled=cfg.get("settle", "periodic", d.enabled),
                        **{k: cfg.get("settle", "periodic_" + k, getattr(d, k)) for k in keys})

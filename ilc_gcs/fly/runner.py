@@ -149,11 +149,14 @@ class FlyRunner:
         learner, thrust, monitor, desired_ned_m = self.learner, self.profile.thrust, self.monitor, self._desired_ned_m
         rate_hz = self.control_rate_hz
         clocked = isinstance(stepper, VehicleClockStepper)
+        periodic = getattr(self.profile, "periodic", None)      # a periodic residual the hold found (px4, ardupilot)
         for i in range(len(learner.grid_t_s)):
             rec[i] = (state.north_m, state.east_m, -state.down_m, state.roll_rad, state.pitch_rad, state.yaw_rad)
             monitor.check(state)
             monitor.check_error(state, desired_ned_m[i], i / rate_hz)
             target = learner.setpoint(i, state)
+            if periodic is not None and isinstance(stepper, VehicleClockStepper):
+                target = periodic.corrected(target, stepper.sample_stamp_ms * 1e-3, state.yaw_rad, thrust.gravity_m_s2)
             state = stepper.step(target.roll_rad, target.pitch_rad, target.yaw_rad,
                                  (target.roll_rate_rad_s, target.pitch_rate_rad_s, target.yaw_rate_rad_s),
                                  thrust.normalized(target.specific_thrust_m_s2))

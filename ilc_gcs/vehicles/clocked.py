@@ -36,6 +36,8 @@ from ..link.state import StateAssembler
 HISTORY = 128           # messages kept per type (1.28 s at 100 Hz)
 DRAIN_MAX = 400
 LATENCY_WINDOW = 50     # steps (0.5 s at 100 Hz) over which the setpoints' latency is averaged (max_mean_behind_ms)
+GRID_STREAK = 20        # samples resolved at their exact stamps in a row: the vehicle stamps on our grid
+REORDER_WAIT_S = 0.02   # wall time such a vehicle's sample is waited for once a neighbour of it came first
 
 
 class VehicleClockStepper:
@@ -43,7 +45,7 @@ class VehicleClockStepper:
 
     def __init__(self, link: VehicleLink, control_rate_hz: float, state_timeout_s: float = 1.0,
                  bias_tau_s: float | None = None, bias_window_s: float = 0.5,
-                 latency_window: int = LATENCY_WINDOW) -> None:
+                 latency_window: int = LATENCY_WINDOW, reorder_wait_s: float = REORDER_WAIT_S) -> None:
         self.link = link
         self.dt_s = 1.0 / control_rate_hz
         self.dt_ms = 1000.0 / control_rate_hz
@@ -83,6 +85,9 @@ class VehicleClockStepper:
         # ArduCopter into the ground at 2.3 m/s, session 4); ``skips`` counts the jumps
         self.catch_up_ms: float | None = None
         self.skips = 0
+        self._exact_streak = 0
+        self.reorder_wait_s = reorder_wait_s
+        self.neighbour_steps = 0    # grid-stamped samples taken from a neighbour stamp (theirs never came)
 
     # ----- receiving -----
     def _record(self, msg: Any) -> None:
@@ -226,13 +231,14 @@ class VehicleClockStepper:
         while True:
             self._drain()
             a, p = self._resolved(self._att, target, tol), self._resolved(self._pos, target, tol)
-            if a is not None and p is not None:
+            exact_wait = a is not None and p is not None and self._wait_for_exact(a[0], p[0], target, start)
+            if a is not None and p is not None and not exact_wait:
                 self._waited(start, target)
                 self._note_behind(target)
                 self._track_bias(p[0])
                 return self._guarded(self._state(a[2], p[2]))
             newest = max(self._att[-1][0] if self._att else -1, self._pos[-1][0] if self._pos else -1)
-            if newest > target + tol:
+            if newest > target + tol and not exact_wait:
                 break                                   # the vehicle's clock passed it: that stamp was lost
             left = deadline - time.monotonic()
             if left <= 0:
@@ -246,6 +252,22 @@ class VehicleClockStepper:
             link.warn(f"no telemetry stamped {target:.0f} ms (the vehicle's clock went past it, or nothing came "
                       f"within {self.state_timeout_s:g} s): using the newest, extrapolated to that stamp (counted)")
         return self._guarded(self._extrapolated(target))
+
+    def _wait_for_exact(self, att_ms: int, pos_ms: int, target_ms: float, start_s: float) -> bool:
+        """True while a vehicle that stamps on our grid (the last GRID_STREAK samples resolved at their exact
+        stamps: our plant) has sent a neighbour of the sample but not the sample itself, for at most reorder_wait_s
+        of wall time: a link with jitter delivers a later datagram first, and the neighbour is one period off (a
+        take-off at 3.75 m/s read a single sample 37.5 mm off through 20 +- 5 ms, session 7). Vehicles on their own
+        tick (PX4 SIH: 4 ms grid) never have the streak and are unchanged."""
+        if att_ms == target_ms and pos_ms == target_ms:
+            self._exact_streak += 1
+            return False
+        if self._exact_streak >= GRID_STREAK and time.monotonic() - start_s < self.reorder_wait_s:
+            return True
+        if self._exact_streak >= GRID_STREAK:
+            self.neighbour_steps += 1       # it never came (lost): the neighbour it is, as before
+        self._exact_streak = 0
+        return False
 
     def _note_latency(self, behind_ms: float) -> None:
         lat = self._latencies

@@ -24,14 +24,15 @@ ground station can see such a residual without the plant's truth, and use it:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Callable
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import minimize_scalar
 
-from protocol.types import vec3
+from protocol.frames import rotate_to_heading
+from protocol.types import AttitudeThrustTarget, vec3
 
 
 @dataclass(frozen=True)
@@ -44,6 +45,7 @@ class PeriodicSettings:
     max_period_s: float = 2.0            # periodic_max_period_s: window_s must cover at least 2 of these
     min_correlation: float = 0.8         # periodic_min_correlation: the autocorrelation's peak at P
     feedforward_gain: float = 0.5        # periodic_feedforward_gain: g of c -= g E / G(j w), per period (0: off)
+    in_iteration: bool = True            # periodic_in_iteration: the cancellation also while an iteration flies
 
     def __post_init__(self) -> None:
         if not 0 < self.min_period_s < self.max_period_s or self.window_s < 2 * self.max_period_s:
@@ -151,6 +153,10 @@ class PeriodicFeedforward:
         """The acceleration (N, E, D, m/s^2) to add to the hold's command at vehicle time t_s."""
         return np.real(self.coef * np.exp(1j * self.omega * t_s))
 
+    def jerk(self, t_s: float) -> NDArray[np.float64]:
+        """The time derivative of ``accel`` (N, E, D, m/s^3)."""
+        return np.real(1j * self.omega * self.coef * np.exp(1j * self.omega * t_s))
+
     def restart(self) -> None:
         """Forget the samples of a period in progress (the hold was left, or the stepper skipped)."""
         self._t.clear()
@@ -220,6 +226,7 @@ class PeriodicHold:
         self.detected: PeriodicResidual | None = None
         self.feedforward: PeriodicFeedforward | None = None
         self.reference_phase_rad: float | None = None
+        self.trim_accel_ned_m_s2 = np.zeros(3)   # the settled hold's integral term (N, E, D), set by the fly-back
         self._t: list[float] = []
         self._x: list[NDArray[np.float64]] = []
 
@@ -277,3 +284,25 @@ class PeriodicHold:
             self.reference_phase_rad = phase
             return 0
         return phase_wait_steps(phase, self.reference_phase_rad, ff.period_s, dt_s)
+
+    def corrected(self, target: AttitudeThrustTarget, t_s: float, yaw_rad: float,
+                  gravity_m_s2: float) -> AttitudeThrustTarget:
+        """An iteration's setpoint with the hold's cancellation added (``in_iteration``; unchanged before a detection):
+        the learner's Q-filter (the px4 tuning's 1 Hz) halves a 1 Hz disturbance in its tables every iteration,
+        so it cannot learn eq. 5.2's push; this cancels its fundamental as the hold measured it, with the settled
+        hold's trim (without it the trim's end at t = 0 was a step of the push's 1 m/s^2 mean, and z peaked at
+        4.4-10 mm at 0.16 s in iterations 2-12, growing), and the learner learns what remains. Small angles:
+        pitch -a_fwd / g, roll a_right / g with their rates, thrust -a_down
+        along the body axis."""
+        ff = self.feedforward
+        if ff is None or ff.updates == 0 or not self.settings.in_iteration:
+            return target
+        a, j = ff.accel(t_s) + self.trim_accel_ned_m_s2, ff.jerk(t_s)
+        a_fwd, a_right = rotate_to_heading(float(a[0]), float(a[1]), yaw_rad)
+        j_fwd, j_right = rotate_to_heading(float(j[0]), float(j[1]), yaw_rad)
+        tilt = math.cos(target.roll_rad) * math.cos(target.pitch_rad)
+        return replace(target, roll_rad=target.roll_rad + a_right / gravity_m_s2,
+                       pitch_rad=target.pitch_rad - a_fwd / gravity_m_s2,
+                       roll_rate_rad_s=target.roll_rate_rad_s + j_right / gravity_m_s2,
+                       pitch_rate_rad_s=target.pitch_rate_rad_s - j_fwd / gravity_m_s2,
+                       specific_thrust_m_s2=target.specific_thrust_m_s2 - float(a[2]) / tilt)

@@ -124,7 +124,7 @@ class Px4Profile:
         self.position_targets = False              # set by prepare(): fly-backs on the vehicle's position controller
         self.hover_noise: HoverNoise | None = None
         self.periodic_settings = PeriodicSettings()   # [settle] periodic_*: a periodic residual in the hold
-        self._periodic: PeriodicHold | None = None
+        self.periodic: PeriodicHold | None = None      # made at the first fly-back on our cascade
 
     def prepare(self, link: VehicleLink, control_rate_hz: float) -> None:
         self.thrust = ThrustModel(link.require_param(prof.HOVER_THRUST_PARAM["px4"]))
@@ -144,10 +144,10 @@ class Px4Profile:
         if self.position_targets and isinstance(stepper, VehicleClockStepper):
             self.calibrate_in_hover(stepper, initial_ned_m, yaw_rad)
             return fly_back_on_position(stepper, initial_ned_m, yaw_rad, self.settle)
-        if self._periodic is None:
-            self._periodic = periodic_hold(self.periodic_settings, self.hold_gains, self.print)
+        if self.periodic is None:
+            self.periodic = periodic_hold(self.periodic_settings, self.hold_gains, self.print)
         return fly_back(stepper, self.thrust, initial_ned_m, yaw_rad, self.settle, self.hold_gains,
-                        partial(self._correct_bias_near, stepper), self._periodic)
+                        partial(self._correct_bias_near, stepper), self.periodic)
 
     def _correct_bias_near(self, stepper: Stepper, judge: SettleJudge) -> None:
         """While a settle has not passed: the bias correction, only once the window is near the target and
