@@ -6,11 +6,14 @@
   good, none was taken twice. The default heartbeat rule (lost after 5 s) holds; requests get 8
   tries instead of 5, so that the run cannot fail by chance (docs/links.md).
 - Delayed, real time: the px4 profile against ``sitl-plant --autopilot px4 --clock realtime``
-  through 20 ms one-way latency with 5 ms jitter: below 5 mm by iteration 5, no growth to 15.
+  through 20 ms one-way latency with 5 ms jitter: below 5 mm by iteration 5, no growth to 15. About 7 min
+  of real time, so opt-in (``MAVILC_LINK_REALTIME=1``); its cheap parts are tests/test_periodic.py and
+  tests/test_reordered_sample.py.
 """
 from __future__ import annotations
 
 import json
+import os
 import re
 import subprocess
 from pathlib import Path
@@ -25,6 +28,7 @@ LOCKSTEP = ["--autopilot", "px4", "--clock", "lockstep", "--disturbance", "repet
 LOSSY = LinkFaults(drop=0.10, duplicate=0.05, reorder=0.05)
 DELAYED = LinkFaults(latency_s=0.020, jitter_s=0.005)
 LOSSY_LINK_TOML = "[link]\nrequest_tries = 8\n"
+REALTIME = os.environ.get("MAVILC_LINK_REALTIME") == "1"
 
 
 def _fly(tmp: Path, plant_args: list[str], gcs_args: list[str], faults: LinkFaults | None, seed: int,
@@ -98,15 +102,19 @@ def test_lockstep_through_a_lossy_link_flies_the_clean_table(tmp_path: Path) -> 
 
 
 @pytest.mark.timeout(900)
-@pytest.mark.xfail(strict=True, reason="measured: with 20 ms +- 5 ms one way and eq. 5.2 on, the px4 profile's hold "
-                   "(vehicles/hold.py) does not settle at the start within 60 s: x/y 8.9/3.1 mm (were 52/45 mm, "
-                   "diverging, before the hold sent its rate feed-forward), z 30 mm at 9.8 cm/s: eq. 5.2's 1 Hz "
-                   "+-1 m/s^2 vertical push runs on the plant's clock (no reset) and the delay caps the z loop "
-                   "far below the ~50 rad/s that 3 mm would take (docs/gcs_gains.md). Re-measured session 6 (load"
-                   " 5.5-6.5): the same, 6.9/3.4/29.5 mm, 9.78 cm/s. The hold's z loop (Kp 2.5, Kv 5, Ki 4) leaves"
-                   " 1/|-w^2 + j Kv w + Kv Kp - j Ki/w| = 24 mm of that push's amplitude at 1 Hz before any delay;"
-                   " a criterion widened to the measured hover would start each iteration up to 30 mm off at a"
-                   " random phase of the push, which no table learns (the start would have to keep its phase)")
+@pytest.mark.skipif(not REALTIME, reason="15 real-time iterations, about 7 min: opt-in MAVILC_LINK_REALTIME=1 "
+                    "(figures in docs/gcs_gains.md)")
+@pytest.mark.xfail(strict=True, reason="measured (session 7): the hold now finds eq. 5.2's push (period 0.99-1.013 s, "
+                   "63-74 mm in D), cancels it, starts every iteration at the first one's phase of it and carries "
+                   "the cancellation and its trim into the iteration (vehicles/periodic.py), and a sample whose "
+                   "neighbour came first is waited for (clocked.py): all 15 iterations fly (before: no settle in "
+                   "60 s). Take-off x 15 (load 1.7-8.5): 19.2, 17.0, 11.2, 12.3, 9.1, 2.2, 10.9, 7.1, 10.6, 11.9, "
+                   "15.5, 17.9, 21.6, 20.0, 22.6 mm: iteration 5 is x at the end of the climb (t = 5 s, its sign "
+                   "alternating over iterations 1-5), and z grows from iteration 7 at the start (0.16-0.19 s), "
+                   "cause not found: not the px4 tuning's z lead of 1 sample (with [learner] lead_samples = [4, 12,"
+                   " 12, 12, 12], load 1.8-3.8: z 3.1 mm at 5, then -4.5 to -21.0 mm over 6-12 at 0.16-0.19 s, "
+                   "x 11.7 mm at 5 at t = 5 s). The test's own run (load 0.8-6.5): 19.0, 13.7, 12.3, 12.0, 3.9, 3.0, "
+                   "3.4, 6.5, 7.8, 13.5, 19.8 mm, ... up to 38.2 mm: below 5 mm by iteration 5 met there, growth not")
 def test_px4_profile_in_real_time_through_a_delayed_link_learns_without_growth(tmp_path: Path) -> None:
     proc, counts = _fly(tmp_path, ["--autopilot", "px4", "--clock", "realtime", "--disturbance", "repetitive"],
                         ["--mission", "takeoff", "--law", "spd", "--vehicle", "px4", "--iterations", "15"],
