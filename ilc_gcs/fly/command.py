@@ -35,7 +35,15 @@ from ..report.observers import IterationObserver, request_observations
 from ..vehicles import VEHICLE_CHOICES, ArduPilotProfile, Px4Profile, SettleCriterion, select_profile
 from ..vehicles.clocked import VehicleClockStepper
 from .memory_link import FlyMemory, MemorySetupError, add_memory_arguments, record_context, refuse_out_of_limits
-from .mission import ShiftedTrajectory, place_mission, resolve_mission
+from .mission import (
+    ShiftedTrajectory,
+    feasibility_rule,
+    fit_to_vehicle,
+    fixed_time_scale,
+    place_mission,
+    resolve_mission,
+    time_scale_of,
+)
 from .output import profile_report, save_memory, table_text, write_failure_report, write_plots, write_report
 from .runner import FlyRunner, IterationSink, SafetyOptions
 from .tuning import default_response, profile_safety, tune
@@ -167,6 +175,7 @@ def fly(args: argparse.Namespace, initial_memory: IterationMemory | None = None,
         vehicle = _pick(args.vehicle, cfg, "link", "vehicle", "auto")
         settle = _settle(cfg)
         _learner_config(args, cfg, 40.0)          # validate before connecting
+        feasibility_rule(cfg), fixed_time_scale(cfg)
     except (ConfigError, TrajectoryFileError, UnknownMissionError, ValueError) as exc:
         return _error_exit(args, EXIT_BAD_INPUT, str(exc))
     try:
@@ -207,19 +216,24 @@ def _fly_connected(args: argparse.Namespace, plan: FlyPlan, memory: FlyMemory | 
             system_id = int(hb.get_srcSystem())     # the link is bound to it from here on
             print(f"connected: system {system_id}, autopilot {hb.autopilot}, type {hb.type}", flush=True)
             rate = cfg.get("learner", "control_rate_hz", LearnerConfig().control_rate_hz)
-            if memory is not None:          # before the vehicle is touched: a refused memory arms nothing
-                grid = sample_on_grid(traj, 1.0 / rate).t_s
-                initial_memory = memory.initial_memory(system_id, traj.name, grid, CHANNELS,
-                                                       _learner_config(args, cfg, 40.0).law,
-                                                       trajectory_digest(traj, grid)) or initial_memory
             profile = select_profile(link, vehicle)
             if isinstance(profile, Px4Profile):         # [settle] over the profile's measured defaults
                 profile.settle = _settle(cfg, profile.default_settle)
             if isinstance(profile, ArduPilotProfile):
                 profile.setpoint_timeout_s = safety.vehicle_setpoint_timeout_s
-            profile.prepare(link, rate)
+            profile.prepare(link, rate)                 # parameters and streams only: nothing armed yet
             print(f"vehicle profile {profile.name}{' (lockstep)' if profile.lockstep else ''}, hover thrust "
                   f"{profile.thrust.hover_thrust_norm:.4f}, control rate {rate:g} Hz", flush=True)
+            given = traj.name
+            traj, decision = fit_to_vehicle(traj, cfg, profile.thrust.max_specific_thrust_m_s2, 1.0 / rate)
+            said = None if decision is None else decision.message(given)
+            if said is not None:
+                print(said, flush=True)
+            if memory is not None:          # a stretched mission has its own key: never warm-started from the other
+                grid = sample_on_grid(traj, 1.0 / rate).t_s
+                initial_memory = memory.initial_memory(system_id, traj.name, grid, CHANNELS,
+                                                       _learner_config(args, cfg, 40.0).law,
+                                                       trajectory_digest(traj, grid)) or initial_memory
             base_lcfg = _learner_config(args, cfg, profile.thrust.max_specific_thrust_m_s2)
             refuse_out_of_limits(initial_memory, InputLimits(profile.thrust.max_specific_thrust_m_s2,
                                                              safety.max_tilt_deg))      # nothing armed yet
@@ -241,7 +255,7 @@ def _fly_connected(args: argparse.Namespace, plan: FlyPlan, memory: FlyMemory | 
             learner, sink = build(lcfg)
             desired = sample_on_grid(traj, lcfg.dt_s).pos_m
             observer = IterationObserver(desired, 1000.0 * lcfg.dt_s, lambda s: print(s, flush=True),
-                                         flush=link.flush_deferred)
+                                         flush=link.flush_deferred, stretched=said is not None)
             link.listeners.append(observer.feed)
             for warning in request_observations(link, rate, simulator=profile.name == "plant"):
                 link.warn(warning)
@@ -297,6 +311,7 @@ def _fly_connected(args: argparse.Namespace, plan: FlyPlan, memory: FlyMemory | 
                      "kd_xyz": list(lcfg.gains.kd_xyz)}
             write_report(result, args.json, traj.name, lcfg.law, gains,
                          {"memory_k": learner.memory.k, "control_rate_hz": rate, "origin_up_m": traj.offset_up_m,
+                          "time_scale": time_scale_of(traj),
                           "connect": opts.connect, "hover_thrust": profile.thrust.hover_thrust_norm,
                           "exit_status": status, "reason": result.abort_reason or "completed",
                           "tuning": None if tuned is None else {

@@ -129,6 +129,7 @@ def record_context(vehicle_id: str, mission: str, learner: Any, lcfg: Any, profi
     t = learner.grid_t_s
     mission_params = {
         "name": traj.name, "source": source, "duration_s": float(traj.duration_s),
+        "time_scale": float(getattr(traj.base, "factor", 1.0)),
         "origin_up_m": float(traj.offset_up_m), "initial_pos_m": [float(v) for v in traj.initial_pos_m],
         "n_samples": int(len(t)), "dt_s": float(t[1] - t[0]), "trajectory_sha256": trajectory_digest(traj, t),
         "learner": {"control_rate_hz": lcfg.control_rate_hz, "qfilter_hz": lcfg.qfilter_hz,

@@ -128,9 +128,15 @@ class InfeasibilityWatch:
     (the heavier vehicle on xy since the rate slew, quad_learner: 64 %; velocity noise alone saturates
     up to 11 % of a take-off's iteration 1, which is not infeasible)."""
 
+    HEAD = "mission looks infeasible for this vehicle"
+    # a mission already said infeasible and stretched before it was flown (fly/mission.py fit_to_vehicle): its
+    # saturation is still reported, without saying infeasible a second time
+    STRETCHED_HEAD = "the slower version is still short of thrust"
+
     def __init__(self, print_fn: Callable[[str], None], min_fraction: float = 0.05,
-                 first_fraction: float = 0.25) -> None:
+                 first_fraction: float = 0.25, head: str = HEAD) -> None:
         self.print, self.min_fraction, self.first_fraction = print_fn, min_fraction, first_fraction
+        self.head = head
         self._last_error: float | None = None
         self.reported = False
 
@@ -140,18 +146,18 @@ class InfeasibilityWatch:
         if summary.aborted:
             if not self.reported and sat is not None and sat > self.min_fraction and summary.k == 1:
                 self.reported = True
-                self.print(f"mission looks infeasible for this vehicle: rotors saturated {100 * sat:.0f} % of "
+                self.print(f"{self.head}: rotors saturated {100 * sat:.0f} % of "
                            "iteration 1 on feedback alone before it was aborted")
             return
         if not self.reported and sat is not None and sat > self.first_fraction and summary.k == 1:
             self.reported = True
-            self.print(f"mission looks infeasible for this vehicle: rotors saturated {100 * sat:.0f} % of "
+            self.print(f"{self.head}: rotors saturated {100 * sat:.0f} % of "
                        "iteration 1 on feedback alone; flying on with thrust and tilt limited to what it can do"
                        " (height first)")
         stuck = self._last_error is not None and err >= 0.9 * self._last_error
         if not self.reported and sat is not None and sat > self.min_fraction and stuck:
             self.reported = True
-            self.print(f"mission looks infeasible for this vehicle: rotors saturated {100 * sat:.0f} % of iteration "
+            self.print(f"{self.head}: rotors saturated {100 * sat:.0f} % of iteration "
                        f"{summary.k} and the error stopped improving ({err:.3g} m); flying on with thrust and "
                        "tilt limited to what it can do (height first)")
         self._last_error = err
@@ -175,8 +181,9 @@ class IterationObserver:
 
     def __init__(self, desired_pos_m: NDArray[np.float64], dt_ms: float, print_fn: Callable[[str], None],
                  limits: ActuatorLimits = ActuatorLimits(), rate_hz: float | None = None,
-                 flush: Callable[[], None] | None = None) -> None:
-        """``flush``: what delivers the messages read later (VehicleLink.flush_deferred), before each annotation."""
+                 flush: Callable[[], None] | None = None, stretched: bool = False) -> None:
+        """``flush``: what delivers the messages read later (VehicleLink.flush_deferred), before each annotation;
+        ``stretched``: the mission was said infeasible and is flown slower (InfeasibilityWatch.STRETCHED_HEAD)."""
         self.desired_pos_m = np.asarray(desired_pos_m, dtype=float)
         self.flush = flush
         self.dt_ms = dt_ms
@@ -184,7 +191,8 @@ class IterationObserver:
         self.period_ms = dt_ms if rate_hz is None else max(dt_ms, 1000.0 / rate_hz)
         self.truth = GroundTruthRecorder()
         self.saturation = SaturationMonitor(limits)
-        self.infeasible = InfeasibilityWatch(print_fn)
+        self.infeasible = InfeasibilityWatch(print_fn, head=InfeasibilityWatch.STRETCHED_HEAD if stretched
+                                             else InfeasibilityWatch.HEAD)
         self.repeat = NoteOnce(print_fn)
         self.kept = NoteOnce(print_fn)
 
