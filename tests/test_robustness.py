@@ -9,7 +9,8 @@ iterations on take-off, landing, xy and xy_long (the translations add about 50 s
 heading test, 12 s less). Everything over all missions and 50 iterations: scripts/bench_robustness.py.
 Where a target is not reached the test is a strict xfail whose reason gives the figure measured.
 Session 5: the heavier vehicle's xy now flies (8 iterations, shared by two tests); session 6: xy_long too
-(5 iterations); the circle is a strict xfail (it aborts in iteration 1, about 8 s).
+(5 iterations); session 7: the heavier vehicle's circle and take-off are flown slower (missions/time_scaled.py):
+the circle 7 iterations at x1.5 (about 35 s at load 2-4, shared by two tests; was an 8 s abort).
 """
 from __future__ import annotations
 
@@ -160,15 +161,19 @@ def test_random_disturbance_circle(random_circle: list[dict]) -> None:
 
 
 def test_heavier_vehicle_take_off_is_reported_infeasible_and_does_not_grow(tmp_path: Path) -> None:
-    """At full eq. 5.2 a 0.676 kg OS4 needs more than its 14.4 m/s^2 to climb 10 m in 5 s and reject
-    the disturbance: the rotors saturate ~42 % of each iteration. It must say so, once, keep flying
-    and not get worse after iteration 3."""
+    """At full eq. 5.2 a 0.676 kg OS4 (14.4 m/s^2: g / the hover thrust it publishes) cannot climb 10 m in 5 s
+    and keep 4 m/s^2 for the disturbance (16.1 needed): the ground station says so, once, and flies the
+    take-off 2 x slower (missions/time_scaled.py). Measured (2026-12-23, load 2-4): 0.127, 0.118, 0.111, ...
+    0.098 m at iteration 8, rotors 44-45 % saturated (eq. 5.2's d1 in the hover); as given it flew 0.27 m in
+    every iteration, 42 % saturated. It must keep flying and not get worse after iteration 3."""
     its, out = fly(tmp_path, [*EQ52, *HEAVY], "takeoff", 8)
     assert len(its) == 8 and not any(it["aborted"] for it in its)
     e = true_errors(its)
     assert all(e[k + 1] <= e[k] * 1.02 for k in range(2, 7)), e
     assert all(it["saturated_fraction"] > 0.2 for it in its)
-    assert out.count("mission looks infeasible for this vehicle") == 1
+    assert out.count("infeasible for this vehicle") == 1
+    assert "mission infeasible for this vehicle: takeoff needs 16.1 m/s^2 of 14.4" in out
+    assert "flying it 2 x slower" in out and "takeoff_x2 iter   8" in out
 
 
 @pytest.fixture(scope="module")
@@ -221,17 +226,38 @@ def test_heavier_vehicle_xy_long_keeps_control_and_does_not_grow(tmp_path: Path)
     assert out.count("mission looks infeasible for this vehicle") == 1
 
 
-@pytest.mark.xfail(strict=True, reason="measured (2026-12-23, load 8.7, with the capped_* rules and the tilt"
-                   " bound on the length of (u_x, u_y)): mass +30 %, inertia +20 %, full eq. 5.2: the circle's"
-                   " iteration 1 aborts at the position bound (1.95 m > 1.95 m at t = 8.15 s, rotors saturated 69 %;"
-                   " was 1.76 m at 7.40 s); in process without the bound it no longer loses attitude (tilt at most"
-                   " 37 deg, was beyond 90) but falls 41 m behind: the height-first bound leaves |u| 0.33-0.37"
-                   " against the circle's 0.57 (29 deg of roll all the way round; the rotors' collective 11.9 m/s^2"
-                   " of 14.4 with the differentials taken out). The best feasible version would be a slower or"
-                   " smaller path, which the ground station does not plan (docs/gcs_gains.md)")
-def test_heavier_vehicle_circle_keeps_control(tmp_path: Path) -> None:
-    its, _ = fly(tmp_path, [*EQ52, *HEAVY], "circle", 3)
-    assert len(its) == 3 and not any(it["aborted"] for it in its)
+@pytest.fixture(scope="module")
+def heavy_circle(tmp_path_factory: pytest.TempPathFactory) -> tuple[list[dict], str]:
+    """The circle on the heavier vehicle at full eq. 5.2: one flight of 7 iterations (at x1.5, 30 s each) for the
+    tests below."""
+    return fly(tmp_path_factory.mktemp("heavycircle"), [*EQ52, *HEAVY], "circle", 7)
+
+
+def test_heavier_vehicle_circle_keeps_control(heavy_circle: tuple[list[dict], str]) -> None:
+    """Before (session 6): iteration 1 aborted at the position bound (1.95 m at t = 8.15 s, rotors 69 %
+    saturated): height first left |u| 0.33-0.37 where the circle needs 0.57. Now the ground station sees that the
+    circle needs 15.5 of the vehicle's 14.4 m/s^2 (peak |a + (g + 4 m/s^2) e_z|), says so once and flies it
+    1.5 x slower (x1.25, 14.5 needed, aborted at 1.94 m, t = 13.0 s, 66 %). Measured (2026-12-23, load 2-4):
+    0.412, 0.404, 0.392, 0.388, 0.349, 0.427, then 0.349 m (iteration 5's table kept), rotors 62-65 %."""
+    its, out = heavy_circle
+    assert len(its) == 7 and not any(it["aborted"] for it in its)
+    e = true_errors(its)
+    assert max(e) < 1.0, e
+    assert e[-1] == pytest.approx(min(e), rel=1e-2), e           # the best version found, flown again
+    assert out.count("infeasible for this vehicle") == 1
+    assert "mission infeasible for this vehicle: circle needs 15.5 m/s^2 of 14.4" in out
+    assert "flying it 1.5 x slower" in out and "circle_x1.5 iter   7" in out
+
+
+@pytest.mark.xfail(strict=True, reason="measured (2026-12-23, load 2-4): flown 1.5 x slower the circle goes 0.412,"
+                   " 0.404, 0.392, 0.388, 0.349 m, then iteration 6 is worse (0.427 m, +22 %) before capped_keep_best"
+                   " keeps iteration 5's table (0.349 m from iteration 7): the rule needs one worse iteration to see"
+                   " it; x2 (config time_scale, 4 iterations) 0.497, 0.443, 0.429, 0.343 m, still 52-55 % saturated:"
+                   " eq. 5.2's d1 in the hover, not the path, saturates the rotors there)")
+def test_heavier_vehicle_circle_error_non_increasing_after_iteration_3(
+        heavy_circle: tuple[list[dict], str]) -> None:
+    e = true_errors(heavy_circle[0])
+    assert all(e[k + 1] <= e[k] * 1.02 for k in range(2, len(e) - 1)), e
 
 
 @pytest.mark.parametrize("plant", [["--param", "MDL_MASS_KG=0.598"],
