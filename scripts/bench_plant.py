@@ -17,20 +17,26 @@ Prints, in one run, with the machine's load at the start and at the end:
 5. items 1 and 4 again with one CPU hog (``python -c 'while 1: pass'``) running, as on a busy machine;
 6. the lockstep steps/s again with MAVLink 2 signing on both sides beside off, and what signing costs
    in speed and in CPU per step, in rounds alternating signed and unsigned, medians
-   (scripts/bench_signing.py, which also runs on its own).
+   (scripts/bench_signing.py, which also runs on its own);
+7. item 4 with MAVLink 2 signing on both sides (``--signing-key`` on the plant with ``--require-signing``
+   and on ``ilc-gcs fly``) beside off, in alternating rounds, medians: what signing costs a user's
+   learning run, in speed and in each side's CPU per step.
 """
 from __future__ import annotations
 
 import argparse
 import contextlib
+import os
 import re
+import statistics
 import subprocess
 import sys
+import tempfile
 from dataclasses import dataclass
-from typing import Iterator
+from typing import Callable, Iterator
 
 import bench_signing
-from bench_loop import free_udp_port, load_text, lockstep, ping_pong
+from bench_loop import free_udp_port, load_text, lockstep, ping_pong, write_key_file
 
 FLY_SPEED = re.compile(r"simulated ([0-9.]+) s in ([0-9.]+) s wall")
 
@@ -70,16 +76,19 @@ class FlyRun:
     plant_cpu_us: float
 
 
-def fly_run(iterations: int) -> FlyRun:
-    """``ilc-gcs fly`` (take-off, SPD) against a lockstep plant process."""
+def fly_run(iterations: int, key_path: str | None = None) -> FlyRun:
+    """``ilc-gcs fly`` (take-off, SPD) against a lockstep plant process; with ``key_path``, MAVLink 2
+    signing on both sides (the plant requiring it)."""
     port = free_udp_port()
+    plant_signing = [] if key_path is None else ["--signing-key", key_path, "--require-signing"]
+    gcs_signing = [] if key_path is None else ["--signing-key", key_path]
     plant = subprocess.Popen([sys.executable, "-m", "sitl_plant", "--out", f"udpout:127.0.0.1:{port}",
-                              "--clock", "lockstep", "--disturbance", "repetitive", "--max-wall-s", "600"],
-                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                              "--clock", "lockstep", "--disturbance", "repetitive", "--max-wall-s", "600",
+                              *plant_signing], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         out = subprocess.run([sys.executable, "-c", GCS_TIMED, str(plant.pid), "fly", "--connect",
                               f"udpin:127.0.0.1:{port}", "--mission", "takeoff", "--law", "spd",
-                              "--iterations", str(iterations), "--no-memory"],
+                              "--iterations", str(iterations), "--no-memory", *gcs_signing],
                              capture_output=True, text=True, timeout=600)
     finally:
         plant.terminate()
@@ -90,6 +99,27 @@ def fly_run(iterations: int) -> FlyRun:
     steps = int(c.group(3))
     return FlyRun(float(m.group(1)) / float(m.group(2)), 1e6 * float(c.group(1)) / steps,
                   1e6 * float(c.group(2)) / steps)
+
+
+def compare_signed_fly(iterations: int, rounds: int) -> None:
+    """Item 7: ``ilc-gcs fly`` signed beside unsigned, alternating (a shared machine drifts), medians."""
+    runs: dict[bool, list[FlyRun]] = {False: [], True: []}
+    with tempfile.TemporaryDirectory() as tmp:
+        key_path = write_key_file(tmp, os.urandom(32))
+        for _ in range(rounds):
+            for signed in (False, True):
+                runs[signed].append(fly_run(iterations, key_path if signed else None))
+
+    def median(signed: bool, what: Callable[[FlyRun], float]) -> float:
+        return statistics.median(what(r) for r in runs[signed])
+
+    plain, signed = median(False, lambda r: r.speed), median(True, lambda r: r.speed)
+    g0, g1 = median(False, lambda r: r.gcs_cpu_us), median(True, lambda r: r.gcs_cpu_us)
+    p0, p1 = median(False, lambda r: r.plant_cpu_us), median(True, lambda r: r.plant_cpu_us)
+    print(f"ilc-gcs fly lockstep with MAVLink 2 signing (required, both sides): x{signed:.1f} against x{plain:.1f} "
+          f"unsigned (medians of {rounds}, alternating); signing costs {100 * (1 - signed / plain):.1f} % of the "
+          f"speed (target < 15 %); CPU per step: ground station {g1:.0f} against {g0:.0f} us "
+          f"({100 * (g1 / g0 - 1):+.1f} %), plant {p1:.0f} against {p0:.0f} us ({100 * (p1 / p0 - 1):+.1f} %)")
 
 
 @contextlib.contextmanager
@@ -114,7 +144,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--signing-rounds", type=int, default=3, help="signed/unsigned lockstep runs, alternating")
     p.add_argument("--minimal-streams", action="store_true",
                    help="stream only ATTITUDE (SR_* = 0 otherwise) to see the cost of the default streams")
+    p.add_argument("--signed-fly-only", action="store_true", help="only item 7: ilc-gcs fly signed beside unsigned")
     args = p.parse_args(argv)
+    if args.signed_fly_only:
+        print(f"start: {load_text()}")
+        compare_signed_fly(args.fly_iterations, args.signing_rounds)
+        print(f"end: {load_text()}")
+        return 0
     extra = ["--rate-hz", str(args.rate_hz)]
     if args.minimal_streams:
         from sitl_plant.params_table import STREAM_PARAMS
@@ -140,6 +176,7 @@ def main(argv: list[str] | None = None) -> int:
               f"and plant {run.plant_cpu_us:.0f} us (in its flight loop)")
     bench_signing.compare(args.n, args.autopilot, extra, args.signing_rounds, args.rate_hz,
                           base.messages_per_step)
+    compare_signed_fly(args.fly_iterations, args.signing_rounds)
     print(f"end: {load_text()}")
     return 0
 
