@@ -252,8 +252,10 @@ def test_heavier_vehicle_circle_keeps_control(heavy_circle: tuple[list[dict], st
 @pytest.mark.xfail(strict=True, reason="measured (2026-12-23, load 2-4): flown 1.5 x slower the circle goes 0.412,"
                    " 0.404, 0.392, 0.388, 0.349 m, then iteration 6 is worse (0.427 m, +22 %) before capped_keep_best"
                    " keeps iteration 5's table (0.349 m from iteration 7): the rule needs one worse iteration to see"
-                   " it; x2 (config time_scale, 4 iterations) 0.497, 0.443, 0.429, 0.343 m, still 52-55 % saturated:"
-                   " eq. 5.2's d1 in the hover, not the path, saturates the rotors there)")
+                   " it. Forced x2 ([mission] time_scale): 0.497, 0.443, 0.429, 0.343, 0.556, then 0.343 m, the same"
+                   " pattern, 52-56 % saturated (eq. 5.2's d1 in the hover, not the path, saturates the rotors);"
+                   " forced x1.75: iteration 1 aborted at the height bound (1.01 m > 0.99 m above ground at t ="
+                   " 24.4 s): the factor's effect is not monotonic")
 def test_heavier_vehicle_circle_error_non_increasing_after_iteration_3(
         heavy_circle: tuple[list[dict], str]) -> None:
     e = true_errors(heavy_circle[0])
