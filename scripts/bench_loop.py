@@ -13,11 +13,13 @@ import contextlib
 import os
 import select
 import socket
+import statistics
 import subprocess
 import sys
 import tempfile
 import time
 from dataclasses import dataclass
+from typing import Callable, Generic, TypeVar
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -170,6 +172,26 @@ def lockstep(n: int, autopilot: str, extra: list[str], key: bytes | None = None)
             steps = n + WARMUP_STEPS
             return LockstepRun(rate, 1e6 * (process_cpu_s(plant.proc.pid) - before) / steps,
                                1e6 * (time.process_time() - client0) / steps, c.received / steps)
+
+
+R = TypeVar("R")
+
+
+class SignedAndPlain(Generic[R]):
+    """Runs signed and unsigned in alternating rounds (a shared machine drifts within a run), and the
+    median of any figure of each."""
+
+    def __init__(self, rounds: int, run: Callable[[bool], R]) -> None:
+        self.rounds = rounds
+        self.runs: dict[bool, list[R]] = {False: [], True: []}
+        for _ in range(rounds):
+            for signed in (False, True):
+                self.runs[signed].append(run(signed))
+
+    def medians(self, what: Callable[[R], float]) -> tuple[float, float]:
+        """(unsigned, signed) medians of ``what``."""
+        return (statistics.median(what(r) for r in self.runs[False]),
+                statistics.median(what(r) for r in self.runs[True]))
 
 
 def process_cpu_s(pid: int) -> float:

@@ -28,15 +28,14 @@ import argparse
 import contextlib
 import os
 import re
-import statistics
 import subprocess
 import sys
 import tempfile
 from dataclasses import dataclass
-from typing import Callable, Iterator
+from typing import Iterator
 
 import bench_signing
-from bench_loop import free_udp_port, load_text, lockstep, ping_pong, write_key_file
+from bench_loop import SignedAndPlain, free_udp_port, load_text, lockstep, ping_pong, write_key_file
 
 FLY_SPEED = re.compile(r"simulated ([0-9.]+) s in ([0-9.]+) s wall")
 
@@ -103,19 +102,12 @@ def fly_run(iterations: int, key_path: str | None = None) -> FlyRun:
 
 def compare_signed_fly(iterations: int, rounds: int) -> None:
     """Item 7: ``ilc-gcs fly`` signed beside unsigned, alternating (a shared machine drifts), medians."""
-    runs: dict[bool, list[FlyRun]] = {False: [], True: []}
     with tempfile.TemporaryDirectory() as tmp:
         key_path = write_key_file(tmp, os.urandom(32))
-        for _ in range(rounds):
-            for signed in (False, True):
-                runs[signed].append(fly_run(iterations, key_path if signed else None))
-
-    def median(signed: bool, what: Callable[[FlyRun], float]) -> float:
-        return statistics.median(what(r) for r in runs[signed])
-
-    plain, signed = median(False, lambda r: r.speed), median(True, lambda r: r.speed)
-    g0, g1 = median(False, lambda r: r.gcs_cpu_us), median(True, lambda r: r.gcs_cpu_us)
-    p0, p1 = median(False, lambda r: r.plant_cpu_us), median(True, lambda r: r.plant_cpu_us)
+        runs = SignedAndPlain(rounds, lambda signed: fly_run(iterations, key_path if signed else None))
+    plain, signed = runs.medians(lambda r: r.speed)
+    g0, g1 = runs.medians(lambda r: r.gcs_cpu_us)
+    p0, p1 = runs.medians(lambda r: r.plant_cpu_us)
     print(f"ilc-gcs fly lockstep with MAVLink 2 signing (required, both sides): x{signed:.1f} against x{plain:.1f} "
           f"unsigned (medians of {rounds}, alternating); signing costs {100 * (1 - signed / plain):.1f} % of the "
           f"speed (target < 15 %); CPU per step: ground station {g1:.0f} against {g0:.0f} us "

@@ -26,7 +26,6 @@ import os
 import re
 import shutil
 import socket
-import statistics
 import subprocess
 import sys
 import tempfile
@@ -35,7 +34,7 @@ import timeit
 from functools import partial
 from typing import Callable, Iterator
 
-from bench_loop import WARMUP_STEPS, LockstepRun, RawClient, load_text, lockstep, write_key_file
+from bench_loop import WARMUP_STEPS, RawClient, SignedAndPlain, load_text, lockstep, write_key_file
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from protocol import mavlink_profile as prof
@@ -145,29 +144,20 @@ def signing_cpu_us() -> tuple[float, float]:
 def compare(n: int, autopilot: str, extra: list[str], rounds: int, rate_hz: float,
             messages_per_step: float) -> None:
     """Print the signed against unsigned figures (the module docstring, items 1-3)."""
-    # signed against unsigned, alternately (a shared machine drifts within a run): medians of each
-    runs: dict[bool, list[LockstepRun]] = {False: [], True: []}
-    for _ in range(rounds):
-        for signed in (False, True):
-            runs[signed].append(lockstep(n, autopilot, extra, key=os.urandom(32) if signed else None))
-
-    def median(signed: bool, what: Callable[[LockstepRun], float]) -> float:
-        return statistics.median(what(r) for r in runs[signed])
-
-    plain, signed = median(False, lambda r: r.steps_per_s), median(True, lambda r: r.steps_per_s)
-    plain_us, signed_us = median(False, lambda r: r.plant_cpu_us), median(True, lambda r: r.plant_cpu_us)
-    plain_cpu, signed_cpu = median(False, lambda r: r.cpu_us), median(True, lambda r: r.cpu_us)
+    runs = SignedAndPlain(rounds, lambda signed: lockstep(n, autopilot, extra,
+                                                          key=os.urandom(32) if signed else None))
+    plain, signed = runs.medians(lambda r: r.steps_per_s)
+    plain_us, signed_us = runs.medians(lambda r: r.plant_cpu_us)
+    plain_cpu, signed_cpu = runs.medians(lambda r: r.cpu_us)
     print(f"lockstep plant with MAVLink 2 signing (required, both sides): {signed:8.0f} steps/s "
           f"= {signed / rate_hz:.1f}x real time against {plain:.0f} unsigned (medians of {rounds}, "
           f"alternating); signing costs {100 * (1 - signed / plain):.1f} % of the speed (target < 15 %); "
           f"CPU per step, both sides: {signed_cpu:.0f} against {plain_cpu:.0f} us "
           f"({100 * (signed_cpu / plain_cpu - 1):+.1f} %), "
           f"of it the plant's {signed_us:.0f} against {plain_us:.0f} us ({100 * (signed_us / plain_us - 1):+.1f} %)")
-    inproc: dict[bool, list[float]] = {False: [], True: []}
-    for _ in range(rounds):
-        for signed in (False, True):
-            inproc[signed].append(in_process_cpu_us(autopilot, extra, os.urandom(32) if signed else None))
-    p_us, s_us = statistics.median(inproc[False]), statistics.median(inproc[True])
+    inproc = SignedAndPlain(rounds, lambda signed: in_process_cpu_us(autopilot, extra,
+                                                                 os.urandom(32) if signed else None))
+    p_us, s_us = inproc.medians(lambda us: us)
     print(f"the same loop, both ends in one process (no wake-ups; least of 7 blocks of 300 steps, medians of "
           f"{rounds}): {s_us:.1f} us CPU per step signed against {p_us:.1f} unsigned: signing costs "
           f"{100 * (s_us / p_us - 1):+.1f} % of the loop's CPU (a lockstep loop's speed is its CPU plus the wake-ups)")
