@@ -287,3 +287,38 @@ def test_fresh_run_replaces_the_old_memory_of_that_vehicle_and_mission_only(tmp_
     assert sorted(recs) == ["iter/1", "latest"] and recs["latest"].k == 1
     assert recs["iter/1"].schedule["history_m"] == [recs["iter/1"].summary.max_position_error_m]  # the new run's
     assert {k: v for k, v in stored_files(root).items() if "/q7/" in k} == other
+
+
+HEAVY = ["--param", "MDL_MASS_KG=0.676", "--param", "MDL_IXX=0.007474", "--param", "MDL_IYY=0.00747",
+         "--param", "MDL_IZZ=0.013452"]                                   # mass +30 %, inertia +20 %
+
+
+def test_a_stretched_mission_has_its_own_memory(tmp_path: Path) -> None:
+    """The heavier vehicle flies the take-off 2 x slower (missions/time_scaled.py): its records are kept under
+    takeoff_x2 with the factor in their mission parameters, and they are never warm-started into the take-off as
+    given (another grid: refused before arming)."""
+    root = tmp_path / "store"
+    port = free_udp_port()
+    plant = start_plant(port, [*PLANT, *HEAVY])
+    try:
+        run = fly(port, ["--mission", "takeoff", "--iterations", "1", "--store-root", str(root), "--vehicle-id", "h1",
+                         "--json", str(tmp_path / "heavy.json")])
+    finally:
+        stop(plant)
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert "flying it 2 x slower" in run.stdout and "memory: h1/takeoff_x2: fresh start" in run.stdout
+    assert read_report(tmp_path / "heavy.json")["time_scale"] == 2.0
+    recs = stored_records(root, "h1", "takeoff_x2")
+    assert sorted(recs) == ["iter/1", "latest"] and not stored_records(root, "h1", "takeoff")
+    meta = recs["latest"].mission_params
+    assert meta["time_scale"] == 2.0 and meta["name"] == "takeoff_x2" and meta["n_samples"] == 1001
+    port = free_udp_port()
+    plant = start_plant(port, PLANT)                               # the nominal vehicle: the take-off as given
+    try:
+        warm = fly(port, ["--mission", "takeoff", "--iterations", "1", "--store-root", str(root), "--vehicle-id", "n1",
+                          "--warm-start-from", "h1/takeoff_x2"])
+    finally:
+        stop(plant)
+    assert warm.returncode == 2, warm.stdout + warm.stderr
+    assert "memory does not fit this mission: h1/takeoff_x2 k=1 is on a grid of 1001 samples" in warm.stderr
+    assert "slower" not in warm.stdout and not stored_records(root, "n1", "takeoff")
