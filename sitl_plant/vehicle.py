@@ -18,13 +18,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from protocol import mavlink_profile as prof
 from sitl_plant.altitude_hold import AltitudeHold, vertical_thrust_n
-from sitl_plant.attitude_learning import PlantAttitudeLearning
 from sitl_plant.battery import Battery
 from sitl_plant.command_shaping import AttitudeCommandShaper
 from sitl_plant.config import DISTURBANCES, PlantConfig
@@ -40,6 +40,9 @@ from sitl_plant.personality import Personality
 from sitl_plant.physics import simulate_rotor_commands
 from sitl_plant.reported import Reported, StateReporter, StatusText
 from sitl_plant.setpoints import DecodedTarget, ThrustSemantics
+
+if TYPE_CHECKING:
+    from sitl_plant.attitude_learning import PlantAttitudeLearning
 
 LANDED_DISARM_S = 1.0     # LAND: disarm after this long on the ground
 
@@ -64,7 +67,10 @@ class Vehicle:
         self.hold = AltitudeHold()
         self.thrust_cmd_n = 0.0
         self.tracked_thrust_norm = 0.0
-        self.learning = PlantAttitudeLearning(cfg.learn_duration_s, params) if cfg.learn_attitude else None
+        self.learning: PlantAttitudeLearning | None = None
+        if cfg.learn_attitude:        # imported only here: its Q-filter's scipy.signal takes ~1 s to import
+            from sitl_plant.attitude_learning import PlantAttitudeLearning
+            self.learning = PlantAttitudeLearning(cfg.learn_duration_s, params)
         self.resets = 0          # iteration resets so far: seeds the random disturbance and noise
         self.shaper = AttitudeCommandShaper(cfg.attitude_delay_s, cfg.attitude_bandwidth_rad_s,
                                             1.0 / cfg.control_rate_hz)

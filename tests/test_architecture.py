@@ -5,6 +5,10 @@
   AttitudeLearner and IterationMemory); its attitude controller is its own (sitl_plant/attitude_law.py);
 - ilc_gcs/ imports sitl_plant only in ilc_gcs/runner/ (the in-process runner flies our plant in-process),
   and the ground station's flight path (ilc-gcs fly) loads neither sitl_plant nor numba;
+- start-up loads no more than it uses: the plant loads the learning library (and with it scipy.signal,
+  about 1 s to import on a busy machine) only for --learn-attitude, and ilc-gcs fly loads matplotlib only
+  to write --plots (about 0.6 s); measured on the shared machine: the plant's imports 2.6-3.1 s -> 0.9-1.2 s,
+  the ground station's 3.0-3.5 s -> 2.1-2.4 s (session 7);
 - ilc_gcs.learning imports no link, process or transport code (no pymavlink, no zenoh);
 - each module of protocol/, sitl_plant/ and ilc_gcs/ opens with a docstring line saying what it is for;
 - every public module-level function and class has a docstring (as python-control checks);
@@ -75,6 +79,32 @@ def test_flying_loads_neither_the_plant_nor_numba():
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120,
                          check=True)
     assert out.stdout.strip() == "[]", out.stdout
+
+
+def _loaded(code: str, prefixes: tuple[str, ...]) -> list[str]:
+    """The modules under ``prefixes`` loaded once ``code`` has run in a fresh interpreter."""
+    probe = f"import sys\n{code}\nprint(sorted(m for m in sys.modules if m.startswith({prefixes!r})))"
+    out = subprocess.run([sys.executable, "-c", probe], cwd=ROOT, capture_output=True, text=True, timeout=120,
+                         check=True)
+    return eval(out.stdout.strip().splitlines()[-1])       # a printed list of str
+
+
+def test_plant_loads_the_learning_library_only_for_learn_attitude():
+    """A whole plant server (kernels, parameters, vehicle, a udpout link to a port nobody reads)."""
+    build = ("import contextlib, io\n"
+             "from sitl_plant.__main__ import build_parser, config_from_args\n"
+             "from sitl_plant.server import PlantServer\n"
+             "with contextlib.redirect_stdout(io.StringIO()):\n"
+             "    srv = PlantServer(config_from_args(build_parser().parse_args("
+             "['--out', 'udpout:127.0.0.1:9', '--clock', 'lockstep', {args}])))\n"
+             "    srv.links.close()")
+    assert _loaded(build.format(args=""), ("ilc_gcs", "scipy.signal")) == []
+    with_learning = _loaded(build.format(args="'--learn-attitude'"), ("ilc_gcs", "scipy.signal"))
+    assert "ilc_gcs.learning.attitude_learner" in with_learning and "scipy.signal" in with_learning
+
+
+def test_flying_loads_matplotlib_only_to_write_plots():
+    assert _loaded("import ilc_gcs.cli, ilc_gcs.fly.command, ilc_gcs.fly.output", ("matplotlib",)) == []
 
 
 @pytest.mark.parametrize("path", _modules("ilc_gcs/learning"), ids=lambda p: p.name)

@@ -105,3 +105,18 @@ def test_distributed_matches_in_process(tmp_path: Path) -> None:
     rel = np.max(np.abs(u_remote - u_local), axis=0) / scale
     print(f"learned-table relative difference per channel: {rel.tolist()}")
     assert np.all(rel < MATCH_TABLE_REL)
+
+
+def test_plots_of_a_take_off_whose_x_and_y_are_exactly_zero(tmp_path: Path) -> None:
+    """No disturbance: e_x = e_y = psi = 0 in every iteration. --plots used to raise at the end (a log
+    axis with nothing on it) and lose the --json report; the report is now written first, and the plots."""
+    report_path, plots = tmp_path / "run.json", tmp_path / "plots"
+    with GcsRun(["--clock", "lockstep"], ["--mission", "takeoff", "--iterations", "2", "--json", str(report_path),
+                                          "--plots", str(plots)]) as run:
+        rc, out, err = run.run()
+    assert rc == 0, f"ilc-gcs failed ({rc}):\n{out}\n{err}"
+    report = read_report(report_path)
+    assert [it["e_x_m"] for it in report["iterations"]] == [0.0, 0.0]
+    for name in ("convergence.png", "tracking.png"):
+        assert (plots / name).stat().st_size > 10_000
+    assert out.index("report: ") < out.index("plot: ")

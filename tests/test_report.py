@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import re
+from dataclasses import replace
 from pathlib import Path
 
 import matplotlib.image as mpimg
@@ -153,6 +154,19 @@ def test_convergence_figure_and_png(tmp_path: Path) -> None:
         assert ax.get_xlabel() == "iteration k"
     path = plots.plot_convergence({"PD online": pd, "SPD": spd}, tmp_path / "out" / "conv.png")
     assert path == tmp_path / "out" / "conv.png"
+    _assert_png(path, tuple(fig.get_size_inches()))
+
+
+def test_convergence_png_with_an_axis_that_is_exactly_zero(tmp_path: Path) -> None:
+    """The take-off on a clean plant: e_x, e_y and psi are 0 in every iteration. A log axis with nothing
+    on it cannot be drawn (it raised at savefig and ilc-gcs fly --plots lost its --json); that panel is
+    linear and says so."""
+    rows = [replace(s, e_x_m=0.0, e_y_m=0.0, psi_deg=0.0) for s in _summaries(3, 0.1, 6)]
+    fig = plots.convergence_figure({"SPD": rows}, title="take-off")
+    scales = [ax.get_yscale() for ax in fig.get_axes()]
+    assert scales == ["log", "linear", "linear", "log", "linear"]
+    assert "0 in every iteration" in [t.get_text() for t in fig.get_axes()[1].texts]
+    path = plots.plot_convergence({"SPD": rows}, tmp_path / "conv.png")
     _assert_png(path, tuple(fig.get_size_inches()))
 
 

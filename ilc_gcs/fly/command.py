@@ -303,9 +303,6 @@ def _fly_connected(args: argparse.Namespace, plan: FlyPlan, memory: FlyMemory | 
     try:
         if args.memory_out is not None:
             save_memory(learner.memory, args.memory_out)
-        if args.plots is not None:
-            for path in write_plots(result, args.plots, traj.name, title):
-                print(f"plot: {path}")
         if args.json is not None:
             gains = {**learner.law.gains.as_dict(), "kp_xyz": list(lcfg.gains.kp_xyz),
                      "kd_xyz": list(lcfg.gains.kd_xyz)}
@@ -322,6 +319,9 @@ def _fly_connected(args: argparse.Namespace, plan: FlyPlan, memory: FlyMemory | 
                               "lead_samples": list(lcfg.leads)},
                           **profile_report(profile)})
             print(f"report: {args.json}")
+        if args.plots is not None:         # last: the report and the memory first
+            for path in write_plots(result, args.plots, traj.name, title):
+                print(f"plot: {path}")
     except OSError as exc:                  # the vehicle is down already; say what could not be written
         print(f"ilc-gcs fly: error: cannot write {exc.filename}: {exc.strerror}", file=sys.stderr)
         return EXIT_ABORTED if result.abort_reason is not None else EXIT_BAD_INPUT

@@ -85,9 +85,15 @@ def convergence_figure(series: Mapping[str, Sequence[IterationSummary]], title: 
     top.axhline(CONVERGED_M, color="0.35", ls="--", lw=1.0, label="1 cm")
     _style(top, r"Max position error, max($|e_x|$, $|e_y|$, $|e_z|$), per iteration", "error (m)", log=True)
     top.legend(loc="upper right", framealpha=0.9)
-    for ax, (_, name, ylabel) in zip(panels, per_axis, strict=True):
-        _style(ax, name, ylabel, xlabel="iteration k", log=True)
-        _tidy_log_axis(ax)
+    for ax, (field, name, ylabel) in zip(panels, per_axis, strict=True):
+        shown = any(np.any(_positive([getattr(s, field) for s in rows]) > 0) for rows in series.values())
+        _style(ax, name, ylabel, xlabel="iteration k", log=shown)
+        if shown:
+            _tidy_log_axis(ax)
+        else:               # a log axis with nothing on it cannot be drawn (the take-off's x, y: exactly 0)
+            ax.set_ylim(-1.0, 1.0)
+            ax.text(0.5, 0.5, "0 in every iteration", transform=ax.transAxes, ha="center", va="center",
+                    color="0.35")
     _tidy_log_axis(top)
     top.xaxis.set_major_locator(MaxNLocator(integer=True))
     top.tick_params(labelbottom=True)
