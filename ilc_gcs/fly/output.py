@@ -21,7 +21,7 @@ def table_text(result: FlyResult, title: str) -> str:
 
 def write_plots(result: FlyResult, directory: Path, label: str, title: str) -> list[Path]:
     """convergence.png (every iteration) and tracking.png (first, middle and last completed ones)."""
-    from ..report.plots import plot_convergence, plot_tracking     # matplotlib: ~0.6 s to import, only for --plots
+    from ..report.plots import plot_convergence, plot_tracking  # matplotlib: ~0.6 s to import, only for --plots
     directory.mkdir(parents=True, exist_ok=True)
     out: list[Path] = []
     if result.summaries:
