@@ -44,7 +44,7 @@ HEADING = "[learner]\nheading_gain = 6.0\n"
 SCENARIOS: tuple[Scenario, ...] = (
     *(Scenario(f"clean {m}", tuple(EQ52), m, 9) for m in MISSIONS),
     *(Scenario(f"noise {m}", (*EQ52, *NOISE), m, 50) for m in MISSIONS),
-    *(Scenario(f"noise+velocity 1 cm/s {m}", (*EQ52, *NOISE_VEL), m, 12) for m in MISSIONS),
+    *(Scenario(f"noise+velocity 1 cm/s {m}", (*EQ52, *NOISE_VEL), m, 50) for m in MISSIONS),
     *(Scenario(f"random dist. {m}", ("--disturbance", "random"), m, 30) for m in MISSIONS),
     *(Scenario(f"mass +30% {m}", (*EQ52, *HEAVY), m, 15) for m in MISSIONS),
     Scenario("mass +15% xy", (*EQ52, "--param", "MDL_MASS_KG=0.598"), "xy", 9),
@@ -81,6 +81,17 @@ def _fmt(values: list[float]) -> str:
     return " ".join(f"{v:.2g}" for v in values)
 
 
+def noise_claim(true_m: list[float]) -> str:
+    """Issue 10's noise claim over 50 iterations: the max true error over iterations 10-50 (below 5 mm) and the
+    creep ratio, max of 41-50 over max of 11-20 (at most 1.25); "" for a shorter run."""
+    if len(true_m) < 50:
+        return ""
+    worst = max(true_m[9:50])
+    above = sum(1 for v in true_m[9:50] if v >= 5e-3)
+    return (f"max of it. 10-50 {worst * 1e3:.2f} mm ({above} of 41 at or above 5 mm), "
+            f"max 41-50 / max 11-20 = {max(true_m[40:50]) / max(true_m[10:20]):.2f}")
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--only", action="append", default=[], help="run only scenarios whose name contains this")
@@ -108,6 +119,8 @@ def main(argv: list[str] | None = None) -> int:
               f"{_fmt(sat) or '-'} | {_fmt(psi)} | {d['wall_s']:.0f} |", flush=True)
         out[s.name] = {"measured_m": meas, "true_m": true, "saturated_fraction": sat, "aborts": aborts, "psi_deg": psi,
                        "rc": d["rc"], "wall_s": d["wall_s"]}
+        if claim := noise_claim(true):
+            print(f"|   {s.name}: {claim} | | | | | |", flush=True)
         if d["rc"] not in (0, 1):
             print(d["stderr"][-2000:], file=sys.stderr)
     if args.json is not None:

@@ -75,6 +75,30 @@ def test_thrust_and_stored_u1_are_clipped_to_the_vehicle_limit() -> None:
     assert np.all(learner.memory.channel("u1")[1:] == pytest.approx(cfg.gravity_m_s2))
 
 
+def test_with_noise_seen_a_brief_spell_at_the_thrust_limit_does_not_latch_the_capped_rules() -> None:
+    """capped_noisy_min_limit_s (0.5 s): with 1 cm/s of velocity noise the z feedback alone put the nominal
+    OS4's take-off at the thrust limit for 0.13-0.16 s of iteration 1, and the capped_* rules then froze its
+    table at 6.5 mm over MAVLink. While the estimator sees noise the rules latch only after 0.5 s at the limit
+    in all; a clean vehicle still latches at the first sample."""
+    from ilc_gcs.estimation.noise import NoiseEstimate
+
+    cfg = LearnerConfig(max_specific_thrust_m_s2=15.0, qfilter_hz=None)
+    latched_at = {}
+    for name, noise in (("clean", None), ("noisy", NoiseEstimate((0.005,) * 3, (0.01,) * 3, 500))):
+        learner = QuadLearner(get_mission("takeoff"), cfg)
+        learner.noise = noise
+        learner.begin_iteration()
+        d = learner.desired
+        at_limit = 0
+        for i, t in enumerate(learner.grid_t_s[:80]):
+            tgt = learner.setpoint(i, _state(float(t), d.pos_m[i] - np.array([0.0, 0.0, 5.0]), np.zeros(3)))
+            at_limit += tgt.specific_thrust_m_s2 >= 15.0
+            if learner.thrust_capped:
+                latched_at[name] = at_limit
+                break
+    assert latched_at == {"clean": 1, "noisy": round(cfg.capped_noisy_min_limit_s / cfg.dt_s)}
+
+
 def test_abort_leaves_memory_untouched() -> None:
     learner = QuadLearner(get_mission("xy"))
     _fly_exact(learner, {10: np.array([0.02, 0.0, 0.0])})

@@ -81,6 +81,11 @@ class LearnerConfig:
       floor (sin 0.1 each) the acceleration points along the heading frame's diagonal, and once eq. 5.2's d4
       has turned the heading 5-30 deg that is away from the path (heavier xy_long, iteration 1: y fell 5 m
       behind x, then the vehicle overshot and turned past 90 deg).
+    * ``capped_noisy_min_limit_s`` (s): while the estimator sees measurement noise, the rules latch only once
+      iteration 1 has had its thrust command at the limit for this long in all (a clean vehicle: at the first
+      such sample). With 1 cm/s of velocity noise the z feedback alone put the nominal OS4's take-off, landing
+      and circle at the limit for 0.13-0.34 s of iteration 1 (in process, seeds 0-2), and the rules froze the
+      take-off's table at 6.5 mm (capped_keep_best); the heavier OS4 is at it for 42-85 % of iteration 1.
     * ``capped_keep_best``: once an iteration is worse than the best so far, the best iteration's table is
       flown from then on, without learning (quad_learner ``_keep_best``); only iterations begun with these
       rules on are candidates (the one that latched them part way through would not fly again as it did).
@@ -146,6 +151,7 @@ class LearnerConfig:
     capped_learning_gain: float = 0.3
     capped_schedule_s_max: float = 1.0
     capped_keep_best: bool = True
+    capped_noisy_min_limit_s: float = 0.5
     capped_tilt_keeps_direction: bool = True
     noisy_schedule_s_max: float = 2.0
     tilt_rate_acceleration: str = "auto"
@@ -177,7 +183,8 @@ class LearnerConfig:
         if not (0.0 < self.capped_height_reserve <= 1.0 and 0.0 < self.capped_learning_gain <= 1.0):
             raise ValueError(f"capped_height_reserve and capped_learning_gain must lie in (0, 1], got "
                              f"{self.capped_height_reserve}, {self.capped_learning_gain}")
-        for name in ("capped_height_full_m", "capped_tilt_deadband_rad", "capped_schedule_s_max"):
+        for name in ("capped_height_full_m", "capped_tilt_deadband_rad", "capped_schedule_s_max",
+                     "capped_noisy_min_limit_s"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be finite and > 0, got {v}")
