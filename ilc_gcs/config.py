@@ -40,7 +40,7 @@ keys, wrong types and bad values are errors that name the file, section and key:
     capped_schedule_s_max = 1.0    # cap of s(k)
     capped_keep_best = true        # once an iteration is worse than the best: fly the best table, stop learning
     capped_tilt_keeps_direction = true  # the tilt bound shortens (u_x, u_y) along its direction, not per axis
-    capped_noisy_min_limit_s = 0.5  # with measurement noise seen, the rules latch after this long at the limit (s)
+    capped_noisy_worse_ratio = 1.5  # with measurement noise seen, "worse" is above this many times the best
     noisy_schedule_s_max = 2.0  # cap of the SPD factor s(k) while measurement noise is seen
     velocity_noise_schedule_s_max = 0.5  # its cap while velocity noise is seen
     velocity_noise_rate_position_gain_1_s = 3.0  # while velocity noise is seen, du_x, du_y's error is
@@ -175,7 +175,7 @@ SCHEMA: dict[str, dict[str, str]] = {
                 "capped_height_reserve": NUM, "capped_height_full_m": NUM, "capped_tilt_gain_1_s": NUM,
                 "capped_tilt_deadband_rad": NUM, "capped_learning_gain": NUM, "capped_height_lookahead_s": NUM,
                 "capped_schedule_s_max": NUM, "capped_keep_best": BOOL,
-                "capped_tilt_keeps_direction": BOOL, "capped_noisy_min_limit_s": NUM,
+                "capped_tilt_keeps_direction": BOOL, "capped_noisy_worse_ratio": NUM,
                 "max_tilt_rate_step_rad_s": NUM, "slewed_schedule_s_max": NUM,
                 "noisy_schedule_s_max": NUM, "velocity_noise_schedule_s_max": NUM,
                 "velocity_noise_rate_position_gain_1_s": NUM, "tilt_rate_acceleration": STR,

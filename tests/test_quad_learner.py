@@ -75,28 +75,28 @@ def test_thrust_and_stored_u1_are_clipped_to_the_vehicle_limit() -> None:
     assert np.all(learner.memory.channel("u1")[1:] == pytest.approx(cfg.gravity_m_s2))
 
 
-def test_with_noise_seen_a_brief_spell_at_the_thrust_limit_does_not_latch_the_capped_rules() -> None:
-    """capped_noisy_min_limit_s (0.5 s): with 1 cm/s of velocity noise the z feedback alone put the nominal
-    OS4's take-off at the thrust limit for 0.13-0.16 s of iteration 1, and the capped_* rules then froze its
-    table at 6.5 mm over MAVLink. While the estimator sees noise the rules latch only after 0.5 s at the limit
-    in all; a clean vehicle still latches at the first sample."""
-    from ilc_gcs.estimation.noise import NoiseEstimate
-
-    cfg = LearnerConfig(max_specific_thrust_m_s2=15.0, qfilter_hz=None)
-    latched_at = {}
-    for name, noise in (("clean", None), ("noisy", NoiseEstimate((0.005,) * 3, (0.01,) * 3, 500))):
-        learner = QuadLearner(get_mission("takeoff"), cfg)
-        learner.noise = noise
-        learner.begin_iteration()
+def test_with_noise_seen_keep_best_takes_an_iteration_as_worse_only_beyond_the_noise() -> None:
+    """capped_noisy_worse_ratio (1.5): with 1 cm/s of velocity noise the nominal take-off met the thrust limit in
+    iteration 1, the capped_* rules latched, and over MAVLink iteration 9 at 6.95 mm "worse" than 8 at 6.56 mm
+    froze the table at about 7 mm. While noise is seen an iteration is worse only above 1.5 x the best; a clean
+    vehicle keeps the best table at the first worse iteration, as before."""
+    kept_after = {}
+    for name, pos_noise_m, vel_noise_m_s in (("clean", 0.0, 0.0), ("noisy", 0.005, 0.01)):
+        rng = np.random.default_rng(7)
+        learner = QuadLearner(get_mission("takeoff"), LearnerConfig(qfilter_hz=None))
+        learner.thrust_capped = True            # as a vehicle short of thrust in its iteration 1
         d = learner.desired
-        at_limit = 0
-        for i, t in enumerate(learner.grid_t_s[:80]):
-            tgt = learner.setpoint(i, _state(float(t), d.pos_m[i] - np.array([0.0, 0.0, 5.0]), np.zeros(3)))
-            at_limit += tgt.specific_thrust_m_s2 >= 15.0
-            if learner.thrust_capped:
-                latched_at[name] = at_limit
+        for k, dz_m in enumerate((0.020, 0.024, 0.040), start=1):
+            learner.begin_iteration()
+            for i, t in enumerate(learner.grid_t_s):
+                pos = d.pos_m[i] - np.array([0.0, 0.0, dz_m]) + rng.normal(0.0, pos_noise_m, 3)
+                learner.setpoint(i, _state(float(t), pos, d.vel_m_s[i] + rng.normal(0.0, vel_noise_m_s, 3)))
+            learner.end_iteration(0.0)
+            assert learner.estimator.filtering == (name == "noisy")
+            if learner.capped_note is not None:
+                kept_after[name] = k
                 break
-    assert latched_at == {"clean": 1, "noisy": round(cfg.capped_noisy_min_limit_s / cfg.dt_s)}
+    assert kept_after == {"clean": 2, "noisy": 3}
 
 
 def test_abort_leaves_memory_untouched() -> None:

@@ -103,6 +103,20 @@ def test_noise_with_velocity_noise(velocity_noise_xy: list[dict]) -> None:
     assert max(true_errors(velocity_noise_xy)[9:]) < 5e-3
 
 
+def test_velocity_noise_take_off_below_5_mm_by_iteration_10(tmp_path: Path) -> None:
+    """The take-off with 1 cm/s of velocity noise on top of 5 mm, 0.2 deg. Before (session 7): the z feedback
+    answered the noise with a spell of iteration 1 at the thrust limit, the capped_* rules for a vehicle short
+    of thrust latched, and capped_keep_best took iteration 9 (6.95 mm) as worse than 8 (6.56 mm) and froze the
+    table: 6.0-11 mm over iterations 10-50. With capped_noisy_worse_ratio (while noise is seen, worse means
+    above 1.5 x the best) over 50 iterations (scripts/bench_robustness.py, load 1.4-3.4): 65, 61, 43, ... 8.2,
+    then 4.0, 3.9, 3.4 mm at 10-12 and 2.3-4.7 mm over 10-50 but for iteration 22 (6.8 mm)."""
+    its, out = fly(tmp_path, [*EQ52, *NOISE, "--noise-vel-m-s", "0.01"], "takeoff", 12)
+    assert len(its) == 12 and not any(it["aborted"] for it in its)
+    e = true_errors(its)
+    assert max(e[9:]) < 5e-3, e
+    assert "flying iteration" not in out            # no table kept: the learning goes on
+
+
 def _random_claim(its: list[dict]) -> None:
     assert len(its) == 30 and not any(it["aborted"] for it in its)
     e = true_errors(its)

@@ -81,14 +81,15 @@ class LearnerConfig:
       floor (sin 0.1 each) the acceleration points along the heading frame's diagonal, and once eq. 5.2's d4
       has turned the heading 5-30 deg that is away from the path (heavier xy_long, iteration 1: y fell 5 m
       behind x, then the vehicle overshot and turned past 90 deg).
-    * ``capped_noisy_min_limit_s`` (s): while the estimator sees measurement noise, the rules latch only once
-      iteration 1 has had its thrust command at the limit for this long in all (a clean vehicle: at the first
-      such sample). With 1 cm/s of velocity noise the z feedback alone put the nominal OS4's take-off, landing
-      and circle at the limit for 0.13-0.34 s of iteration 1 (in process, seeds 0-2), and the rules froze the
-      take-off's table at 6.5 mm (capped_keep_best); the heavier OS4 is at it for 42-85 % of iteration 1.
     * ``capped_keep_best``: once an iteration is worse than the best so far, the best iteration's table is
       flown from then on, without learning (quad_learner ``_keep_best``); only iterations begun with these
       rules on are candidates (the one that latched them part way through would not fly again as it did).
+      While the estimator sees measurement noise, an iteration is worse only above ``capped_noisy_worse_ratio``
+      (dimensionless) times the best: with 1 cm/s of velocity noise the z feedback alone put the nominal OS4's
+      take-off at the thrust limit for 0.13-0.16 s of iteration 1 (in process, seeds 0-2), the rules latched,
+      and over MAVLink iteration 9 at 6.95 mm "worse" than 8 at 6.56 mm froze the table: 6.0-11 mm over
+      iterations 10-50. (Latching only after 0.3-0.5 s at the limit spared the take-off but not the noisy
+      circle, whose iteration 1 does fall 1.5 m behind: unlatched it aborted at the 2 m bound.)
 
     ``noisy_schedule_s_max``: the SPD factor s(k) is capped here while the estimator sees measurement
     noise (the online gain multiplies the noise it feeds back, and the filter's lag eats into the
@@ -151,7 +152,7 @@ class LearnerConfig:
     capped_learning_gain: float = 0.3
     capped_schedule_s_max: float = 1.0
     capped_keep_best: bool = True
-    capped_noisy_min_limit_s: float = 0.5
+    capped_noisy_worse_ratio: float = 1.5
     capped_tilt_keeps_direction: bool = True
     noisy_schedule_s_max: float = 2.0
     tilt_rate_acceleration: str = "auto"
@@ -183,11 +184,12 @@ class LearnerConfig:
         if not (0.0 < self.capped_height_reserve <= 1.0 and 0.0 < self.capped_learning_gain <= 1.0):
             raise ValueError(f"capped_height_reserve and capped_learning_gain must lie in (0, 1], got "
                              f"{self.capped_height_reserve}, {self.capped_learning_gain}")
-        for name in ("capped_height_full_m", "capped_tilt_deadband_rad", "capped_schedule_s_max",
-                     "capped_noisy_min_limit_s"):
+        for name in ("capped_height_full_m", "capped_tilt_deadband_rad", "capped_schedule_s_max"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be finite and > 0, got {v}")
+        if not (math.isfinite(self.capped_noisy_worse_ratio) and self.capped_noisy_worse_ratio >= 1.0):
+            raise ValueError(f"capped_noisy_worse_ratio must be finite and >= 1, got {self.capped_noisy_worse_ratio}")
         if not (math.isfinite(self.capped_tilt_gain_1_s) and self.capped_tilt_gain_1_s >= 0):
             raise ValueError(f"capped_tilt_gain_1_s must be finite and >= 0, got {self.capped_tilt_gain_1_s}")
         if not (math.isfinite(self.velocity_noise_rate_position_gain_1_s)

@@ -117,7 +117,6 @@ class QuadLearner:
         self.capped_note: str | None = None     # set once the best table is kept (capped_keep_best)
         self._kept: NDArray[np.float64] | None = None
         self._capped_throughout = False     # the iteration in progress began with the capped_* rules on
-        self._limit_samples = 0             # samples of this iteration with the thrust command at its limit
 
     @property
     def grid_t_s(self) -> NDArray[np.float64]:
@@ -158,7 +157,6 @@ class QuadLearner:
         if self.thrust_capped:
             self._law.limit_factor(self.config.capped_schedule_s_max)
         self._capped_throughout = self.thrust_capped
-        self._limit_samples = 0
         return self._law.k_next
 
     @property
@@ -221,9 +219,7 @@ class QuadLearner:
             att = desired_attitude(u[1], u[2], u[3], u[4], state.roll_rad, droll, lim=lim, keep_direction=keep)
         thrust = min(max(u[0], 0.0), self.config.thrust_limit_m_s2)
         if self._iterations_done == 0 and thrust >= self.config.thrust_limit_m_s2:
-            self._limit_samples += 1        # noise alone puts it there briefly (capped_noisy_min_limit_s)
-            noisy_s = self.config.capped_noisy_min_limit_s if self._estimator.filtering else 0.0
-            self.thrust_capped = self.thrust_capped or self._limit_samples * self.config.dt_s >= noisy_s
+            self.thrust_capped = True
         # the attitude over the coming period: the measured one, advanced half a period at its rates
         half = 0.5 * self.config.dt_s
         accel = accel_command_thesis(thrust, state.roll_rad + half * droll, state.pitch_rad + half * dpitch,
@@ -343,6 +339,8 @@ class QuadLearner:
         if self._best is None or error_m <= self._best[1]:
             self._best = (k, error_m, flown.copy())
             return
+        if self._estimator.filtering and error_m <= self.config.capped_noisy_worse_ratio * self._best[1]:
+            return      # within what the noise explains: not worse, learning goes on (LearnerConfig)
         k_best, e_best, table = self._best
         self._kept = table
         self.memory.u = table.copy()
