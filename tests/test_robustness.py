@@ -10,7 +10,9 @@ heading test, 12 s less). Everything over all missions and 50 iterations: script
 Where a target is not reached the test is a strict xfail whose reason gives the figure measured.
 Session 5: the heavier vehicle's xy now flies (8 iterations, shared by two tests); session 6: xy_long too
 (5 iterations); session 7: the heavier vehicle's circle and take-off are flown slower (missions/time_scaled.py):
-the circle 7 iterations at x1.5 (about 35 s at load 2-4, shared by two tests; was an 8 s abort).
+the circle 7 iterations at x1.5 (about 35 s at load 2-4, shared by two tests; was an 8 s abort), the take-off
+at x2 (10 s of flight per iteration, was 5). The whole file, session 7: 21 passed, 2 xfailed in 7 min 29 s, -n 0,
+load rising 2.4 -> 11.8 during the run.
 """
 from __future__ import annotations
 
