@@ -39,7 +39,7 @@ keys, wrong types and bad values are errors that name the file, section and key:
     capped_learning_gain = 0.3     # cap of the iteration gain; samples at the limit are not learned
     capped_schedule_s_max = 1.0    # cap of s(k)
     capped_keep_best = true        # once an iteration is worse than the best: fly the best table, stop learning
-    capped_tilt_keeps_direction = true  # the tilt bound shortens (u_x, u_y) along its direction, not per axis
+    tilt_keeps_direction = true  # the tilt bound shortens (u_x, u_y) along its direction, not per axis
     noisy_schedule_s_max = 2.0  # cap of the SPD factor s(k) while measurement noise is seen
     velocity_noise_schedule_s_max = 0.5  # its cap while velocity noise is seen
     velocity_noise_rate_position_gain_1_s = 3.0  # while velocity noise is seen, du_x, du_y's error is
@@ -56,6 +56,7 @@ keys, wrong types and bad values are errors that name the file, section and key:
     repeat_cutoff_hz = 2.0    # zero-phase low-pass on that acceleration before comparing iterations
     nonrepeating_schedule_s_max = 1.0   # above the tolerance: cap of the SPD factor s(k)
     nonrepeating_learning_gain = 0.5    # and of the iteration-domain gain (estimation/repeat.py)
+    nonrepeating_qfilter_hz = 3.0       # and the Q-filter's cutoff (Hz; 0: keep qfilter_hz)
 
     initial_feedforward = "hover"  # iteration 1: "hover" (the thesis), "reference" (the reference's flat inputs,
                               # learning/initial_feedforward.py) or "horizontal" (those without the vertical
@@ -148,7 +149,8 @@ def repeat_settings(cfg: "GcsConfig") -> RepeatSettings:
     return RepeatSettings(cfg.get("learner", "repeat_tolerance", d.tolerance),
                           cfg.get("learner", "repeat_cutoff_hz", d.cutoff_hz),
                           cfg.get("learner", "nonrepeating_schedule_s_max", d.schedule_s_max),
-                          cfg.get("learner", "nonrepeating_learning_gain", d.learning_gain))
+                          cfg.get("learner", "nonrepeating_learning_gain", d.learning_gain),
+                          cfg.get("learner", "nonrepeating_qfilter_hz", d.qfilter_hz or 0.0) or None)
 
 
 def iteration_settings(cfg: "GcsConfig") -> IterationSettings:
@@ -174,7 +176,7 @@ SCHEMA: dict[str, dict[str, str]] = {
                 "capped_height_reserve": NUM, "capped_height_full_m": NUM, "capped_tilt_gain_1_s": NUM,
                 "capped_tilt_deadband_rad": NUM, "capped_learning_gain": NUM, "capped_height_lookahead_s": NUM,
                 "capped_schedule_s_max": NUM, "capped_keep_best": BOOL,
-                "capped_tilt_keeps_direction": BOOL,
+                "tilt_keeps_direction": BOOL,
                 "max_tilt_rate_step_rad_s": NUM, "slewed_schedule_s_max": NUM,
                 "noisy_schedule_s_max": NUM, "velocity_noise_schedule_s_max": NUM,
                 "velocity_noise_rate_position_gain_1_s": NUM, "tilt_rate_acceleration": STR,
@@ -182,7 +184,7 @@ SCHEMA: dict[str, dict[str, str]] = {
                 "heading_max_offset_rad": NUM, "phase_margin_deg": NUM, "kp_over_kd_xy": NUM,
                 "feedback_learning": NUM, "learning_kp_xyz": VEC3, "learning_kd_xyz": VEC3,
                 "repeat_tolerance": NUM, "repeat_cutoff_hz": NUM, "nonrepeating_schedule_s_max": NUM,
-                "nonrepeating_learning_gain": NUM, "initial_feedforward": STR},
+                "nonrepeating_learning_gain": NUM, "nonrepeating_qfilter_hz": NUM, "initial_feedforward": STR},
     "estimation": {"kind": STR, "position_noise_m": NUM_AUTO, "velocity_noise_m_s": NUM_AUTO, "noise_floor_m": NUM,
                    "velocity_noise_floor_m_s": NUM, "accel_noise_m_s2": NUM, "bias_walk_m_s2": NUM,
                    "velocity_from_position": STR, "velocity_crossover_hz": NUM_OR_VEC3},

@@ -132,7 +132,7 @@ def test_rate_does_not_push_past_the_tilt_clamp() -> None:
 
 
 def test_a_tilt_bound_that_keeps_direction_shortens_the_horizontal_input_along_it() -> None:
-    """capped_tilt_keeps_direction: at the height-first floor (0.1) and a heading turned 20 deg, (0.3, 0.3)
+    """tilt_keeps_direction: at the height-first floor (0.1) and a heading turned 20 deg, (0.3, 0.3)
     clamped per axis points the acceleration 20 deg off the path; shortened along its direction it stays on
     it, 0.1 long, and the outward part of its rate is dropped, the tangential kept."""
     yaw = math.radians(-20.0)

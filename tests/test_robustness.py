@@ -129,9 +129,9 @@ def test_random_disturbance_30_iterations_translations(tmp_path: Path, mission: 
 
 @pytest.fixture(scope="module")
 def random_circle(tmp_path_factory: pytest.TempPathFactory) -> list[dict]:
-    """The circle under --disturbance random: one flight of up to 8 iterations for both tests."""
+    """The circle under --disturbance random: one flight of 30 iterations (the issue's count) for both tests."""
     its, _ = fly(tmp_path_factory.mktemp("randcircle"), ["--clock", "lockstep", "--disturbance", "random"],
-                 "circle", 8)
+                 "circle", 30, timeout_s=600.0)
     return its
 
 
@@ -148,16 +148,15 @@ def test_random_disturbance_circle_keeps_control_in_its_first_iterations(random_
     assert max(it["saturated_fraction"] for it in its) < 0.03
 
 
-@pytest.mark.xfail(strict=True, reason="measured (session 4): with the rate slew the circle under --disturbance random"
-                   " flies 0.214, 0.078, 0.064, 0.038 m, then iteration 5 aborts (rotors 15 % saturated); in process"
-                   " (3 seeds) lost at iterations 4-7: the stored du_x, du_y grow to the 3 rad/s bound over the"
-                   " iterations although s(k) <= 1 and the iteration gain is 0.5 (nu 0.4-0.8). Q-filter 2-5 Hz, tilt"
-                   " rate 1-1.5 rad/s, learning gain 0.5: later single iterations of 0.4-8 m (docs/gcs_gains.md)")
 def test_random_disturbance_circle(random_circle: list[dict]) -> None:
+    """Before (sessions 4-6) lost in iterations 4-7: the stored du_x, du_y grew to their 3 rad/s bound, and
+    once z's answers to the random d1 shrank the height-first tilt bound for a moment, its per-axis clamp
+    pointed the acceleration off the path of a heading d4 had turned 20-29 deg. With the bound along
+    (u_x, u_y)'s direction on every flight ([learner] tilt_keeps_direction) and the Q-filter at 3 Hz once the
+    disturbance does not repeat ([learner] nonrepeating_qfilter_hz), in process (session 7, seeds 0-2, 30
+    iterations): at most 1.17, 1.00, 1.00 x iteration 1, mean of 10-30 0.72, 0.73, 0.70 x, max |du| 0.7-1.05 rad/s."""
     its = random_circle
-    assert len(its) == 8 and not any(it["aborted"] for it in its)
-    e = true_errors(its)
-    assert max(e) <= 1.5 * e[0], e
+    _random_claim(its)
 
 
 def test_heavier_vehicle_take_off_is_reported_infeasible_and_does_not_grow(tmp_path: Path) -> None:
@@ -188,7 +187,7 @@ def test_heavier_vehicle_xy_keeps_control_and_does_not_grow(heavy_xy: tuple[list
     of the thrust while z is on track, a rate term pulls the angle to its command, samples at the thrust
     limit are not learned, and once an iteration is worse than the best its table is kept): measured
     (2026-12-18) 0.534, 0.388, 0.433 m, then 0.388 m in every iteration, rotors saturated 75-78 %; with the tilt
-    bound on the length of (u_x, u_y) (capped_tilt_keeps_direction, 2026-12-23, load 8.4) 0.287, 0.290, then
+    bound on the length of (u_x, u_y) (tilt_keeps_direction, 2026-12-23, load 8.4) 0.287, 0.290, then
     0.311 m (iteration 1's table kept: that iteration met the thrust limit part way through, so its table under
     the rules from the start is another flight); with only iterations flown under the rules from their start
     as candidates (load 13.2) 0.287, 0.290, 0.299, then 0.290 m: iteration 2 replayed, 65-69 % saturated."""
@@ -215,7 +214,7 @@ def test_heavier_vehicle_xy_long_keeps_control_and_does_not_grow(tmp_path: Path)
     saturated); in process without the bound y fell 5 m behind x and the vehicle turned past 90 deg: the tilt
     bound clamped u_x and u_y each at sin 0.1, which points the acceleration along the heading frame's diagonal,
     20-30 deg off the path once d4 had turned the heading. With the bound on the length of (u_x, u_y)
-    (capped_tilt_keeps_direction), measured (2026-12-23, load 8): 0.433, 0.373, 0.408, then 0.373 m (iteration
+    (tilt_keeps_direction), measured (2026-12-23, load 8): 0.433, 0.373, 0.408, then 0.373 m (iteration
     2's table kept), rotors saturated 66-67 %."""
     its, out = fly(tmp_path, [*EQ52, *HEAVY], "xy_long", 5)
     assert len(its) == 5 and not any(it["aborted"] for it in its)

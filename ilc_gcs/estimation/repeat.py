@@ -19,7 +19,11 @@ rotors saturate (X-Y, random: 30-50 % of the time at s = 3, none at s = 1). So w
 ``tolerance`` the learner caps s(k) at ``schedule_s_max`` and the iteration-domain gain at
 ``learning_gain``. (Capping s(k) on the x-y channels only kept the take-off's z error under the
 random disturbance at 3.2 mm instead of 4.5 mm, but xy_long then saturated 2.8 % in a later
-iteration; the whole cap saturates none.)
+iteration; the whole cap saturates none.) It also lowers the Q-filter's cutoff to ``qfilter_hz``: what
+the table stores of a disturbance that does not repeat is, iteration after iteration, the feedback's
+answer to the last realization, and above a few hertz that answer fed forward again grew the rate
+channels' tables (du_x, du_y) to their 3 rad/s bound on the circle (session 7, in process, seeds 0-2:
+max |du| 2.9 rad/s and 0.4-0.9 m by iteration 15 at 10 Hz; 0.6-0.9 rad/s and 0.1-0.17 m at 3 Hz).
 """
 from __future__ import annotations
 
@@ -35,12 +39,14 @@ from scipy.signal import butter, sosfiltfilt
 class RepeatSettings:
     """``tolerance``: largest non-repeating share nu (dimensionless) still treated as repeating;
     ``cutoff_hz``: the zero-phase low-pass on r (Hz); above it, ``schedule_s_max`` caps s(k) and
-    ``learning_gain`` (dimensionless, (0, 1]) the iteration-domain gain (ilc_gcs.estimation.iteration)."""
+    ``learning_gain`` (dimensionless, (0, 1]) the iteration-domain gain (ilc_gcs.estimation.iteration), and
+    ``qfilter_hz`` (Hz, None: unchanged) lowers the Q-filter's cutoff (module doc)."""
 
     tolerance: float = 0.25
     cutoff_hz: float = 2.0
     schedule_s_max: float = 1.0
     learning_gain: float = 0.5
+    qfilter_hz: float | None = 3.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.tolerance) and self.tolerance > 0):
@@ -51,6 +57,9 @@ class RepeatSettings:
             raise ValueError(f"nonrepeating schedule_s_max must be > 0, got {self.schedule_s_max}")
         if not (math.isfinite(self.learning_gain) and 0.0 < self.learning_gain <= 1.0):
             raise ValueError(f"nonrepeating learning_gain must lie in (0, 1], got {self.learning_gain}")
+        q = self.qfilter_hz
+        if q is not None and not (math.isfinite(q) and q > 0):
+            raise ValueError(f"nonrepeating qfilter_hz must be > 0 (or unset), got {q}")
 
 
 class RepeatMeter:

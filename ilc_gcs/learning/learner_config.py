@@ -76,11 +76,6 @@ class LearnerConfig:
     * the learning is frozen at the samples whose thrust command was at the limit (the table there keeps
       the last iteration's value: an update the vehicle could not fly is not learned), and the iteration
       gain is capped at ``capped_learning_gain``, s(k) at ``capped_schedule_s_max``.
-    * ``capped_tilt_keeps_direction``: the height-first tilt bound shortens (u_x, u_y) along its own direction
-      (quad_outer ``bound_direction``) before the listing's per-axis clamps: clamped per axis at the bound's
-      floor (sin 0.1 each) the acceleration points along the heading frame's diagonal, and once eq. 5.2's d4
-      has turned the heading 5-30 deg that is away from the path (heavier xy_long, iteration 1: y fell 5 m
-      behind x, then the vehicle overshot and turned past 90 deg).
     * ``capped_keep_best``: once an iteration is worse than the best so far, the best iteration's table is
       flown from then on, without learning (quad_learner ``_keep_best``); only iterations begun with these
       rules on are candidates (the one that latched them part way through would not fly again as it did).
@@ -108,6 +103,13 @@ class LearnerConfig:
     the angle, so the position term of u_x, u_y barely holds the position, and the velocity estimate's slow
     error (with the model's acceleration along a noisy attitude) walked it off by up to 9 mm over an
     iteration (xy, 1 cm/s, 5 mm, 0.2 deg). 0 turns it off; without velocity noise it never acts.
+    ``tilt_keeps_direction``: the height-first tilt bound shortens (u_x, u_y) along its own direction
+    (quad_outer ``bound_direction``) before the listing's per-axis clamps, on every flight (session 6: only
+    once thrust-capped). Clamped per axis the acceleration points along the heading frame's diagonal, and
+    once eq. 5.2's d4 (or a random one) has turned the heading 5-30 deg that is away from the path: the
+    heavier xy_long's iteration 1 (y fell 5 m behind x, then the vehicle turned past 90 deg), the circle
+    under ``--disturbance random`` (z's answers to d1 shrink the bound for a moment; e_y 0.04 -> 5.8 m
+    within 4 s of an iteration). Where the bound does not act (the clean missions) nothing changes.
 
     ``initial_feedforward``: iteration 1's table, ``"hover"`` (the thesis: u1 = g, the rest 0),
     ``"reference"`` (the reference's own inputs by differential flatness) or ``"horizontal"`` (those
@@ -146,7 +148,7 @@ class LearnerConfig:
     capped_learning_gain: float = 0.3
     capped_schedule_s_max: float = 1.0
     capped_keep_best: bool = True
-    capped_tilt_keeps_direction: bool = True
+    tilt_keeps_direction: bool = True
     noisy_schedule_s_max: float = 2.0
     tilt_rate_acceleration: str = "auto"
     velocity_noise_schedule_s_max: float = 0.5

@@ -152,6 +152,9 @@ class QuadLearner:
             self._law.limit_factor(self.config.velocity_noise_schedule_s_max)
         if not self._repeat.repeating:
             self._law.limit_factor(self.config.repeat.schedule_s_max)
+            q_hz = self.config.repeat.qfilter_hz
+            if q_hz is not None and (self.config.qfilter_hz is None or q_hz < self.config.qfilter_hz):
+                self._law.config = replace(self._law.config, qfilter=QFilter(q_hz, self.config.control_rate_hz))
         if self.slewed_fraction:
             self._law.limit_factor(self.config.slewed_schedule_s_max)
         if self.thrust_capped:
@@ -171,7 +174,8 @@ class QuadLearner:
         if self._repeat.repeating or self._repeat.ratio is None:
             return None
         return (f"the disturbance does not repeat (nu = {self._repeat.ratio:.2f} > repeat_tolerance {r.tolerance:g}):"
-                f" SPD factor capped at {r.schedule_s_max:g}, learning gain at {r.learning_gain:g}")
+                f" SPD factor capped at {r.schedule_s_max:g}, learning gain at {r.learning_gain:g}"
+                + ("" if r.qfilter_hz is None else f", Q-filter at {r.qfilter_hz:g} Hz"))
 
     @property
     def model_acceleration(self) -> bool:
@@ -211,7 +215,7 @@ class QuadLearner:
         u = self._law.propose(i, e, de)
         u[3:5] = self._tilt.slew(u[3:5], self.config.max_tilt_rate_step_rad_s)
         lim = self.tilt_limit(u[0], float(e_pos[2] + self.config.capped_height_lookahead_s * e_vel[2]))
-        keep = self.thrust_capped and self.config.capped_tilt_keeps_direction
+        keep = self.config.tilt_keeps_direction
         if self.config.compensate_yaw:
             att = desired_attitude(u[1], u[2], u[3], u[4], state.roll_rad, droll, lim=lim,
                                    yaw_rad=state.yaw_rad, yaw_rate_rad_s=dyaw, keep_direction=keep)
