@@ -12,7 +12,9 @@ Session 5: the heavier vehicle's xy now flies (8 iterations, shared by two tests
 (5 iterations); session 7: the heavier vehicle's circle and take-off are flown slower (missions/time_scaled.py):
 the circle 7 iterations at x1.5 (about 35 s at load 2-4, shared by two tests; was an 8 s abort), the take-off
 at x2 (10 s of flight per iteration, was 5). The whole file, session 7: 21 passed, 2 xfailed in 7 min 29 s, -n 0,
-load rising 2.4 -> 11.8 during the run.
+load rising 2.4 -> 11.8 during the run. Session 7 (velocity noise): the take-off and the landing over 12
+iterations with 1 cm/s of velocity noise, xy_long and the circle as strict xfails (the circle aborts in its
+iteration 1, a few seconds); the claim over 50 iterations on all five: bench_robustness.py --only noise+velocity.
 """
 from __future__ import annotations
 
@@ -117,6 +119,27 @@ def test_velocity_noise_take_off_below_5_mm_by_iteration_10(tmp_path: Path) -> N
     e = true_errors(its)
     assert max(e[9:]) < 5e-3, e
     assert "flying iteration" not in out            # no table kept: the learning goes on
+
+
+VELNOISE_XFAIL = {
+    "xy_long": "measured (session 7, lockstep, load 1.4-6.4): 47, 11, 5.9 mm, then 3.1-5.5 mm over iterations 10-12 "
+               "(iteration 12 at 5.5 mm; over 50 iterations 6 of 10-50 at or above 5 mm, at most 6.34 mm): the x-y "
+               "loop's answer to the velocity noise does not repeat, so the learning cannot take it away",
+    "circle": "measured (session 7): iteration 1 aborts at the position bound (2 m measured; 1.88 m > 1.87 m at t = "
+              "11.3 s with tilt_keeps_direction = false). Before the tilt bound kept its direction on every flight "
+              "(main 843b448) it flew 1.5 m, 0.23 m, then 18.6 mm at 10 and 7.7-18.6 mm over 10-50",
+}
+
+
+@pytest.mark.parametrize("mission", [
+    "landing",
+    *(pytest.param(m, marks=pytest.mark.xfail(strict=True, reason=r)) for m, r in VELNOISE_XFAIL.items())])
+def test_velocity_noise_other_missions_below_5_mm_by_iteration_10(tmp_path: Path, mission: str) -> None:
+    """Issue 10's "by iteration 10" with 1 cm/s of velocity noise, over 12 iterations (50: bench_robustness.py).
+    The landing, measured (session 7): 53, 27, 9.4 mm, then 2.2-3.2 mm over iterations 10-12."""
+    its, _ = fly(tmp_path, [*EQ52, *NOISE, "--noise-vel-m-s", "0.01"], mission, 12)
+    assert len(its) == 12 and not any(it["aborted"] for it in its)
+    assert max(true_errors(its)[9:]) < 5e-3, true_errors(its)
 
 
 def _random_claim(its: list[dict]) -> None:
