@@ -75,6 +75,30 @@ def test_thrust_and_stored_u1_are_clipped_to_the_vehicle_limit() -> None:
     assert np.all(learner.memory.channel("u1")[1:] == pytest.approx(cfg.gravity_m_s2))
 
 
+def test_with_noise_seen_keep_best_takes_an_iteration_as_worse_only_beyond_the_noise() -> None:
+    """capped_noisy_worse_ratio (1.5): with 1 cm/s of velocity noise the nominal take-off met the thrust limit in
+    iteration 1, the capped_* rules latched, and over MAVLink iteration 9 at 6.95 mm "worse" than 8 at 6.56 mm
+    froze the table at about 7 mm. While noise is seen an iteration is worse only above 1.5 x the best; a clean
+    vehicle keeps the best table at the first worse iteration, as before."""
+    kept_after = {}
+    for name, pos_noise_m, vel_noise_m_s in (("clean", 0.0, 0.0), ("noisy", 0.005, 0.01)):
+        rng = np.random.default_rng(7)
+        learner = QuadLearner(get_mission("takeoff"), LearnerConfig(qfilter_hz=None))
+        learner.thrust_capped = True            # as a vehicle short of thrust in its iteration 1
+        d = learner.desired
+        for k, dz_m in enumerate((0.020, 0.024, 0.040), start=1):
+            learner.begin_iteration()
+            for i, t in enumerate(learner.grid_t_s):
+                pos = d.pos_m[i] - np.array([0.0, 0.0, dz_m]) + rng.normal(0.0, pos_noise_m, 3)
+                learner.setpoint(i, _state(float(t), pos, d.vel_m_s[i] + rng.normal(0.0, vel_noise_m_s, 3)))
+            learner.end_iteration(0.0)
+            assert learner.estimator.filtering == (name == "noisy")
+            if learner.capped_note is not None:
+                kept_after[name] = k
+                break
+    assert kept_after == {"clean": 2, "noisy": 3}
+
+
 def test_abort_leaves_memory_untouched() -> None:
     learner = QuadLearner(get_mission("xy"))
     _fly_exact(learner, {10: np.array([0.02, 0.0, 0.0])})
@@ -132,7 +156,7 @@ def test_rate_does_not_push_past_the_tilt_clamp() -> None:
 
 
 def test_a_tilt_bound_that_keeps_direction_shortens_the_horizontal_input_along_it() -> None:
-    """capped_tilt_keeps_direction: at the height-first floor (0.1) and a heading turned 20 deg, (0.3, 0.3)
+    """tilt_keeps_direction: at the height-first floor (0.1) and a heading turned 20 deg, (0.3, 0.3)
     clamped per axis points the acceleration 20 deg off the path; shortened along its direction it stays on
     it, 0.1 long, and the outward part of its rate is dropped, the tangential kept."""
     yaw = math.radians(-20.0)

@@ -9,7 +9,12 @@ iterations on take-off, landing, xy and xy_long (the translations add about 50 s
 heading test, 12 s less). Everything over all missions and 50 iterations: scripts/bench_robustness.py.
 Where a target is not reached the test is a strict xfail whose reason gives the figure measured.
 Session 5: the heavier vehicle's xy now flies (8 iterations, shared by two tests); session 6: xy_long too
-(5 iterations); the circle is a strict xfail (it aborts in iteration 1, about 8 s).
+(5 iterations); session 7: the heavier vehicle's circle and take-off are flown slower (missions/time_scaled.py):
+the circle 7 iterations at x1.5 (about 35 s at load 2-4, shared by two tests; was an 8 s abort), the take-off
+at x2 (10 s of flight per iteration, was 5). The whole file, session 7: 21 passed, 2 xfailed in 7 min 29 s, -n 0,
+load rising 2.4 -> 11.8 during the run. Session 7 (velocity noise): the take-off and the landing over 12
+iterations with 1 cm/s of velocity noise, xy_long and the circle as strict xfails (the circle aborts in its
+iteration 1, a few seconds); the claim over 50 iterations on all five: bench_robustness.py --only noise+velocity.
 """
 from __future__ import annotations
 
@@ -102,6 +107,41 @@ def test_noise_with_velocity_noise(velocity_noise_xy: list[dict]) -> None:
     assert max(true_errors(velocity_noise_xy)[9:]) < 5e-3
 
 
+def test_velocity_noise_take_off_below_5_mm_by_iteration_10(tmp_path: Path) -> None:
+    """The take-off with 1 cm/s of velocity noise on top of 5 mm, 0.2 deg. Before (session 7): the z feedback
+    answered the noise with a spell of iteration 1 at the thrust limit, the capped_* rules for a vehicle short
+    of thrust latched, and capped_keep_best took iteration 9 (6.95 mm) as worse than 8 (6.56 mm) and froze the
+    table: 6.0-11 mm over iterations 10-50. With capped_noisy_worse_ratio (while noise is seen, worse means
+    above 1.5 x the best) over 50 iterations (scripts/bench_robustness.py, load 1.4-3.4): 65, 61, 43, ... 8.2,
+    then 4.0, 3.9, 3.4 mm at 10-12 and 2.3-4.7 mm over 10-50 but for iteration 22 (6.8 mm)."""
+    its, out = fly(tmp_path, [*EQ52, *NOISE, "--noise-vel-m-s", "0.01"], "takeoff", 12)
+    assert len(its) == 12 and not any(it["aborted"] for it in its)
+    e = true_errors(its)
+    assert max(e[9:]) < 5e-3, e
+    assert "flying iteration" not in out            # no table kept: the learning goes on
+
+
+VELNOISE_XFAIL = {
+    "xy_long": "measured (session 7, lockstep, load 1.4-6.4): 47, 11, 5.9 mm, then 3.1-5.5 mm over iterations 10-12 "
+               "(iteration 12 at 5.5 mm; over 50 iterations 6 of 10-50 at or above 5 mm, at most 6.34 mm): the x-y "
+               "loop's answer to the velocity noise does not repeat, so the learning cannot take it away",
+    "circle": "measured (session 7): iteration 1 aborts at the position bound (2 m measured; 1.88 m > 1.87 m at t = "
+              "11.3 s with tilt_keeps_direction = false). Before the tilt bound kept its direction on every flight "
+              "(main 843b448) it flew 1.5 m, 0.23 m, then 18.6 mm at 10 and 7.7-18.6 mm over 10-50",
+}
+
+
+@pytest.mark.parametrize("mission", [
+    "landing",
+    *(pytest.param(m, marks=pytest.mark.xfail(strict=True, reason=r)) for m, r in VELNOISE_XFAIL.items())])
+def test_velocity_noise_other_missions_below_5_mm_by_iteration_10(tmp_path: Path, mission: str) -> None:
+    """Issue 10's "by iteration 10" with 1 cm/s of velocity noise, over 12 iterations (50: bench_robustness.py).
+    The landing, measured (session 7): 53, 27, 9.4 mm, then 2.2-3.2 mm over iterations 10-12."""
+    its, _ = fly(tmp_path, [*EQ52, *NOISE, "--noise-vel-m-s", "0.01"], mission, 12)
+    assert len(its) == 12 and not any(it["aborted"] for it in its)
+    assert max(true_errors(its)[9:]) < 5e-3, true_errors(its)
+
+
 def _random_claim(its: list[dict]) -> None:
     assert len(its) == 30 and not any(it["aborted"] for it in its)
     e = true_errors(its)
@@ -128,9 +168,9 @@ def test_random_disturbance_30_iterations_translations(tmp_path: Path, mission: 
 
 @pytest.fixture(scope="module")
 def random_circle(tmp_path_factory: pytest.TempPathFactory) -> list[dict]:
-    """The circle under --disturbance random: one flight of up to 8 iterations for both tests."""
+    """The circle under --disturbance random: one flight of 30 iterations (the issue's count) for both tests."""
     its, _ = fly(tmp_path_factory.mktemp("randcircle"), ["--clock", "lockstep", "--disturbance", "random"],
-                 "circle", 8)
+                 "circle", 30, timeout_s=600.0)
     return its
 
 
@@ -147,28 +187,31 @@ def test_random_disturbance_circle_keeps_control_in_its_first_iterations(random_
     assert max(it["saturated_fraction"] for it in its) < 0.03
 
 
-@pytest.mark.xfail(strict=True, reason="measured (session 4): with the rate slew the circle under --disturbance random"
-                   " flies 0.214, 0.078, 0.064, 0.038 m, then iteration 5 aborts (rotors 15 % saturated); in process"
-                   " (3 seeds) lost at iterations 4-7: the stored du_x, du_y grow to the 3 rad/s bound over the"
-                   " iterations although s(k) <= 1 and the iteration gain is 0.5 (nu 0.4-0.8). Q-filter 2-5 Hz, tilt"
-                   " rate 1-1.5 rad/s, learning gain 0.5: later single iterations of 0.4-8 m (docs/gcs_gains.md)")
 def test_random_disturbance_circle(random_circle: list[dict]) -> None:
+    """Before (sessions 4-6) lost in iterations 4-7: the stored du_x, du_y grew to their 3 rad/s bound, and
+    once z's answers to the random d1 shrank the height-first tilt bound for a moment, its per-axis clamp
+    pointed the acceleration off the path of a heading d4 had turned 20-29 deg. With the bound along
+    (u_x, u_y)'s direction on every flight ([learner] tilt_keeps_direction) and the Q-filter at 3 Hz once the
+    disturbance does not repeat ([learner] nonrepeating_qfilter_hz), in process (session 7, seeds 0-2, 30
+    iterations): at most 1.17, 1.00, 1.00 x iteration 1, mean of 10-30 0.72, 0.73, 0.70 x, max |du| 0.7-1.05 rad/s."""
     its = random_circle
-    assert len(its) == 8 and not any(it["aborted"] for it in its)
-    e = true_errors(its)
-    assert max(e) <= 1.5 * e[0], e
+    _random_claim(its)
 
 
 def test_heavier_vehicle_take_off_is_reported_infeasible_and_does_not_grow(tmp_path: Path) -> None:
-    """At full eq. 5.2 a 0.676 kg OS4 needs more than its 14.4 m/s^2 to climb 10 m in 5 s and reject
-    the disturbance: the rotors saturate ~42 % of each iteration. It must say so, once, keep flying
-    and not get worse after iteration 3."""
+    """At full eq. 5.2 a 0.676 kg OS4 (14.4 m/s^2: g / the hover thrust it publishes) cannot climb 10 m in 5 s
+    and keep 4 m/s^2 for the disturbance (16.1 needed): the ground station says so, once, and flies the
+    take-off 2 x slower (missions/time_scaled.py). Measured (2026-12-23, load 2-4): 0.127, 0.118, 0.111, ...
+    0.098 m at iteration 8, rotors 44-45 % saturated (eq. 5.2's d1 in the hover); as given it flew 0.27 m in
+    every iteration, 42 % saturated. It must keep flying and not get worse after iteration 3."""
     its, out = fly(tmp_path, [*EQ52, *HEAVY], "takeoff", 8)
     assert len(its) == 8 and not any(it["aborted"] for it in its)
     e = true_errors(its)
     assert all(e[k + 1] <= e[k] * 1.02 for k in range(2, 7)), e
     assert all(it["saturated_fraction"] > 0.2 for it in its)
-    assert out.count("mission looks infeasible for this vehicle") == 1
+    assert out.count("infeasible for this vehicle") == 1
+    assert "mission infeasible for this vehicle: takeoff needs 16.1 m/s^2 of 14.4" in out
+    assert "flying it 2 x slower" in out and "takeoff_x2 iter   8" in out
 
 
 @pytest.fixture(scope="module")
@@ -183,7 +226,7 @@ def test_heavier_vehicle_xy_keeps_control_and_does_not_grow(heavy_xy: tuple[list
     of the thrust while z is on track, a rate term pulls the angle to its command, samples at the thrust
     limit are not learned, and once an iteration is worse than the best its table is kept): measured
     (2026-12-18) 0.534, 0.388, 0.433 m, then 0.388 m in every iteration, rotors saturated 75-78 %; with the tilt
-    bound on the length of (u_x, u_y) (capped_tilt_keeps_direction, 2026-12-23, load 8.4) 0.287, 0.290, then
+    bound on the length of (u_x, u_y) (tilt_keeps_direction, 2026-12-23, load 8.4) 0.287, 0.290, then
     0.311 m (iteration 1's table kept: that iteration met the thrust limit part way through, so its table under
     the rules from the start is another flight); with only iterations flown under the rules from their start
     as candidates (load 13.2) 0.287, 0.290, 0.299, then 0.290 m: iteration 2 replayed, 65-69 % saturated."""
@@ -210,7 +253,7 @@ def test_heavier_vehicle_xy_long_keeps_control_and_does_not_grow(tmp_path: Path)
     saturated); in process without the bound y fell 5 m behind x and the vehicle turned past 90 deg: the tilt
     bound clamped u_x and u_y each at sin 0.1, which points the acceleration along the heading frame's diagonal,
     20-30 deg off the path once d4 had turned the heading. With the bound on the length of (u_x, u_y)
-    (capped_tilt_keeps_direction), measured (2026-12-23, load 8): 0.433, 0.373, 0.408, then 0.373 m (iteration
+    (tilt_keeps_direction), measured (2026-12-23, load 8): 0.433, 0.373, 0.408, then 0.373 m (iteration
     2's table kept), rotors saturated 66-67 %."""
     its, out = fly(tmp_path, [*EQ52, *HEAVY], "xy_long", 5)
     assert len(its) == 5 and not any(it["aborted"] for it in its)
@@ -221,17 +264,40 @@ def test_heavier_vehicle_xy_long_keeps_control_and_does_not_grow(tmp_path: Path)
     assert out.count("mission looks infeasible for this vehicle") == 1
 
 
-@pytest.mark.xfail(strict=True, reason="measured (2026-12-23, load 8.7, with the capped_* rules and the tilt"
-                   " bound on the length of (u_x, u_y)): mass +30 %, inertia +20 %, full eq. 5.2: the circle's"
-                   " iteration 1 aborts at the position bound (1.95 m > 1.95 m at t = 8.15 s, rotors saturated 69 %;"
-                   " was 1.76 m at 7.40 s); in process without the bound it no longer loses attitude (tilt at most"
-                   " 37 deg, was beyond 90) but falls 41 m behind: the height-first bound leaves |u| 0.33-0.37"
-                   " against the circle's 0.57 (29 deg of roll all the way round; the rotors' collective 11.9 m/s^2"
-                   " of 14.4 with the differentials taken out). The best feasible version would be a slower or"
-                   " smaller path, which the ground station does not plan (docs/gcs_gains.md)")
-def test_heavier_vehicle_circle_keeps_control(tmp_path: Path) -> None:
-    its, _ = fly(tmp_path, [*EQ52, *HEAVY], "circle", 3)
-    assert len(its) == 3 and not any(it["aborted"] for it in its)
+@pytest.fixture(scope="module")
+def heavy_circle(tmp_path_factory: pytest.TempPathFactory) -> tuple[list[dict], str]:
+    """The circle on the heavier vehicle at full eq. 5.2: one flight of 7 iterations (at x1.5, 30 s each) for the
+    tests below."""
+    return fly(tmp_path_factory.mktemp("heavycircle"), [*EQ52, *HEAVY], "circle", 7)
+
+
+def test_heavier_vehicle_circle_keeps_control(heavy_circle: tuple[list[dict], str]) -> None:
+    """Before (session 6): iteration 1 aborted at the position bound (1.95 m at t = 8.15 s, rotors 69 %
+    saturated): height first left |u| 0.33-0.37 where the circle needs 0.57. Now the ground station sees that the
+    circle needs 15.5 of the vehicle's 14.4 m/s^2 (peak |a + (g + 4 m/s^2) e_z|), says so once and flies it
+    1.5 x slower (x1.25, 14.5 needed, aborted at 1.94 m, t = 13.0 s, 66 %). Measured (2026-12-23, load 2-4):
+    0.412, 0.404, 0.392, 0.388, 0.349, 0.427, then 0.349 m (iteration 5's table kept), rotors 62-65 %."""
+    its, out = heavy_circle
+    assert len(its) == 7 and not any(it["aborted"] for it in its)
+    e = true_errors(its)
+    assert max(e) < 1.0, e
+    assert e[-1] == pytest.approx(min(e), rel=1e-2), e           # the best version found, flown again
+    assert out.count("infeasible for this vehicle") == 1
+    assert "mission infeasible for this vehicle: circle needs 15.5 m/s^2 of 14.4" in out
+    assert "flying it 1.5 x slower" in out and "circle_x1.5 iter   7" in out
+
+
+@pytest.mark.xfail(strict=True, reason="measured (2026-12-23, load 2-4): flown 1.5 x slower the circle goes 0.412,"
+                   " 0.404, 0.392, 0.388, 0.349 m, then iteration 6 is worse (0.427 m, +22 %) before capped_keep_best"
+                   " keeps iteration 5's table (0.349 m from iteration 7): the rule needs one worse iteration to see"
+                   " it. Forced x2 ([mission] time_scale): 0.497, 0.443, 0.429, 0.343, 0.556, then 0.343 m, the same"
+                   " pattern, 52-56 % saturated (eq. 5.2's d1 in the hover, not the path, saturates the rotors);"
+                   " forced x1.75: iteration 1 aborted at the height bound (1.01 m > 0.99 m above ground at t ="
+                   " 24.4 s): the factor's effect is not monotonic")
+def test_heavier_vehicle_circle_error_non_increasing_after_iteration_3(
+        heavy_circle: tuple[list[dict], str]) -> None:
+    e = true_errors(heavy_circle[0])
+    assert all(e[k + 1] <= e[k] * 1.02 for k in range(2, len(e) - 1)), e
 
 
 @pytest.mark.parametrize("plant", [["--param", "MDL_MASS_KG=0.598"],

@@ -76,14 +76,15 @@ class LearnerConfig:
     * the learning is frozen at the samples whose thrust command was at the limit (the table there keeps
       the last iteration's value: an update the vehicle could not fly is not learned), and the iteration
       gain is capped at ``capped_learning_gain``, s(k) at ``capped_schedule_s_max``.
-    * ``capped_tilt_keeps_direction``: the height-first tilt bound shortens (u_x, u_y) along its own direction
-      (quad_outer ``bound_direction``) before the listing's per-axis clamps: clamped per axis at the bound's
-      floor (sin 0.1 each) the acceleration points along the heading frame's diagonal, and once eq. 5.2's d4
-      has turned the heading 5-30 deg that is away from the path (heavier xy_long, iteration 1: y fell 5 m
-      behind x, then the vehicle overshot and turned past 90 deg).
     * ``capped_keep_best``: once an iteration is worse than the best so far, the best iteration's table is
       flown from then on, without learning (quad_learner ``_keep_best``); only iterations begun with these
       rules on are candidates (the one that latched them part way through would not fly again as it did).
+      While the estimator sees measurement noise, an iteration is worse only above ``capped_noisy_worse_ratio``
+      (dimensionless) times the best: with 1 cm/s of velocity noise the z feedback alone put the nominal OS4's
+      take-off at the thrust limit for 0.13-0.16 s of iteration 1 (in process, seeds 0-2), the rules latched,
+      and over MAVLink iteration 9 at 6.95 mm "worse" than 8 at 6.56 mm froze the table: 6.0-11 mm over
+      iterations 10-50. (Latching only after 0.3-0.5 s at the limit spared the take-off but not the noisy
+      circle, whose iteration 1 does fall 1.5 m behind: unlatched it aborted at the 2 m bound.)
 
     ``noisy_schedule_s_max``: the SPD factor s(k) is capped here while the estimator sees measurement
     noise (the online gain multiplies the noise it feeds back, and the filter's lag eats into the
@@ -108,6 +109,13 @@ class LearnerConfig:
     the angle, so the position term of u_x, u_y barely holds the position, and the velocity estimate's slow
     error (with the model's acceleration along a noisy attitude) walked it off by up to 9 mm over an
     iteration (xy, 1 cm/s, 5 mm, 0.2 deg). 0 turns it off; without velocity noise it never acts.
+    ``tilt_keeps_direction``: the height-first tilt bound shortens (u_x, u_y) along its own direction
+    (quad_outer ``bound_direction``) before the listing's per-axis clamps, on every flight (session 6: only
+    once thrust-capped). Clamped per axis the acceleration points along the heading frame's diagonal, and
+    once eq. 5.2's d4 (or a random one) has turned the heading 5-30 deg that is away from the path: the
+    heavier xy_long's iteration 1 (y fell 5 m behind x, then the vehicle turned past 90 deg), the circle
+    under ``--disturbance random`` (z's answers to d1 shrink the bound for a moment; e_y 0.04 -> 5.8 m
+    within 4 s of an iteration). Where the bound does not act (the clean missions) nothing changes.
 
     ``initial_feedforward``: iteration 1's table, ``"hover"`` (the thesis: u1 = g, the rest 0),
     ``"reference"`` (the reference's own inputs by differential flatness) or ``"horizontal"`` (those
@@ -146,7 +154,8 @@ class LearnerConfig:
     capped_learning_gain: float = 0.3
     capped_schedule_s_max: float = 1.0
     capped_keep_best: bool = True
-    capped_tilt_keeps_direction: bool = True
+    capped_noisy_worse_ratio: float = 1.5
+    tilt_keeps_direction: bool = True
     noisy_schedule_s_max: float = 2.0
     tilt_rate_acceleration: str = "auto"
     velocity_noise_schedule_s_max: float = 0.5
@@ -181,6 +190,8 @@ class LearnerConfig:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be finite and > 0, got {v}")
+        if not (math.isfinite(self.capped_noisy_worse_ratio) and self.capped_noisy_worse_ratio >= 1.0):
+            raise ValueError(f"capped_noisy_worse_ratio must be finite and >= 1, got {self.capped_noisy_worse_ratio}")
         if not (math.isfinite(self.capped_tilt_gain_1_s) and self.capped_tilt_gain_1_s >= 0):
             raise ValueError(f"capped_tilt_gain_1_s must be finite and >= 0, got {self.capped_tilt_gain_1_s}")
         if not (math.isfinite(self.velocity_noise_rate_position_gain_1_s)
