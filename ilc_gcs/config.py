@@ -39,7 +39,8 @@ keys, wrong types and bad values are errors that name the file, section and key:
     capped_learning_gain = 0.3     # cap of the iteration gain; samples at the limit are not learned
     capped_schedule_s_max = 1.0    # cap of s(k)
     capped_keep_best = true        # once an iteration is worse than the best: fly the best table, stop learning
-    tilt_keeps_direction = true  # the tilt bound shortens (u_x, u_y) along its direction, not per axis
+    tilt_keeps_direction = true  # once thrust-capped or the disturbance does not repeat, the tilt bound
+                              # shortens (u_x, u_y) along its direction, not per axis
     capped_noisy_worse_ratio = 1.5  # with measurement noise seen, "worse" is above this many times the best
     noisy_schedule_s_max = 2.0  # cap of the SPD factor s(k) while measurement noise is seen
     velocity_noise_schedule_s_max = 0.5  # its cap while velocity noise is seen

@@ -125,9 +125,11 @@ VELNOISE_XFAIL = {
     "xy_long": "measured (session 7, lockstep, load 1.4-6.4): 47, 11, 5.9 mm, then 3.1-5.5 mm over iterations 10-12 "
                "(iteration 12 at 5.5 mm; over 50 iterations 6 of 10-50 at or above 5 mm, at most 6.34 mm): the x-y "
                "loop's answer to the velocity noise does not repeat, so the learning cannot take it away",
-    "circle": "measured (session 7): iteration 1 aborts at the position bound (2 m measured; 1.88 m > 1.87 m at t = "
-              "11.3 s with tilt_keeps_direction = false). Before the tilt bound kept its direction on every flight "
-              "(main 843b448) it flew 1.5 m, 0.23 m, then 18.6 mm at 10 and 7.7-18.6 mm over 10-50",
+    "circle": "measured (session 7): 1527, 230, 161, 113, 77, 55, 38, 26, 21 mm, then 18.6, 16.1, 15.3 mm over "
+              "iterations 10-12 (7.7-18.6 mm over 10-50 before the session): still learning, not below 5 mm by 10. "
+              "(With the direction-keeping tilt bound on every flight, 843b448, iteration 1 aborted at the "
+              "position bound, 1.88-2 m against 1.87 m; it now keeps direction only once thrust-capped or "
+              "non-repeating)",
 }
 
 
@@ -191,8 +193,8 @@ def test_random_disturbance_circle(random_circle: list[dict]) -> None:
     """Before (sessions 4-6) lost in iterations 4-7: the stored du_x, du_y grew to their 3 rad/s bound, and
     once z's answers to the random d1 shrank the height-first tilt bound for a moment, its per-axis clamp
     pointed the acceleration off the path of a heading d4 had turned 20-29 deg. With the bound along
-    (u_x, u_y)'s direction on every flight ([learner] tilt_keeps_direction) and the Q-filter at 3 Hz once the
-    disturbance does not repeat ([learner] nonrepeating_qfilter_hz), in process (session 7, seeds 0-2, 30
+    (u_x, u_y)'s direction ([learner] tilt_keeps_direction) and the Q-filter at 3 Hz ([learner]
+    nonrepeating_qfilter_hz), both once the disturbance is judged not to repeat, in process (session 7, seeds 0-2, 30
     iterations): at most 1.17, 1.00, 1.00 x iteration 1, mean of 10-30 0.72, 0.73, 0.70 x, max |du| 0.7-1.05 rad/s."""
     its = random_circle
     _random_claim(its)

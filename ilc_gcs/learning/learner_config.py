@@ -110,12 +110,14 @@ class LearnerConfig:
     error (with the model's acceleration along a noisy attitude) walked it off by up to 9 mm over an
     iteration (xy, 1 cm/s, 5 mm, 0.2 deg). 0 turns it off; without velocity noise it never acts.
     ``tilt_keeps_direction``: the height-first tilt bound shortens (u_x, u_y) along its own direction
-    (quad_outer ``bound_direction``) before the listing's per-axis clamps, on every flight (session 6: only
-    once thrust-capped). Clamped per axis the acceleration points along the heading frame's diagonal, and
-    once eq. 5.2's d4 (or a random one) has turned the heading 5-30 deg that is away from the path: the
-    heavier xy_long's iteration 1 (y fell 5 m behind x, then the vehicle turned past 90 deg), the circle
-    under ``--disturbance random`` (z's answers to d1 shrink the bound for a moment; e_y 0.04 -> 5.8 m
-    within 4 s of an iteration). Where the bound does not act (the clean missions) nothing changes.
+    (quad_outer ``bound_direction``) before the listing's per-axis clamps, once thrust-capped (session 6) or
+    once the disturbance is judged not to repeat (session 7; ilc_gcs.estimation.repeat). Clamped per axis the
+    acceleration points along the heading frame's diagonal, and once eq. 5.2's d4 (or a random one) has
+    turned the heading 5-30 deg that is away from the path: the heavier xy_long's iteration 1 (y fell 5 m
+    behind x, then the vehicle turned past 90 deg), the circle under ``--disturbance random`` (z's answers to
+    d1 shrink the bound for a moment; e_y 0.04 -> 5.8 m within 4 s of an iteration). Not on every flight:
+    the circle with 1 cm/s of velocity noise then aborted in iteration 1 (1.88-2 m against its 1.87 m bound;
+    1.53 m with the per-axis clamps).
 
     ``initial_feedforward``: iteration 1's table, ``"hover"`` (the thesis: u1 = g, the rest 0),
     ``"reference"`` (the reference's own inputs by differential flatness) or ``"horizontal"`` (those

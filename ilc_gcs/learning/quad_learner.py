@@ -215,7 +215,7 @@ class QuadLearner:
         u = self._law.propose(i, e, de)
         u[3:5] = self._tilt.slew(u[3:5], self.config.max_tilt_rate_step_rad_s)
         lim = self.tilt_limit(u[0], float(e_pos[2] + self.config.capped_height_lookahead_s * e_vel[2]))
-        keep = self.config.tilt_keeps_direction
+        keep = self.config.tilt_keeps_direction and (self.thrust_capped or not self._repeat.repeating)
         if self.config.compensate_yaw:
             att = desired_attitude(u[1], u[2], u[3], u[4], state.roll_rad, droll, lim=lim,
                                    yaw_rad=state.yaw_rad, yaw_rate_rad_s=dyaw, keep_direction=keep)
