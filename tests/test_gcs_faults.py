@@ -4,6 +4,7 @@ from __future__ import annotations
 import os
 import select
 import subprocess
+import threading
 import time
 from pathlib import Path
 
@@ -28,21 +29,36 @@ def test_no_heartbeat_is_a_clear_timeout_error() -> None:
 
 def test_ground_station_started_first_waits_for_the_vehicle_says_so_then_flies() -> None:
     """As with MAVProxy or QGroundControl, the ground station may be started before the vehicle: it waits
-    (default 60 s for the first heartbeat), says so every 10 s, and flies once the vehicle is up."""
+    (default 60 s for the first heartbeat), says so every 10 s, and flies once the vehicle is up. The vehicle
+    is started once the first note is out (a fixed 10.5 s raced the note once the plant started in 1 s)."""
     port = free_udp_port()
     gcs = subprocess.Popen(gcs_command(port, ["--mission", "takeoff", "--iterations", "1"]),
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    err_lines: list[str] = []
+    noted = threading.Event()
+
+    def read_stderr() -> None:
+        assert gcs.stderr is not None
+        for line in gcs.stderr:                   # ends when the ground station exits
+            err_lines.append(line)
+            if line.startswith("[link] waiting for a HEARTBEAT from any autopilot on udpin:127.0.0.1:"):
+                noted.set()
+
+    reader = threading.Thread(target=read_stderr, daemon=True)
+    reader.start()
     plant = None
     try:
-        time.sleep(10.5)                      # the vehicle boots late: past one "waiting" note
-        assert gcs.poll() is None, gcs.communicate()[1][-2000:]
+        assert noted.wait(timeout=40.0), "".join(err_lines)[-2000:]
+        assert gcs.poll() is None, "".join(err_lines)[-2000:]
         plant = start_plant(port, ["--clock", "lockstep"])
-        out, err = gcs.communicate(timeout=90)
+        out, _ = gcs.communicate(timeout=90)
     finally:
         stop(gcs)
         stop(plant)
+    reader.join(timeout=5)
+    err = "".join(err_lines)
     assert gcs.returncode == 0, err[-2000:]
-    assert "[link] waiting for a HEARTBEAT from any autopilot on udpin:127.0.0.1:" in err
+    assert "bound to vehicle" in err
     assert out.count("takeoff iter") == 1
 
 

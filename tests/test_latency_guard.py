@@ -7,7 +7,8 @@ checked with a real fault: ``ilc-gcs fly`` against ``sitl-plant --autopilot ardu
 time, throttled from arming until its first iteration is stopped, stopped 60 ms in every 90 (a
 ground station that keeps losing the CPU in bursts, as beside CI's other xdist worker). The vehicle then
 runs up to about 130 ms ahead of a setpoint, under max_behind_s (0.2 s), and about 60 ms on average,
-over the budget (43 ms). About 25 s of wall time.
+over the budget (43 ms). About 25 s of wall time. The throttle goes on until that stop is said: in a fresh-clone
+CI run (session 7) a single setpoint 210 ms late came first, was flown again, and ended the throttle too early.
 """
 from __future__ import annotations
 
@@ -31,7 +32,7 @@ from ilc_gcs.learning.learner_config import LearnerConfig
 from ilc_gcs.vehicles.gains import z_delay_budget
 
 STOP_S, RUN_S = 0.06, 0.03     # stopped this long, then running this long
-THROTTLE_FOR_S = 10.0        # at most, from just before arming until the first re-flight is said
+THROTTLE_FOR_S = 10.0        # at most, from just before arming until the held-latency re-flight is said
 
 
 @pytest.mark.parametrize(("kp", "kd", "pm_deg"), [(12.0, 3.0, 20.0), (12.0, 3.0, 0.0), (4.0, 1.5, 30.0)])
@@ -102,7 +103,9 @@ def test_a_held_latency_stops_the_iteration_and_it_is_flown_again(tmp_path: Path
                 if thread is None and line.startswith("safety: max_mean_behind_s"):     # before arming
                     thread = threading.Thread(target=throttle)
                     thread.start()
-                if "not learned from, flown again" in line:
+                # the held-latency stop ends the throttle; a single setpoint more than 200 ms late (the
+                # scheduler on a busy CI machine adding to a 60 ms stop) is flown again too, and throttled on
+                if "not learned from, flown again: its setpoints went out" in line and "on average" in line:
                     reflown.set()
             rc = gcs.wait(timeout=30)
         finally:
