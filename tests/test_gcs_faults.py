@@ -7,6 +7,7 @@ import subprocess
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -34,29 +35,32 @@ def test_ground_station_started_first_waits_for_the_vehicle_says_so_then_flies()
     port = free_udp_port()
     gcs = subprocess.Popen(gcs_command(port, ["--mission", "takeoff", "--iterations", "1"]),
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    out_lines: list[str] = []
     err_lines: list[str] = []
     noted = threading.Event()
 
-    def read_stderr() -> None:
-        assert gcs.stderr is not None
-        for line in gcs.stderr:                   # ends when the ground station exits
-            err_lines.append(line)
+    def read(stream: Any, lines: list[str]) -> None:
+        for line in stream:                       # ends when the ground station exits
+            lines.append(line)
             if line.startswith("[link] waiting for a HEARTBEAT from any autopilot on udpin:127.0.0.1:"):
                 noted.set()
 
-    reader = threading.Thread(target=read_stderr, daemon=True)
-    reader.start()
+    readers = [threading.Thread(target=read, args=(gcs.stdout, out_lines), daemon=True),
+               threading.Thread(target=read, args=(gcs.stderr, err_lines), daemon=True)]
+    for r in readers:                             # the only readers of its pipes (communicate() would race them)
+        r.start()
     plant = None
     try:
         assert noted.wait(timeout=40.0), "".join(err_lines)[-2000:]
         assert gcs.poll() is None, "".join(err_lines)[-2000:]
         plant = start_plant(port, ["--clock", "lockstep"])
-        out, _ = gcs.communicate(timeout=90)
+        gcs.wait(timeout=90)
     finally:
         stop(gcs)
         stop(plant)
-    reader.join(timeout=5)
-    err = "".join(err_lines)
+    for r in readers:
+        r.join(timeout=5)
+    out, err = "".join(out_lines), "".join(err_lines)
     assert gcs.returncode == 0, err[-2000:]
     assert "bound to vehicle" in err
     assert out.count("takeoff iter") == 1
