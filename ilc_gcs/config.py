@@ -12,7 +12,9 @@ keys, wrong types and bad values are errors that name the file, section and key:
                               # |a + (g + margin) e_z| fits the vehicle's g / hover thrust, else the smallest
                               # of 1.25, 1.5, ... up to max_time_scale that does (missions/time_scaled.py)
     feasibility_margin_m_s2 = 4.0  # vertical allowance for disturbance rejection and attitude authority (m/s^2)
-    max_time_scale = 2.0      # the slowest "auto" flies a mission
+    feasibility_spare_share = 0.2  # and its peak horizontal acceleration must fit the tilt left, shrunk where
+                              # the spare thrust (g / hover - g - margin) is below this share of g / hover
+    max_time_scale = 3.0      # the slowest "auto" flies a mission
 
     [learner]
     law = "spd"               # spd, pd (= pd_on), or any ilc_gcs.learning.laws.LAW_NAMES
@@ -180,7 +182,8 @@ NUM_OR_VEC3 = "number or list of 3 numbers"
 LEADS = "integer or list of 5 integers"
 SCHEMA: dict[str, dict[str, str]] = {
     "mission": {"name": STR, "file": STR, "origin_up_m": "number or \"auto\"", "segment": "segments", "yaw_rad": NUM,
-                "time_scale": NUM_AUTO, "feasibility_margin_m_s2": NUM, "max_time_scale": NUM},
+                "time_scale": NUM_AUTO, "feasibility_margin_m_s2": NUM, "max_time_scale": NUM,
+                "feasibility_spare_share": NUM},
     "learner": {"law": STR, "schedule": STR, "schedule_s_max": NUM, "schedule_error_threshold_m": NUM,
                 "control_rate_hz": NUM, "qfilter_hz": NUM, "lead_samples": LEADS,
                 "learning_gain": NUM_AUTO, "min_learning_gain": NUM, "forgetting": NUM,

@@ -218,86 +218,90 @@ def test_heavier_vehicle_take_off_is_reported_infeasible_and_does_not_grow(tmp_p
 
 @pytest.fixture(scope="module")
 def heavy_xy(tmp_path_factory: pytest.TempPathFactory) -> tuple[list[dict], str]:
-    """xy on the heavier vehicle at full eq. 5.2: one flight of 8 iterations for the tests below."""
+    """xy on the heavier vehicle at full eq. 5.2: one flight of 8 iterations (2 x slower) for the tests below."""
     return fly(tmp_path_factory.mktemp("heavyxy"), [*EQ52, *HEAVY], "xy", 8)
 
 
-def test_heavier_vehicle_xy_keeps_control_and_does_not_grow(heavy_xy: tuple[list[dict], str]) -> None:
+def test_heavier_vehicle_xy_keeps_control_and_learns(heavy_xy: tuple[list[dict], str]) -> None:
     """Before (session 4): iteration 1 at 1.77 m (rotors saturated 64 %), iteration 2 aborted at the position
-    bound. With the rules for a vehicle short of thrust (LearnerConfig capped_*: height first reserves 93 %
-    of the thrust while z is on track, a rate term pulls the angle to its command, samples at the thrust
-    limit are not learned, and once an iteration is worse than the best its table is kept): measured
-    (2026-12-18) 0.534, 0.388, 0.433 m, then 0.388 m in every iteration, rotors saturated 75-78 %; with the tilt
-    bound on the length of (u_x, u_y) (tilt_keeps_direction, 2026-12-23, load 8.4) 0.287, 0.290, then
-    0.311 m (iteration 1's table kept: that iteration met the thrust limit part way through, so its table under
-    the rules from the start is another flight); with only iterations flown under the rules from their start
-    as candidates (load 13.2) 0.287, 0.290, 0.299, then 0.290 m: iteration 2 replayed, 65-69 % saturated."""
+    bound. Sessions 5-7, as given with the rules for a vehicle short of thrust (LearnerConfig capped_*): 0.256,
+    0.253, 0.287, then 0.253 m (iteration 2's table kept), 66-69 % saturated, the flights 10-50 % apart from one
+    iteration to the next (no learning curve). Session 8: its 3.27 m/s^2 of horizontal acceleration does not fit
+    the 0.87 the vehicle's 4 % of spare thrust leaves the tilt (missions/time_scaled.py horizontal_budget_m_s2), so
+    it flies 2 x slower and learns as a nominal mission does: measured (2026-12-23, load 10) 0.0831, 0.0779,
+    0.0717, 0.0672, 0.0625, 0.0608, 0.0599, 0.0596 m, rotors 45-46 % saturated (eq. 5.2 in the hover: the take-off
+    x2 is at 44-45 %)."""
     its, out = heavy_xy
     assert len(its) == 8 and not any(it["aborted"] for it in its)
     e = true_errors(its)
-    assert max(e) < 1.0, e
-    assert all(e[k + 1] <= e[k] * 1.02 for k in range(2, 7)), e
-    assert e[-1] == pytest.approx(min(e[1:]), rel=1e-2), e      # the best version flown under the rules, again
-    assert out.count("without learning (the best feasible version found)") == 1
+    assert max(e) < 0.2, e
+    assert all(e[k + 1] <= e[k] * 1.02 for k in range(7)), e
+    assert e[-1] < 0.8 * e[0] and e[-1] == pytest.approx(min(e), rel=1e-2), e
+    assert all(0.2 < it["saturated_fraction"] < 0.5 for it in its), [it["saturated_fraction"] for it in its]
+    assert "xy_x2 iter   8" in out
 
 
 def test_heavier_vehicle_xy_infeasibility_is_said_once(heavy_xy: tuple[list[dict], str]) -> None:
-    """Its first iteration, on feedback alone, has the rotors saturated most of the time (75 %): fly must
-    say once that the mission looks infeasible, and keep flying."""
+    """fly says once why it flies xy slower, and once that the slower version is still short of thrust (eq. 5.2's
+    d1 in the hover saturates the rotors 45 % of iteration 1), and keeps flying."""
     its, out = heavy_xy
-    assert its[0]["saturated_fraction"] > 0.5
-    assert out.count("mission looks infeasible for this vehicle") == 1
+    assert its[0]["saturated_fraction"] > 0.2
+    assert out.count("infeasible for this vehicle") == 1
+    assert ("mission infeasible for this vehicle: xy needs 3.27 m/s^2 of horizontal acceleration, 0.87 left by 14.4"
+            in out)
+    assert "flying it 2 x slower" in out
+    assert out.count("the slower version is still short of thrust") == 1
     assert "of iteration 1 on feedback alone" in out
 
 
 def test_heavier_vehicle_xy_long_keeps_control_and_does_not_grow(tmp_path: Path) -> None:
     """Before (session 5): iteration 1 aborted at the position bound (1.76 m > 1.75 m at t = 4.66 s, rotors 85 %
-    saturated); in process without the bound y fell 5 m behind x and the vehicle turned past 90 deg: the tilt
-    bound clamped u_x and u_y each at sin 0.1, which points the acceleration along the heading frame's diagonal,
-    20-30 deg off the path once d4 had turned the heading. With the bound on the length of (u_x, u_y)
-    (tilt_keeps_direction), measured (2026-12-23, load 8): 0.433, 0.373, 0.408, then 0.373 m (iteration
-    2's table kept), rotors saturated 66-67 %."""
+    saturated): the per-axis tilt clamp pointed the acceleration off the path. Session 6, as given, with the bound
+    on the length of (u_x, u_y) (tilt_keeps_direction): 0.433, 0.373, 0.408, then 0.373 m (iteration 2's table
+    kept), 66-67 %. Session 8: 3.63 m/s^2 of horizontal acceleration against the 0.87 left: 2.25 x slower,
+    measured (2026-12-23, load 13) 0.0813, 0.0754,
+    0.0695, 0.0660, 0.0628 m (0.0579 at 10), rotors 45-46 % saturated."""
     its, out = fly(tmp_path, [*EQ52, *HEAVY], "xy_long", 5)
     assert len(its) == 5 and not any(it["aborted"] for it in its)
     e = true_errors(its)
-    assert max(e) < 1.0, e
-    assert all(e[k + 1] <= e[k] * 1.02 for k in range(2, 4)), e
-    assert e[-1] == pytest.approx(min(e[1:]), rel=1e-2), e
-    assert out.count("mission looks infeasible for this vehicle") == 1
+    assert max(e) < 0.2, e
+    assert all(e[k + 1] <= e[k] * 1.02 for k in range(4)), e
+    assert e[-1] == pytest.approx(min(e), rel=1e-2), e
+    assert out.count("infeasible for this vehicle") == 1
+    assert "mission infeasible for this vehicle: xy_long needs 3.63 m/s^2 of horizontal acceleration" in out
+    assert "flying it 2.25 x slower" in out and "xy_long_x2.25 iter   5" in out
 
 
 @pytest.fixture(scope="module")
 def heavy_circle(tmp_path_factory: pytest.TempPathFactory) -> tuple[list[dict], str]:
-    """The circle on the heavier vehicle at full eq. 5.2: one flight of 7 iterations (at x1.5, 30 s each) for the
+    """The circle on the heavier vehicle at full eq. 5.2: one flight of 7 iterations (at x3, 60 s each) for the
     tests below."""
     return fly(tmp_path_factory.mktemp("heavycircle"), [*EQ52, *HEAVY], "circle", 7)
 
 
 def test_heavier_vehicle_circle_keeps_control(heavy_circle: tuple[list[dict], str]) -> None:
     """Before (session 6): iteration 1 aborted at the position bound (1.95 m at t = 8.15 s, rotors 69 %
-    saturated): height first left |u| 0.33-0.37 where the circle needs 0.57. Now the ground station sees that the
-    circle needs 15.5 of the vehicle's 14.4 m/s^2 (peak |a + (g + 4 m/s^2) e_z|), says so once and flies it
-    1.5 x slower (x1.25, 14.5 needed, aborted at 1.94 m, t = 13.0 s, 66 %). Measured (2026-12-23, load 2-4):
-    0.412, 0.404, 0.392, 0.388, 0.349, 0.427, then 0.349 m (iteration 5's table kept), rotors 62-65 %."""
+    saturated). Session 7: the circle needs 15.5 of the vehicle's 14.4 m/s^2 (peak |a + (g + 4 m/s^2) e_z|), flown
+    1.5 x slower: 0.412, 0.404, 0.392, 0.388, 0.349, 0.427, then 0.349 m (iteration 5's table kept), 62-65 %. Session
+    8: at x1.5 its 3.08 m/s^2 of horizontal acceleration saturated the rotors 83 % in mid-circle against 45 % in the
+    hover; the tilt budget (0.87 m/s^2, missions/time_scaled.py) takes it 3 x slower (6.94 / 9 = 0.77), where the
+    path adds no saturation to the hover's: measured (2026-12-23, load 9-13) 0.0826, 0.0791, 0.0727, 0.0660,
+    0.0619, 0.0619, 0.0616 m (0.0578 at 9), 44-45 %."""
     its, out = heavy_circle
     assert len(its) == 7 and not any(it["aborted"] for it in its)
     e = true_errors(its)
-    assert max(e) < 1.0, e
-    assert e[-1] == pytest.approx(min(e), rel=1e-2), e           # the best version found, flown again
+    assert max(e) < 0.2, e
+    assert e[-1] == pytest.approx(min(e), rel=1e-2), e           # the best version found, flown last
     assert out.count("infeasible for this vehicle") == 1
     assert "mission infeasible for this vehicle: circle needs 15.5 m/s^2 of 14.4" in out
-    assert "flying it 1.5 x slower" in out and "circle_x1.5 iter   7" in out
+    assert "flying it 3 x slower" in out and "circle_x3 iter   7" in out
 
 
-@pytest.mark.xfail(strict=True, reason="measured (2026-12-23, load 2-4): flown 1.5 x slower the circle goes 0.412,"
-                   " 0.404, 0.392, 0.388, 0.349 m, then iteration 6 is worse (0.427 m, +22 %) before capped_keep_best"
-                   " keeps iteration 5's table (0.349 m from iteration 7): the rule needs one worse iteration to see"
-                   " it. Forced x2 ([mission] time_scale): 0.497, 0.443, 0.429, 0.343, 0.556, then 0.343 m, the same"
-                   " pattern, 52-56 % saturated (eq. 5.2's d1 in the hover, not the path, saturates the rotors);"
-                   " forced x1.75: iteration 1 aborted at the height bound (1.01 m > 0.99 m above ground at t ="
-                   " 24.4 s): the factor's effect is not monotonic")
 def test_heavier_vehicle_circle_error_non_increasing_after_iteration_3(
         heavy_circle: tuple[list[dict], str]) -> None:
+    """Issue 10's "error non-increasing after iteration 3" (within 2 %), which session 7's x1.5 missed (iteration
+    6 22 % worse than 5). Forced factors, over MAVLink (2026-12-23, load 9-11, 10 iterations): x2.5 0.142, 0.173,
+    0.202, then 0.173 m (47 %), x3 0.0826 ... 0.0578, 0.0580 m (44-45 %)."""
     e = true_errors(heavy_circle[0])
     assert all(e[k + 1] <= e[k] * 1.02 for k in range(2, len(e) - 1)), e
 

@@ -16,6 +16,8 @@ from ilc_gcs.missions.time_scaled import (
     FeasibilityRule,
     TimeScaledTrajectory,
     feasible_time_scale,
+    horizontal_budget_m_s2,
+    peak_horizontal_acceleration_m_s2,
     required_specific_force_m_s2,
 )
 
@@ -65,33 +67,53 @@ def test_required_force_is_the_peak_of_a_plus_g() -> None:
 
 
 def test_the_nominal_vehicle_flies_every_mission_as_given() -> None:
-    """Factor 1 exactly on the nominal OS4 (and PX4's default hover thrust 0.5): the clean figures stand."""
-    for available in (NOMINAL_M_S2, 9.81 / 0.5):
+    """Factor 1 exactly on the nominal OS4, PX4's default hover thrust 0.5 and ArduCopter's 0.35 (0.39 seen in its
+    SITL, shared/VEHICLES.md): the clean figures stand, and neither test acts on the real autopilots' missions."""
+    for available in (NOMINAL_M_S2, 9.81 / 0.5, 9.81 / 0.35, 9.81 / 0.39):
         for name in MISSION_NAMES:
             d = feasible_time_scale(get_mission(name), 0.01, available)
             assert d.factor == 1.0 and d.feasible and d.message(name) is None, (name, available, d)
 
 
 def test_the_heavier_vehicle_gets_the_smallest_factor_that_fits() -> None:
-    """Mass +30 % (14.4 m/s^2): xy and xy_long fit as given; the circle needs x1.5 (x1.25 leaves 14.5 of 14.4),
-    take-off and landing x2; the spatial circle does not fit even at x2, and that is said."""
+    """Mass +30 % (14.4 m/s^2, 0.61 of it spare above g + the 4 m/s^2 margin: 4 %): take-off and landing x2 by the
+    vertical test; the tilt left is 0.87 of 4.14 m/s^2 (horizontal_budget_m_s2), so xy (3.27 m/s^2) x2, xy_long
+    (3.63) x2.25, the circle (6.94) x3 (x2.75 leaves 0.92); the spatial circle fits at x3 and not at x2."""
     got = {name: feasible_time_scale(get_mission(name), 0.01, HEAVY_M_S2) for name in MISSION_NAMES}
-    assert {n: d.factor for n, d in got.items()} == {"takeoff": 2.0, "landing": 2.0, "xy": 1.0, "xy_long": 1.0,
-                                                      "circle": 1.5, "spatial_circle": 2.0}
-    assert required_specific_force_m_s2(get_mission("circle"), 0.01, 1.25, 4.0) > HEAVY_M_S2
+    assert {n: d.factor for n, d in got.items()} == {"takeoff": 2.0, "landing": 2.0, "xy": 2.0, "xy_long": 2.25,
+                                                      "circle": 3.0, "spatial_circle": 3.0}
+    assert all(d.feasible for d in got.values())
+    assert horizontal_budget_m_s2(HEAVY_M_S2, 4.0, 0.2) == pytest.approx(0.869, abs=1e-3)
+    assert peak_horizontal_acceleration_m_s2(get_mission("circle"), 0.01, 2.75) > 0.869
     assert got["circle"].message("circle") == ("mission infeasible for this vehicle: circle needs 15.5 m/s^2 of "
-                                               "14.4 (peak |a + g| with the margin); flying it 1.5 x slower")
-    assert not got["spatial_circle"].feasible
-    assert "still beyond it" in str(got["spatial_circle"].message("spatial_circle"))
-    # a smaller margin or a lower cap choose otherwise: the rule is the settings', not a table
-    assert feasible_time_scale(get_mission("circle"), 0.01, HEAVY_M_S2, FeasibilityRule(3.0)).factor == 1.25
+                                               "14.4 (peak |a + g| with the margin); flying it 3 x slower")
+    assert got["xy"].message("xy") == ("mission infeasible for this vehicle: xy needs 3.27 m/s^2 of horizontal "
+                                       "acceleration, 0.87 left by 14.4 (short of spare thrust); flying it 2 x slower")
+    spatial = feasible_time_scale(get_mission("spatial_circle"), 0.01, HEAVY_M_S2, FeasibilityRule(max_factor=2.0))
+    assert not spatial.feasible and "still beyond it" in str(spatial.message("spatial_circle"))
+    # other settings choose otherwise: the rule is the settings', not a table
+    assert feasible_time_scale(get_mission("circle"), 0.01, HEAVY_M_S2, FeasibilityRule(4.0, spare_share=0.0)
+                               ).factor == 1.5                      # the vertical test alone (session 7)
+    assert feasible_time_scale(get_mission("circle"), 0.01, HEAVY_M_S2, FeasibilityRule(3.0, spare_share=0.0)
+                               ).factor == 1.25
     assert feasible_time_scale(get_mission("takeoff"), 0.01, HEAVY_M_S2, FeasibilityRule(4.0, 1.5)).factor == 1.5
 
 
+def test_horizontal_budget() -> None:
+    """sqrt(T^2 - (g + margin)^2), whole from a spare share of T on, in proportion below it, 0 without spare."""
+    full = float(np.sqrt(NOMINAL_M_S2 ** 2 - 13.81 ** 2))
+    assert horizontal_budget_m_s2(NOMINAL_M_S2, 4.0, 0.2) == pytest.approx(full)          # 26 % spare
+    assert horizontal_budget_m_s2(NOMINAL_M_S2, 4.0, 0.0) == pytest.approx(full)
+    spare = (NOMINAL_M_S2 - 13.81) / NOMINAL_M_S2
+    assert horizontal_budget_m_s2(NOMINAL_M_S2, 4.0, 2 * spare) == pytest.approx(full / 2)
+    assert horizontal_budget_m_s2(13.0, 4.0, 0.2) == 0.0
+
+
 def test_rule_factors_and_refusals() -> None:
-    assert FeasibilityRule().factors() == [1.0, 1.25, 1.5, 1.75, 2.0]
+    assert FeasibilityRule().factors() == [1.0, 1.25, 1.5, 1.75, 2.0, 2.25, 2.5, 2.75, 3.0]
     assert FeasibilityRule(max_factor=1.6).factors() == [1.0, 1.25, 1.5, 1.6]
-    for bad in ({"margin_m_s2": -1.0}, {"max_factor": 0.9}, {"step": 0.0}):
+    for bad in ({"margin_m_s2": -1.0}, {"max_factor": 0.9}, {"step": 0.0}, {"spare_share": 1.5},
+                {"spare_share": -0.1}):
         with pytest.raises(ValueError):
             FeasibilityRule(**bad)          # type: ignore[arg-type]
 
@@ -110,11 +132,13 @@ def test_fit_to_vehicle_keeps_the_placement_and_says_the_factor() -> None:
 
 
 def test_config_keys(tmp_path: Path) -> None:
-    """[mission] time_scale ("auto" or >= 1), feasibility_margin_m_s2, max_time_scale are read and checked."""
+    """[mission] time_scale ("auto" or >= 1), feasibility_margin_m_s2, max_time_scale, feasibility_spare_share are
+    read and checked."""
     path = tmp_path / "gcs.toml"
-    path.write_text("[mission]\ntime_scale = 1.5\nfeasibility_margin_m_s2 = 2.5\nmax_time_scale = 3.0\n")
+    path.write_text("[mission]\ntime_scale = 1.5\nfeasibility_margin_m_s2 = 2.5\nmax_time_scale = 2.0\n"
+                    "feasibility_spare_share = 0.1\n")
     cfg = load_config(path)
-    assert fixed_time_scale(cfg) == 1.5 and feasibility_rule(cfg) == FeasibilityRule(2.5, 3.0)
+    assert fixed_time_scale(cfg) == 1.5 and feasibility_rule(cfg) == FeasibilityRule(2.5, 2.0, spare_share=0.1)
     path.write_text('[mission]\ntime_scale = "auto"\n')
     assert fixed_time_scale(load_config(path)) is None and feasibility_rule(load_config(path)) == FeasibilityRule()
     path.write_text("[mission]\ntime_scale = 0.5\n")

@@ -67,7 +67,8 @@ def feasibility_rule(cfg: Any) -> FeasibilityRule:
     """[mission] feasibility_margin_m_s2 and max_time_scale over FeasibilityRule's defaults (ValueError if bad)."""
     d = FeasibilityRule()
     return FeasibilityRule(cfg.get("mission", "feasibility_margin_m_s2", d.margin_m_s2),
-                           cfg.get("mission", "max_time_scale", d.max_factor), d.step)
+                           cfg.get("mission", "max_time_scale", d.max_factor), d.step,
+                           cfg.get("mission", "feasibility_spare_share", d.spare_share))
 
 
 def fixed_time_scale(cfg: Any) -> float | None:
