@@ -74,6 +74,8 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--attitude-bandwidth-rad-s", type=float,
                    help="first-order lag on the roll/pitch command (rad/s; 0: none)")
     c.add_argument("--velocity-bias", type=_vec3, metavar="VN,VE,VD", help="bias added to the reported velocity (m/s)")
+    c.add_argument("--position-wander-m", type=_vec3, metavar="N,E,D",
+                   help="sd of the reported position's slow wander per axis (m; 0,0,0: none; sitl_plant/wander.py)")
     p.add_argument("--epoch-unix-s", type=float, help="SYSTEM_TIME epoch (default: wall clock; lockstep: fixed)")
     p.add_argument("--max-wall-s", type=float, help="exit after this many wall seconds (for scripts)")
     sg = p.add_argument_group("MAVLink 2 signing (docs/links.md)")
@@ -131,7 +133,9 @@ def config_from_args(args: argparse.Namespace) -> PlantConfig:
         attitude_bandwidth_rad_s=cal.attitude_bandwidth_rad_s if args.attitude_bandwidth_rad_s is None
         else args.attitude_bandwidth_rad_s,
         velocity_bias_ned_m_s=cal.velocity_bias_ned_m_s if args.velocity_bias is None else args.velocity_bias,
-        height_scale=cal.height_scale)
+        height_scale=cal.height_scale,
+        position_wander_m=cal.position_wander_m if args.position_wander_m is None else args.position_wander_m,
+        position_wander_tau_s=cal.position_wander_tau_s)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -48,6 +48,8 @@ class PlantConfig:
     attitude_bandwidth_rad_s: float = 0.0
     velocity_bias_ned_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
     height_scale: float = 1.0       # reported down = true down x this; the reported velocity is not scaled
+    position_wander_m: tuple[float, float, float] = (0.0, 0.0, 0.0)      # sd per axis N, E, D (wander.py)
+    position_wander_tau_s: tuple[float, float, float] = (1.0, 1.0, 1.0)  # its time constant per axis
 
     def __post_init__(self) -> None:
         if not self.outs:

@@ -87,7 +87,9 @@ class Calibration:
     """What a real autopilot of this personality adds to our plant (``--calibrated``), measured on the
     SITLs in ../shared/sitl (docs/real_autopilots.md): attitude command delay and first-order bandwidth
     (beyond our inner loop's own ~4 ms; scripts/identify_attitude.py), the EKF's velocity bias at rest
-    (N, E, D), and the white noise of its reported position (sd, m) and attitude (sd, rad)."""
+    (N, E, D), the white noise of its reported position (sd, m) and attitude (sd, rad), and the slow
+    wander of its reported position against the truth (sitl_plant/wander.py: sd, m, and time constant, s,
+    per axis N, E, D; scripts/ardupilot_wander.py)."""
 
     attitude_delay_s: float = 0.0
     attitude_bandwidth_rad_s: float = 0.0
@@ -95,6 +97,8 @@ class Calibration:
     position_noise_m: float = 0.0
     attitude_noise_rad: float = 0.0
     height_scale: float = 1.0     # reported down / true down (the velocity unscaled)
+    position_wander_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    position_wander_tau_s: tuple[float, float, float] = (1.0, 1.0, 1.0)
 
 
 CALIBRATIONS: dict[str, Calibration] = {
@@ -104,7 +108,11 @@ CALIBRATIONS: dict[str, Calibration] = {
     # in hover is 0.03-0.045 mm and 0.0015 deg (session 4; the 0.5 mm used before was its slow wander at rest)
     # Its EKF height ran 80-126 mm ahead of the truth (SIM2) over the 10 m take-off, its vertical velocity
     # not: dp/dt - v was +25..+55 mm/s at the climb's top speed, about 1 % of it (session 4)
-    "ardupilot": Calibration(0.038, 6.5, (-0.014, 0.013, 0.009), 0.00004, 0.000026, 1.01),
+    # Session 8, speedup 1 (load 3-7): LOCAL_POSITION_NED - SIM2 over take-offs 2-10, less its mean over them
+    # (what the learner cannot learn), fits a second-order Gauss-Markov process of sigma 4.9 / 6.7 / 7.8 mm,
+    # tau 2.1 / 6.5 / 0.70 s (N / E / D; at rest it is 0.5-0.8 mm: it comes with flight)
+    "ardupilot": Calibration(0.038, 6.5, (-0.014, 0.013, 0.009), 0.00004, 0.000026, 1.01,
+                             (0.0049, 0.0067, 0.0078), (2.1, 6.5, 0.70)),
     # identified: PX4 SIH 115 ms / 5.8 rad/s; its estimate noise sd 2-5 cm at rest
     "px4": Calibration(0.105, 5.8, (0.0, 0.0, 0.0), 0.03),
 }

@@ -40,6 +40,7 @@ from sitl_plant.personality import Personality
 from sitl_plant.physics import simulate_rotor_commands
 from sitl_plant.reported import Reported, StateReporter, StatusText
 from sitl_plant.setpoints import DecodedTarget, ThrustSemantics
+from sitl_plant.wander import PositionWander
 
 if TYPE_CHECKING:
     from sitl_plant.attitude_learning import PlantAttitudeLearning
@@ -116,7 +117,9 @@ class Vehicle:
         self.plant = AttitudeControlledPlant(self.quad, gains, self.cfg.physics_rate_hz,
                                              make_disturbance(kind, g.get("DIST_LEVEL"), seed))
         noise = MeasurementNoise(g.get("NOISE_POS_M"), g.get("NOISE_ATT_RAD"), seed, g.get("NOISE_VEL_M_S"))
-        self.reporter = StateReporter(noise, self.cfg.velocity_bias_ned_m_s, self.cfg.height_scale)
+        wander = PositionWander(self.cfg.position_wander_m, self.cfg.position_wander_tau_s)
+        self.reporter = StateReporter(noise, self.cfg.velocity_bias_ned_m_s, self.cfg.height_scale,
+                                      wander.generator(self.dt_us * 1e-6, seed) if wander.active else None)
         self.params.set(prof.PARAM_MAX_THRUST_N, self.quad.max_total_thrust_n, force=True)
         self.params.set(prof.HOVER_THRUST_PARAM[self.cfg.autopilot], self.quad.hover_thrust_fraction, force=True)
 
@@ -313,7 +316,7 @@ class Vehicle:
     # ----- telemetry helpers -----
     def reported(self) -> Reported:
         """Reported state at this tick (noise drawn once per tick, shared by all messages)."""
-        return self.reporter.at(self.tick, self.plant)
+        return self.reporter.at(self.tick, self.plant, airborne=not self.ground.on_ground)
 
     def landed_state(self) -> int:
         """MAV_LANDED_STATE: on the ground, landing (LAND mode in the air), or in the air."""
