@@ -83,7 +83,8 @@ def test_the_wander_holds_still_on_the_ground_is_off_without_calibration_and_can
     so its settle criterion, stay as before; the ideal plant and ``--position-wander-m 0,0,0`` have none."""
     grounded = _reported_minus_true(_vehicle(["--autopilot", "ardupilot", "--calibrated"], airborne=False), 30.0)
     assert np.abs(grounded).max() < 5e-4, np.abs(grounded).max()      # the white noise only (0.04 mm)
-    for argv in (["--autopilot", "ardupilot"], ["--autopilot", "ardupilot", "--calibrated", "--position-wander-m", "0,0,0"]):
+    off = ["--autopilot", "ardupilot", "--calibrated", "--position-wander-m", "0,0,0"]
+    for argv in (["--autopilot", "ardupilot"], off):
         d = _reported_minus_true(_vehicle(argv), 30.0)
         assert np.abs(d).max() < 5e-4, (argv, np.abs(d).max())
     with pytest.raises(ValueError, match="tau"):
