@@ -18,7 +18,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.signal import lfilter
 
 BLOCK_SAMPLES = 4096
 WARMUP_TAUS = 10.0          # samples discarded first: the process is stationary from its first sample
@@ -53,6 +52,8 @@ class WanderGenerator:
     def __init__(self, wander: PositionWander, dt_s: float, seed: int) -> None:
         if not dt_s > 0:
             raise ValueError("dt_s must be > 0")
+        from scipy.signal import lfilter  # here, not at the top: scipy.signal takes ~1 s to import (plant start-up)
+        self._lfilter = lfilter
         self._rng = np.random.default_rng([int(seed), WANDER_STREAM])
         poles = [math.exp(-dt_s / tau) for tau in wander.tau_ned_s]
         # two equal poles a: h[n] = g (n + 1) a^n, sum of h^2 = g^2 (1 + a^2) / (1 - a^2)^3
@@ -71,7 +72,7 @@ class WanderGenerator:
         w = self._rng.standard_normal((3, n))
         out = np.empty((n, 3))
         for axis, (b, a) in enumerate(self._filters):
-            out[:, axis], self._state[axis] = lfilter(b, a, w[axis], zi=self._state[axis])
+            out[:, axis], self._state[axis] = self._lfilter(b, a, w[axis], zi=self._state[axis])
         return out
 
     def at(self, tick: int, airborne: bool = True) -> NDArray[np.float64]:
