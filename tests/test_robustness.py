@@ -15,6 +15,9 @@ at x2 (10 s of flight per iteration, was 5). The whole file, session 7: 21 passe
 load rising 2.4 -> 11.8 during the run. Session 7 (velocity noise): the take-off and the landing over 12
 iterations with 1 cm/s of velocity noise, xy_long and the circle as strict xfails (the circle aborts in its
 iteration 1, a few seconds); the claim over 50 iterations on all five: bench_robustness.py --only noise+velocity.
+Session 8: the heavier vehicle's xy is flown x2, xy_long x2.25 and the circle x3 (the tilt test of
+missions/time_scaled.py): the circle's fixture is 7 iterations of 60 s of flight (was 30 s), xy 8 of 10 s (was 5),
+xy_long 5 of 22.5 s (was 15); the heavier-vehicle tests (-k heavier, -n 0): 8 passed in 179 s at load 12-13.
 """
 from __future__ import annotations
 
