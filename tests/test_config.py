@@ -50,3 +50,12 @@ def test_the_rate_channels_position_gain_is_read_and_checked(tmp_path: Path) -> 
     assert LearnerConfig().velocity_noise_rate_position_gain_1_s == 3.0
     with pytest.raises(ValueError, match="velocity_noise_rate_position_gain_1_s"):
         LearnerConfig(velocity_noise_rate_position_gain_1_s=-1.0)
+
+
+def test_the_model_residual_gain_is_read_and_checked(tmp_path: Path) -> None:
+    from ilc_gcs.learning.learner_config import LearnerConfig
+    cfg = load_config(_write(tmp_path, "[learner]\nmodel_residual_gain = 0\n"))
+    assert cfg.overlay("learner", LearnerConfig(), ("model_residual_gain",)).model_residual_gain == 0
+    assert LearnerConfig().model_residual_gain == 0.2
+    with pytest.raises(ValueError, match="model_residual_gain"):
+        LearnerConfig(model_residual_gain=2.0)

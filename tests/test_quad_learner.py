@@ -123,7 +123,8 @@ def test_incomplete_iteration_cannot_be_ended() -> None:
 @pytest.mark.parametrize("kwargs", [{"lead_samples": -1}, {"lead_samples": (1, 2)},
                                     {"max_specific_thrust_m_s2": 9.0}, {"thrust_headroom": 1.0},
                                     {"capped_height_reserve": 0.0}, {"capped_learning_gain": 1.5},
-                                    {"capped_height_full_m": 0.0}, {"capped_tilt_gain_1_s": -1.0}])
+                                    {"capped_height_full_m": 0.0}, {"capped_tilt_gain_1_s": -1.0},
+                                    {"model_residual_gain": -0.1}, {"model_residual_gain": 1.5}])
 def test_bad_config_is_rejected(kwargs: dict) -> None:
     with pytest.raises(ValueError):
         LearnerConfig(**kwargs)
@@ -220,3 +221,43 @@ def test_a_vehicle_short_of_thrust_keeps_x_y_and_its_attitude() -> None:
     clean = QuadLearner(traj, LearnerConfig())
     InProcessRunner(clean, traj.initial_pos_m, PlantSetup()).run_iteration()
     assert not clean.thrust_capped
+
+
+def test_edge_taper_rises_and_falls_over_the_ramp() -> None:
+    from ilc_gcs.learning.tilt_rate import edge_taper
+    w = edge_taper(200, 50)
+    assert w[0] == 0.0 and w[-1] == 0.0 and np.all(w[50:150] == 1.0)
+    assert np.all(np.diff(w[:50]) > 0) and np.allclose(w[::-1], w)
+    assert np.all(edge_taper(10, 0) == 1.0) and edge_taper(4, 50).max() < 1.0
+
+
+def test_the_model_acceleration_takes_the_learned_residual_and_the_measured_one_does_not() -> None:
+    from ilc_gcs.learning.tilt_rate import TiltRateChannels
+    zero, vd, vd_prev = np.zeros(3), np.array([0.2, 0.0, 0.0]), np.zeros(3)
+    residual = np.array([0.3, -0.1, 0.0])
+    for model, want in ((True, 20.0 - 1.0 - 0.3), (False, (0.2 - 0.1) / 0.01)):
+        ch = TiltRateChannels(0.01)
+        ch.acceleration_error(np.array([0.1, 0, 0]), vd, vd_prev, model, residual)      # sample 0
+        ch.commanded(np.array([1.0, 0.0, 0.0]))
+        e = ch.acceleration_error(vd, vd, vd_prev, model, residual)
+        assert abs(e[0] - want) < 1e-9, (model, e)
+
+
+def test_a_repeating_model_acceleration_error_is_learned_away() -> None:
+    """In process, the clean circle with the model's acceleration forced (``tilt_rate_acceleration = "model"``,
+    what a vehicle with noisy velocity gets): the thrust along the measured attitude misses a part of the true
+    acceleration that repeats, so the learning converges to zero feedback, not zero error (measured, 10
+    iterations: 264, 2.06, 0.139, 0.072, then 0.0698 mm in every iteration). With the last iterations' residual
+    (measured less model, zero-phase, at ``model_residual_gain`` 0.2) in the model: 0.116, 0.036, 0.027, then
+    0.022 mm. On a clean vehicle in "auto" it never acts (the measured acceleration is used)."""
+    from ilc_gcs.runner.inprocess import InProcessRunner, PlantSetup
+
+    traj = get_mission("circle")
+    errs = {}
+    for gain in (0.0, 0.2):
+        learner = QuadLearner(traj, LearnerConfig(tilt_rate_acceleration="model", model_residual_gain=gain))
+        runner = InProcessRunner(learner, traj.initial_pos_m, PlantSetup())
+        errs[gain] = [runner.run_iteration().outcome.summary.max_position_error_m for _ in range(4)]
+        assert (np.abs(learner._model_residual).max() > 0) == (gain > 0)
+    assert errs[0.0][0] == errs[0.2][0]             # nothing is learned before iteration 1 ends
+    assert errs[0.2][3] < 0.6 * errs[0.0][3], errs

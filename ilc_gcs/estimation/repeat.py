@@ -88,6 +88,11 @@ class RepeatMeter:
         return self.ratio
 
     @property
+    def last_residual_m_s2(self) -> NDArray[np.float64] | None:
+        """The last completed iteration's r, zero-phase low-passed ((N - 1, 3); row i over [t_i, t_(i+1))), or None."""
+        return self._prev
+
+    @property
     def repeating(self) -> bool:
         """False once nu exceeds the tolerance (True while unknown)."""
         return self.ratio is None or self.ratio <= self.settings.tolerance

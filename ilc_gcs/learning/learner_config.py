@@ -162,6 +162,7 @@ class LearnerConfig:
     tilt_rate_acceleration: str = "auto"
     velocity_noise_schedule_s_max: float = 0.5
     velocity_noise_rate_position_gain_1_s: float = 3.0
+    model_residual_gain: float = 0.2
     estimation: EstimatorSettings = field(default_factory=EstimatorSettings)
     iteration: IterationSettings = field(default_factory=IterationSettings)
     heading: HeadingSettings = field(default_factory=HeadingSettings)
@@ -200,6 +201,8 @@ class LearnerConfig:
                 and self.velocity_noise_rate_position_gain_1_s >= 0):
             raise ValueError("velocity_noise_rate_position_gain_1_s must be finite and >= 0, got "
                              f"{self.velocity_noise_rate_position_gain_1_s}")
+        if not (0.0 <= self.model_residual_gain <= 1.0):
+            raise ValueError(f"model_residual_gain must lie in [0, 1], got {self.model_residual_gain}")
         for name in ("max_tilt_rate_rad_s", "max_tilt_rate_step_rad_s", "slewed_schedule_s_max", "noisy_schedule_s_max",
                      "velocity_noise_schedule_s_max"):
             v = getattr(self, name)

@@ -56,7 +56,7 @@ from .memory import IterationMemory
 from .qfilter import QFilter
 from .quad_outer import LIM_U, desired_attitude
 from .schedules import make_schedule
-from .tilt_rate import TiltRateChannels
+from .tilt_rate import TiltRateChannels, edge_taper
 
 __all__ = ["CHANNELS", "LearnerConfig", "LearningGains", "OuterGains", "QuadLearner"]
 
@@ -117,6 +117,7 @@ class QuadLearner:
         self.capped_note: str | None = None     # set once the best table is kept (capped_keep_best)
         self._kept: NDArray[np.float64] | None = None
         self._capped_throughout = False     # the iteration in progress began with the capped_* rules on
+        self._model_residual = np.zeros((n, 3))     # what the model's acceleration left out (model_residual_gain)
 
     @property
     def grid_t_s(self) -> NDArray[np.float64]:
@@ -207,7 +208,8 @@ class QuadLearner:
         e_vel = d.vel_m_s[i] - vel
         # acceleration error of the du channels (tilt_rate.py): with noise of the filtered velocity (a noisy
         # position is never differenced twice), with velocity noise the model's (never a differenced velocity)
-        e_acc = self._tilt.acceleration_error(e_vel, d.vel_m_s[i], d.vel_m_s[max(i - 1, 0)], self.model_acceleration)
+        e_acc = self._tilt.acceleration_error(e_vel, d.vel_m_s[i], d.vel_m_s[max(i - 1, 0)], self.model_acceleration,
+                                              self._model_residual[i])
         e = np.array([e_pos[2], e_pos[0], e_pos[1], e_vel[0], e_vel[1]])
         if self._estimator.velocity_noisy:      # the rate channels hold the position too (LearnerConfig)
             e[3:5] += self.config.velocity_noise_rate_position_gain_1_s * e_pos[0:2]
@@ -318,6 +320,7 @@ class QuadLearner:
         if est is not None:
             self.noise = est
         self._repeat.add(self._meter.residual_accel())
+        self._learn_model_residual()
         cap = 1.0 if self._repeat.repeating else self.config.repeat.learning_gain
         if self.thrust_capped:
             cap = min(cap, self.config.capped_learning_gain)
@@ -329,6 +332,21 @@ class QuadLearner:
         errors = {"e_x_m": err[:, 0].copy(), "e_y_m": err[:, 1].copy(), "e_z_m": err[:, 2].copy()}
         return IterationOutcome(summary, self.grid_t_s.copy(), self._pos.copy(), self._des.pos_m.copy(),
                                 self._ang.copy(), errors)
+
+    def _learn_model_residual(self) -> None:
+        """The model's acceleration (thrust along the measured attitude) misses a part of the true one that repeats
+        (LearnerConfig ``model_residual_gain``): the last iteration's residual, zero-phase low-passed
+        (estimation.repeat), row i - 1 (over [t_(i-1), t_i]) for sample i, enters the table of it at this gain.
+        Tapered to 0 over 1 / cutoff at both ends: there the zero-phase filter passes the differenced velocity's
+        noise (up to 1.1-2.3 m/s^2 at the first and last sample with 1 cm/s, which unsettled the take-off)."""
+        r = self._repeat.last_residual_m_s2
+        gain = self.config.model_residual_gain
+        if r is None or gain == 0.0 or r.shape[0] != self._model_residual.shape[0] - 1:
+            return
+        target = np.zeros_like(self._model_residual)
+        ramp = int(round(self.config.control_rate_hz / self.config.repeat.cutoff_hz))
+        target[1:] = r * edge_taper(r.shape[0], ramp)[:, None]
+        self._model_residual += gain * (target - self._model_residual)
 
     def _keep_best(self, k: int, error_m: float, flown: NDArray[np.float64], throughout: bool) -> None:
         """Short of thrust, learning cannot reach zero error and the flights are sensitive to small changes of

@@ -18,6 +18,17 @@ import numpy as np
 from numpy.typing import NDArray
 
 
+def edge_taper(n: int, ramp: int) -> NDArray[np.float64]:
+    """(n,) weights rising from 0 to 1 over ``ramp`` samples at the start (half a cosine), falling at the end."""
+    w = np.ones(n)
+    m = min(max(ramp, 0), n // 2)
+    if m:
+        rise = 0.5 * (1.0 - np.cos(np.pi * np.arange(m) / m))
+        w[:m] = rise
+        w[n - m:] = rise[::-1]
+    return w
+
+
 class TiltRateChannels:
     """Per iteration: the previous velocity error, commanded acceleration and rate inputs."""
 
@@ -34,12 +45,16 @@ class TiltRateChannels:
         self.slewed = 0
 
     def acceleration_error(self, e_vel: NDArray[np.float64], vel_d_m_s: NDArray[np.float64],
-                           prev_vel_d_m_s: NDArray[np.float64], model: bool) -> NDArray[np.float64]:
-        """ddX_d - ddX (thesis frame, 3 axes) at this sample (module doc); zero at sample 0."""
+                           prev_vel_d_m_s: NDArray[np.float64], model: bool,
+                           model_residual_m_s2: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
+        """ddX_d - ddX (thesis frame, 3 axes) at this sample (module doc); zero at sample 0. With ``model``,
+        ``model_residual_m_s2`` is added to the model's acceleration: what it left out over the last period in
+        the iterations before (quad_learner, LearnerConfig ``model_residual_gain``)."""
         if self._prev_e_vel is None or self._prev_accel is None:
             out = np.zeros(3)
         elif model:
-            out = (vel_d_m_s - prev_vel_d_m_s) / self.dt_s - self._prev_accel
+            accel = self._prev_accel if model_residual_m_s2 is None else self._prev_accel + model_residual_m_s2
+            out = (vel_d_m_s - prev_vel_d_m_s) / self.dt_s - accel
         else:
             out = (e_vel - self._prev_e_vel) / self.dt_s
         self._prev_e_vel = e_vel
