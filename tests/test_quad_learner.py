@@ -233,7 +233,7 @@ def test_edge_taper_rises_and_falls_over_the_ramp() -> None:
 
 def test_the_model_acceleration_takes_the_learned_residual_and_the_measured_one_does_not() -> None:
     from ilc_gcs.learning.tilt_rate import TiltRateChannels
-    zero, vd, vd_prev = np.zeros(3), np.array([0.2, 0.0, 0.0]), np.zeros(3)
+    vd, vd_prev = np.array([0.2, 0.0, 0.0]), np.zeros(3)
     residual = np.array([0.3, -0.1, 0.0])
     for model, want in ((True, 20.0 - 1.0 - 0.3), (False, (0.2 - 0.1) / 0.01)):
         ch = TiltRateChannels(0.01)

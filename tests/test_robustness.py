@@ -103,7 +103,8 @@ def test_noise_with_velocity_noise(velocity_noise_xy: list[dict]) -> None:
     velocity noise is seen ([learner] velocity_noise_rate_position_gain_1_s = 3): 64, 10.7, 4.4 mm, then
     2.4-4.1 mm over iterations 10-20 (was 3.8-8.7 mm: the rate channels held the velocity, not the position,
     and the position walked off over an iteration; frozen tables gave the same, so not the learning). Over 50
-    iterations (scripts/bench_robustness.py's range, not this test's) 3 of 10-50 are above 5 mm, at most 7.15 mm."""
+    iterations (scripts/bench_robustness.py's range, not this test's) 3 of 10-50 are above 5 mm, at most 7.15 mm;
+    session 8 (model_residual_gain): 3, at most 6.30 mm (iteration 22)."""
     assert max(true_errors(velocity_noise_xy)[9:]) < 5e-3
 
 
@@ -113,7 +114,8 @@ def test_velocity_noise_take_off_below_5_mm_by_iteration_10(tmp_path: Path) -> N
     of thrust latched, and capped_keep_best took iteration 9 (6.95 mm) as worse than 8 (6.56 mm) and froze the
     table: 6.0-11 mm over iterations 10-50. With capped_noisy_worse_ratio (while noise is seen, worse means
     above 1.5 x the best) over 50 iterations (scripts/bench_robustness.py, load 1.4-3.4): 65, 61, 43, ... 8.2,
-    then 4.0, 3.9, 3.4 mm at 10-12 and 2.3-4.7 mm over 10-50 but for iteration 22 (6.8 mm)."""
+    then 4.0, 3.9, 3.4 mm at 10-12 and 2.3-4.7 mm over 10-50 but for iteration 22 (6.8 mm). Session 8
+    (model_residual_gain, load 8-13): the same at 10-12, 2.5-6.3 mm over 13-50, 2 of 41 at or above 5 mm."""
     its, out = fly(tmp_path, [*EQ52, *NOISE, "--noise-vel-m-s", "0.01"], "takeoff", 12)
     assert len(its) == 12 and not any(it["aborted"] for it in its)
     e = true_errors(its)
@@ -122,14 +124,17 @@ def test_velocity_noise_take_off_below_5_mm_by_iteration_10(tmp_path: Path) -> N
 
 
 VELNOISE_XFAIL = {
-    "xy_long": "measured (session 7, lockstep, load 1.4-6.4): 47, 11, 5.9 mm, then 3.1-5.5 mm over iterations 10-12 "
-               "(iteration 12 at 5.5 mm; over 50 iterations 6 of 10-50 at or above 5 mm, at most 6.34 mm): the x-y "
-               "loop's answer to the velocity noise does not repeat, so the learning cannot take it away",
-    "circle": "measured (session 7): 1527, 230, 161, 113, 77, 55, 38, 26, 21 mm, then 18.6, 16.1, 15.3 mm over "
-              "iterations 10-12 (7.7-18.6 mm over 10-50 before the session): still learning, not below 5 mm by 10. "
-              "(With the direction-keeping tilt bound on every flight, 843b448, iteration 1 aborted at the "
-              "position bound, 1.88-2 m against 1.87 m; it now keeps direction only once thrust-capped or "
-              "non-repeating)",
+    "xy_long": "measured (session 8, lockstep, load 8-13): 46.9, 10.8, 6.7 mm, then 4.39, 4.47, 5.24 mm over "
+               "iterations 10-12; over 50 iterations 9 of 10-50 at or above 5 mm, at most 6.04 mm (iteration 22, the "
+               "worst on every mission: the same noise draw, whose velocity noise has a slow part, 2.6 mm/s over "
+               "2 s; no single sample): the x-y loop's answer to it does not repeat, so the learning cannot take it "
+               "away (session 7: 3.1-5.5 mm over 10-12, 6 of 41, at most 6.34 mm)",
+    "circle": "measured (session 8, lockstep, load 8-13): 1527, 228, 159, 111, 73, 51, 35, 24, 17 mm, then 10.6, "
+              "9.7, 8.5 mm over iterations 10-12; over 50 iterations 2.9-6.3 mm from 13 (6 of 10-50 at or above "
+              "5 mm, creep 0.57): with [learner] model_residual_gain the repeating floor is gone (session 7: 18.6, "
+              "16.1, 15.3 mm at 10-12, 7.7-18.6 mm over 10-50), but iteration 1 (1.5 m: the model's acceleration in "
+              "the du_x, du_y errors; 'measured' gives 446 mm) meets the thrust limit, the capped_* rules latch and "
+              "the learning gain of 0.3 takes 0.7 x per iteration: 17 mm at 9, not below 5 mm by 10",
 }
 
 
@@ -138,7 +143,7 @@ VELNOISE_XFAIL = {
     *(pytest.param(m, marks=pytest.mark.xfail(strict=True, reason=r)) for m, r in VELNOISE_XFAIL.items())])
 def test_velocity_noise_other_missions_below_5_mm_by_iteration_10(tmp_path: Path, mission: str) -> None:
     """Issue 10's "by iteration 10" with 1 cm/s of velocity noise, over 12 iterations (50: bench_robustness.py).
-    The landing, measured (session 7): 53, 27, 9.4 mm, then 2.2-3.2 mm over iterations 10-12."""
+    The landing, measured (session 8, load 8-13): 52.7, 26.5, 9.4 mm, then 4.0, 2.2, 3.2 mm over iterations 10-12."""
     its, _ = fly(tmp_path, [*EQ52, *NOISE, "--noise-vel-m-s", "0.01"], mission, 12)
     assert len(its) == 12 and not any(it["aborted"] for it in its)
     assert max(true_errors(its)[9:]) < 5e-3, true_errors(its)
