@@ -17,7 +17,9 @@ iterations with 1 cm/s of velocity noise, xy_long and the circle as strict xfail
 iteration 1, a few seconds); the claim over 50 iterations on all five: bench_robustness.py --only noise+velocity.
 Session 8: the heavier vehicle's xy is flown x2, xy_long x2.25 and the circle x3 (the tilt test of
 missions/time_scaled.py): the circle's fixture is 7 iterations of 60 s of flight (was 30 s), xy 8 of 10 s (was 5),
-xy_long 5 of 22.5 s (was 15); the heavier-vehicle tests (-k heavier, -n 0): 8 passed in 179 s at load 12-13.
+xy_long 5 of 22.5 s (was 15); the heavier-vehicle tests (-k heavier, -n 0): 8 passed in 179 s at load 12-13
+(about 110 s at load 5.6-7.8); the rest of the file after main's 2026-12-23 merges: 17 passed, 2 xfailed in
+6 min 38 s at load 5.4-7.6.
 """
 from __future__ import annotations
 
