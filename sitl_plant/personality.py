@@ -108,11 +108,12 @@ CALIBRATIONS: dict[str, Calibration] = {
     # in hover is 0.03-0.045 mm and 0.0015 deg (session 4; the 0.5 mm used before was its slow wander at rest)
     # Its EKF height ran 80-126 mm ahead of the truth (SIM2) over the 10 m take-off, its vertical velocity
     # not: dp/dt - v was +25..+55 mm/s at the climb's top speed, about 1 % of it (session 4)
-    # Session 8, speedup 1 (load 3-7): LOCAL_POSITION_NED - SIM2 over take-offs 2-10, less its mean over them
-    # (what the learner cannot learn), fits a second-order Gauss-Markov process of sigma 4.9 / 6.7 / 7.8 mm,
-    # tau 2.1 / 6.5 / 0.70 s (N / E / D; at rest it is 0.5-0.8 mm: it comes with flight)
+    # Session 8, speedup 1, two runs (load 3-7 and 9-12): LOCAL_POSITION_NED - SIM2 over take-offs 2-10, less
+    # its mean over them (what the learner cannot learn), fits a second-order Gauss-Markov process of sigma
+    # 4.9 / 6.7 / 7.8 mm, tau 2.1 / 6.5 / 0.70 s and 5.0 / 6.4 / 12.0 mm, 1.7 / 4.9 / 0.60 s (N / E / D): their
+    # mean here (at rest it is 0.5-0.8 mm: it comes with flight)
     "ardupilot": Calibration(0.038, 6.5, (-0.014, 0.013, 0.009), 0.00004, 0.000026, 1.01,
-                             (0.0049, 0.0067, 0.0078), (2.1, 6.5, 0.70)),
+                             (0.0049, 0.0066, 0.0099), (1.9, 5.7, 0.65)),
     # identified: PX4 SIH 115 ms / 5.8 rad/s; its estimate noise sd 2-5 cm at rest
     "px4": Calibration(0.105, 5.8, (0.0, 0.0, 0.0), 0.03),
 }

@@ -2,12 +2,13 @@
 
 ArduCopter SITL's LOCAL_POSITION_NED against the simulator's truth (SIM2 in its dataflash log) parts by
 centimetres in flight; over take-offs 2-10 the part that does not repeat from one to the next (what a
-learner cannot learn) has sd 4.8 / 6.6 / 7.6 mm and is smooth (sd over 1 s windows 0.3 / 0.3 / 1.3 mm): a
-second-order Gauss-Markov process (two equal poles, autocovariance sigma^2 (1 + |l| / tau) exp(-|l| / tau))
-fits it with sigma 4.9 / 6.7 / 7.8 mm and tau 2.1 / 6.5 / 0.70 s (N / E / D; session 8,
-``scripts/ardupilot_wander.py``, docs/real_autopilots.md). Our plant's reported position held still to
-0.04 mm instead, and the learner's stall on it was 0.2-0.5 x ArduCopter's. White noise through two
-first-order lags (``scipy.signal.lfilter``), scaled to the stationary sd, started from a warmed-up state.
+learner cannot learn) has sd 4.8-5.0 / 6.5-6.6 / 7.6-11.3 mm and is smooth (sd over 1 s windows 0.3-0.4 /
+0.2-0.3 / 1.3-1.5 mm): a second-order Gauss-Markov process (two equal poles, autocovariance
+sigma^2 (1 + |l| / tau) exp(-|l| / tau)) fits it with sigma 4.9 / 6.6 / 9.9 mm and tau 1.9 / 5.7 / 0.65 s
+(N / E / D, the mean of two runs; session 8, ``scripts/ardupilot_wander.py``, docs/real_autopilots.md).
+Our plant's reported position held still to 0.04 mm instead, and the learner's stall on it was 0.2-0.5 x
+ArduCopter's. White noise through two first-order lags (``scipy.signal.lfilter``), scaled to the
+stationary sd, started from a warmed-up state.
 On the ground the reported wander holds still (ArduCopter's estimate at rest wanders by 0.5-0.8 mm over
 120 s, 0.1-0.2 mm within 3 s: the ground station's rest noise, and with it its settle criterion, stay
 ArduCopter's); in the air it moves on from where it stood.

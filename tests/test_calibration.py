@@ -62,8 +62,8 @@ def _reported_minus_true(vehicle: Vehicle, seconds: float, every_s: float = 0.01
 
 def test_the_calibrated_wander_reaches_the_reported_position_with_arducopters_sigma() -> None:
     """sitl_plant/wander.py through the vehicle's reporter: the reported position less the true one has the
-    calibration's sd per axis (ArduCopter's hover, 5.3-8 mm) and is smooth (its sd over 1 s windows a
-    fraction of that, as ArduCopter's 0.5-1.5 mm); the reported velocity carries none of it; seeded."""
+    calibration's sd per axis (ArduCopter's in flight, 4.9-9.9 mm) and is smooth (its sd over 1 s windows
+    a fraction of that, as ArduCopter's 0.2-1.5 mm); the reported velocity carries none of it; seeded."""
     cal = CALIBRATIONS["ardupilot"]
     assert min(cal.position_wander_m) > 0.003
     d = _reported_minus_true(_vehicle(["--autopilot", "ardupilot", "--calibrated"]), 1500.0)

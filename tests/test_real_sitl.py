@@ -276,9 +276,10 @@ def test_calibrated_plant_predicts_arducopter(ardupilot_takeoff: tuple[int, str,
         pytest.xfail(f"stall level: plant {pl[-1] / ac[-1]:.1f} x ArduCopter's (target within 2): {shown}; "
                      "measured session 4: with the ground station's velocity from position the calibrated plant "
                      "stalled at 1.1-1.4 mm (x-y 0.1-0.3 mm), ArduCopter at 3.3-6.5 mm; session 8 added ArduCopter's "
-                     "EKF wander in flight (second-order Gauss-Markov, sigma 4.9 / 6.7 / 7.8 mm, tau 2.1 / 6.5 / 0.7 s, "
-                     "N / E / D): at speedup 1 the plant stalls at 1.8-2.8 mm over iterations 5-10, ArduCopter at "
-                     "2.6-3.7 mm (iteration 10 0.84 x ArduCopter's 2.6 mm, load 10); at x5 ArduCopter's own stall runs from 3.3 to 8.9 mm from "
+                     "EKF wander in flight (second-order Gauss-Markov, sigma 4.9 / 6.6 / 9.9 mm, tau 1.9 / 5.7 / 0.65 "
+                     "s, N / E / D): at speedup 1 the plant stalls at 1.7-2.7 mm over iterations 5-10, ArduCopter at "
+                     "2.6-3.7 mm in one run and 7.8-9.7 mm in another (a z error that repeats, the EKF's z "
+                     "inconsistency, not modelled; load 3-12); at x5 ArduCopter's own stall ran 3.3-8.9 mm from "
                      "run to run and load (docs/real_autopilots.md)")
 
 
