@@ -12,7 +12,9 @@ keys, wrong types and bad values are errors that name the file, section and key:
                               # |a + (g + margin) e_z| fits the vehicle's g / hover thrust, else the smallest
                               # of 1.25, 1.5, ... up to max_time_scale that does (missions/time_scaled.py)
     feasibility_margin_m_s2 = 4.0  # vertical allowance for disturbance rejection and attitude authority (m/s^2)
-    max_time_scale = 2.0      # the slowest "auto" flies a mission
+    feasibility_spare_share = 0.2  # and its peak horizontal acceleration must fit the tilt left, shrunk where
+                              # the spare thrust (g / hover - g - margin) is below this share of g / hover
+    max_time_scale = 3.0      # the slowest "auto" flies a mission
 
     [learner]
     law = "spd"               # spd, pd (= pd_on), or any ilc_gcs.learning.laws.LAW_NAMES
@@ -48,6 +50,8 @@ keys, wrong types and bad values are errors that name the file, section and key:
                               # dX_d - dX + this x (X_d - X) (1/s; 0: off)
     tilt_rate_acceleration = "auto"  # du_x, du_y's acceleration: measured (differenced velocity), model
                               # (thrust along the measured attitude), auto (model once velocity is noisy)
+    model_residual_gain = 0.2  # with the model's acceleration: the share of the last iteration's residual
+                              # (measured less model, zero-phase 2 Hz) added to it (per iteration; 0: off)
     heading_gain = 0.0        # yaw feed-forward learned from the ground station (0 = off; take-off, landing: 6)
     heading_lead_samples = 100  # 1 s at 100 Hz: the OS4's yaw loop is slow (Kd/Kp = 1.5 s)
     heading_max_offset_rad = 0.5
@@ -180,7 +184,8 @@ NUM_OR_VEC3 = "number or list of 3 numbers"
 LEADS = "integer or list of 5 integers"
 SCHEMA: dict[str, dict[str, str]] = {
     "mission": {"name": STR, "file": STR, "origin_up_m": "number or \"auto\"", "segment": "segments", "yaw_rad": NUM,
-                "time_scale": NUM_AUTO, "feasibility_margin_m_s2": NUM, "max_time_scale": NUM},
+                "time_scale": NUM_AUTO, "feasibility_margin_m_s2": NUM, "max_time_scale": NUM,
+                "feasibility_spare_share": NUM},
     "learner": {"law": STR, "schedule": STR, "schedule_s_max": NUM, "schedule_error_threshold_m": NUM,
                 "control_rate_hz": NUM, "qfilter_hz": NUM, "lead_samples": LEADS,
                 "learning_gain": NUM_AUTO, "min_learning_gain": NUM, "forgetting": NUM,
@@ -192,7 +197,7 @@ SCHEMA: dict[str, dict[str, str]] = {
                 "capped_noisy_worse_ratio": NUM,
                 "max_tilt_rate_step_rad_s": NUM, "slewed_schedule_s_max": NUM,
                 "noisy_schedule_s_max": NUM, "velocity_noise_schedule_s_max": NUM,
-                "velocity_noise_rate_position_gain_1_s": NUM, "tilt_rate_acceleration": STR,
+                "velocity_noise_rate_position_gain_1_s": NUM, "tilt_rate_acceleration": STR, "model_residual_gain": NUM,
                 "heading_gain": NUM, "heading_lead_samples": INT,
                 "heading_max_offset_rad": NUM, "phase_margin_deg": NUM, "kp_over_kd_xy": NUM,
                 "feedback_learning": NUM, "learning_kp_xyz": VEC3, "learning_kd_xyz": VEC3,
