@@ -279,8 +279,9 @@ def test_calibrated_plant_predicts_arducopter(ardupilot_takeoff: tuple[int, str,
                      "EKF wander in flight (second-order Gauss-Markov, sigma 4.9 / 6.6 / 9.9 mm, tau 1.9 / 5.7 / 0.65 "
                      "s, N / E / D): at speedup 1 the plant stalls at 1.7-2.7 mm over iterations 5-10, ArduCopter at "
                      "2.6-3.7 mm in one run and 7.8-9.7 mm in another (a z error that repeats, the EKF's z "
-                     "inconsistency, not modelled; load 3-12); at x5 ArduCopter's own stall ran 3.3-8.9 mm from "
-                     "run to run and load (docs/real_autopilots.md)")
+                     "inconsistency, not modelled; load 3-12); at x5 (load 7-8) the plant 2.1-3.6 and 2.1-4.7 mm, "
+                     "ArduCopter 6.4-11.6 and 3.7-9.0 mm (its x-y errors grow at x5 on a loaded machine; over "
+                     "sessions 4-6 3.3-8.9 mm) (docs/real_autopilots.md)")
 
 
 # ----- PX4 -----
