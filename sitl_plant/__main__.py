@@ -68,8 +68,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="initial parameter value, repeatable (e.g. GUID_OPTIONS=8, PLT_FS_HOLD_S=1)")
     c = p.add_argument_group("calibration against the real autopilot of --autopilot (docs/real_autopilots.md)")
     c.add_argument("--calibrated", action="store_true",
-                   help="add the attitude delay and bandwidth, velocity bias and position noise measured on that "
-                        "autopilot's SITL (sitl_plant/personality.py CALIBRATIONS); the options below override")
+                   help="add the attitude delay and bandwidth, velocity bias, position noise and wander measured on "
+                        "that autopilot's SITL (sitl_plant/personality.py CALIBRATIONS); the options below override")
     c.add_argument("--attitude-delay-ms", type=float, help="extra roll/pitch command delay (ms)")
     c.add_argument("--attitude-bandwidth-rad-s", type=float,
                    help="first-order lag on the roll/pitch command (rad/s; 0: none)")
