@@ -126,7 +126,9 @@ def test_a_held_latency_stops_the_iteration_and_it_is_flown_again(tmp_path: Path
     flights = data["setpoint_latency_ms"]
     stopped = [f for f in flights if not f["learned"]]
     assert stopped and all(f["worst_mean"] > 43.0 for f in stopped), flights
-    assert any(f["max"] < 200.0 for f in stopped), flights
+    # not for one setpoint beyond max_behind_s (200 ms: that rule is "more than", runner._refly_reason); the lag
+    # is counted in 10 ms control steps, so a throttled flight on a busy machine may reach 200 ms exactly
+    assert any(f["max"] <= 200.0 for f in stopped), flights
     # the memory holds the one completed iteration, flown after the throttle ended, within the budget
     assert [it["k"] for it in data["iterations"]] == [1] and data["memory_k"] == 1
     assert flights[-1]["learned"] and flights[-1]["worst_mean"] <= 43.0, flights
