@@ -44,6 +44,7 @@ keys, wrong types and bad values are errors that name the file, section and key:
     tilt_keeps_direction = true  # once thrust-capped or the disturbance does not repeat, the tilt bound
                               # shortens (u_x, u_y) along its direction, not per axis
     capped_noisy_worse_ratio = 1.5  # with measurement noise seen, "worse" is above this many times the best
+    capped_noisy_free_learning_gain = 0.5  # noise seen, an iteration never at the thrust limit: its gain cap, no freeze
     noisy_schedule_s_max = 2.0  # cap of the SPD factor s(k) while measurement noise is seen
     velocity_noise_schedule_s_max = 0.5  # its cap while velocity noise is seen
     velocity_noise_rate_position_gain_1_s = 3.0  # while velocity noise is seen, du_x, du_y's error is
@@ -194,7 +195,7 @@ SCHEMA: dict[str, dict[str, str]] = {
                 "capped_tilt_deadband_rad": NUM, "capped_learning_gain": NUM, "capped_height_lookahead_s": NUM,
                 "capped_schedule_s_max": NUM, "capped_keep_best": BOOL,
                 "tilt_keeps_direction": BOOL,
-                "capped_noisy_worse_ratio": NUM,
+                "capped_noisy_worse_ratio": NUM, "capped_noisy_free_learning_gain": NUM,
                 "max_tilt_rate_step_rad_s": NUM, "slewed_schedule_s_max": NUM,
                 "noisy_schedule_s_max": NUM, "velocity_noise_schedule_s_max": NUM,
                 "velocity_noise_rate_position_gain_1_s": NUM, "tilt_rate_acceleration": STR, "model_residual_gain": NUM,

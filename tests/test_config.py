@@ -52,6 +52,17 @@ def test_the_rate_channels_position_gain_is_read_and_checked(tmp_path: Path) -> 
         LearnerConfig(velocity_noise_rate_position_gain_1_s=-1.0)
 
 
+def test_the_noisy_free_learning_gain_is_read_and_checked(tmp_path: Path) -> None:
+    from ilc_gcs.learning.learner_config import LearnerConfig
+    cfg = load_config(_write(tmp_path, "[learner]\ncapped_noisy_free_learning_gain = 0.3\n"))
+    assert cfg.overlay("learner", LearnerConfig(), ("capped_noisy_free_learning_gain",)
+                       ).capped_noisy_free_learning_gain == 0.3
+    assert LearnerConfig().capped_noisy_free_learning_gain == 0.5
+    for bad in (0.0, 1.5, float("nan")):
+        with pytest.raises(ValueError, match="capped_noisy_free_learning_gain"):
+            LearnerConfig(capped_noisy_free_learning_gain=bad)
+
+
 def test_the_model_residual_gain_is_read_and_checked(tmp_path: Path) -> None:
     from ilc_gcs.learning.learner_config import LearnerConfig
     cfg = load_config(_write(tmp_path, "[learner]\nmodel_residual_gain = 0\n"))

@@ -79,11 +79,12 @@ def test_with_noise_seen_keep_best_takes_an_iteration_as_worse_only_beyond_the_n
     """capped_noisy_worse_ratio (1.5): with 1 cm/s of velocity noise the nominal take-off met the thrust limit in
     iteration 1, the capped_* rules latched, and over MAVLink iteration 9 at 6.95 mm "worse" than 8 at 6.56 mm
     froze the table at about 7 mm. While noise is seen an iteration is worse only above 1.5 x the best; a clean
-    vehicle keeps the best table at the first worse iteration, as before."""
+    vehicle keeps the best table at the first worse iteration, as before. The thrust meets its limit in every
+    iteration here (11 m/s^2: a vehicle short of thrust); one never at it is the next test's."""
     kept_after = {}
     for name, pos_noise_m, vel_noise_m_s in (("clean", 0.0, 0.0), ("noisy", 0.005, 0.01)):
         rng = np.random.default_rng(7)
-        learner = QuadLearner(get_mission("takeoff"), LearnerConfig(qfilter_hz=None))
+        learner = QuadLearner(get_mission("takeoff"), LearnerConfig(qfilter_hz=None, max_specific_thrust_m_s2=11.0))
         learner.thrust_capped = True            # as a vehicle short of thrust in its iteration 1
         d = learner.desired
         for k, dz_m in enumerate((0.020, 0.024, 0.040), start=1):
@@ -97,6 +98,38 @@ def test_with_noise_seen_keep_best_takes_an_iteration_as_worse_only_beyond_the_n
                 kept_after[name] = k
                 break
     assert kept_after == {"clean": 2, "noisy": 3}
+
+
+def test_with_noise_seen_an_iteration_never_at_the_thrust_limit_learns_faster_and_freezes_only_twice_worse() -> None:
+    """capped_noisy_free_learning_gain (0.5): the noisy circle's iteration 1 met the thrust limit, the capped_* rules
+    latched, and their gain of 0.3 took 0.7 x per iteration (10.6 mm at iteration 10 over MAVLink). While noise is
+    seen, an iteration whose thrust never met the limit is learned at 0.5 as long as every such iteration's error
+    falls (0.3 from the first that does not), and freezes the table only when worse than the best twice in a row.
+    One at the limit (11 m/s^2) is learned at 0.3 and freezes at the first worse iteration, as before."""
+    outcome = {}
+    for limit_m_s2 in (18.75, 11.0):
+        rng = np.random.default_rng(7)
+        cfg = LearnerConfig(qfilter_hz=None, max_specific_thrust_m_s2=limit_m_s2)
+        learner = QuadLearner(get_mission("takeoff"), cfg)
+        learner.thrust_capped = True            # latched in an iteration 1
+        d = learner.desired
+        gains = []
+        for dz_m in (0.020, 0.024, 0.040, 0.045):
+            learner.begin_iteration()
+            for i, t in enumerate(learner.grid_t_s):
+                pos = d.pos_m[i] - np.array([0.0, 0.0, dz_m]) + rng.normal(0.0, 0.005, 3)
+                learner.setpoint(i, _state(float(t), pos, d.vel_m_s[i] + rng.normal(0.0, 0.01, 3)))
+            learner.end_iteration(0.0)
+            gains.append(float(np.max(learner.iteration_estimator.last_gains)))
+            if learner.capped_note is not None:
+                break
+        outcome[limit_m_s2] = (len(gains), learner.capped_note, gains)
+    n, note, gains = outcome[18.75]
+    assert n == 4 and note is not None and "twice in a row" in note
+    assert gains[0] == pytest.approx(0.5) and max(gains[2:]) <= 0.3 + 1e-12     # iteration 3 did not fall
+    n, note, gains = outcome[11.0]
+    assert n == 3 and note is not None and "with the thrust at its limit" in note
+    assert max(gains) == pytest.approx(0.3)
 
 
 def test_abort_leaves_memory_untouched() -> None:

@@ -120,7 +120,9 @@ def test_velocity_noise_take_off_below_5_mm_by_iteration_10(tmp_path: Path) -> N
     table: 6.0-11 mm over iterations 10-50. With capped_noisy_worse_ratio (while noise is seen, worse means
     above 1.5 x the best) over 50 iterations (scripts/bench_robustness.py, load 1.4-3.4): 65, 61, 43, ... 8.2,
     then 4.0, 3.9, 3.4 mm at 10-12 and 2.3-4.7 mm over 10-50 but for iteration 22 (6.8 mm). Session 8
-    (model_residual_gain, load 8-13): the same at 10-12, 2.5-6.3 mm over 13-50, 2 of 41 at or above 5 mm."""
+    (model_residual_gain, load 8-13): the same at 10-12, 2.5-6.3 mm over 13-50, 2 of 41 at or above 5 mm. Session 9
+    (capped_noisy_free_learning_gain: its iterations 2+ never meet the thrust limit, so learned at 0.5 while falling):
+    65, 61, 31, 15, 8.5, ..., 3.84, 2.37, 2.94 mm at 10-12; over 50 at most 6.53 mm (2 of 41), table kept from 22."""
     its, out = fly(tmp_path, [*EQ52, *NOISE, "--noise-vel-m-s", "0.01"], "takeoff", 12)
     assert len(its) == 12 and not any(it["aborted"] for it in its)
     e = true_errors(its)
@@ -134,21 +136,19 @@ VELNOISE_XFAIL = {
                "worst on every mission: the same noise draw, whose velocity noise has a slow part, 2.6 mm/s over "
                "2 s; no single sample): the x-y loop's answer to it does not repeat, so the learning cannot take it "
                "away (session 7: 3.1-5.5 mm over 10-12, 6 of 41, at most 6.34 mm)",
-    "circle": "measured (session 8, lockstep, load 8-13): 1527, 228, 159, 111, 73, 51, 35, 24, 17 mm, then 10.6, "
-              "9.7, 8.5 mm over iterations 10-12; over 50 iterations 2.9-6.3 mm from 13 (6 of 10-50 at or above "
-              "5 mm, creep 0.57): with [learner] model_residual_gain the repeating floor is gone (session 7: 18.6, "
-              "16.1, 15.3 mm at 10-12, 7.7-18.6 mm over 10-50), but iteration 1 (1.5 m: the model's acceleration in "
-              "the du_x, du_y errors; 'measured' gives 446 mm) meets the thrust limit, the capped_* rules latch and "
-              "the learning gain of 0.3 takes 0.7 x per iteration: 17 mm at 9, not below 5 mm by 10",
 }
 
 
 @pytest.mark.parametrize("mission", [
-    "landing",
+    "landing", "circle",
     *(pytest.param(m, marks=pytest.mark.xfail(strict=True, reason=r)) for m, r in VELNOISE_XFAIL.items())])
 def test_velocity_noise_other_missions_below_5_mm_by_iteration_10(tmp_path: Path, mission: str) -> None:
     """Issue 10's "by iteration 10" with 1 cm/s of velocity noise, over 12 iterations (50: bench_robustness.py).
-    The landing, measured (session 8, load 8-13): 52.7, 26.5, 9.4 mm, then 4.0, 2.2, 3.2 mm over iterations 10-12."""
+    The landing, measured (session 8, load 8-13): 52.7, 26.5, 9.4 mm, then 4.0, 2.2, 3.2 mm over iterations 10-12.
+    The circle (session 9, capped_noisy_free_learning_gain 0.5; lockstep, so load-free): 1527, 228, 111, 55, 24,
+    12.2, 6.8, 4.9, 4.6, then 4.41, 3.99, 4.09 mm over 10-12 (was a strict xfail: 10.6, 9.7, 8.5 mm; its noisy
+    iteration 1 latched the capped_* rules, whose gain of 0.3 took 0.7 x per iteration). Over 50 iterations
+    (bench_robustness.py) 5 of 10-50 are at 5.2-6.6 mm: the 50-iteration claim is not met."""
     its, _ = fly(tmp_path, [*EQ52, *NOISE, "--noise-vel-m-s", "0.01"], mission, 12)
     assert len(its) == 12 and not any(it["aborted"] for it in its)
     assert max(true_errors(its)[9:]) < 5e-3, true_errors(its)

@@ -85,6 +85,13 @@ class LearnerConfig:
       and over MAVLink iteration 9 at 6.95 mm "worse" than 8 at 6.56 mm froze the table: 6.0-11 mm over
       iterations 10-50. (Latching only after 0.3-0.5 s at the limit spared the take-off but not the noisy
       circle, whose iteration 1 does fall 1.5 m behind: unlatched it aborted at the 2 m bound.)
+    * While the estimator sees measurement noise, an iteration whose thrust command never met the limit is
+      learned at ``capped_noisy_free_learning_gain`` (dimensionless, (0, 1]; = ``capped_learning_gain``: off)
+      while every such iteration's error has fallen (the capped gain from the first that did not), and it
+      freezes the table only when worse than the best twice in a row: the limit was met in a noisy iteration
+      1, not by a vehicle short of thrust. The noisy circle's iteration 1 (1.5 m) latched the rules and the
+      gain of 0.3 took 0.7 x per iteration, 10.6 mm at iteration 10; now 4.41 mm over MAVLink (session 9).
+      Never freezing let a slow growth run to 85-111 mm (docs/gcs_gains.md).
 
     ``noisy_schedule_s_max``: the SPD factor s(k) is capped here while the estimator sees measurement
     noise (the online gain multiplies the noise it feeds back, and the filter's lag eats into the
@@ -157,6 +164,7 @@ class LearnerConfig:
     capped_schedule_s_max: float = 1.0
     capped_keep_best: bool = True
     capped_noisy_worse_ratio: float = 1.5
+    capped_noisy_free_learning_gain: float = 0.5
     tilt_keeps_direction: bool = True
     noisy_schedule_s_max: float = 2.0
     tilt_rate_acceleration: str = "auto"
@@ -186,6 +194,9 @@ class LearnerConfig:
         if self.tilt_rate_acceleration not in TILT_RATE_ACCELERATIONS:
             raise ValueError(f"tilt_rate_acceleration must be one of {', '.join(TILT_RATE_ACCELERATIONS)},"
                              f" got {self.tilt_rate_acceleration!r}")
+        if not 0.0 < self.capped_noisy_free_learning_gain <= 1.0:
+            raise ValueError(f"capped_noisy_free_learning_gain must lie in (0, 1], got "
+                             f"{self.capped_noisy_free_learning_gain}")
         if not (0.0 < self.capped_height_reserve <= 1.0 and 0.0 < self.capped_learning_gain <= 1.0):
             raise ValueError(f"capped_height_reserve and capped_learning_gain must lie in (0, 1], got "
                              f"{self.capped_height_reserve}, {self.capped_learning_gain}")

@@ -117,6 +117,9 @@ class QuadLearner:
         self.capped_note: str | None = None     # set once the best table is kept (capped_keep_best)
         self._kept: NDArray[np.float64] | None = None
         self._capped_throughout = False     # the iteration in progress began with the capped_* rules on
+        self._free_falling = True       # no iteration free of the thrust limit has failed to fall yet
+        self._worse_once = False        # the last iteration was worse than the best (capped_keep_best)
+        self._last_error_m = math.inf
         self._model_residual = np.zeros((n, 3))     # what the model's acceleration left out (model_residual_gain)
 
     @property
@@ -322,13 +325,17 @@ class QuadLearner:
         self._repeat.add(self._meter.residual_accel())
         self._learn_model_residual()
         cap = 1.0 if self._repeat.repeating else self.config.repeat.learning_gain
+        free = self.thrust_capped and self._noisy_limit_free()
+        self._free_falling &= not (free and summary.max_position_error_m >= self._last_error_m)
+        self._last_error_m = summary.max_position_error_m
         if self.thrust_capped:
-            cap = min(cap, self.config.capped_learning_gain)
+            fast = free and self._free_falling
+            cap = min(cap, self.config.capped_noisy_free_learning_gain if fast else self.config.capped_learning_gain)
         assert self._u_before is not None
         power = self.noise_power(factor)
         self.memory.u = self._iteration.blend(self._u_before, self.memory.u, power, cap)
         if self.thrust_capped and self.config.capped_keep_best:
-            self._keep_best(k, summary.max_position_error_m, self._u_before, self._capped_throughout)
+            self._keep_best(k, summary.max_position_error_m, self._u_before, self._capped_throughout, free)
         errors = {"e_x_m": err[:, 0].copy(), "e_y_m": err[:, 1].copy(), "e_z_m": err[:, 2].copy()}
         return IterationOutcome(summary, self.grid_t_s.copy(), self._pos.copy(), self._des.pos_m.copy(),
                                 self._ang.copy(), errors)
@@ -348,7 +355,13 @@ class QuadLearner:
         target[1:] = r * edge_taper(r.shape[0], ramp)[:, None]
         self._model_residual += gain * (target - self._model_residual)
 
-    def _keep_best(self, k: int, error_m: float, flown: NDArray[np.float64], throughout: bool) -> None:
+    def _noisy_limit_free(self) -> bool:
+        """While noise is seen, the iteration just flown never met the thrust limit (LearnerConfig
+        ``capped_noisy_free_learning_gain``): the rules' latch was the noise's doing, not the vehicle's."""
+        return self._estimator.filtering and not bool((self._applied[:, 0] >= self.config.thrust_limit_m_s2).any())
+
+    def _keep_best(self, k: int, error_m: float, flown: NDArray[np.float64], throughout: bool,
+                   free: bool = False) -> None:
         """Short of thrust, learning cannot reach zero error and the flights are sensitive to small changes of
         the table (heavier vehicle, xy: 0.3-0.8 m from one iteration to the next): once an iteration is worse
         than the best so far, the best iteration's table is flown from then on, without learning
@@ -358,16 +371,22 @@ class QuadLearner:
             return
         if not throughout:      # the rules latched part way through: its table under the rules is another flight
             return
-        if self._best is None or error_m <= self._best[1]:
-            self._best = (k, error_m, flown.copy())
+        noisy = self._estimator.filtering and error_m <= self.config.capped_noisy_worse_ratio * self._best[1] \
+            if self._best is not None else False
+        if self._best is None or error_m <= self._best[1] or noisy:     # noisy: within what the noise explains
+            self._worse_once = False
+            if self._best is None or error_m <= self._best[1]:
+                self._best = (k, error_m, flown.copy())
             return
-        if self._estimator.filtering and error_m <= self.config.capped_noisy_worse_ratio * self._best[1]:
-            return      # within what the noise explains: not worse, learning goes on (LearnerConfig)
+        if free and not self._worse_once:   # never at the limit: worse twice in a row, not once (LearnerConfig)
+            self._worse_once = True
+            return
         k_best, e_best, table = self._best
         self._kept = table
         self.memory.u = table.copy()
         self.capped_note = (f"iteration {k} ({error_m:.3g} m) is worse than iteration {k_best} ({e_best:.3g} m)"
-                            f" with the thrust at its limit: flying iteration {k_best}'s table from now on,"
+                            + (" twice in a row" if free else " with the thrust at its limit")
+                            + f": flying iteration {k_best}'s table from now on,"
                             " without learning (the best feasible version found)")
 
     def abort_iteration(self, reason: str) -> None:
