@@ -5,6 +5,7 @@ import argparse
 import sys
 
 from protocol.memory_key import add_memory_key_argument
+from protocol.pauses import freeze_start_up_objects
 from protocol.signing import SigningOptions
 from protocol.zenoh_config import add_zenoh_arguments, options_from_args
 from sitl_plant.config import AUTOPILOTS, CLOCKS, DEFAULT_OUTS, DISTURBANCES, PlantConfig
@@ -159,6 +160,7 @@ def main(argv: list[str] | None = None) -> int:
           file=sys.stderr, flush=True)
     print(f"sitl-plant: {cfg.autopilot} sysid {cfg.sysid}, {cfg.clock}"
           f"{'' if cfg.clock == 'lockstep' else f' x{cfg.speed:g}'}, links: {', '.join(cfg.outs)}", flush=True)
+    freeze_start_up_objects()       # no 25-70 ms collector pause in real time (protocol/pauses.py)
     server.run()
     return 0
 

@@ -16,6 +16,8 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from protocol.pauses import freeze_start_up_objects
+
 from ..config import (
     ConfigError,
     GcsConfig,
@@ -290,6 +292,7 @@ def _fly_connected(args: argparse.Namespace, plan: FlyPlan, memory: FlyMemory | 
             if args.identify and isinstance(profile, Px4Profile):
                 profile.identify = True
                 runner.on_started = retune
+            freeze_start_up_objects()       # no 25-70 ms collector pause in flight (protocol/pauses.py)
             result = runner.run(args.iterations, prepared=True)
         except LinkError as exc:
             return _error_exit(args, EXIT_LINK, str(exc), traj.name)
