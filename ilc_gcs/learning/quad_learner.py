@@ -56,6 +56,7 @@ from .memory import IterationMemory
 from .qfilter import QFilter
 from .quad_outer import LIM_U, desired_attitude
 from .schedules import make_schedule
+from .start_offset import start_offset_feedback
 from .tilt_rate import TiltRateChannels, edge_taper
 
 __all__ = ["CHANNELS", "LearnerConfig", "LearningGains", "OuterGains", "QuadLearner"]
@@ -287,6 +288,11 @@ class QuadLearner:
     def _commit_table(self) -> None:
         """Hand the law the table to store: feedforward at t_n plus the feedback applied at t_{n+L}."""
         fb = self._applied - self._ff
+        if self.config.rectify_start_offset:     # the start offset's feedback is not learned (start_offset.py)
+            g, s = self._law.gains, self._law.factor
+            b = np.array([1.0, self.config.gravity_m_s2, self.config.gravity_m_s2])   # u1 -> z'', u_x, u_y -> x'', y''
+            fb[:, :3] -= start_offset_feedback(self._e[0, :3], self._de[0, :3], s * np.asarray(g.kp_on[:3]),
+                                               s * np.asarray(g.kd_on[:3]), b, self.grid_t_s)
         n = fb.shape[0]
         rows = np.arange(n)
         table = self._ff.copy()
