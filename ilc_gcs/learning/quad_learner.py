@@ -331,7 +331,8 @@ class QuadLearner:
         self._repeat.add(self._meter.residual_accel())
         self._learn_model_residual()
         cap = 1.0 if self._repeat.repeating else self.config.repeat.learning_gain
-        free = self.thrust_capped and self._noisy_limit_free()
+        free = self.thrust_capped and self._estimator.filtering and not bool(   # noise seen, never at the limit:
+            (self._applied[:, 0] >= self.config.thrust_limit_m_s2).any())      # capped_noisy_free_learning_gain
         self._free_falling &= not (free and summary.max_position_error_m >= self._last_error_m)
         self._last_error_m = summary.max_position_error_m
         if self.thrust_capped:
@@ -361,11 +362,6 @@ class QuadLearner:
         target[1:] = r * edge_taper(r.shape[0], ramp)[:, None]
         self._model_residual += gain * (target - self._model_residual)
 
-    def _noisy_limit_free(self) -> bool:
-        """While noise is seen, the iteration just flown never met the thrust limit (LearnerConfig
-        ``capped_noisy_free_learning_gain``): the rules' latch was the noise's doing, not the vehicle's."""
-        return self._estimator.filtering and not bool((self._applied[:, 0] >= self.config.thrust_limit_m_s2).any())
-
     def _keep_best(self, k: int, error_m: float, flown: NDArray[np.float64], throughout: bool,
                    free: bool = False) -> None:
         """Short of thrust, learning cannot reach zero error and the flights are sensitive to small changes of
@@ -377,13 +373,12 @@ class QuadLearner:
             return
         if not throughout:      # the rules latched part way through: its table under the rules is another flight
             return
-        noisy = self._estimator.filtering and error_m <= self.config.capped_noisy_worse_ratio * self._best[1] \
-            if self._best is not None else False
-        if self._best is None or error_m <= self._best[1] or noisy:     # noisy: within what the noise explains
-            self._worse_once = False
-            if self._best is None or error_m <= self._best[1]:
-                self._best = (k, error_m, flown.copy())
+        if self._best is None or error_m <= self._best[1]:
+            self._best, self._worse_once = (k, error_m, flown.copy()), False
             return
+        if self._estimator.filtering and error_m <= self.config.capped_noisy_worse_ratio * self._best[1]:
+            self._worse_once = False
+            return      # within what the noise explains: not worse, learning goes on (LearnerConfig)
         if free and not self._worse_once:   # never at the limit: worse twice in a row, not once (LearnerConfig)
             self._worse_once = True
             return
