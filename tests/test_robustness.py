@@ -122,7 +122,7 @@ def test_velocity_noise_take_off_below_5_mm_by_iteration_10(tmp_path: Path) -> N
     then 4.0, 3.9, 3.4 mm at 10-12 and 2.3-4.7 mm over 10-50 but for iteration 22 (6.8 mm). Session 8
     (model_residual_gain, load 8-13): the same at 10-12, 2.5-6.3 mm over 13-50, 2 of 41 at or above 5 mm. Session 9
     (capped_noisy_free_learning_gain: its iterations 2+ never meet the thrust limit, so learned at 0.5 while falling):
-    65, 61, 31, 15, 8.5, ..., 3.83, 2.36, 2.95 mm at 10-12 (start-offset rectification on); over 50 at most 6.53 mm."""
+    65, 61, 31, 15, 8.5, ..., 3.83, 2.36, 2.95 mm at 10-12 (start-offset rectification on); over 50 at most 6.52 mm."""
     its, out = fly(tmp_path, [*EQ52, *NOISE, "--noise-vel-m-s", "0.01"], "takeoff", 12)
     assert len(its) == 12 and not any(it["aborted"] for it in its)
     e = true_errors(its)
