@@ -55,6 +55,10 @@ keys, wrong types and bad values are errors that name the file, section and key:
                               # (measured less model, zero-phase 2 Hz) added to it (per iteration; 0: off)
     rectify_start_offset = true  # the feedback on the start offset's free response (z, x, y) is not stored
                               # (learning/start_offset.py): an initial condition is not a repeating error
+    # qfilter_even_thrust_start = true  # the Q-filter mirrors the thrust table's start evenly (qfilter.py):
+                              # a correction piled up at t = 0 is smoothed, not kept. Default: true for a
+                              # vehicle in real time (iterations start from a hold, off by the settle
+                              # tolerance), false in lockstep (from the plant's exact reset)
     heading_gain = 0.0        # yaw feed-forward learned from the ground station (0 = off; take-off, landing: 6)
     heading_lead_samples = 100  # 1 s at 100 Hz: the OS4's yaw loop is slow (Kd/Kp = 1.5 s)
     heading_max_offset_rad = 0.5
@@ -201,7 +205,7 @@ SCHEMA: dict[str, dict[str, str]] = {
                 "max_tilt_rate_step_rad_s": NUM, "slewed_schedule_s_max": NUM,
                 "noisy_schedule_s_max": NUM, "velocity_noise_schedule_s_max": NUM,
                 "velocity_noise_rate_position_gain_1_s": NUM, "tilt_rate_acceleration": STR, "model_residual_gain": NUM,
-                "rectify_start_offset": BOOL,
+                "rectify_start_offset": BOOL, "qfilter_even_thrust_start": BOOL,
                 "heading_gain": NUM, "heading_lead_samples": INT,
                 "heading_max_offset_rad": NUM, "phase_margin_deg": NUM, "kp_over_kd_xy": NUM,
                 "feedback_learning": NUM, "learning_kp_xyz": VEC3, "learning_kd_xyz": VEC3,

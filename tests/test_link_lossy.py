@@ -101,20 +101,20 @@ def test_lockstep_through_a_lossy_link_flies_the_clean_table(tmp_path: Path) -> 
         assert lossy_e is None or lossy_e <= clean_e * (1 + 1e-12)      # None: no ground truth got through
 
 
+DELAYED_XFAIL = (
+    "measured (session 9, load 0.5-1.6): take-off x 15: 33.1, 20.6, 24.0, 3.7, 9.8, 4.3, 2.4, 3.7, 1.4, 2.0, 2.3, "
+    "2.3, 2.2, 2.3, 2.4 mm: no growth to iteration 15 now met (z 1.3-3.7 mm throughout; session 7's z growth from "
+    "iteration 7 was the start offset's feedback piling up in u1 at t = 0, 10.2 -> 16.8 m/s^2, kept by the "
+    "Q-filter's odd edge: [learner] rectify_start_offset and qfilter_even_thrust_start, docs/gcs_gains.md); below "
+    "5 mm at iteration 5 not: x at the end of the climb (t = 5 s), its sign alternating over iterations 1-5 (3.7 mm "
+    "at 4, 9.8 at 5, then 1.4-4.3). The hold finds eq. 5.2's push (period 0.99-1.013 s), cancels it and starts "
+    "every iteration at its phase (vehicles/periodic.py); a sample whose neighbour came first is waited for")
+
+
 @pytest.mark.timeout(900)
 @pytest.mark.skipif(not REALTIME, reason="15 real-time iterations, about 7 min: opt-in MAVILC_LINK_REALTIME=1 "
                     "(figures in docs/gcs_gains.md)")
-@pytest.mark.xfail(strict=True, reason="measured (session 7): the hold now finds eq. 5.2's push (period 0.99-1.013 s, "
-                   "63-74 mm in D), cancels it, starts every iteration at the first one's phase of it and carries "
-                   "the cancellation and its trim into the iteration (vehicles/periodic.py), and a sample whose "
-                   "neighbour came first is waited for (clocked.py): all 15 iterations fly (before: no settle in "
-                   "60 s). Take-off x 15 (load 1.7-8.5): 19.2, 17.0, 11.2, 12.3, 9.1, 2.2, 10.9, 7.1, 10.6, 11.9, "
-                   "15.5, 17.9, 21.6, 20.0, 22.6 mm: iteration 5 is x at the end of the climb (t = 5 s, its sign "
-                   "alternating over iterations 1-5), and z grows from iteration 7 at the start (0.16-0.19 s), "
-                   "cause not found: not the px4 tuning's z lead of 1 sample (with [learner] lead_samples = [4, 12,"
-                   " 12, 12, 12], load 1.8-3.8: z 3.1 mm at 5, then -4.5 to -21.0 mm over 6-12 at 0.16-0.19 s, "
-                   "x 11.7 mm at 5 at t = 5 s). The test's own run (load 0.8-6.5): 19.0, 13.7, 12.3, 12.0, 3.9, 3.0, "
-                   "3.4, 6.5, 7.8, 13.5, 19.8 mm, ... up to 38.2 mm: below 5 mm by iteration 5 met there, growth not")
+@pytest.mark.xfail(strict=True, reason=DELAYED_XFAIL)
 def test_px4_profile_in_real_time_through_a_delayed_link_learns_without_growth(tmp_path: Path) -> None:
     proc, counts = _fly(tmp_path, ["--autopilot", "px4", "--clock", "realtime", "--disturbance", "repetitive"],
                         ["--mission", "takeoff", "--law", "spd", "--vehicle", "px4", "--iterations", "15"],

@@ -59,3 +59,20 @@ def test_cutoff_outside_zero_to_nyquist_raises(cutoff: float) -> None:
 def test_bad_order_raises() -> None:
     with pytest.raises(ValueError, match="order must be >= 1"):
         QFilter(cutoff_hz=5.0, sample_rate_hz=FS, order=0)
+
+
+def test_a_correction_piled_up_at_the_edge_is_smoothed_not_kept() -> None:
+    """A spike at t = 0 (a start offset's feedback stored there, iteration after iteration) is attenuated like
+    one inside the table: the even extension makes it a peak of twice its width, which the low-pass cuts. Scipy's
+    default odd extension keeps the value at the edge (it grew 10.0 -> 15.7 m/s^2 over 12 iterations, session 9)."""
+    q = QFilter(cutoff_hz=1.0, sample_rate_hz=100.0, even_start_columns=(0,))
+    t = np.arange(500) * 0.01
+    spike = np.exp(-t / 0.05)[:, None]                       # 1 at t = 0, gone by 0.2 s
+    assert q.apply(spike)[0, 0] < 0.3                        # 0.25 (the odd extension: 0.96)
+    middle = np.exp(-np.abs(t - 2.5) / 0.05)[:, None]          # the same spike, mirrored, inside: 0.21
+    assert q.apply(spike)[0, 0] == pytest.approx(q.apply(middle)[250, 0], rel=0.25)
+    flat = np.full((500, 1), 9.81)                           # a table at rest at its ends is kept
+    np.testing.assert_allclose(q.apply(flat), flat, atol=1e-9)
+    assert QFilter(cutoff_hz=1.0, sample_rate_hz=100.0).apply(spike)[0, 0] > 0.9     # the default: odd, kept
+    both = q.apply(np.column_stack([spike[:, 0], spike[:, 0]]))                       # only the columns named
+    assert both[0, 0] < 0.3 and both[0, 1] > 0.9

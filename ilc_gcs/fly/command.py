@@ -109,7 +109,8 @@ def _learner_config(args: argparse.Namespace, cfg: GcsConfig, max_specific_thrus
     same_names = ("control_rate_hz", "schedule", "schedule_s_max", "schedule_error_threshold_m", "feedback_learning",
                   "lead_samples", "thrust_headroom", "max_tilt_rate_rad_s", "height_first", "noisy_schedule_s_max",
                   "tilt_rate_acceleration", "velocity_noise_schedule_s_max", "velocity_noise_rate_position_gain_1_s",
-                  "model_residual_gain", "rectify_start_offset", "initial_feedforward",
+                  "model_residual_gain", "rectify_start_offset", "qfilter_even_thrust_start",
+                  "initial_feedforward",
                   "max_tilt_rate_step_rad_s", "slewed_schedule_s_max",
                   "capped_height_reserve", "capped_height_full_m", "capped_tilt_gain_1_s", "capped_tilt_deadband_rad",
                   "capped_learning_gain", "capped_height_lookahead_s", "capped_schedule_s_max", "capped_keep_best",
@@ -250,6 +251,8 @@ def _fly_connected(args: argparse.Namespace, plan: FlyPlan, memory: FlyMemory | 
                                                        _learner_config(args, cfg, 40.0).law,
                                                        trajectory_digest(traj, grid)) or initial_memory
             base_lcfg = _learner_config(args, cfg, profile.thrust.max_specific_thrust_m_s2)
+            if not profile.lockstep and not cfg.has("learner", "qfilter_even_thrust_start"):
+                base_lcfg = replace(base_lcfg, qfilter_even_thrust_start=True)    # starts from a hold (qfilter.py)
             refuse_out_of_limits(initial_memory, InputLimits(profile.thrust.max_specific_thrust_m_s2,
                                                              safety.max_tilt_deg))      # nothing armed yet
             lcfg, tuned = base_lcfg, None

@@ -172,6 +172,7 @@ class LearnerConfig:
     velocity_noise_rate_position_gain_1_s: float = 3.0
     model_residual_gain: float = 0.2
     rectify_start_offset: bool = True
+    qfilter_even_thrust_start: bool = False
     estimation: EstimatorSettings = field(default_factory=EstimatorSettings)
     iteration: IterationSettings = field(default_factory=IterationSettings)
     heading: HeadingSettings = field(default_factory=HeadingSettings)

@@ -56,7 +56,7 @@ from .memory import IterationMemory
 from .qfilter import QFilter
 from .quad_outer import LIM_U, desired_attitude
 from .schedules import make_schedule
-from .start_offset import start_offset_feedback
+from .start_offset import position_channels_offset_feedback
 from .tilt_rate import TiltRateChannels, edge_taper
 
 __all__ = ["CHANNELS", "LearnerConfig", "LearningGains", "OuterGains", "QuadLearner"]
@@ -75,6 +75,7 @@ class QuadLearner:
         big = self.config.thrust_limit_m_s2
         du = self.config.max_tilt_rate_rad_s
         u_min, u_max = (0.0, -0.95, -0.95, -du, -du), (big, 0.95, 0.95, du, du)
+        self._even_start = (0,) if self.config.qfilter_even_thrust_start else ()     # u1 (qfilter.py)
         # iteration 1 feedforward: hover everywhere (the thesis), or the reference's flat inputs
         u_initial = initial_table(self.config.initial_feedforward, self._des.acc_m_s2, dt, g, u_min, u_max)
         if memory is None:
@@ -83,7 +84,8 @@ class QuadLearner:
         memory.check_compatible(t, CHANNELS)
         kp, kd = per_channel(self.config.gains.kp_xyz, self.config.gains.kd_xyz, g)
         lkp, lkd = self.config.learning.per_channel(g)
-        qf = QFilter(self.config.qfilter_hz, self.config.control_rate_hz) if self.config.qfilter_hz else None
+        qf = QFilter(self.config.qfilter_hz, self.config.control_rate_hz, even_start_columns=self._even_start) \
+            if self.config.qfilter_hz else None
         cfg = LawConfig(qfilter=qf, lead_samples=self.config.leads, u_min=u_min, u_max=u_max,
                         filter_offline=any(lkp) or any(lkd))
         schedule = make_schedule(self.config.schedule, self.config.schedule_s_max,
@@ -159,7 +161,8 @@ class QuadLearner:
             self._law.limit_factor(self.config.repeat.schedule_s_max)
             q_hz = self.config.repeat.qfilter_hz
             if q_hz is not None and (self.config.qfilter_hz is None or q_hz < self.config.qfilter_hz):
-                self._law.config = replace(self._law.config, qfilter=QFilter(q_hz, self.config.control_rate_hz))
+                self._law.config = replace(self._law.config, qfilter=QFilter(q_hz, self.config.control_rate_hz,
+                                                                                     even_start_columns=self._even_start))
         if self.slewed_fraction:
             self._law.limit_factor(self.config.slewed_schedule_s_max)
         if self.thrust_capped:
@@ -292,10 +295,8 @@ class QuadLearner:
         """Hand the law the table to store: feedforward at t_n plus the feedback applied at t_{n+L}."""
         fb = self._applied - self._ff
         if self.config.rectify_start_offset:     # the start offset's feedback is not learned (start_offset.py)
-            g, s = self._law.gains, self._law.factor
-            b = np.array([1.0, self.config.gravity_m_s2, self.config.gravity_m_s2])   # u1 -> z'', u_x, u_y -> x'', y''
-            fb[:, :3] -= start_offset_feedback(self._e[0, :3], self._de[0, :3], s * np.asarray(g.kp_on[:3]),
-                                               s * np.asarray(g.kd_on[:3]), b, self.grid_t_s)
+            fb[:, :3] -= position_channels_offset_feedback(self._e[0], self._de[0], self._law.gains, self._law.factor,
+                                                           self.config.gravity_m_s2, self.grid_t_s)
         n = fb.shape[0]
         rows = np.arange(n)
         table = self._ff.copy()

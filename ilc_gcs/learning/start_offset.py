@@ -22,6 +22,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.signal import StateSpace, lsim
 
+from .laws import PDGains
+
 
 def free_response(e0: float, de0: float, kp_1_s2: float, kd_1_s: float,
                   t_s: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -48,3 +50,13 @@ def start_offset_feedback(e0: NDArray[np.float64], de0: NDArray[np.float64], kp:
         phi, dphi = free_response(float(e0[c]), float(de0[c]), plant_gain[c] * kp[c], plant_gain[c] * kd[c], t_s)
         out[:, c] = kp[c] * phi + kd[c] * dphi
     return out
+
+
+def position_channels_offset_feedback(e0: NDArray[np.float64], de0: NDArray[np.float64], gains: PDGains,
+                                      factor: float, gravity_m_s2: float,
+                                      t_s: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(N, 3): :func:`start_offset_feedback` for QuadLearner's position channels u1, u_x, u_y (eqs. 4.79-4.80:
+    b = 1 from u1 to z'', g from the normalized u_x, u_y to x'', y''), at the iteration's SPD factor s."""
+    b = np.array([1.0, gravity_m_s2, gravity_m_s2])
+    return start_offset_feedback(e0[:3], de0[:3], factor * np.asarray(gains.kp_on[:3]),
+                                 factor * np.asarray(gains.kd_on[:3]), b, t_s)
