@@ -12,22 +12,18 @@ dux      dX_d - dX       ddX_d - ddX (see below) Kp_x, Kd_x
 duy      dY_d - dY       ddY_d - ddY (see below) Kp_y, Kd_y
 =======  ==============  ======================  ==================
 
-u1 is learned as specific thrust (m/s^2, hover = g), which is the thesis's (b/m) u1; the vehicle
-profile turns it into normalized thrust. Measured acceleration is the backward difference of the
-reported velocity, not the nominal model's (b/m) u1, so vehicles of unknown mass still learn.
+u1 is learned as specific thrust (m/s^2, hover = g), the thesis's (b/m) u1; the profile normalizes it. Measured
+acceleration is the reported velocity's backward difference, so vehicles of unknown mass still learn.
 
-With measurement noise (ilc_gcs.estimation): the errors are of the online Kalman estimate, not of the
-raw telemetry (below the noise floor the two are the same); the feedback recorded in an iteration
-enters the table only through the zero-phase Q-filter (sosfiltfilt) and the iteration-domain gain,
-and the summaries' errors are the estimate's (the plant's ground truth gives the true ones).
+With measurement noise (ilc_gcs.estimation): the errors are of the online Kalman estimate (below the noise
+floor: the raw telemetry); the recorded feedback enters the table only through the zero-phase Q-filter and the
+iteration-domain gain, and the summaries' errors are the estimate's (the plant's ground truth gives the true ones).
 
 du_x, du_y are roll and pitch *rates*: their acceleration error and slew are ``tilt_rate.TiltRateChannels``.
-
-A vehicle short of thrust (the thrust command at its limit in the run's first iteration, on feedback alone
-or the stored table: ``thrust_capped``): height first with a reserve,
-a rate term pulling the angle to its command, the tilt bound on the length of (u_x, u_y), not per axis,
-no learning at the samples at the limit, and the best iteration's table kept once an iteration is worse
-(LearnerConfig ``capped_*``; docs/gcs_gains.md).
+A vehicle short of thrust (the thrust at its limit in the first iteration: ``thrust_capped``): height first with
+a reserve, a rate term pulling the angle to its command, the tilt bound on the length of (u_x, u_y), no learning
+at the samples at the limit, the best table kept once an iteration is worse (``capped_*``; docs/gcs_gains.md).
+An iteration's start offset is not learned (``start_offset.py``).
 """
 from __future__ import annotations
 
@@ -75,7 +71,6 @@ class QuadLearner:
         big = self.config.thrust_limit_m_s2
         du = self.config.max_tilt_rate_rad_s
         u_min, u_max = (0.0, -0.95, -0.95, -du, -du), (big, 0.95, 0.95, du, du)
-        self._even_start = (0,) if self.config.qfilter_even_thrust_start else ()     # u1 (qfilter.py)
         # iteration 1 feedforward: hover everywhere (the thesis), or the reference's flat inputs
         u_initial = initial_table(self.config.initial_feedforward, self._des.acc_m_s2, dt, g, u_min, u_max)
         if memory is None:
@@ -84,8 +79,7 @@ class QuadLearner:
         memory.check_compatible(t, CHANNELS)
         kp, kd = per_channel(self.config.gains.kp_xyz, self.config.gains.kd_xyz, g)
         lkp, lkd = self.config.learning.per_channel(g)
-        qf = QFilter(self.config.qfilter_hz, self.config.control_rate_hz, even_start_columns=self._even_start) \
-            if self.config.qfilter_hz else None
+        qf = self._qfilter(self.config.qfilter_hz) if self.config.qfilter_hz else None
         cfg = LawConfig(qfilter=qf, lead_samples=self.config.leads, u_min=u_min, u_max=u_max,
                         filter_offline=any(lkp) or any(lkd))
         schedule = make_schedule(self.config.schedule, self.config.schedule_s_max,
@@ -161,8 +155,7 @@ class QuadLearner:
             self._law.limit_factor(self.config.repeat.schedule_s_max)
             q_hz = self.config.repeat.qfilter_hz
             if q_hz is not None and (self.config.qfilter_hz is None or q_hz < self.config.qfilter_hz):
-                self._law.config = replace(self._law.config, qfilter=QFilter(q_hz, self.config.control_rate_hz,
-                                                                                     even_start_columns=self._even_start))
+                self._law.config = replace(self._law.config, qfilter=self._qfilter(q_hz))
         if self.slewed_fraction:
             self._law.limit_factor(self.config.slewed_schedule_s_max)
         if self.thrust_capped:
@@ -286,6 +279,11 @@ class QuadLearner:
             return LIM_U
         return min(LIM_U, math.sqrt(max(1.0 - need * need, MIN_TILT_SINE ** 2)))
 
+    def _qfilter(self, cutoff_hz: float) -> QFilter:
+        """The Q-filter at cutoff_hz; the thrust table's start mirrored evenly where asked (qfilter.py)."""
+        return QFilter(cutoff_hz, self.config.control_rate_hz, even_start_columns=(0,) if
+                       self.config.qfilter_even_thrust_start else ())
+
     @property
     def initial_yaw_rad(self) -> float:
         """The heading the vehicle should start each iteration at."""
@@ -297,12 +295,9 @@ class QuadLearner:
         if self.config.rectify_start_offset:     # the start offset's feedback is not learned (start_offset.py)
             fb[:, :3] -= position_channels_offset_feedback(self._e[0], self._de[0], self._law.gains, self._law.factor,
                                                            self.config.gravity_m_s2, self.grid_t_s)
-        n = fb.shape[0]
-        rows = np.arange(n)
-        table = self._ff.copy()
-        share = self.config.feedback_learning
+        n, table, share = fb.shape[0], self._ff.copy(), self.config.feedback_learning
         for c, lead in enumerate(self.config.leads):
-            table[:, c] += share * fb[np.minimum(rows + lead, n - 1), c]
+            table[:, c] += share * fb[np.minimum(np.arange(n) + lead, n - 1), c]
         if self.thrust_capped:      # what the vehicle could not fly is not learned (LearnerConfig: capped_*)
             at_limit = self._applied[:, 0] >= self.config.thrust_limit_m_s2
             table[at_limit] = self._ff[at_limit]
