@@ -32,7 +32,8 @@ from ilc_gcs.learning.learner_config import LearnerConfig
 from ilc_gcs.vehicles.gains import z_delay_budget
 
 STOP_S, RUN_S = 0.06, 0.03     # stopped this long, then running this long
-THROTTLE_FOR_S = 10.0        # at most, from just before arming until the held-latency re-flight is said
+THROTTLE_FOR_S = 30.0        # at most, from just before arming until the held-latency re-flight is said (10 s
+                             # ran out before iteration 1 under two CPU hogs, session 9: arming and settling throttled)
 
 
 @pytest.mark.parametrize(("kp", "kd", "pm_deg"), [(12.0, 3.0, 20.0), (12.0, 3.0, 0.0), (4.0, 1.5, 30.0)])
