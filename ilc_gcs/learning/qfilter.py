@@ -14,9 +14,9 @@ class QFilter:
 
     Before filtering, the start of the columns in ``even_start_columns`` is extended by its mirror image
     (even), every other edge as scipy does by default (odd: the value and slope at the edge kept). The odd
-    extension keeps a table's value at the edge
-    whatever it is: a correction that piles up at t = 0, where no input of the iteration can change the error
-    yet (the start offset, the link's delay), then passes the filter untouched every iteration. Measured
+    extension keeps a table's value at the edge whatever it is: a correction that piles up at t = 0, where no
+    input of the iteration can change the error yet (the start offset, the link's delay), then passes the
+    filter untouched every iteration. Measured
     (session 9, the px4 profile against ``sitl-plant --clock realtime`` through 20 +- 5 ms of link delay each
     way, take-off): u1(0) 10.0 -> 15.7 m/s^2 over 12 iterations and z 3.2 -> 14.1 mm over iterations 7-12 with
     the odd extension; 10.2-10.4 m/s^2 and z 1.1-3.3 mm in every iteration with the even one. Every iteration
