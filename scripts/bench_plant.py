@@ -132,8 +132,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("-n", type=int, default=3000, help="exchanges / control steps to time")
     p.add_argument("--autopilot", default="px4", choices=("generic", "px4", "ardupilot"))
     p.add_argument("--rate-hz", type=float, default=100.0, help="plant control rate (real-time factor base)")
-    p.add_argument("--fly-iterations", type=int, default=3, help="take-off iterations of the end-to-end run")
-    p.add_argument("--signing-rounds", type=int, default=3, help="signed/unsigned lockstep runs, alternating")
+    p.add_argument("--fly-iterations", type=int, default=9, help="take-off iterations of the end-to-end run")
+    p.add_argument("--signing-rounds", type=int, default=bench_signing.SIGNING_ROUNDS,
+                   help="signed/unsigned runs, alternating (the minimal loop's and ilc-gcs fly's)")
+    p.add_argument("--signing-n", type=int, default=bench_signing.SIGNING_STEPS,
+                   help="control steps per signed/unsigned run of the minimal loop")
     p.add_argument("--minimal-streams", action="store_true",
                    help="stream only ATTITUDE (SR_* = 0 otherwise) to see the cost of the default streams")
     p.add_argument("--signed-fly-only", action="store_true", help="only item 7: ilc-gcs fly signed beside unsigned")
@@ -166,7 +169,7 @@ def main(argv: list[str] | None = None) -> int:
               f"ping-pong floor {floor:6.0f}/s; ratio {x * args.rate_hz / floor:.2f} "
               f"(targets: >= 0.60 quiet, >= x20 with the hog); CPU per step: ground station {run.gcs_cpu_us:.0f} us "
               f"and plant {run.plant_cpu_us:.0f} us (in its flight loop)")
-    bench_signing.compare(args.n, args.autopilot, extra, args.signing_rounds, args.rate_hz,
+    bench_signing.compare(args.signing_n, args.autopilot, extra, args.signing_rounds, args.rate_hz,
                           base.messages_per_step)
     compare_signed_fly(args.fly_iterations, args.signing_rounds)
     print(f"end: {load_text()}")

@@ -39,6 +39,12 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from protocol import mavlink_profile as prof
 
+# Seven alternating rounds of 10,000 steps (1.4 s each): with three of 3,000 (0.4 s) the cost swung from 2.9 to
+# 17.3 % between four runs in a row on a quiet machine (session 10), the machine's own speed moving by more
+# than signing costs within a run; with these, 10.3, 11.2, 11.0 % in three runs in a row (docs/speed.md)
+SIGNING_STEPS = 10_000
+SIGNING_ROUNDS = 7
+
 
 @contextlib.contextmanager
 def in_process_loop(autopilot: str, extra: list[str], key: bytes | None) -> Iterator[Callable[[], None]]:
@@ -210,10 +216,11 @@ def instructions_per_step(autopilot: str, extra: list[str], steps: int = COUNT_S
 def main(argv: list[str] | None = None) -> int:
     """The minimal loop unsigned (for the messages per step), then the comparison."""
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("-n", type=int, default=3000, help="control steps to time per run")
+    p.add_argument("-n", type=int, default=SIGNING_STEPS, help="control steps to time per run")
     p.add_argument("--autopilot", default="px4", choices=("generic", "px4", "ardupilot"))
     p.add_argument("--rate-hz", type=float, default=100.0, help="plant control rate (real-time factor base)")
-    p.add_argument("--signing-rounds", type=int, default=3, help="signed/unsigned lockstep runs, alternating")
+    p.add_argument("--signing-rounds", type=int, default=SIGNING_ROUNDS,
+                   help="signed/unsigned lockstep runs, alternating")
     p.add_argument("--instructions", action="store_true", help="only item 4: instructions per step (callgrind)")
     p.add_argument("--count-here", choices=("0", "1"), help=argparse.SUPPRESS)    # inside valgrind
     p.add_argument("--count-steps", type=int, default=COUNT_STEPS, help=argparse.SUPPRESS)
