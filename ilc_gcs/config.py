@@ -134,6 +134,10 @@ keys, wrong types and bad values are errors that name the file, section and key:
     periodic_feedforward_gain = 0.5   # per period, share of the residual's fundamental cancelled (0: detect only)
     periodic_in_iteration = true      # that cancellation also while an iteration flies (the learner's Q-filter
                               # cannot learn a push at its own cutoff: the px4 tuning's is 1 Hz, eq. 5.2's 1 Hz)
+    periodic_trim_frame = "body"      # the hold's x-y trim in the iteration: "body" (turns with the vehicle from the
+                              # settled heading: a tilt offset of its own) or "ned" (fixed: a wind)
+    periodic_trim_gain = 0.1          # share of a later settle's trim taken in (1: each settle's own; the first
+                              # is taken whole): the settle's own scatter is an error no table can learn
 """
 from __future__ import annotations
 
@@ -225,7 +229,8 @@ SCHEMA: dict[str, dict[str, str]] = {
                "k_sigma": NUM, "rest_s": NUM,
                "rest_detrend": BOOL, "periodic": BOOL, "periodic_window_s": NUM, "periodic_min_period_s": NUM,
                "periodic_max_period_s": NUM, "periodic_min_correlation": NUM, "periodic_feedforward_gain": NUM,
-               "periodic_in_iteration": BOOL},
+               "periodic_in_iteration": BOOL, "periodic_trim_frame": STR,
+               "periodic_trim_gain": NUM},
 }
 
 

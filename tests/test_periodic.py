@@ -161,3 +161,40 @@ def test_an_iterations_setpoint_carries_the_cancellation_only_once_one_is_found(
     assert turned.roll_rad == pytest.approx(-0.2 / 9.81) and abs(turned.pitch_rad) < 1e-12
     hold.settings = replace(hold.settings, in_iteration=False)
     assert hold.corrected(target, 2.0, 0.0, 9.81) == target
+
+
+def test_the_holds_trim_turns_with_the_vehicle_in_the_body_frame_and_stays_put_in_ned() -> None:
+    from dataclasses import replace
+
+    from protocol.types import AttitudeThrustTarget
+    target = AttitudeThrustTarget(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 9.81)
+    hold = PeriodicHold(PeriodicSettings(), lambda w: (1 + 0j,) * 3, 0.3, lambda s: None)
+    ff = PeriodicFeedforward(1.0, (1 + 0j,) * 3, 0.5)
+    ff.updates = 3                                          # found, nothing periodic left: the trim alone
+    hold.feedforward = ff
+    hold.set_trim(np.array([0.0, 0.7, -0.9]), -math.pi / 2)    # settled facing west: east is behind it
+    assert hold.trim_forward_right_m_s2(0.0) == pytest.approx((-0.7, 0.0), abs=1e-12)
+    for yaw in (-math.pi / 2, -0.3, 0.0, 1.0):               # body (default): the same tilt whatever the heading
+        out = hold.corrected(target, 2.0, yaw, 9.81)
+        assert out.pitch_rad == pytest.approx(0.7 / 9.81) and out.roll_rad == pytest.approx(0.0, abs=1e-12)
+        assert out.specific_thrust_m_s2 == pytest.approx(9.81 + 0.9)
+    hold.settings = replace(hold.settings, trim_frame="ned")  # fixed in NED: turned with the measured heading
+    out = hold.corrected(target, 2.0, 0.0, 9.81)                # facing north: east is to the right
+    assert out.roll_rad == pytest.approx(0.7 / 9.81) and out.pitch_rad == pytest.approx(0.0, abs=1e-12)
+    assert hold.corrected(target, 2.0, -math.pi / 2, 9.81).pitch_rad == pytest.approx(0.7 / 9.81)
+    with pytest.raises(ValueError, match="trim_frame"):
+        PeriodicSettings(trim_frame="world")
+
+
+def test_a_later_settles_trim_moves_the_trim_by_the_gain_in_its_frame() -> None:
+    hold = PeriodicHold(PeriodicSettings(trim_gain=0.1), lambda w: (1 + 0j,) * 3, 0.3, lambda s: None)
+    hold.set_trim(np.array([0.0, 0.7, -0.9]), -math.pi / 2)      # the first is taken whole: 0.7 behind
+    assert hold.trim_forward_right_m_s2(0.0) == pytest.approx((-0.7, 0.0), abs=1e-12)
+    hold.set_trim(np.array([0.8, 0.0, -1.9]), math.pi)            # facing south: 0.8 behind, settled 0.1 more
+    assert hold.trim_forward_right_m_s2(0.0) == pytest.approx((-0.71, 0.0), abs=1e-12)   # 10 % of the step
+    assert hold.trim_yaw_rad == math.pi and hold.trim_accel_ned_m_s2[2] == pytest.approx(-1.0)
+    hold.settings = PeriodicSettings(trim_gain=1.0)             # 1: each settle's own, as before
+    hold.set_trim(np.array([0.0, -0.3, -0.9]), math.pi / 2)
+    assert hold.trim_forward_right_m_s2(0.0) == pytest.approx((-0.3, 0.0), abs=1e-12)
+    with pytest.raises(ValueError, match="trim_gain"):
+        PeriodicSettings(trim_gain=1.5)

@@ -135,7 +135,8 @@ def _settle(cfg: GcsConfig, d: SettleCriterion = SettleCriterion()) -> SettleCri
 def _periodic(cfg: GcsConfig) -> PeriodicSettings:
     """[settle] periodic_* over the defaults (vehicles/periodic.py); ConfigError for values it refuses."""
     d = PeriodicSettings()
-    keys = ("window_s", "min_period_s", "max_period_s", "min_correlation", "feedforward_gain", "in_iteration")
+    keys = ("window_s", "min_period_s", "max_period_s", "min_correlation", "feedforward_gain", "in_iteration",
+            "trim_frame", "trim_gain")
     try:
         return replace(d, enabled=cfg.get("settle", "periodic", d.enabled),
                        **{k: cfg.get("settle", "periodic_" + k, getattr(d, k)) for k in keys})

@@ -226,7 +226,7 @@ def fly_back(stepper: Stepper, thrust: ThrustModel, target_ned_m: NDArray[np.flo
             for _ in range(periodic.start_wait_steps(stepper.sample_stamp_ms * 1e-3, stepper.dt_s)):
                 state = toward(state)
             # the settled hold's trim (its integral: the push's mean, a hover-thrust mismatch) goes on with it
-            periodic.trim_accel_ned_m_s2 = integral * np.array([gains.ki_xy_1_s3, gains.ki_xy_1_s3, gains.ki_z_1_s3])
+            periodic.set_trim(integral * np.array([gains.ki_xy_1_s3, gains.ki_xy_1_s3, gains.ki_z_1_s3]), state.yaw_rad)
         return state, judge
 
 

@@ -34,6 +34,8 @@ from scipy.optimize import minimize_scalar
 from protocol.frames import rotate_to_heading
 from protocol.types import AttitudeThrustTarget, vec3
 
+TRIM_FRAMES = ("body", "ned")
+
 
 @dataclass(frozen=True)
 class PeriodicSettings:
@@ -46,12 +48,18 @@ class PeriodicSettings:
     min_correlation: float = 0.8         # periodic_min_correlation: the autocorrelation's peak at P
     feedforward_gain: float = 0.5        # periodic_feedforward_gain: g of c -= g E / G(j w), per period (0: off)
     in_iteration: bool = True            # periodic_in_iteration: the cancellation also while an iteration flies
+    trim_frame: str = "body"             # periodic_trim_frame: "body" or "ned", how the hold's x-y trim is carried
+    trim_gain: float = 0.1               # periodic_trim_gain: share (per settle) of a new settle's trim taken in
 
     def __post_init__(self) -> None:
         if not 0 < self.min_period_s < self.max_period_s or self.window_s < 2 * self.max_period_s:
             raise ValueError("periodic: need 0 < min_period_s < max_period_s and window_s >= 2 max_period_s")
         if not 0 < self.min_correlation <= 1 or not 0 <= self.feedforward_gain <= 1:
             raise ValueError("periodic: min_correlation in (0, 1], feedforward_gain in [0, 1]")
+        if not 0 <= self.trim_gain <= 1:
+            raise ValueError(f"periodic: trim_gain must lie in [0, 1], got {self.trim_gain}")
+        if self.trim_frame not in TRIM_FRAMES:
+            raise ValueError(f"periodic: trim_frame must be one of {', '.join(TRIM_FRAMES)}, got {self.trim_frame!r}")
 
 
 @dataclass(frozen=True)
@@ -227,6 +235,8 @@ class PeriodicHold:
         self.feedforward: PeriodicFeedforward | None = None
         self.reference_phase_rad: float | None = None
         self.trim_accel_ned_m_s2 = np.zeros(3)   # the settled hold's integral term (N, E, D), set by the fly-back
+        self.trim_yaw_rad = 0.0                  # the measured heading at which it was taken (set_trim)
+        self.trims = 0                           # settles whose trim was taken in (set_trim)
         self._t: list[float] = []
         self._x: list[NDArray[np.float64]] = []
 
@@ -285,6 +295,43 @@ class PeriodicHold:
             return 0
         return phase_wait_steps(phase, self.reference_phase_rad, ff.period_s, dt_s)
 
+    def set_trim(self, accel_ned_m_s2: NDArray[np.float64], yaw_rad: float) -> None:
+        """A settled hold's integral term (N, E, D, m/s^2) at the measured heading ``yaw_rad`` (rad): the first is
+        the trim, later ones move it by ``trim_gain`` of the difference (in ``trim_frame``).
+
+        Why not each settle's own: the integral at the moment a settle passes is the vehicle's offset plus the
+        hold's own transient, and the x-y loop of the px4 tuning (Kp 0.125 g: 8 mm per 0.01 m/s^2) turns its
+        scatter into an error no table can learn: body-frame trims of -0.519 to -0.532 m/s^2 forward over 7
+        settles (session 10, the px4 profile through the 20 +- 5 ms relay), and x at t = 5 s followed the
+        step from one to the next (+8.7 mm/s^2 forward: x +3.3 -> -7.4 mm, iterations 4 -> 5)."""
+        new, old, g = np.asarray(accel_ned_m_s2, dtype=float).copy(), self.trim_accel_ned_m_s2, self.settings.trim_gain
+        if self.trims == 0 or g == 1.0:
+            self.trim_accel_ned_m_s2, self.trim_yaw_rad = new, float(yaw_rad)
+        elif self.settings.trim_frame == "ned":
+            self.trim_accel_ned_m_s2 = old + g * (new - old)
+        else:       # in the body: the old trim at its heading, the new one at this one
+            old_fwd, old_right = rotate_to_heading(float(old[0]), float(old[1]), self.trim_yaw_rad)
+            new_fwd, new_right = rotate_to_heading(float(new[0]), float(new[1]), yaw_rad)
+            fwd, right = old_fwd + g * (new_fwd - old_fwd), old_right + g * (new_right - old_right)
+            north, east = rotate_to_heading(fwd, right, -yaw_rad)          # back to NED at this heading
+            self.trim_accel_ned_m_s2 = np.array([north, east, float(old[2] + g * (new[2] - old[2]))])
+            self.trim_yaw_rad = float(yaw_rad)
+        self.trims += 1
+
+    def trim_forward_right_m_s2(self, yaw_rad: float) -> tuple[float, float]:
+        """The x-y trim in the frame turned by the vehicle's heading ``yaw_rad`` (forward, right; m/s^2).
+
+        ``trim_frame = "body"``: the trim turns with the vehicle, as it was at the settled heading. The hold's
+        integral takes up a tilt offset of the vehicle's own (eq. 5.2's mean roll and pitch torque against the
+        attitude loop: 0.74 m/s^2, 4.3 deg, on ``sitl-plant --autopilot px4``), fixed in the body, and the
+        heading is not held in an iteration: the take-off turned 7 deg in iteration 1 and 2.7 in iteration 2
+        from starts 5.5 deg apart (-27.0 and -21.5 deg), so a trim kept in NED was 0.74 x 0.12 = 0.09 m/s^2
+        off by the end, by a different amount every iteration (feedback only, through the 20 +- 5 ms relay:
+        x at t = 5 s -33.4 then -8.6 mm with the same table). ``"ned"``: fixed in NED (a wind)."""
+        n, e = float(self.trim_accel_ned_m_s2[0]), float(self.trim_accel_ned_m_s2[1])
+        frame_yaw = self.trim_yaw_rad if self.settings.trim_frame == "body" else yaw_rad
+        return rotate_to_heading(n, e, frame_yaw)
+
     def corrected(self, target: AttitudeThrustTarget, t_s: float, yaw_rad: float,
                   gravity_m_s2: float) -> AttitudeThrustTarget:
         """An iteration's setpoint with the hold's cancellation added (``in_iteration``; unchanged before a detection):
@@ -297,12 +344,15 @@ class PeriodicHold:
         ff = self.feedforward
         if ff is None or ff.updates == 0 or not self.settings.in_iteration:
             return target
-        a, j = ff.accel(t_s) + self.trim_accel_ned_m_s2, ff.jerk(t_s)
+        a, j = ff.accel(t_s), ff.jerk(t_s)
         a_fwd, a_right = rotate_to_heading(float(a[0]), float(a[1]), yaw_rad)
+        trim_fwd, trim_right = self.trim_forward_right_m_s2(yaw_rad)
+        a_fwd, a_right = a_fwd + trim_fwd, a_right + trim_right
+        a_down = float(a[2] + self.trim_accel_ned_m_s2[2])
         j_fwd, j_right = rotate_to_heading(float(j[0]), float(j[1]), yaw_rad)
         tilt = math.cos(target.roll_rad) * math.cos(target.pitch_rad)
         return replace(target, roll_rad=target.roll_rad + a_right / gravity_m_s2,
                        pitch_rad=target.pitch_rad - a_fwd / gravity_m_s2,
                        roll_rate_rad_s=target.roll_rate_rad_s + j_right / gravity_m_s2,
                        pitch_rate_rad_s=target.pitch_rate_rad_s - j_fwd / gravity_m_s2,
-                       specific_thrust_m_s2=target.specific_thrust_m_s2 - float(a[2]) / tilt)
+                       specific_thrust_m_s2=target.specific_thrust_m_s2 - a_down / tilt)
