@@ -102,13 +102,15 @@ def test_lockstep_through_a_lossy_link_flies_the_clean_table(tmp_path: Path) -> 
 
 
 DELAYED_XFAIL = (
-    "measured (session 9, load 0.5-1.6): take-off x 15: 33.1, 20.6, 24.0, 3.7, 9.8, 4.3, 2.4, 3.7, 1.4, 2.0, 2.3, "
-    "2.3, 2.2, 2.3, 2.4 mm: no growth to iteration 15 now met (z 1.3-3.7 mm throughout; session 7's z growth from "
-    "iteration 7 was the start offset's feedback piling up in u1 at t = 0, 10.2 -> 16.8 m/s^2, kept by the "
-    "Q-filter's odd edge: [learner] rectify_start_offset and qfilter_even_thrust_start, docs/gcs_gains.md); below "
-    "5 mm at iteration 5 not: x at the end of the climb (t = 5 s), its sign alternating over iterations 1-5 (3.7 mm "
-    "at 4, 9.8 at 5, then 1.4-4.3). The hold finds eq. 5.2's push (period 0.99-1.013 s), cancels it and starts "
-    "every iteration at its phase (vehicles/periodic.py); a sample whose neighbour came first is waited for")
+    "measured (session 10, load 0.3-0.8): take-off x 15: 19.4, 2.0, 2.1, 2.1, 1.7, 1.7, 2.2, 2.0, 2.1, 1.8, 1.2, 3.1, "
+    "1.5, 2.3, 3.5 mm (the test's own run) and 19.7, 4.4, 2.4, 2.1, 2.7, 2.9, 2.9, 2.3, 2.7, 2.5, 2.6, 2.9, 2.2, 4.8, "
+    "2.1 mm: below 5 mm at iteration 5 now met (was 10.2 and 9.8: the hold's x-y trim, a tilt offset fixed in the "
+    "body, was carried in NED while the heading turned 0-7 deg per iteration, and each settle's scatter with it: "
+    "[settle] periodic_trim_frame, periodic_trim_gain, docs/gcs_gains.md); no growth to 15 not: iterations 3-5 are "
+    "at 1.7-2.7 mm, the settle's floor (z at t = 0 is +1.7..+2.9 mm: its 3 mm tolerance), so the bar is 2.7-3.3 mm, "
+    "and single later iterations pass it: the test's run z 3.1 mm at 12 and y 3.5 at 15 (where not recorded); the "
+    "recorded one y 4.8 mm at t = 5 s at 14, heading and trim settled (y at t = 5 s over iterations 10-15: -1.6, "
+    "+2.2, -0.8, +1.6, -4.8, +2.1 mm; cause not found)")
 
 
 @pytest.mark.timeout(900)
