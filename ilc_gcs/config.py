@@ -26,6 +26,7 @@ keys, wrong types and bad values are errors that name the file, section and key:
     lead_samples = [1, 2, 2, 2, 2]   # per channel (u1, ux, uy, dux, duy), or one integer
     learning_gain = "auto"    # iteration-domain gain: "auto" (from the data) or a number in (0, 1]
     min_learning_gain = 0.1   # floor of the data-driven gain (per iteration; 0: the update may switch off)
+    max_learning_gain = 1.0   # cap of the iteration-domain gain, every channel (1: none; the px4 profile's 0.5)
     forgetting = 0.0          # per iteration, fraction pulled back to the hover table (1 - lambda)
     thrust_headroom = 0.0     # fraction of the maximum thrust kept free for the attitude loop
     max_tilt_rate_rad_s = 3.0 # largest roll/pitch rate commanded, bound of the stored du_x, du_y
@@ -199,7 +200,7 @@ SCHEMA: dict[str, dict[str, str]] = {
                 "feasibility_spare_share": NUM},
     "learner": {"law": STR, "schedule": STR, "schedule_s_max": NUM, "schedule_error_threshold_m": NUM,
                 "control_rate_hz": NUM, "qfilter_hz": NUM, "lead_samples": LEADS,
-                "learning_gain": NUM_AUTO, "min_learning_gain": NUM, "forgetting": NUM,
+                "learning_gain": NUM_AUTO, "min_learning_gain": NUM, "max_learning_gain": NUM, "forgetting": NUM,
                 "thrust_headroom": NUM, "max_tilt_rate_rad_s": NUM, "height_first": BOOL,
                 "capped_height_reserve": NUM, "capped_height_full_m": NUM, "capped_tilt_gain_1_s": NUM,
                 "capped_tilt_deadband_rad": NUM, "capped_learning_gain": NUM, "capped_height_lookahead_s": NUM,

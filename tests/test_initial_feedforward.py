@@ -96,3 +96,14 @@ def test_horizontal_is_the_reference_without_its_vertical_acceleration() -> None
     assert np.allclose(u[:, 1] * u[:, 0], acc[:, 0]) and np.allclose(u[:, 2] * u[:, 0], acc[:, 1])
     climb = QuadLearner(get_mission("takeoff"), LearnerConfig(initial_feedforward="horizontal")).memory.u
     assert np.allclose(climb, QuadLearner(get_mission("takeoff")).memory.u)
+
+
+def test_px4_profile_caps_the_iteration_gain_unless_the_config_says() -> None:
+    said: list[str] = []
+    px4, _ = tune(LearnerConfig(), GcsConfig(), PROFILE_RESPONSES["px4"], said.append, "px4")
+    assert px4.max_learning_gain == 0.5 and any("at most 0.5" in s for s in said)
+    ardu, _ = tune(LearnerConfig(), GcsConfig(), PROFILE_RESPONSES["ardupilot"], said.append, "ardupilot")
+    assert ardu.max_learning_gain == 1.0                        # ArduCopter keeps its default
+    cfg = GcsConfig(sections={"learner": {"max_learning_gain": 1.0}})
+    kept, _ = tune(LearnerConfig(), cfg, PROFILE_RESPONSES["px4"], said.append, "px4")
+    assert kept.max_learning_gain == 1.0

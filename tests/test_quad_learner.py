@@ -294,3 +294,20 @@ def test_a_repeating_model_acceleration_error_is_learned_away() -> None:
         assert (np.abs(learner._model_residual).max() > 0) == (gain > 0)
     assert errs[0.0][0] == errs[0.2][0]             # nothing is learned before iteration 1 ends
     assert errs[0.2][3] < 0.6 * errs[0.0][3], errs
+
+
+def test_max_learning_gain_takes_that_share_of_the_update() -> None:
+    """[learner] max_learning_gain caps the iteration-domain gain: 0.5 stores half of the plain law's update."""
+    m = 40
+    full = {}
+    for cap in (1.0, 0.5):
+        learner = QuadLearner(get_mission("takeoff"), LearnerConfig(qfilter_hz=None, lead_samples=0, law="pd_on",
+                                                                    max_learning_gain=cap))
+        before = learner.memory.channel("u1").copy()
+        _fly_exact(learner, {m: np.array([0.0, 0.0, -0.01])})   # 1 cm low at t_m only
+        learner.end_iteration(0.0)
+        full[cap] = learner.memory.channel("u1") - before
+    assert full[1.0][m] != 0.0 and full[0.5] == pytest.approx(0.5 * full[1.0], abs=1e-12)
+    for bad in (0.0, 1.5):
+        with pytest.raises(ValueError, match="max_learning_gain"):
+            LearnerConfig(max_learning_gain=bad)

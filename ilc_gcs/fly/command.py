@@ -114,7 +114,8 @@ def _learner_config(args: argparse.Namespace, cfg: GcsConfig, max_specific_thrus
                   "max_tilt_rate_step_rad_s", "slewed_schedule_s_max",
                   "capped_height_reserve", "capped_height_full_m", "capped_tilt_gain_1_s", "capped_tilt_deadband_rad",
                   "capped_learning_gain", "capped_height_lookahead_s", "capped_schedule_s_max", "capped_keep_best",
-                  "tilt_keeps_direction", "capped_noisy_worse_ratio", "capped_noisy_free_learning_gain")
+                  "tilt_keeps_direction", "capped_noisy_worse_ratio", "capped_noisy_free_learning_gain",
+                  "max_learning_gain")
     return replace(
         cfg.overlay("learner", d, same_names), law=law, gains=gains,
         learning=LearningGains(cfg.get("learner", "learning_kp_xyz", d.learning.kp_xyz),

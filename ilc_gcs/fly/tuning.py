@@ -54,6 +54,11 @@ PROFILE_MAX_BEHIND_S: dict[str, float] = {"px4": 0.08}
 # ended the run; with 0 deg over 0.5 s, 3 take-offs x5 at load 7-10 had no such stop (docs/real_autopilots.md,
 # "A latency held"). [safety] max_mean_behind_s wins.
 PROFILE_Z_LATENCY_GUARD = frozenset({"ardupilot"})
+# [learner] max_learning_gain per profile. PX4 through the 20 +- 5 ms relay (session 10): at gain 1 the table took
+# in each iteration's part that does not repeat and the next iteration flew its negative (y at t = 5 s, iterations
+# 3-15: lag-1 autocorrelation -0.37..-0.64, sd 1.64-2.01 mm, single iterations at 3.5-4.8 mm); at 0.5 sd 1.26 mm,
+# none above 3.3 mm (docs/gcs_gains.md). [learner] max_learning_gain in the config wins.
+PROFILE_MAX_LEARNING_GAIN: dict[str, float] = {"px4": 0.5}
 Z_LATENCY_MARGIN_DEG = 0.0
 
 
@@ -84,6 +89,9 @@ def tune(lcfg: LearnerConfig, cfg: GcsConfig, response: AttitudeResponse,
         out = replace(out, initial_feedforward=PROFILE_INITIAL_FEEDFORWARD[profile_name])
     if profile_name is not None:
         print_fn(f"iteration 1 feed-forward: {out.initial_feedforward}")
+    if profile_name in PROFILE_MAX_LEARNING_GAIN and not cfg.has("learner", "max_learning_gain"):
+        out = replace(out, max_learning_gain=PROFILE_MAX_LEARNING_GAIN[profile_name])
+        print_fn(f"iteration-domain gain at most {out.max_learning_gain:g} (the {profile_name} profile's default)")
     if not cfg.has("learner", "schedule_s_max"):
         out = replace(out, schedule_s_max=chosen.schedule_s_max)
     if not cfg.has("learner", "qfilter_hz"):

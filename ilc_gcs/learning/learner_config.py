@@ -92,6 +92,12 @@ class LearnerConfig:
       1, not by a vehicle short of thrust. The noisy circle's iteration 1 (1.5 m) latched the rules and the
       gain of 0.3 took 0.7 x per iteration, 10.6 mm at iteration 10; now 4.41 mm over MAVLink (session 9).
       Never freezing let a slow growth run to 85-111 mm (docs/gcs_gains.md).
+    * ``max_learning_gain`` (dimensionless, (0, 1]; 1: no cap) caps the iteration-domain gain of every channel,
+      below the data-driven one. At gain 1 the table takes in all of an iteration's part that does not repeat, and
+      the next iteration flies its negative: the px4 profile through the 20 +- 5 ms relay had y at t = 5 s with a
+      lag-1 autocorrelation of -0.37..-0.64 over iterations 3-15 (the echo e_k = w_k - w_(k-1): -0.5) and single
+      later iterations at 3.5-4.8 mm; at 0.5 (the px4 profile's default, fly/tuning.py) 1.26 mm sd instead of
+      1.64-2.01 and no later iteration above 3.3 mm (session 10, docs/gcs_gains.md).
 
     ``noisy_schedule_s_max``: the SPD factor s(k) is capped here while the estimator sees measurement
     noise (the online gain multiplies the noise it feeds back, and the filter's lag eats into the
@@ -165,6 +171,7 @@ class LearnerConfig:
     capped_keep_best: bool = True
     capped_noisy_worse_ratio: float = 1.5
     capped_noisy_free_learning_gain: float = 0.5
+    max_learning_gain: float = 1.0
     tilt_keeps_direction: bool = True
     noisy_schedule_s_max: float = 2.0
     tilt_rate_acceleration: str = "auto"
@@ -196,6 +203,8 @@ class LearnerConfig:
         if self.tilt_rate_acceleration not in TILT_RATE_ACCELERATIONS:
             raise ValueError(f"tilt_rate_acceleration must be one of {', '.join(TILT_RATE_ACCELERATIONS)},"
                              f" got {self.tilt_rate_acceleration!r}")
+        if not 0.0 < self.max_learning_gain <= 1.0:
+            raise ValueError(f"max_learning_gain must lie in (0, 1], got {self.max_learning_gain}")
         if not 0.0 < self.capped_noisy_free_learning_gain <= 1.0:
             raise ValueError(f"capped_noisy_free_learning_gain must lie in (0, 1], got "
                              f"{self.capped_noisy_free_learning_gain}")

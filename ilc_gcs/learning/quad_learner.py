@@ -326,7 +326,7 @@ class QuadLearner:
             self.noise = est
         self._repeat.add(self._meter.residual_accel())
         self._learn_model_residual()
-        cap = 1.0 if self._repeat.repeating else self.config.repeat.learning_gain
+        cap = min(self.config.max_learning_gain, 1.0 if self._repeat.repeating else self.config.repeat.learning_gain)
         free = self.thrust_capped and self._estimator.filtering and not bool(   # noise seen, never at the limit:
             (self._applied[:, 0] >= self.config.thrust_limit_m_s2).any())      # capped_noisy_free_learning_gain
         self._free_falling &= not (free and summary.max_position_error_m >= self._last_error_m)
