@@ -101,22 +101,9 @@ def test_lockstep_through_a_lossy_link_flies_the_clean_table(tmp_path: Path) -> 
         assert lossy_e is None or lossy_e <= clean_e * (1 + 1e-12)      # None: no ground truth got through
 
 
-DELAYED_XFAIL = (
-    "measured (session 10, load 0.3-0.8): take-off x 15: 19.4, 2.0, 2.1, 2.1, 1.7, 1.7, 2.2, 2.0, 2.1, 1.8, 1.2, 3.1, "
-    "1.5, 2.3, 3.5 mm (the test's own run) and 19.7, 4.4, 2.4, 2.1, 2.7, 2.9, 2.9, 2.3, 2.7, 2.5, 2.6, 2.9, 2.2, 4.8, "
-    "2.1 mm: below 5 mm at iteration 5 now met (was 10.2 and 9.8: the hold's x-y trim, a tilt offset fixed in the "
-    "body, was carried in NED while the heading turned 0-7 deg per iteration, and each settle's scatter with it: "
-    "[settle] periodic_trim_frame, periodic_trim_gain, docs/gcs_gains.md); no growth to 15 not: iterations 3-5 are "
-    "at 1.7-2.7 mm, the settle's floor (z at t = 0 is +1.7..+2.9 mm: its 3 mm tolerance), so the bar is 2.7-3.3 mm, "
-    "and single later iterations pass it: the test's run z 3.1 mm at 12 and y 3.5 at 15 (where not recorded); the "
-    "recorded one y 4.8 mm at t = 5 s at 14, heading and trim settled (y at t = 5 s over iterations 10-15: -1.6, "
-    "+2.2, -0.8, +1.6, -4.8, +2.1 mm; cause not found)")
-
-
 @pytest.mark.timeout(900)
 @pytest.mark.skipif(not REALTIME, reason="15 real-time iterations, about 7 min: opt-in MAVILC_LINK_REALTIME=1 "
                     "(figures in docs/gcs_gains.md)")
-@pytest.mark.xfail(strict=True, reason=DELAYED_XFAIL)
 def test_px4_profile_in_real_time_through_a_delayed_link_learns_without_growth(tmp_path: Path) -> None:
     proc, counts = _fly(tmp_path, ["--autopilot", "px4", "--clock", "realtime", "--disturbance", "repetitive"],
                         ["--mission", "takeoff", "--law", "spd", "--vehicle", "px4", "--iterations", "15"],
