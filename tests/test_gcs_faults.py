@@ -14,6 +14,7 @@ import pytest
 
 from gcs_process import GcsRun, gcs_command, read_report, start_plant, stop
 from plant_process import free_udp_port
+from udp_relay import TO_GCS, UdpRelay
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -92,6 +93,42 @@ def test_arming_refusal_reason_is_shown() -> None:
     assert rc == 3, (out, err)
     assert "arming refused" in err and "Arming denied: battery empty" in err
     assert "iter" not in out                        # nothing was flown
+
+
+class _DropFirstRefusalText:
+    """A udp_relay policy: the first datagram to the ground station that carries the arming refusal's
+    STATUSTEXT is lost (as on a busy or lossy link); everything else passes."""
+
+    def __init__(self) -> None:
+        self.dropped = 0
+
+    def route(self, direction: str, data: bytes) -> list[tuple[float, bytes]]:
+        if direction == TO_GCS and b"Arming denied" in data and self.dropped == 0:
+            self.dropped += 1
+            return []
+        return [(0.0, data)]
+
+
+def test_arming_refusal_reason_survives_a_lost_statustext() -> None:
+    """The refusal's ACK arrives, its STATUSTEXT does not: the ground station asks again (a refused
+    command changed nothing) and reports the reason that came with the second answer."""
+    side, gcs_port = free_udp_port(), free_udp_port()
+    policy = _DropFirstRefusalText()
+    relay = UdpRelay(gcs_port, policy)
+    relay.start()
+    plant = start_plant(relay.port, ["--autopilot", "px4", "--speed", "20", "--param", "BATT_CAPACITY=1",
+                                     "--out", f"udpin:127.0.0.1:{side}"])
+    try:
+        _wait_battery_empty(side)
+        proc = subprocess.run(gcs_command(gcs_port, ["--mission", "takeoff"]), capture_output=True, text=True,
+                              timeout=60)
+    finally:
+        stop(plant)
+        relay.close()
+    assert policy.dropped == 1
+    assert proc.returncode == 3, (proc.stdout, proc.stderr)
+    assert "arming refused: Arming denied: battery empty (MAV_RESULT_DENIED)" in proc.stderr
+    assert "iter" not in proc.stdout
 
 
 @pytest.mark.parametrize("content, needle", [

@@ -53,7 +53,12 @@ class Commands:
             self._busy_ended = time.monotonic()
 
     def _command(self, what: str, cmd: int, p: list[float], check: bool, wait_s: float) -> Any:
+        """Send up to command_retries times: again after no ACK, and after a refusal whose STATUSTEXT
+        reason did not arrive within REASON_WAIT_S (a lost datagram on a busy or lossy link: a refused
+        command changed nothing, so asking again is safe and brings the reason with its answer)."""
         opts = self.options
+        first_sent = time.monotonic()
+        refused: str | None = None
         for attempt in range(opts.command_retries):
             sent = time.monotonic()
             self.acks.clear()
@@ -70,11 +75,14 @@ class Commands:
             end = time.monotonic() + REASON_WAIT_S
             while self._recent_reason(sent) is None and time.monotonic() < end:
                 self.poll(0.05)
-            result = mavlink.enums["MAV_RESULT"][ack.result].name if ack.result in mavlink.enums["MAV_RESULT"] \
+            refused = mavlink.enums["MAV_RESULT"][ack.result].name if ack.result in mavlink.enums["MAV_RESULT"] \
                 else str(ack.result)
-            reason = self._recent_reason(sent)
-            raise CommandRefused(what, f"{reason} ({result})" if reason else result)
-        raise CommandRefused(what, f"no COMMAND_ACK after {opts.command_retries} tries")
+            if self._recent_reason(sent) is not None:
+                break
+        if refused is None:
+            raise CommandRefused(what, f"no COMMAND_ACK after {opts.command_retries} tries")
+        reason = self._recent_reason(first_sent)
+        raise CommandRefused(what, f"{reason} ({refused})" if reason else refused)
 
     def set_message_interval(self, msg_id: int, rate_hz: float) -> None:
         """MAV_CMD_SET_MESSAGE_INTERVAL: rate_hz > 0 sets, 0 disables."""
