@@ -48,3 +48,28 @@ def test_a_sample_delivered_after_its_neighbour_is_waited_for_on_a_grid_stamped_
     finally:
         vehicle.sock.close()
         link.close()
+
+
+def test_a_vehicle_whose_stamps_slip_a_millisecond_is_not_waited_for() -> None:
+    """ArduCopter's stamps step 10 ms and now and then 11: after a streak on the grid the sample comes 1 ms late
+    for good. That is no reordered datagram: the stepper takes it at once (no wait, nothing counted), where it
+    waited reorder_wait_s before (20 ms of wall time a slip, 100 ms of vehicle time at x5)."""
+    link, vehicle = connected(mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA)
+    try:
+        stepper = VehicleClockStepper(link, 100.0, reorder_wait_s=30.0)    # a wait would stop the test (timeout)
+        _send(vehicle, 0)
+        link.wait_for_telemetry(2.0)
+        stepper.anchor()
+        t = 0
+        for _ in range(GRID_STREAK):
+            t += 10
+            _send(vehicle, t)
+            assert abs(_step(stepper) - t * 1e-3) < 1e-6
+        for _ in range(5):                             # slipped by 1 ms: each sample 1 ms after its stamp
+            t += 10
+            _send(vehicle, t + 1)
+            assert abs(_step(stepper) - (t + 1) * 1e-3) < 1e-6
+        assert stepper.neighbour_steps == 0 and stepper.late_steps == 0
+    finally:
+        vehicle.sock.close()
+        link.close()

@@ -255,16 +255,19 @@ class VehicleClockStepper:
 
     def _wait_for_exact(self, att_ms: int, pos_ms: int, target_ms: float, start_s: float) -> bool:
         """True while a vehicle that stamps on our grid (the last GRID_STREAK samples resolved at their exact
-        stamps: our plant) has sent a neighbour of the sample but not the sample itself, for at most reorder_wait_s
-        of wall time: a link with jitter delivers a later datagram first, and the neighbour is one period off (a
-        take-off at 3.75 m/s read a single sample 37.5 mm off through 20 +- 5 ms, session 7). Vehicles on their own
-        tick (PX4 SIH: 4 ms grid) never have the streak and are unchanged."""
+        stamps: our plant) has sent a neighbour of the sample, exactly one period off, but not the sample itself,
+        for at most reorder_wait_s of wall time: a link with jitter delivers a later datagram first (a take-off at
+        3.75 m/s read a single sample 37.5 mm off through 20 +- 5 ms, session 7). A stamp off by anything else is
+        a vehicle whose clock slipped against our grid, not a reordered datagram: ArduCopter's stamps step 10 ms
+        and now and then 11, and waiting there held every setpoint 20 ms of wall time, 100 ms of vehicle time at
+        x5 (session 11). Vehicles on their own tick (PX4 SIH: 4 ms grid) never have the streak."""
         if att_ms == target_ms and pos_ms == target_ms:
             self._exact_streak += 1
             return False
-        if self._exact_streak >= GRID_STREAK and time.monotonic() - start_s < self.reorder_wait_s:
+        on_grid = all(min(abs(s - target_ms), abs(abs(s - target_ms) - self.dt_ms)) < 0.5 for s in (att_ms, pos_ms))
+        if on_grid and self._exact_streak >= GRID_STREAK and time.monotonic() - start_s < self.reorder_wait_s:
             return True
-        if self._exact_streak >= GRID_STREAK:
+        if on_grid and self._exact_streak >= GRID_STREAK:
             self.neighbour_steps += 1       # it never came (lost): the neighbour it is, as before
         self._exact_streak = 0
         return False
