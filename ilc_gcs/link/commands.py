@@ -55,7 +55,8 @@ class Commands:
     def _command(self, what: str, cmd: int, p: list[float], check: bool, wait_s: float) -> Any:
         """Send up to command_retries times: again after no ACK, and after a refusal whose STATUSTEXT
         reason did not arrive within REASON_WAIT_S (a lost datagram on a busy or lossy link: a refused
-        command changed nothing, so asking again is safe and brings the reason with its answer)."""
+        command changed nothing, so asking again is safe and brings the reason with its answer); not after
+        MAV_RESULT_UNSUPPORTED, which no text explains."""
         opts = self.options
         first_sent = time.monotonic()
         refused: str | None = None
@@ -77,8 +78,8 @@ class Commands:
                 self.poll(0.05)
             refused = mavlink.enums["MAV_RESULT"][ack.result].name if ack.result in mavlink.enums["MAV_RESULT"] \
                 else str(ack.result)
-            if self._recent_reason(sent) is not None:
-                break
+            if self._recent_reason(sent) is not None or ack.result == mavlink.MAV_RESULT_UNSUPPORTED:
+                break                       # the reason came, or none will: the command is not known there
         if refused is None:
             raise CommandRefused(what, f"no COMMAND_ACK after {opts.command_retries} tries")
         reason = self._recent_reason(first_sent)
