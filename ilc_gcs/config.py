@@ -92,6 +92,10 @@ keys, wrong types and bad values are errors that name the file, section and key:
     [gains]                   # outer-loop gains on (x, y, z), sampled-link defaults (docs/gcs_gains.md)
     kp_xyz = [2.0, 2.0, 12.0]
     kd_xyz = [2.0, 2.0, 3.0]
+    xy_integral_zero_rad_s = 0.0  # integral on the online x-y feedback: Ki = this x Kp_xy (rad/s; 0: off), the
+                              # start offset's free response not integrated, reset each iteration
+                              # (learning/xy_integral.py); at most crossover / 5 keeps the margin within 11 deg
+    xy_integral_max_tilt_deg = 4.0  # clamp of the integral's share of u_x, u_y (as a tilt); frozen at the tilt bound
 
     [link]
     connect = "udpin:0.0.0.0:14550"
@@ -219,7 +223,7 @@ SCHEMA: dict[str, dict[str, str]] = {
     "estimation": {"kind": STR, "position_noise_m": NUM_AUTO, "velocity_noise_m_s": NUM_AUTO, "noise_floor_m": NUM,
                    "velocity_noise_floor_m_s": NUM, "accel_noise_m_s2": NUM, "bias_walk_m_s2": NUM,
                    "velocity_from_position": STR, "velocity_crossover_hz": NUM_OR_VEC3},
-    "gains": {"kp_xyz": VEC3, "kd_xyz": VEC3},
+    "gains": {"kp_xyz": VEC3, "kd_xyz": VEC3, "xy_integral_zero_rad_s": NUM, "xy_integral_max_tilt_deg": NUM},
     "link": {"connect": STR, "vehicle": STR, "target_system": INT, "heartbeat_timeout_s": NUM, "loss_timeout_s": NUM,
              "request_timeout_s": NUM, "request_tries": INT},
     "safety": {"max_position_error_m": NUM, "land": BOOL, "abort_hover_s": NUM, "max_tilt_deg": NUM,

@@ -30,6 +30,7 @@ from ..config import (
 from ..learning.laws import LAW_NAMES
 from ..learning.memory import IterationMemory
 from ..learning.quad_learner import CHANNELS, LearnerConfig, LearningGains, OuterGains, QuadLearner
+from ..learning.xy_integral import XyIntegralSettings
 from ..link import LinkError, LinkOptions, VehicleLink
 from ..memory.sync import InputLimits, trajectory_digest
 from ..missions import MISSION_NAMES, TrajectoryFileError, UnknownMissionError, get_mission, sample_on_grid
@@ -122,7 +123,9 @@ def _learner_config(args: argparse.Namespace, cfg: GcsConfig, max_specific_thrus
                                cfg.get("learner", "learning_kd_xyz", d.learning.kd_xyz)),
         qfilter_hz=q if q else None, max_specific_thrust_m_s2=max_specific_thrust_m_s2,
         estimation=estimation_settings(cfg), iteration=iteration_settings(cfg), heading=heading_settings(cfg),
-        repeat=repeat_settings(cfg))
+        repeat=repeat_settings(cfg),
+        xy_integral=XyIntegralSettings(cfg.get("gains", "xy_integral_zero_rad_s", d.xy_integral.zero_rad_s),
+                                       cfg.get("gains", "xy_integral_max_tilt_deg", d.xy_integral.max_tilt_deg)))
 
 
 def _settle(cfg: GcsConfig, d: SettleCriterion = SettleCriterion()) -> SettleCriterion:

@@ -60,6 +60,10 @@ PROFILE_Z_LATENCY_GUARD = frozenset({"ardupilot"})
 # none above 3.3 mm (docs/gcs_gains.md). [learner] max_learning_gain in the config wins.
 PROFILE_MAX_LEARNING_GAIN: dict[str, float] = {"px4": 0.5}
 Z_LATENCY_MARGIN_DEG = 0.0
+# The x-y integral's zero per profile, as a share of the chosen crossover (learning/xy_integral.py; 0.2 costs
+# atan(0.2) = 11.3 deg of phase margin). None so far: measured on PX4 SIH in session 11 (docs/real_autopilots.md).
+# [gains] xy_integral_zero_rad_s in the config wins.
+PROFILE_XY_INTEGRAL_CROSSOVER_SHARE: dict[str, float] = {}
 
 
 def default_response(profile_name: str) -> AttitudeResponse | None:
@@ -94,6 +98,7 @@ def tune(lcfg: LearnerConfig, cfg: GcsConfig, response: AttitudeResponse,
         print_fn(f"iteration-domain gain at most {out.max_learning_gain:g} (the {profile_name} profile's default)")
     if not cfg.has("learner", "schedule_s_max"):
         out = replace(out, schedule_s_max=chosen.schedule_s_max)
+    out = _xy_integral(out, cfg, chosen, profile_name, print_fn)
     if not cfg.has("learner", "qfilter_hz"):
         out = replace(out, qfilter_hz=chosen.qfilter_hz)
     if not cfg.has("learner", "lead_samples"):
@@ -105,6 +110,23 @@ def tune(lcfg: LearnerConfig, cfg: GcsConfig, response: AttitudeResponse,
              f"{chosen.describe()}; in use: kp_xyz {list(out.gains.kp_xyz)}, kd_xyz {list(out.gains.kd_xyz)}, "
              f"SPD cap {out.schedule_s_max:g}, Q-filter {out.qfilter_hz} Hz, leads {list(out.leads)}")
     return out, chosen
+
+
+def _xy_integral(lcfg: LearnerConfig, cfg: GcsConfig, chosen: ChosenGains, profile_name: str | None,
+                 print_fn: Callable[[str], None]) -> LearnerConfig:
+    """``lcfg`` with the profile's x-y integral zero (PROFILE_XY_INTEGRAL_CROSSOVER_SHARE of the crossover) unless
+    the config sets one; the zero in use and the phase it costs at the crossover are printed."""
+    wc = chosen.margins.crossover_rad_s
+    share = PROFILE_XY_INTEGRAL_CROSSOVER_SHARE.get(profile_name or "")
+    if share is not None and not cfg.has("gains", "xy_integral_zero_rad_s"):
+        lcfg = replace(lcfg, xy_integral=replace(lcfg.xy_integral, zero_rad_s=share * wc))
+    xi = lcfg.xy_integral
+    if xi.enabled:
+        cost = xi.phase_cost_deg(wc)
+        print_fn(f"x-y integral: zero {xi.zero_rad_s:.3g} rad/s ({xi.zero_rad_s / wc:.2f} of the crossover, "
+                 f"{wc:.2f} rad/s), clamp {xi.max_tilt_deg:g} deg: phase margin about "
+                 f"{chosen.margins.phase_margin_deg - cost:.1f} deg ({cost:.1f} deg less)")
+    return lcfg
 
 
 def profile_safety(safety: SafetyOptions, cfg: GcsConfig, profile_name: str,

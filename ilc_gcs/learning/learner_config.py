@@ -14,6 +14,7 @@ from ..estimation.repeat import RepeatSettings
 from .gains import LearningGains, OuterGains
 from .heading import HeadingSettings
 from .initial_feedforward import check_initial_feedforward
+from .xy_integral import XyIntegralSettings
 
 __all__ = ["CHANNELS", "LearnerConfig", "LearningGains", "OuterGains"]
 
@@ -185,6 +186,7 @@ class LearnerConfig:
     heading: HeadingSettings = field(default_factory=HeadingSettings)
     repeat: RepeatSettings = field(default_factory=RepeatSettings)
     initial_feedforward: str = "hover"
+    xy_integral: XyIntegralSettings = field(default_factory=XyIntegralSettings)   # off by default (xy_integral.py)
 
     def __post_init__(self) -> None:
         check_initial_feedforward(self.initial_feedforward)

@@ -54,6 +54,7 @@ from .quad_outer import LIM_U, desired_attitude
 from .schedules import make_schedule
 from .start_offset import position_channels_offset_feedback
 from .tilt_rate import TiltRateChannels, edge_taper
+from .xy_integral import XyIntegral, at_tilt_bound
 
 __all__ = ["CHANNELS", "LearnerConfig", "LearningGains", "OuterGains", "QuadLearner"]
 
@@ -93,6 +94,7 @@ class QuadLearner:
         self._pos = np.zeros((n, 3))
         self._ang = np.zeros((n, 3))
         self._tilt = TiltRateChannels(dt)
+        self._xyi = XyIntegral(self.config.xy_integral, t, g)      # off unless [gains] xy_integral_zero_rad_s
         self.slewed_fraction: float | None = None   # the last completed iteration's share of slewed samples
         self._ff = np.zeros((n, len(CHANNELS)))
         self._applied = np.zeros((n, len(CHANNELS)))
@@ -161,6 +163,7 @@ class QuadLearner:
         if self.thrust_capped:
             self._law.limit_factor(self.config.capped_schedule_s_max)
         self._capped_throughout = self.thrust_capped
+        self._xyi.begin(self._law.gains.kp_on[1:3], self._law.gains.kd_on[1:3], self._law.factor)
         return self._law.k_next
 
     @property
@@ -215,6 +218,8 @@ class QuadLearner:
             e[3:5] += self.config.velocity_noise_rate_position_gain_1_s * e_pos[0:2]
         de = np.array([e_vel[2], e_vel[0], e_vel[1], e_acc[0], e_acc[1]])
         u = self._law.propose(i, e, de)
+        if self.config.xy_integral.enabled:
+            u[1:3] += self._xyi.contribution(i, e_pos[0:2], e_vel[0:2])
         u[3:5] = self._tilt.slew(u[3:5], self.config.max_tilt_rate_step_rad_s)
         lim = self.tilt_limit(u[0], float(e_pos[2] + self.config.capped_height_lookahead_s * e_vel[2]))
         keep = self.config.tilt_keeps_direction and (self.thrust_capped or not self._repeat.repeating)
@@ -223,6 +228,7 @@ class QuadLearner:
                                    yaw_rad=state.yaw_rad, yaw_rate_rad_s=dyaw, keep_direction=keep)
         else:
             att = desired_attitude(u[1], u[2], u[3], u[4], state.roll_rad, droll, lim=lim, keep_direction=keep)
+        self._xyi.integrate(at_tilt_bound((u[1], u[2]), (att.ux_used, att.uy_used)))
         thrust = min(max(u[0], 0.0), self.config.thrust_limit_m_s2)
         if self._iterations_done == 0 and thrust >= self.config.thrust_limit_m_s2:
             self.thrust_capped = True
