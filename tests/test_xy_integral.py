@@ -94,3 +94,55 @@ def test_settings_are_checked() -> None:
     with pytest.raises(ValueError):
         XyIntegralSettings(max_tilt_deg=0.0)
     assert XyIntegralSettings(zero_rad_s=0.2).phase_cost_deg(1.0) == pytest.approx(math.degrees(math.atan(0.2)))
+
+
+def test_the_config_key_reaches_the_learner_and_the_tuning_says_its_cost(tmp_path) -> None:
+    import argparse
+
+    from ilc_gcs.config import GcsConfig, load_config
+    from ilc_gcs.fly.command import _learner_config
+    from ilc_gcs.fly.tuning import tune
+    from ilc_gcs.vehicles.gains import PROFILE_RESPONSES
+
+    path = tmp_path / "int.toml"
+    path.write_text("[gains]\nxy_integral_zero_rad_s = 0.46\nxy_integral_max_tilt_deg = 3.0\n")
+    lcfg = _learner_config(argparse.Namespace(law=None), load_config(path), 20.0)
+    assert lcfg.xy_integral == XyIntegralSettings(zero_rad_s=0.46, max_tilt_deg=3.0)
+    said: list[str] = []
+    tuned, chosen = tune(lcfg, load_config(path), PROFILE_RESPONSES["px4"], said.append, "px4")
+    assert tuned.xy_integral.zero_rad_s == 0.46
+    cost = math.degrees(math.atan2(0.46, chosen.margins.crossover_rad_s))
+    assert any("x-y integral" in s and f"({cost:.1f} deg less)" in s for s in said)
+    default, _ = tune(_learner_config(argparse.Namespace(law=None), GcsConfig(), 20.0), GcsConfig(),
+                      PROFILE_RESPONSES["px4"], said.append, "px4")
+    assert not default.xy_integral.enabled            # no profile turns it on (session 11: not adopted)
+
+
+def test_the_learner_adds_the_integral_to_u_x_and_u_y() -> None:
+    """A constant x-y offset from sample 1 on (none at sample 0): with the integral the tilt command grows."""
+    from ilc_gcs.learning.quad_learner import LearnerConfig, QuadLearner
+    from ilc_gcs.missions import get_mission
+    from protocol.types import VehicleState
+
+    def commands(settings: XyIntegralSettings) -> np.ndarray:
+        learner = QuadLearner(get_mission("takeoff"), LearnerConfig(xy_integral=settings))
+        learner.begin_iteration()
+        des = learner.desired
+        out = []
+        for i in range(200):
+            n, e, d = des.pos_m[i, 0], des.pos_m[i, 1], -des.pos_m[i, 2]
+            off = 0.0 if i == 0 else 0.2            # 0.2 m south and west of the reference
+            state = VehicleState(i * 0.01, n - off, e - off, d, *des.vel_m_s[i, 0:2], -des.vel_m_s[i, 2],
+                                 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+            sp = learner.setpoint(i, state)
+            out.append((sp.roll_rad, sp.pitch_rad))
+        return np.array(out)
+
+    off = commands(XyIntegralSettings())
+    on = commands(XyIntegralSettings(zero_rad_s=0.05))
+    assert np.array_equal(off[:2], on[:2])          # nothing integrated yet at samples 0, 1
+    growth = np.abs(np.sin(on[-1])) - np.abs(np.sin(off[-1]))     # in u (sine of the tilt; roll 0 measured)
+    ki = 0.05 * 2.0                                 # zero x the learner's default Kp_xy
+    assert growth == pytest.approx(ki * 0.2 * 1.98, rel=0.05)   # Ki x 0.2 m x 1.98 s (the free response ~ 0)
+    clamped = commands(XyIntegralSettings(zero_rad_s=0.5, max_tilt_deg=2.0))
+    assert np.abs(np.sin(clamped[-1])) - np.abs(np.sin(off[-1])) == pytest.approx(math.sin(math.radians(2.0)))

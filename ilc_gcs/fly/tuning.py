@@ -61,8 +61,11 @@ PROFILE_Z_LATENCY_GUARD = frozenset({"ardupilot"})
 PROFILE_MAX_LEARNING_GAIN: dict[str, float] = {"px4": 0.5}
 Z_LATENCY_MARGIN_DEG = 0.0
 # The x-y integral's zero per profile, as a share of the chosen crossover (learning/xy_integral.py; 0.2 costs
-# atan(0.2) = 11.3 deg of phase margin). None so far: measured on PX4 SIH in session 11 (docs/real_autopilots.md).
-# [gains] xy_integral_zero_rad_s in the config wins.
+# atan(0.2) = 11.3 deg of phase margin). None: on PX4 SIH x4 (session 11, 6 alternating 10-iteration take-offs
+# each) the zero at 0.46 rad/s (0.2 of the crossover) took iterations 2-10 from 453 to 412 mm on average (p 0.05-0.12)
+# and the x-y error over 2.5-5 s from 320 to 266 mm rms, but iteration 10 stayed at 71-200 % of iteration 1 (default
+# 70-136 %), two landings each showed no gain, and the start offset (median 0.59 of each iteration's max) is
+# untouched (docs/real_autopilots.md). [gains] xy_integral_zero_rad_s in the config turns it on.
 PROFILE_XY_INTEGRAL_CROSSOVER_SHARE: dict[str, float] = {}
 
 
