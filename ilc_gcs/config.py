@@ -126,6 +126,8 @@ keys, wrong types and bad values are errors that name the file, section and key:
     k_sigma = 3.0
     rest_s = 3.0              # vehicle seconds at rest to measure the noise; 0: fixed tolerances (px4: 20)
     rest_detrend = true       # the rest noise's sd about a fitted line (a drift not counted); px4: false
+    max_start_offset_share = 0.25   # no position tolerance above this share of the position-error bound at the
+                              # initial state (at most the height above ground): a start that far off aborts
     tilt_deg = 2.0
     hold_s = 0.5
     timeout_s = 30.0
@@ -231,7 +233,7 @@ SCHEMA: dict[str, dict[str, str]] = {
                "max_stall_s": NUM, "max_reflights": INT,
                "vehicle_setpoint_timeout_s": NUM},
     "settle": {"position_tol_m": NUM, "speed_tol_m_s": NUM, "tilt_deg": NUM, "hold_s": NUM, "timeout_s": NUM,
-               "k_sigma": NUM, "rest_s": NUM,
+               "k_sigma": NUM, "rest_s": NUM, "max_start_offset_share": NUM,
                "rest_detrend": BOOL, "periodic": BOOL, "periodic_window_s": NUM, "periodic_min_period_s": NUM,
                "periodic_max_period_s": NUM, "periodic_min_correlation": NUM, "periodic_feedforward_gain": NUM,
                "periodic_in_iteration": BOOL, "periodic_trim_frame": STR,

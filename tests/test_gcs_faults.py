@@ -158,6 +158,10 @@ def test_malformed_config_file_is_a_clear_error(tmp_path: Path) -> None:
     proc = subprocess.run(gcs_command(free_udp_port(), ["--config", str(cfg)]), capture_output=True, text=True,
                           timeout=60)
     assert proc.returncode == 2 and "[learner] unknown key(s) ['speed']" in proc.stderr
+    cfg.write_text('[settle]\nmax_start_offset_share = 0\n')
+    proc = subprocess.run(gcs_command(free_udp_port(), ["--config", str(cfg)]), capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 2 and "gcs.toml: [settle] max_start_offset_share must be > 0, got 0" in proc.stderr
 
 
 class _Lines:

@@ -66,6 +66,31 @@ def test_settle_widens_to_the_noise_of_a_held_hover_where_it_exceeds_the_rest_no
         hover_noise(states[:150], target, 1.0, DT)
 
 
+def test_settle_tolerance_never_lets_an_iteration_start_beyond_a_share_of_the_bound() -> None:
+    """PX4 SIH's hover wander (57 cm rms east) widened the east tolerance to 1.72 m against a 1.57 m position
+    bound: the xy iteration aborted in its first 3 s (session 11). Once the bound at the initial state is
+    known, no axis tolerance exceeds max_start_offset_share of it (0.25 by default); below that the
+    measured tolerances stand, and the criterion says when it was capped."""
+    t = np.arange(1000) * DT
+    east = 0.575 * math.sqrt(2) * np.sin(2 * math.pi * 0.05 * t)
+    states = [VehicleState(i * DT, 0.0, float(e), -2.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+              for i, e in enumerate(east)]
+    hover = hover_noise(states, np.array([0.0, 0.0, -2.0]), 1.0, DT)
+    rest = SettleCriterion(hold_s=1.0).scaled(VehicleNoise((0.06, 0.04, 0.04), (0.0,) * 3, (0.0,) * 3, 2000, 20.0))
+    wide = rest.widened(hover)
+    assert wide.position_tols_m()[1] == pytest.approx(3 * 0.575, rel=0.03)     # unbounded before the ground
+    capped = wide.limited_by(1.57)
+    n, e, d = capped.position_tols_m()
+    assert e == pytest.approx(0.25 * 1.57) and (n, d) == pytest.approx(wide.position_tols_m()[::2])
+    assert "capped at 392 mm: 0.25 of the position bound 1.57 m" in capped.describe()
+    assert "capped" not in wide.describe()
+    later = capped.widened(hover)                  # a later widening keeps the bound
+    assert later.position_tols_m()[1] == pytest.approx(0.25 * 1.57)
+    assert SettleCriterion().limited_by(1.57).position_tols_m() == (0.003,) * 3     # mm tolerances: untouched
+    with pytest.raises(ValueError, match="max_start_offset_share must be > 0"):
+        SettleCriterion(max_start_offset_share=0.0)
+
+
 def test_identification_recovers_delay_and_bandwidth() -> None:
     cmd = np.concatenate([np.zeros(20), np.full(60, 0.087), np.full(60, -0.087), np.zeros(60)])
     rng = np.random.default_rng(0)

@@ -130,10 +130,14 @@ def _learner_config(args: argparse.Namespace, cfg: GcsConfig, max_specific_thrus
 
 def _settle(cfg: GcsConfig, d: SettleCriterion = SettleCriterion()) -> SettleCriterion:
     """[settle] over the defaults ``d`` (a vehicle profile's own)."""
-    same_names = ("position_tol_m", "speed_tol_m_s", "hold_s", "timeout_s", "k_sigma", "rest_s", "rest_detrend")
-    return replace(cfg.overlay("settle", d, same_names),
-                   tilt_tol_rad=math.radians(cfg.get("settle", "tilt_deg", math.degrees(d.tilt_tol_rad))),
-                   axis_tol_m=None)      # the per-axis tolerances come from scaled(), at each settle
+    same_names = ("position_tol_m", "speed_tol_m_s", "hold_s", "timeout_s", "k_sigma", "rest_s", "rest_detrend",
+                  "max_start_offset_share")
+    try:
+        return replace(cfg.overlay("settle", d, same_names),
+                       tilt_tol_rad=math.radians(cfg.get("settle", "tilt_deg", math.degrees(d.tilt_tol_rad))),
+                       axis_tol_m=None)      # the per-axis tolerances come from scaled(), at each settle
+    except ValueError as exc:
+        raise ConfigError(f"{cfg.path}: [settle] {exc}") from None
 
 
 def _periodic(cfg: GcsConfig) -> PeriodicSettings:

@@ -325,6 +325,7 @@ class FlyRunner:
             # ground: where a disarmed vehicle stands; a vehicle already armed (hovering from an earlier
             # run, our plant after a resume) is over its local origin's ground (home, at boot)
             self.monitor.set_ground(0.0 if link.armed else stepper.current().down_m)
+            profile.limit_start_offset(self.monitor.bound_at_down_m(float(self.initial_ned_m[2])))
             profile.start(link, stepper, self.initial_ned_m, self.yaw_rad)
             started = True
             self.monitor.enabled = True

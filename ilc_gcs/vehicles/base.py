@@ -67,10 +67,29 @@ class SettleCriterion:
     # 0.1 Hz, PX4 SIH's, wanders in flight too: that wander is its noise; settle.measure_rest_noise)
     rest_detrend: bool = True
     axis_tol_m: tuple[float, float, float] | None = None    # per axis (N, E, D), set by scaled()
+    # no position tolerance above this share of the position-error bound at the initial state (the safety
+    # monitor's: at most the height above ground): an iteration that starts 1.7 m off (3 sigma of PX4 SIH's
+    # hover wander) against a 1.6 m bound aborts in its first seconds (session 11)
+    max_start_offset_share: float = 0.25
+    start_bound_m: float = math.inf     # that bound, set by limited_by() once the ground is known
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.max_start_offset_share) and self.max_start_offset_share > 0):
+            raise ValueError(f"max_start_offset_share must be > 0, got {self.max_start_offset_share!r}")
 
     def position_tols_m(self) -> tuple[float, float, float]:
-        """The position tolerance per axis (N, E, D)."""
-        return self.axis_tol_m if self.axis_tol_m is not None else (self.position_tol_m,) * 3
+        """The position tolerance per axis (N, E, D), at most max_start_offset_share x start_bound_m."""
+        tols = self.axis_tol_m if self.axis_tol_m is not None else (self.position_tol_m,) * 3
+        cap = self.start_offset_cap_m()
+        return vec3(min(t, cap) for t in tols)
+
+    def start_offset_cap_m(self) -> float:
+        """The largest position tolerance the start bound allows (inf before it is known)."""
+        return self.max_start_offset_share * self.start_bound_m
+
+    def limited_by(self, bound_m: float) -> "SettleCriterion":
+        """This criterion with the position-error bound at the initial state known."""
+        return replace(self, start_bound_m=float(bound_m))
 
     def scaled(self, noise: "VehicleNoise") -> "SettleCriterion":
         """Tolerances max(floor, k sigma): per axis from that axis's position sd; the speed from the
@@ -90,7 +109,11 @@ class SettleCriterion:
 
     def describe(self) -> str:
         pos = "/".join(f"{t * 1e3:.1f}" for t in self.position_tols_m())
-        return (f"{pos} mm (N/E/D), {self.speed_tol_m_s * 1e2:.2f} cm/s (from position), "
+        raw = self.axis_tol_m if self.axis_tol_m is not None else (self.position_tol_m,) * 3
+        cap = self.start_offset_cap_m()
+        capped = (f" (capped at {cap * 1e3:.0f} mm: {self.max_start_offset_share:g} of the position bound "
+                  f"{self.start_bound_m:.2f} m at the initial state)" if any(t > cap for t in raw) else "")
+        return (f"{pos} mm (N/E/D){capped}, {self.speed_tol_m_s * 1e2:.2f} cm/s (from position), "
                 f"{math.degrees(self.tilt_tol_rad):.1f} deg, for {self.hold_s:g} s, within {self.timeout_s:g} s")
 
 
@@ -110,6 +133,11 @@ class VehicleProfile(Protocol):
         ...
 
     def make_stepper(self, link: VehicleLink, control_rate_hz: float) -> Stepper: ...
+
+    def limit_start_offset(self, bound_m: float) -> None:
+        """The safety monitor's position-error bound at the initial state (m), once the ground is known: no
+        settle lets an iteration start further off than SettleCriterion.max_start_offset_share of it."""
+        ...
 
     def start(self, link: VehicleLink, stepper: Stepper, initial_ned_m: NDArray[np.float64], yaw_rad: float) -> None:
         """Arm and enter the setpoint mode; CommandRefused carries the vehicle's reason."""

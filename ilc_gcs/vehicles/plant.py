@@ -114,6 +114,9 @@ class PlantProfile:
         elif link.custom_mode == prof.COPTER_MODE_LAND:
             copter_set_mode(link, prof.COPTER_MODE_ALT_HOLD)
 
+    def limit_start_offset(self, bound_m: float) -> None:
+        """Nothing to limit: every iteration starts from the reset, exactly at the initial state."""
+
     def start(self, link: VehicleLink, stepper: Stepper, initial_ned_m: NDArray[np.float64], yaw_rad: float) -> None:
         self._leave_land(link)
         arm(link)

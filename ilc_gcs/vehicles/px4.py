@@ -226,6 +226,9 @@ class Px4Profile:
         self.print(f"settle criterion (k = {self.settle.k_sigma:g} sigma of the hover noise where above): "
                    f"{self.settle.describe()}")
 
+    def limit_start_offset(self, bound_m: float) -> None:
+        self.settle = self.settle.limited_by(bound_m)
+
     def start(self, link: VehicleLink, stepper: Stepper, initial_ned_m: NDArray[np.float64], yaw_rad: float) -> None:
         here = position_ned(stepper.current())
         hold_at(stepper, self.thrust, here, yaw_rad, PRESTREAM_S, self.hold_gains)
