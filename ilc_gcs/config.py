@@ -75,6 +75,9 @@ keys, wrong types and bad values are errors that name the file, section and key:
     initial_feedforward = "hover"  # iteration 1: "hover" (the thesis), "reference" (the reference's flat inputs,
                               # learning/initial_feedforward.py) or "horizontal" (those without the vertical
                               # acceleration; the px4 profile's default)
+    initial_tilt_advance_s = 0.0   # its tilt channels from the reference this much later (s); real vehicles
+                              # with a non-hover table: the attitude response's delay + 1 / bandwidth
+    initial_drag_1_s = 0.0    # linear drag (1/s per unit mass) that table works against (px4: 1, SIH's)
     phase_margin_deg = 40.0   # real vehicles (px4, ardupilot): xy gains, SPD cap, Q-filter and leads
     kp_over_kd_xy = 0.5       # are chosen from the attitude response for this margin (vehicles/gains.py),
                               # unless set here ([gains] kp_xyz/kd_xyz, [learner] keys above)
@@ -221,7 +224,8 @@ SCHEMA: dict[str, dict[str, str]] = {
                 "heading_max_offset_rad": NUM, "phase_margin_deg": NUM, "kp_over_kd_xy": NUM,
                 "feedback_learning": NUM, "learning_kp_xyz": VEC3, "learning_kd_xyz": VEC3,
                 "repeat_tolerance": NUM, "repeat_cutoff_hz": NUM, "nonrepeating_schedule_s_max": NUM,
-                "nonrepeating_learning_gain": NUM, "nonrepeating_qfilter_hz": NUM, "initial_feedforward": STR},
+                "nonrepeating_learning_gain": NUM, "nonrepeating_qfilter_hz": NUM, "initial_feedforward": STR,
+                "initial_tilt_advance_s": NUM, "initial_drag_1_s": NUM},
     "estimation": {"kind": STR, "position_noise_m": NUM_AUTO, "velocity_noise_m_s": NUM_AUTO, "noise_floor_m": NUM,
                    "velocity_noise_floor_m_s": NUM, "accel_noise_m_s2": NUM, "bias_walk_m_s2": NUM,
                    "velocity_from_position": STR, "velocity_crossover_hz": NUM_OR_VEC3},

@@ -79,9 +79,17 @@ def test_clipped_to_the_channel_bounds_and_bad_names_refused() -> None:
 def test_px4_profile_starts_from_the_reference_unless_the_config_says() -> None:
     said: list[str] = []
     px4, _ = tune(LearnerConfig(), GcsConfig(), PROFILE_RESPONSES["px4"], said.append, "px4")
-    assert px4.initial_feedforward == "horizontal" and "iteration 1 feed-forward: horizontal" in said
+    lag_s = PROFILE_RESPONSES["px4"].delay_s + 1.0 / PROFILE_RESPONSES["px4"].bandwidth_rad_s
+    assert px4.initial_feedforward == "horizontal" and px4.initial_drag_1_s == 1.0
+    assert px4.initial_tilt_advance_s == pytest.approx(lag_s)
+    assert (f"iteration 1 feed-forward: horizontal, tilt {lag_s * 1e3:.0f} ms ahead, against a drag of 1 1/s"
+            in said)
     ardu, _ = tune(LearnerConfig(), GcsConfig(), PROFILE_RESPONSES["ardupilot"], said.append, "ardupilot")
-    assert ardu.initial_feedforward == "hover"
+    assert ardu.initial_feedforward == "hover" and ardu.initial_tilt_advance_s == 0 and ardu.initial_drag_1_s == 0
+    cfg = GcsConfig(sections={"learner": {"initial_drag_1_s": 0.4, "initial_tilt_advance_s": 0.1}})
+    set_here, _ = tune(LearnerConfig(initial_drag_1_s=0.4, initial_tilt_advance_s=0.1), cfg,   # as the file set
+                       PROFILE_RESPONSES["px4"], said.append, "px4")
+    assert (set_here.initial_drag_1_s, set_here.initial_tilt_advance_s) == (0.4, 0.1)
     cfg = GcsConfig(sections={"learner": {"initial_feedforward": "hover"}})
     kept, _ = tune(LearnerConfig(), cfg, PROFILE_RESPONSES["px4"], said.append, "px4")
     assert kept.initial_feedforward == "hover"
@@ -107,3 +115,26 @@ def test_px4_profile_caps_the_iteration_gain_unless_the_config_says() -> None:
     cfg = GcsConfig(sections={"learner": {"max_learning_gain": 1.0}})
     kept, _ = tune(LearnerConfig(), cfg, PROFILE_RESPONSES["px4"], said.append, "px4")
     assert kept.max_learning_gain == 1.0
+
+
+def test_drag_and_tilt_advance_shape_the_tilt_channels_only() -> None:
+    """Against a linear drag c the table asks for a + c v (PX4 SIH: 1 1/s; at 3.75 m/s that is 3.75 m/s^2 more
+    than the 10 m in 5 s move's own 2.3); with an advance the tilt channels are the reference's that much later,
+    u1 stays where it was (thrust does not go through the attitude loop)."""
+    mission = get_mission("xy")
+    plain = QuadLearner(mission, LearnerConfig(initial_feedforward="horizontal"))
+    dragged = QuadLearner(mission, LearnerConfig(initial_feedforward="horizontal", initial_drag_1_s=1.0))
+    ref = plain.desired
+    a = ref.acc_m_s2 + ref.vel_m_s
+    u = dragged.memory.u
+    assert np.allclose(u[:, 1] * u[:, 0], a[:, 0]) and np.allclose(u[:, 2] * u[:, 0], a[:, 1])
+    mid = len(u) // 2                               # peak speed, no acceleration: the tilt is the drag's alone
+    assert math.degrees(math.atan(u[mid, 1] * u[mid, 0] / G)) > 15 > abs(math.degrees(math.atan(plain.memory.u[mid, 1])))
+    n = 29
+    ahead = QuadLearner(mission, LearnerConfig(initial_feedforward="horizontal", initial_tilt_advance_s=n * 0.01))
+    ua, up = ahead.memory.u, plain.memory.u
+    assert np.allclose(ua[:-n, 1:3], up[n:, 1:3], atol=1e-9) and np.allclose(ua[:, 0], up[:, 0])
+    hover = QuadLearner(mission, LearnerConfig(initial_drag_1_s=1.0, initial_tilt_advance_s=0.3)).memory.u
+    assert np.array_equal(hover, QuadLearner(mission).memory.u)        # the thesis start is untouched
+    with pytest.raises(ValueError, match="initial_drag_1_s must be in"):
+        LearnerConfig(initial_drag_1_s=-1.0)

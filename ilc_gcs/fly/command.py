@@ -111,7 +111,7 @@ def _learner_config(args: argparse.Namespace, cfg: GcsConfig, max_specific_thrus
                   "lead_samples", "thrust_headroom", "max_tilt_rate_rad_s", "height_first", "noisy_schedule_s_max",
                   "tilt_rate_acceleration", "velocity_noise_schedule_s_max", "velocity_noise_rate_position_gain_1_s",
                   "model_residual_gain", "rectify_start_offset", "qfilter_even_thrust_start",
-                  "initial_feedforward",
+                  "initial_feedforward", "initial_tilt_advance_s", "initial_drag_1_s",
                   "max_tilt_rate_step_rad_s", "slewed_schedule_s_max",
                   "capped_height_reserve", "capped_height_full_m", "capped_tilt_gain_1_s", "capped_tilt_deadband_rad",
                   "capped_learning_gain", "capped_height_lookahead_s", "capped_schedule_s_max", "capped_keep_best",

@@ -59,6 +59,11 @@ PROFILE_Z_LATENCY_GUARD = frozenset({"ardupilot"})
 # 3-15: lag-1 autocorrelation -0.37..-0.64, sd 1.64-2.01 mm, single iterations at 3.5-4.8 mm); at 0.5 sd 1.26 mm,
 # none above 3.3 mm (docs/gcs_gains.md). [learner] max_learning_gain in the config wins.
 PROFILE_MAX_LEARNING_GAIN: dict[str, float] = {"px4": 0.5}
+# The linear drag iteration 1's table works against (1/s per unit mass). PX4 SIH: SIH_KDV 1 N s/m on SIH_MASS 1 kg
+# (its defaults); measured in an xy iteration at 3.2 m/s and 20-23 deg of tilt per axis: 1.0 m/s^2 where the tilt
+# gives 4.0-4.2, (4.1 - 1.0) / 3.2 = 1.0 1/s. Without it iteration 1 fell 1.6 m behind in 2.6-2.8 s and aborted
+# on the position bound (5 of 6 runs, session 11). [learner] initial_drag_1_s wins.
+PROFILE_INITIAL_DRAG_1_S: dict[str, float] = {"px4": 1.0}
 Z_LATENCY_MARGIN_DEG = 0.0
 # The x-y integral's zero per profile, as a share of the chosen crossover (learning/xy_integral.py; 0.2 costs
 # atan(0.2) = 11.3 deg of phase margin). None: on PX4 SIH x4 (session 11, 6 alternating 10-iteration take-offs
@@ -94,8 +99,14 @@ def tune(lcfg: LearnerConfig, cfg: GcsConfig, response: AttitudeResponse,
             print_fn(f"online estimator: {said} (the {profile_name} profile's default)")
     if profile_name in PROFILE_INITIAL_FEEDFORWARD and not cfg.has("learner", "initial_feedforward"):
         out = replace(out, initial_feedforward=PROFILE_INITIAL_FEEDFORWARD[profile_name])
+    if out.initial_feedforward != "hover" and not cfg.has("learner", "initial_tilt_advance_s"):
+        out = replace(out, initial_tilt_advance_s=response.lag_s)
+    if profile_name in PROFILE_INITIAL_DRAG_1_S and not cfg.has("learner", "initial_drag_1_s"):
+        out = replace(out, initial_drag_1_s=PROFILE_INITIAL_DRAG_1_S[profile_name])
     if profile_name is not None:
-        print_fn(f"iteration 1 feed-forward: {out.initial_feedforward}")
+        advance = f", tilt {out.initial_tilt_advance_s * 1e3:.0f} ms ahead" if out.initial_tilt_advance_s else ""
+        drag = f", against a drag of {out.initial_drag_1_s:g} 1/s" if out.initial_drag_1_s else ""
+        print_fn(f"iteration 1 feed-forward: {out.initial_feedforward}{advance}{drag}")
     if profile_name in PROFILE_MAX_LEARNING_GAIN and not cfg.has("learner", "max_learning_gain"):
         out = replace(out, max_learning_gain=PROFILE_MAX_LEARNING_GAIN[profile_name])
         print_fn(f"iteration-domain gain at most {out.max_learning_gain:g} (the {profile_name} profile's default)")

@@ -17,6 +17,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from ..missions.base import TrajectorySample
+
 INITIAL_FEEDFORWARDS = ("hover", "reference", "horizontal")
 
 
@@ -26,11 +28,28 @@ def check_initial_feedforward(kind: str) -> None:
         raise ValueError(f"initial_feedforward must be one of {', '.join(INITIAL_FEEDFORWARDS)}, got {kind!r}")
 
 
+def drag_inclusive_acc_m_s2(ref: TrajectorySample, drag_1_s: float) -> NDArray[np.float64]:
+    """The acceleration the thrust must give along the reference against a linear drag of ``drag_1_s`` times
+    the velocity (1/s, per unit mass: PX4 SIH's SIH_KDV / SIH_MASS, 1 N s/m / 1 kg): a + drag v."""
+    return np.asarray(ref.acc_m_s2, dtype=np.float64) + drag_1_s * np.asarray(ref.vel_m_s, dtype=np.float64)
+
+
 def initial_table(kind: str, acc_m_s2: NDArray[np.float64], dt_s: float, gravity_m_s2: float,
-                  u_min: tuple[float, ...], u_max: tuple[float, ...]) -> NDArray[np.float64]:
+                  u_min: tuple[float, ...], u_max: tuple[float, ...],
+                  tilt_acc_m_s2: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
     """The (n, 5) table u1, u_x, u_y, du_x, du_y for iteration 1, clipped to [u_min, u_max] per channel.
 
-    ``acc_m_s2``: the reference acceleration on the grid, (n, 3), thesis frame (X north, Y east, Z up)."""
+    ``acc_m_s2``: the reference acceleration on the grid, (n, 3), thesis frame (X north, Y east, Z up).
+    ``tilt_acc_m_s2``: where given, the tilt channels (u_x, u_y, du_x, du_y) come from this one instead (the
+    reference sampled later by LearnerConfig.initial_tilt_advance_s, for a vehicle whose attitude lags)."""
+    table = _flat_table(kind, acc_m_s2, dt_s, gravity_m_s2, u_min, u_max)
+    if tilt_acc_m_s2 is not None and kind != "hover":
+        table[:, 1:] = _flat_table(kind, tilt_acc_m_s2, dt_s, gravity_m_s2, u_min, u_max)[:, 1:]
+    return table
+
+
+def _flat_table(kind: str, acc_m_s2: NDArray[np.float64], dt_s: float, gravity_m_s2: float,
+                u_min: tuple[float, ...], u_max: tuple[float, ...]) -> NDArray[np.float64]:
     check_initial_feedforward(kind)
     acc = np.asarray(acc_m_s2, dtype=np.float64)
     n = acc.shape[0]

@@ -136,6 +136,11 @@ class LearnerConfig:
     ``initial_feedforward``: iteration 1's table, ``"hover"`` (the thesis: u1 = g, the rest 0),
     ``"reference"`` (the reference's own inputs by differential flatness) or ``"horizontal"`` (those
     without its vertical acceleration; initial_feedforward.py); also what ``forgetting`` pulls back to.
+    ``initial_tilt_advance_s``: that table's tilt channels (u_x, u_y, du_x, du_y) taken from the reference
+    this much later (s; 0: aligned), so that a vehicle whose attitude follows its command late (delay plus a
+    first-order lag, vehicles/identify.py) tilts when the reference does; u1 stays aligned (no attitude loop).
+    ``initial_drag_1_s``: a linear drag (1/s, per unit mass) that table works against: the flat inputs of
+    a + drag v instead of a (PX4 SIH: SIH_KDV 1 N s/m on SIH_MASS 1 kg).
 
     ``estimation``: the online state estimator (ilc_gcs.estimation.kalman); ``iteration``: the
     learning gain from the data and forgetting (ilc_gcs.estimation.iteration); ``heading``: the yaw
@@ -186,10 +191,16 @@ class LearnerConfig:
     heading: HeadingSettings = field(default_factory=HeadingSettings)
     repeat: RepeatSettings = field(default_factory=RepeatSettings)
     initial_feedforward: str = "hover"
+    initial_tilt_advance_s: float = 0.0
+    initial_drag_1_s: float = 0.0
     xy_integral: XyIntegralSettings = field(default_factory=XyIntegralSettings)   # off by default (xy_integral.py)
 
     def __post_init__(self) -> None:
         check_initial_feedforward(self.initial_feedforward)
+        if not (math.isfinite(self.initial_tilt_advance_s) and 0.0 <= self.initial_tilt_advance_s <= 2.0):
+            raise ValueError(f"initial_tilt_advance_s must be in [0, 2] s, got {self.initial_tilt_advance_s!r}")
+        if not (math.isfinite(self.initial_drag_1_s) and 0.0 <= self.initial_drag_1_s <= 10.0):
+            raise ValueError(f"initial_drag_1_s must be in [0, 10] 1/s, got {self.initial_drag_1_s!r}")
         if not (math.isfinite(self.control_rate_hz) and self.control_rate_hz > 0):
             raise ValueError(f"control_rate_hz must be > 0, got {self.control_rate_hz}")
         leads = self.leads

@@ -44,7 +44,7 @@ from ..estimation.probe import noise_power
 from ..estimation.repeat import RepeatMeter
 from .gains import LearningGains, OuterGains, per_channel
 from .heading import HeadingLearner
-from .initial_feedforward import initial_table
+from .initial_feedforward import drag_inclusive_acc_m_s2, initial_table
 from .laws import PDILC, LawConfig, make_law
 from .learner import IterationOutcome
 from .learner_config import CHANNELS, MIN_TILT_SINE, NOISE_FIRST_SAMPLES, NOISE_UPDATE_SAMPLES, LearnerConfig
@@ -73,7 +73,9 @@ class QuadLearner:
         du = self.config.max_tilt_rate_rad_s
         u_min, u_max = (0.0, -0.95, -0.95, -du, -du), (big, 0.95, 0.95, du, du)
         # iteration 1 feedforward: hover everywhere (the thesis), or the reference's flat inputs
-        u_initial = initial_table(self.config.initial_feedforward, self._des.acc_m_s2, dt, g, u_min, u_max)
+        acc, tilt_acc = (drag_inclusive_acc_m_s2(trajectory.sample(t + adv), self.config.initial_drag_1_s)
+                         for adv in (0.0, self.config.initial_tilt_advance_s))
+        u_initial = initial_table(self.config.initial_feedforward, acc, dt, g, u_min, u_max, tilt_acc)
         if memory is None:
             memory = IterationMemory.zeros(t, CHANNELS)
             memory.u[:] = u_initial

@@ -31,6 +31,11 @@ class AttitudeResponse:
     fit_rms_deg: float = float("nan")
     source: str = "default"
 
+    @property
+    def lag_s(self) -> float:
+        """How late the attitude follows a slow command: the delay plus the first-order lag's 1 / bandwidth."""
+        return self.delay_s + 1.0 / self.bandwidth_rad_s
+
     def describe(self) -> str:
         fit = f", fit rms {self.fit_rms_deg:.2f} deg" if math.isfinite(self.fit_rms_deg) else ""
         return (f"delay {self.delay_s * 1e3:.0f} ms, bandwidth {self.bandwidth_rad_s:.1f} rad/s "
