@@ -48,13 +48,13 @@ RUN_TIMEOUT_S = 420.0
 # its 30 min; figures of every run in docs/real_autopilots.md.
 # By default (and in CI) each autopilot flies its take-off started together with it, ArduCopter its xy and landing
 # at x5 too (session 6: 694 -> 23.8 mm, 28.9 -> 4.5 mm, about 100 s), the safety and identification runs and PX4's
-# stall: about 8 min. MAVILC_SITL_ALL=1 adds PX4's xy and landing at x4 and the calibrated plant's comparison
-# (about 4 min more); MAVILC_SITL_REALTIME=1 the speedup-1 runs.
+# stall and (session 11) PX4's xy at x4: about 9 min. MAVILC_SITL_ALL=1 adds PX4's landing at x4 and the calibrated
+# plant's comparison (about 3 min more); MAVILC_SITL_REALTIME=1 the speedup-1 runs.
 REALTIME = os.environ.get("MAVILC_SITL_REALTIME") == "1"
 ALL = REALTIME or os.environ.get("MAVILC_SITL_ALL") == "1"
 realtime_only = pytest.mark.skipif(not REALTIME, reason="real time (speedup 1) runs take 4-5 min per mission: set "
                                    "MAVILC_SITL_REALTIME=1 (figures in docs/real_autopilots.md)")
-all_only = pytest.mark.skipif(not ALL, reason="PX4's xy and landing at x4 and the calibrated plant add about 4 min: set "
+all_only = pytest.mark.skipif(not ALL, reason="PX4's landing at x4 and the calibrated plant add about 3 min: set "
                               "MAVILC_SITL_ALL=1 (CI's 30 min; figures in docs/real_autopilots.md)")
 
 
@@ -336,11 +336,24 @@ def test_px4_started_together_learns_takeoff_x4(px4_takeoff: tuple[int, str, str
     assert_px4_learns(rc, out, err, report)
 
 
+def test_px4_xy_iteration_1_flies_against_sih_drag_x4(px4_x4: Any, px4_takeoff: tuple[int, str, str, dict[str, Any]],
+                                                     tmp_path: Path) -> None:
+    """xy after the take-off, on the same SITL boot. Iteration 1's table works against SIH's linear drag and tilts
+    ahead by the attitude response's lag: it flies to its end (measured 0.58-0.60 m), where 5 of 6 runs aborted at
+    1.57 m within 2.6-2.8 s without (session 11, docs/real_autopilots.md); then the learning targets."""
+    rc, out, err, report = fly(px4_x4, tmp_path, "xy")
+    assert "iteration 1 feed-forward: horizontal, tilt 287 ms ahead, against a drag of 1 1/s" in out, out[-3000:]
+    xfail_if_overloaded(report)
+    its = report["iterations"]
+    assert its and not its[0]["aborted"], f"{report['reason']}\n{out[-3000:]}"
+    assert max_errors(report)[0] < 1.0, max_errors(report)
+    assert_px4_learns(rc, out, err, report)
+
+
 @all_only
-@pytest.mark.parametrize("mission", ["xy", "landing"])
-def test_px4_learns_x4(px4_x4: Any, px4_takeoff: tuple[int, str, str, dict[str, Any]], tmp_path: Path, mission: str) -> None:
+def test_px4_learns_landing_x4(px4_x4: Any, px4_takeoff: tuple[int, str, str, dict[str, Any]], tmp_path: Path) -> None:
     """After the take-off (the SITL started together with it), on the same SITL boot."""
-    assert_px4_learns(*fly(px4_x4, tmp_path, mission))
+    assert_px4_learns(*fly(px4_x4, tmp_path, "landing"))
 
 
 @realtime_only
