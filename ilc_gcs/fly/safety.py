@@ -90,7 +90,11 @@ class SafetyMonitor:
         self.ground_down_m = float(down_m)
 
     def height_m(self, state: VehicleState) -> float:
-        return math.inf if self.ground_down_m is None else self.ground_down_m - state.down_m
+        return self.height_at_down_m(state.down_m)
+
+    def height_at_down_m(self, down_m: float) -> float:
+        """Height above the ground (m) of a down position (NED); inf before the ground is known."""
+        return math.inf if self.ground_down_m is None else self.ground_down_m - down_m
 
     def bound_m(self, state: VehicleState) -> float:
         """The position-error bound: never more than the height above ground."""
@@ -98,8 +102,7 @@ class SafetyMonitor:
 
     def bound_at_down_m(self, down_m: float) -> float:
         """The bound at a down position (NED, m): min(max_position_error_m, height above ground there)."""
-        height = math.inf if self.ground_down_m is None else self.ground_down_m - down_m
-        return min(self.limits.max_position_error_m, max(height, 0.0))
+        return min(self.limits.max_position_error_m, max(self.height_at_down_m(down_m), 0.0))
 
     def check(self, state: VehicleState) -> None:
         """Raise SafetyAbort if a rule fires on ``state`` or on what the vehicle reported."""
