@@ -47,12 +47,13 @@ from .heading import HeadingLearner
 from .initial_feedforward import drag_inclusive_acc_m_s2, initial_table
 from .laws import PDILC, LawConfig, make_law
 from .learner import IterationOutcome
-from .learner_config import CHANNELS, MIN_TILT_SINE, NOISE_FIRST_SAMPLES, NOISE_UPDATE_SAMPLES, LearnerConfig
+from .learner_config import CHANNELS, NOISE_FIRST_SAMPLES, NOISE_UPDATE_SAMPLES, LearnerConfig
 from .memory import IterationMemory
 from .qfilter import QFilter
-from .quad_outer import LIM_U, desired_attitude
+from .quad_outer import desired_attitude
 from .schedules import make_schedule
 from .start_offset import position_channels_offset_feedback
+from .tilt_bound import tilt_limit, tilt_pull_rad_s
 from .tilt_rate import TiltRateChannels, edge_taper
 from .xy_integral import XyIntegral, at_tilt_bound
 
@@ -256,36 +257,16 @@ class QuadLearner:
         self._heading.record(i, yaw_d, state.yaw_rad)
         yaw, yaw_rate = self._heading.command(i, yaw_d, float(self._yaw_rate[i]))
         lim = self.config.max_tilt_rate_rad_s
-        roll_rate = att.roll_rate_rad_s + self._tilt_pull(att.roll_rad - state.roll_rad)
-        pitch_rate = att.pitch_rate_rad_s + self._tilt_pull(att.pitch_rad - state.pitch_rad)
+        capped = self.thrust_capped
+        roll_rate = att.roll_rate_rad_s + tilt_pull_rad_s(self.config, capped, att.roll_rad - state.roll_rad)
+        pitch_rate = att.pitch_rate_rad_s + tilt_pull_rad_s(self.config, capped, att.pitch_rad - state.pitch_rad)
         p, q, r = body_rates_from_euler_rates(att.roll_rad, att.pitch_rad, min(max(roll_rate, -lim), lim),
                                               min(max(pitch_rate, -lim), lim), yaw_rate)
         return AttitudeThrustTarget(att.roll_rad, att.pitch_rad, yaw, p, q, r, thrust)
 
-    def _tilt_pull(self, err_rad: float) -> float:
-        """Once thrust-capped: the rate (rad/s) that pulls an angle error beyond the deadband back
-        (LearnerConfig ``capped_tilt_gain_1_s``); else 0."""
-        band = self.config.capped_tilt_deadband_rad
-        if not self.thrust_capped or abs(err_rad) <= band:
-            return 0.0
-        return self.config.capped_tilt_gain_1_s * (err_rad - math.copysign(band, err_rad))
-
     def tilt_limit(self, u1_m_s2: float, e_z_m: float = 0.0) -> float:
-        """The bound on the normalized horizontal inputs (sine of the tilt): the listing's 0.95, or less
-        when the thrust the z channel asks for (u1) leaves less: height first, so that a vehicle short
-        of thrust gives up some x-y tracking instead of falling. With tilt theta at the thrust limit
-        T_max the lift is T_max cos(theta), which must stay >= min(u1, T_max) cos_margin. Once
-        thrust-capped, z is given at most ``capped_height_reserve`` T_max while its error ``e_z_m`` (too
-        low, m) is small, all of T_max from ``capped_height_full_m`` on (LearnerConfig)."""
-        t_max = self.config.thrust_limit_m_s2
-        reserve = t_max
-        if self.thrust_capped:
-            ramp = min(max(e_z_m / self.config.capped_height_full_m, 0.0), 1.0)
-            reserve = t_max * (self.config.capped_height_reserve + (1.0 - self.config.capped_height_reserve) * ramp)
-        need = min(max(u1_m_s2, 0.0), reserve) / t_max
-        if not self.config.height_first:
-            return LIM_U
-        return min(LIM_U, math.sqrt(max(1.0 - need * need, MIN_TILT_SINE ** 2)))
+        """The bound on the normalized horizontal inputs now (tilt_bound.tilt_limit)."""
+        return tilt_limit(self.config, self.thrust_capped, u1_m_s2, e_z_m)
 
     def _qfilter(self, cutoff_hz: float) -> QFilter:
         """The Q-filter at cutoff_hz; the thrust table's start mirrored evenly where asked (qfilter.py)."""
