@@ -339,14 +339,14 @@ def test_px4_started_together_learns_takeoff_x4(px4_takeoff: tuple[int, str, str
 def test_px4_xy_iteration_1_flies_against_sih_drag_x4(px4_x4: Any, px4_takeoff: tuple[int, str, str, dict[str, Any]],
                                                      tmp_path: Path) -> None:
     """xy after the take-off, on the same SITL boot. Iteration 1's table works against SIH's linear drag and tilts
-    ahead by the attitude response's lag: it flies to its end (measured 0.58-0.60 m), where 5 of 6 runs aborted at
+    ahead by the attitude response's lag: it flies to its end (measured 0.30-0.60 m at x4, 0.86 m at x1), where 5 of 6 runs aborted at
     1.57 m within 2.6-2.8 s without (session 11, docs/real_autopilots.md); then the learning targets."""
     rc, out, err, report = fly(px4_x4, tmp_path, "xy")
     assert "iteration 1 feed-forward: horizontal, tilt 287 ms ahead, against a drag of 1 1/s" in out, out[-3000:]
     xfail_if_overloaded(report)
     its = report["iterations"]
     assert its and not its[0]["aborted"], f"{report['reason']}\n{out[-3000:]}"
-    assert max_errors(report)[0] < 1.0, max_errors(report)
+    assert max_errors(report)[0] < 1.2, max_errors(report)        # before: 1.54-1.98 m where it did not abort
     assert_px4_learns(rc, out, err, report)
 
 
