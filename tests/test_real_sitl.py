@@ -363,22 +363,7 @@ def test_px4_learns_in_real_time(px4_x1: Any, tmp_path: Path, mission: str) -> N
     assert_px4_learns(*fly(px4_x1, tmp_path, mission))
 
 
-STALL_LISTENER = """
-import os, signal, sys, time
-from pymavlink import mavutil
-pgid, stall_s, deadline = int(sys.argv[1]), float(sys.argv[2]), time.monotonic() + float(sys.argv[3])
-link = mavutil.mavlink_connection("udpin:127.0.0.1:14550")     # PX4's GCS link: nobody else listens there
-while time.monotonic() < deadline:
-    m = link.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=1.0)
-    if m is not None and m.z < -3.0 and m.vz < -1.0:              # above 3 m and climbing: the take-off iteration
-        os.killpg(pgid, signal.SIGSTOP)
-        try:
-            time.sleep(stall_s)
-        finally:
-            os.killpg(pgid, signal.SIGCONT)
-        print(f"stalled the SITL for {stall_s:g} s at its stamp {m.time_boot_ms} ms, height {-m.z:.2f} m", flush=True)
-        break
-"""
+STALL_LISTENER = str(Path(__file__).with_name("sitl_stall_listener.py"))
 
 
 def test_px4_sitl_stall_in_an_iteration_is_flown_again_x4(px4_x4: Any, tmp_path: Path) -> None:
@@ -386,7 +371,7 @@ def test_px4_sitl_stall_in_an_iteration_is_flown_again_x4(px4_x4: Any, tmp_path:
     and telemetry stop: measured, it resumes 32 ms of vehicle time after a 2 s stop) once the take-off's first
     iteration has climbed past 3 m. Not a loss of control: that iteration is not learned from, said so and flown
     again; the run completes (exit 0), the memory holds the completed iterations only."""
-    listener = subprocess.Popen(px4_x4.command([sys.executable, "-c", STALL_LISTENER, str(px4_x4.proc.pid), "1.5",
+    listener = subprocess.Popen(px4_x4.command([sys.executable, STALL_LISTENER, str(px4_x4.proc.pid), "1.5",
                                                 str(RUN_TIMEOUT_S)]), stdout=subprocess.PIPE, text=True)
     try:
         rc, out, err, report = fly(px4_x4, tmp_path, "takeoff", 2)
