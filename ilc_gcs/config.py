@@ -131,6 +131,10 @@ keys, wrong types and bad values are errors that name the file, section and key:
     rest_detrend = true       # the rest noise's sd about a fitted line (a drift not counted); px4: false
     max_start_offset_share = 0.25   # no position tolerance above this share of the position-error bound at the
                               # initial state (at most the height above ground): a start that far off aborts
+    relax_after_share = 0.5   # a settle not passed after this share of timeout_s passes from then on within
+    relax_factor = 2.0        # ... this many times the criterion (the position at most the cap above; 1: never)
+    fly_back = "cascade"      # how PX4 flies back and settles: "cascade" (ours, attitude + thrust setpoints) or
+                              # "position_targets" (its own position controller); ArduCopter: "cascade" only
     tilt_deg = 2.0
     hold_s = 0.5
     timeout_s = 30.0
@@ -237,7 +241,8 @@ SCHEMA: dict[str, dict[str, str]] = {
                "max_stall_s": NUM, "max_reflights": INT,
                "vehicle_setpoint_timeout_s": NUM},
     "settle": {"position_tol_m": NUM, "speed_tol_m_s": NUM, "tilt_deg": NUM, "hold_s": NUM, "timeout_s": NUM,
-               "k_sigma": NUM, "rest_s": NUM, "max_start_offset_share": NUM,
+               "k_sigma": NUM, "rest_s": NUM, "max_start_offset_share": NUM, "relax_after_share": NUM,
+               "relax_factor": NUM, "fly_back": STR,
                "rest_detrend": BOOL, "periodic": BOOL, "periodic_window_s": NUM, "periodic_min_period_s": NUM,
                "periodic_max_period_s": NUM, "periodic_min_correlation": NUM, "periodic_feedforward_gain": NUM,
                "periodic_in_iteration": BOOL, "periodic_trim_frame": STR,

@@ -91,6 +91,27 @@ def test_settle_tolerance_never_lets_an_iteration_start_beyond_a_share_of_the_bo
         SettleCriterion(max_start_offset_share=0.0)
 
 
+def test_a_relaxed_settle_widens_every_tolerance_but_keeps_the_start_offset_cap() -> None:
+    """After relax_after_share of the timeout a settle passes within relax_factor x the criterion (PX4 SIH's
+    hover held a 4.77 cm/s window against 4.71 cm/s for 60 s, session 12); the position never beyond the cap."""
+    c = SettleCriterion(position_tol_m=0.1, speed_tol_m_s=0.05, tilt_tol_rad=math.radians(3.0)).limited_by(0.6)
+    loose = c.relaxed()
+    assert loose.position_tols_m() == pytest.approx((0.15,) * 3)            # 2 x 0.1, capped at 0.25 x 0.6
+    assert loose.speed_tol_m_s == pytest.approx(0.1) and loose.tilt_tol_rad == pytest.approx(math.radians(6.0))
+    judge = SettleJudge(c.position_tols_m(), c.speed_tol_m_s, c.tilt_tol_rad, 0.5, DT)
+    drifting = [VehicleState(i * DT, 0.0, 0.07 * i * DT, -2.0, 0.0, 0.07, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+                for i in range(50)]          # 7 cm/s east, within 0.1 m of the target throughout
+    target = np.array([0.0, 0.0, -2.0])
+    assert not any(judge.feed(s, target) for s in drifting)
+    assert "speed (from position) 7.00 cm/s > 5.00 cm/s" in judge.failure()
+    judge.relax(loose.position_tols_m(), loose.speed_tol_m_s, loose.tilt_tol_rad)
+    assert judge.relaxed and judge.feed(drifting[-1], target)
+    with pytest.raises(ValueError, match="relax_factor must be finite and >= 1"):
+        SettleCriterion(relax_factor=0.5)
+    with pytest.raises(ValueError, match="relax_after_share must lie in"):
+        SettleCriterion(relax_after_share=0.0)
+
+
 def test_identification_recovers_delay_and_bandwidth() -> None:
     cmd = np.concatenate([np.zeros(20), np.full(60, 0.087), np.full(60, -0.087), np.zeros(60)])
     rng = np.random.default_rng(0)

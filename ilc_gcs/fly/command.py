@@ -131,13 +131,22 @@ def _learner_config(args: argparse.Namespace, cfg: GcsConfig, max_specific_thrus
 def _settle(cfg: GcsConfig, d: SettleCriterion = SettleCriterion()) -> SettleCriterion:
     """[settle] over the defaults ``d`` (a vehicle profile's own)."""
     same_names = ("position_tol_m", "speed_tol_m_s", "hold_s", "timeout_s", "k_sigma", "rest_s", "rest_detrend",
-                  "max_start_offset_share")
+                  "max_start_offset_share", "relax_after_share", "relax_factor")
     try:
         return replace(cfg.overlay("settle", d, same_names),
                        tilt_tol_rad=math.radians(cfg.get("settle", "tilt_deg", math.degrees(d.tilt_tol_rad))),
                        axis_tol_m=None)      # the per-axis tolerances come from scaled(), at each settle
     except ValueError as exc:
         raise ConfigError(f"{cfg.path}: [settle] {exc}") from None
+
+
+def _fly_back(cfg: GcsConfig, allowed: tuple[str, ...], default: str = "", vehicle: str = "") -> str:
+    """[settle] fly_back, one of ``allowed`` (a profile's); ConfigError otherwise."""
+    value = str(cfg.get("settle", "fly_back", default or allowed[0]))
+    if value not in allowed:
+        raise ConfigError(f"{cfg.path}: [settle] fly_back must be one of {', '.join(map(repr, allowed))}"
+                          f"{' for ' + vehicle if vehicle else ''}, got {value!r}")
+    return value
 
 
 def _periodic(cfg: GcsConfig) -> PeriodicSettings:
@@ -199,7 +208,7 @@ def fly(args: argparse.Namespace, initial_memory: IterationMemory | None = None,
         vehicle = _pick(args.vehicle, cfg, "link", "vehicle", "auto")
         settle = _settle(cfg)
         _learner_config(args, cfg, 40.0)          # validate before connecting
-        feasibility_rule(cfg), fixed_time_scale(cfg), _periodic(cfg)
+        feasibility_rule(cfg), fixed_time_scale(cfg), _periodic(cfg), _fly_back(cfg, Px4Profile.fly_backs)
     except (ConfigError, TrajectoryFileError, UnknownMissionError, ValueError) as exc:
         return _error_exit(args, EXIT_BAD_INPUT, str(exc))
     try:
@@ -244,6 +253,7 @@ def _fly_connected(args: argparse.Namespace, plan: FlyPlan, memory: FlyMemory | 
             if isinstance(profile, Px4Profile):         # [settle] over the profile's measured defaults
                 profile.settle = _settle(cfg, profile.default_settle)
                 profile.periodic_settings = _periodic(cfg)
+                profile.fly_back = _fly_back(cfg, profile.fly_backs, profile.default_fly_back, profile.name)
             if isinstance(profile, ArduPilotProfile):
                 profile.setpoint_timeout_s = safety.vehicle_setpoint_timeout_s
             profile.prepare(link, rate)                 # parameters and streams only: nothing armed yet
@@ -308,7 +318,7 @@ def _fly_connected(args: argparse.Namespace, plan: FlyPlan, memory: FlyMemory | 
             result = runner.run(args.iterations, prepared=True)
         except LinkError as exc:
             return _error_exit(args, EXIT_LINK, str(exc), traj.name)
-        except MemorySetupError as exc:
+        except (MemorySetupError, ConfigError) as exc:        # ConfigError: a key the vehicle found cannot take
             return _error_exit(args, EXIT_BAD_INPUT, str(exc), traj.name)
         except KeyboardInterrupt:
             return _error_exit(args, EXIT_ABORTED, "interrupted before the first iteration", traj.name)

@@ -31,8 +31,11 @@ DEFAULT_KP_OVER_KD = 0.5
 # alternated from settle to settle and the x error with it (2-11 mm): below 2, 2, 5 Hz its velocity comes from
 # the position on all three axes (session 4, docs/real_autopilots.md). Any [estimation] key set in the config
 # wins over these.
+# PX4 (session 12): below 0.5 Hz the velocity comes from the position too; the take-off's errors at x4 halved
+# (with the fly-back on our cascade, which did not settle in 60 s on the reported velocity), xy's unchanged; at
+# 2 Hz xy's iteration 1 grew to 1.1-1.4 m (the estimate's position lags in the manoeuvre).
 PROFILE_ESTIMATOR: dict[str, dict[str, Any]] = {
-    "px4": {"kind": "none"},
+    "px4": {"kind": "none", "velocity_from_position": "xyz", "velocity_crossover_hz": 0.5},
     "ardupilot": {"velocity_from_position": "xyz", "velocity_crossover_hz": (2.0, 2.0, 5.0)}}
 # Iteration 1's feed-forward per profile (learning/initial_feedforward.py) where hover is not the right start.
 # PX4 SIH's 115 ms attitude delay caps Kp_xy at 0.125: on feedback alone the xy mission fell 1.68 m behind at

@@ -81,7 +81,8 @@ class ArduPilotProfile(Px4Profile):
     default_settle = SettleCriterion(position_tol_m=0.003, timeout_s=45.0)
     velocity_bias_tau_s = None              # a steady bias: the settle windows' estimate is enough
     setpoint_modes = frozenset({prof.COPTER_MODE_GUIDED_NOGPS})
-    position_targets_if_capable = False     # GUIDED_NOGPS takes attitude targets only
+    default_fly_back = "cascade"
+    fly_backs = ("cascade",)                # GUIDED_NOGPS takes attitude targets only
     hover_noise_s = 0.0                     # its estimate holds within millimetres: the floors above
     # the 6 mm floor started every take-off 5.5 mm high (the fly-back comes from above and passes at the
     # edge), and the learner kept feeding that unlearnable offset into u1(0) (9.3 -> 0 m/s^2 in 10 iterations).

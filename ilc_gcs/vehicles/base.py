@@ -72,10 +72,25 @@ class SettleCriterion:
     # hover wander) against a 1.6 m bound aborts in its first seconds (session 11)
     max_start_offset_share: float = 0.25
     start_bound_m: float = math.inf     # that bound, set by limited_by() once the ground is known
+    # a settle not passed after this share of timeout_s passes from then on within relax_factor x the criterion
+    # (the position at most the start-offset cap): PX4 SIH's hover wander held a 4.77 cm/s window against
+    # 4.71 cm/s for 60 s and ended the run (session 12); a start a little further off beats no run
+    relax_after_share: float = 0.5
+    relax_factor: float = 2.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.max_start_offset_share) and self.max_start_offset_share > 0):
             raise ValueError(f"max_start_offset_share must be > 0, got {self.max_start_offset_share!r}")
+        if not (0.0 < self.relax_after_share <= 1.0):
+            raise ValueError(f"relax_after_share must lie in (0, 1], got {self.relax_after_share!r}")
+        if not (math.isfinite(self.relax_factor) and self.relax_factor >= 1.0):
+            raise ValueError(f"relax_factor must be finite and >= 1 (1: never relax), got {self.relax_factor!r}")
+
+    def relaxed(self) -> "SettleCriterion":
+        """Every tolerance times relax_factor (the position still at most the start-offset cap)."""
+        f = self.relax_factor
+        return replace(self, axis_tol_m=vec3(f * t for t in self.position_tols_m()),
+                       speed_tol_m_s=f * self.speed_tol_m_s, tilt_tol_rad=f * self.tilt_tol_rad)
 
     def position_tols_m(self) -> tuple[float, float, float]:
         """The position tolerance per axis (N, E, D), at most max_start_offset_share x start_bound_m."""

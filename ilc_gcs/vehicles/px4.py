@@ -101,9 +101,14 @@ class Px4Profile:
     # its reported velocity and position disagree by up to 0.4 m/s for seconds in hover: track the bias
     velocity_bias_tau_s: float | None = 2.0
     setpoint_modes = frozenset({prof.PX4_CUSTOM_MODE_OFFBOARD})    # heartbeat custom_mode while we fly (safety)
-    # fly back and hover on PX4's own position controller where the vehicle takes position targets
-    # (position_hold.py); our cascade (hold.py) otherwise
-    position_targets_if_capable = True
+    # [settle] fly_back: "cascade" flies back and hovers on ours (hold.py), "position_targets" on PX4's own position
+    # controller where the vehicle takes position targets (position_hold.py). PX4 SIH's controller holds its
+    # wandering estimate at decimetres from the target (hover rms 12-18 / 33-56 / 7-10 cm N/E/D): settles 3 sigma
+    # of that wide started iterations up to 0.39 m off. Ours, on the velocity's slow part from the position
+    # (fly/tuning.py PROFILE_ESTIMATOR), holds it closer, and the iterations start where the learner's own loop
+    # takes over: take-off and landing at x4 fly at half PX4's errors or less (session 12, docs/real_autopilots.md)
+    default_fly_back = "cascade"
+    fly_backs = ("cascade", "position_targets")
     # PX4 SIH's EKF estimate wanders slowly (it filters the simulated GPS's white 0.2/0.5 m noise, GNSS height
     # reference; docs/real_autopilots.md): held by its own controller, it strays by decimetres in hover, far
     # more than at rest. Seconds of hover measured before the first settle.
@@ -121,6 +126,7 @@ class Px4Profile:
         self.noise: VehicleNoise | None = None
         self.identify = False                      # --identify: measure the attitude response after arming
         self.response: AttitudeResponse | None = None
+        self.fly_back = self.default_fly_back      # [settle] fly_back
         self.position_targets = False              # set by prepare(): fly-backs on the vehicle's position controller
         self.hover_noise: HoverNoise | None = None
         self.periodic_settings = PeriodicSettings()   # [settle] periodic_*: a periodic residual in the hold
@@ -135,9 +141,10 @@ class Px4Profile:
 
     def check_position_targets(self, link: VehicleLink) -> None:
         """Fly-backs on the vehicle's own position controller if it says it takes position targets."""
-        self.position_targets = self.position_targets_if_capable and takes_position_targets(link)
+        self.position_targets = self.fly_back == "position_targets" and takes_position_targets(link)
         self.print("fly-back: " + ("the vehicle's own position controller (SET_POSITION_TARGET_LOCAL_NED)"
-                                   if self.position_targets else "attitude and thrust setpoints (our position hold)"))
+                                   if self.position_targets else "attitude and thrust setpoints (our position hold)")
+                   + f" ([settle] fly_back = {self.fly_back!r})")
 
     def _fly_back(self, stepper: Stepper, initial_ned_m: NDArray[np.float64],
                   yaw_rad: float) -> tuple[VehicleState, SettleJudge]:
@@ -255,6 +262,10 @@ class Px4Profile:
     def to_initial_state(self, link: VehicleLink, stepper: Stepper, initial_ned_m: NDArray[np.float64],
                          yaw_rad: float) -> VehicleState:
         state, judge = self._fly_back(stepper, initial_ned_m, yaw_rad)
+        if judge.relaxed:
+            c = self.settle
+            self.print(f"settled within {c.relax_factor:g} x the criterion (not met in its first "
+                       f"{c.relax_after_share * c.timeout_s:g} s: [settle] relax_after_share, relax_factor)")
         self._correct_bias(stepper, judge, say=True)
         if isinstance(stepper, VehicleClockStepper):        # mission time 0 = the stamp of this state
             if self.position_targets:

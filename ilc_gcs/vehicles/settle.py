@@ -123,6 +123,13 @@ class SettleJudge:
         self.window: deque[VehicleState] = deque(maxlen=self.n)
         self.best: WindowStats | None = None
         self.last: WindowStats | None = None
+        self.relaxed = False
+
+    def relax(self, position_tols_m: tuple[float, float, float], speed_tol_m_s: float, tilt_tol_rad: float) -> None:
+        """Judge from now on against these (wider) tolerances (SettleCriterion.relaxed); ``relaxed`` says so."""
+        self.axis_tols = np.asarray(position_tols_m, dtype=float)
+        self.tols = (1.0, speed_tol_m_s, tilt_tol_rad)
+        self.best, self.relaxed = None, True
 
     def stats(self, target_ned_m: NDArray[np.float64]) -> WindowStats:
         w = list(self.window)
