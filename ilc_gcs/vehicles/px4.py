@@ -108,7 +108,7 @@ class Px4Profile:
     # (fly/tuning.py PROFILE_ESTIMATOR), holds it closer, and the iterations start where the learner's own loop
     # takes over: take-off and landing at x4 fly at half PX4's errors or less (session 12, docs/real_autopilots.md)
     default_fly_back = "cascade"
-    fly_backs = ("cascade", "position_targets")
+    fly_backs: tuple[str, ...] = ("cascade", "position_targets")
     # PX4 SIH's EKF estimate wanders slowly (it filters the simulated GPS's white 0.2/0.5 m noise, GNSS height
     # reference; docs/real_autopilots.md): held by its own controller, it strays by decimetres in hover, far
     # more than at rest. Seconds of hover measured before the first settle.
