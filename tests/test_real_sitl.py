@@ -299,12 +299,14 @@ def xfail_if_overloaded(report: dict[str, Any]) -> None:
 
 
 def assert_px4_learns(rc: int, out: str, err: str, report: dict[str, Any]) -> None:
-    """PX4 SIH: the fly-back on PX4's own position controller and the settle against the noise it shows in
-    that hover, iteration 1 from the reference's flat inputs and flown to its end (no abort: on feedback
-    alone xy aborted in iteration 1); then the learning targets, a later abort recorded as an expected
-    failure with its figures."""
-    assert "fly-back: the vehicle's own position controller" in out and "noise in hover:" in out, out[-3000:]
-    assert "online estimator: none" in out and "iteration 1 feed-forward: horizontal" in out
+    """PX4 SIH: the fly-back and the settle on our cascade with the velocity's slow part from the position
+    (session 12; before, on PX4's own position controller, its hover held decimetres off), iteration 1 from
+    the reference's flat inputs and flown to its end (no abort: on feedback alone xy aborted in iteration 1);
+    then the learning targets, a later abort recorded as an expected failure with its figures."""
+    assert "fly-back: attitude and thrust setpoints (our position hold) ([settle] fly_back = 'cascade')" in out, \
+        out[-3000:]
+    assert "online estimator: none, velocity_from_position = 'xyz', velocity_crossover_hz = 0.5" in out
+    assert "iteration 1 feed-forward: horizontal" in out
     assert rc in (0, 1), f"exit {rc}: {report['reason']}\n{out[-3000:]}\n{err[-2000:]}"
     xfail_if_overloaded(report)
     its = report["iterations"]
