@@ -229,6 +229,7 @@ class FlyRunner:
     def _run_iteration(self, stepper: Stepper, result: FlyResult) -> bool:
         learner = self.learner
         state = self.profile.to_initial_state(self.link, stepper, self.initial_ned_m, self.yaw_rad)
+        self.monitor.begin_iteration()
         late0 = stepper.late_steps if isinstance(stepper, VehicleClockStepper) else 0
         k = learner.begin_iteration()
         rec = np.full((len(learner.grid_t_s), 6), np.nan)

@@ -19,6 +19,7 @@ taken over, landed, disarmed: no setpoints, no mode switch).
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 from typing import Any, Sequence
 
@@ -74,6 +75,7 @@ class SafetyMonitor:
         self.enabled = False
         self.seen_armed = False          # heartbeats lag (1 Hz): judge disarm / mode only after seeing ours
         self.seen_mode = False
+        self.status_since_mono = -math.inf   # heartbeats received before this are not judged (begin_iteration)
         self.close = subscribe(link, self._on_message)      # stops listening
 
     def _on_message(self, msg: Any) -> None:
@@ -84,6 +86,13 @@ class SafetyMonitor:
             text = str(msg.text).rstrip("\x00")
             if any(w in text.lower() for w in CRASH_WORDS) and int(msg.severity) <= mavlink.MAV_SEVERITY_CRITICAL:
                 self.crash_text = text
+
+    def begin_iteration(self) -> None:
+        """An iteration begins (after its reset or settle): the vehicle's heartbeat status is judged on heartbeats
+        received from now on. One from before (1 Hz: up to a second old) tells of a state that ended there: our
+        plant's setpoint failsafe, which its reset clears, aborted iteration 1 at t = 0 on a loaded machine
+        (session 12); a failsafe that goes on is in the next heartbeat."""
+        self.status_since_mono = time.monotonic()
 
     def set_ground(self, down_m: float) -> None:
         """The ground's down position (at arming)."""
@@ -126,8 +135,9 @@ class SafetyMonitor:
         link = self.link
         if self.crash_text is not None:
             raise SafetyAbort(f"the vehicle reports {self.crash_text!r}", hands_off=True)
-        hb = link.heartbeat
-        if hb is not None and int(hb.system_status) in FAILSAFE_STATES:
+        hb, heard = link.heartbeat, link.last_heartbeat_mono
+        if hb is not None and heard is not None and heard >= self.status_since_mono \
+                and int(hb.system_status) in FAILSAFE_STATES:
             name = mavlink.enums["MAV_STATE"][int(hb.system_status)].name
             raise SafetyAbort(f"the vehicle reports a failsafe (heartbeat system_status {name})", hands_off=True)
         self.seen_armed = self.seen_armed or link.armed
