@@ -1,4 +1,5 @@
-"""Fly-back on the vehicle's own position controller: SET_POSITION_TARGET_LOCAL_NED in OFFBOARD (PX4).
+"""Fly-back on the vehicle's own position controller: SET_POSITION_TARGET_LOCAL_NED in OFFBOARD (PX4), with
+``[settle] fly_back = "position_targets"`` (PX4's default until session 12; now our cascade, px4.py says why).
 
 Why: PX4 SIH's estimate wanders by centimetres to decimetres in hover, and its reported velocity
 disagrees with its position by up to 0.4 m/s for seconds (docs/real_autopilots.md). Our cascade

@@ -140,7 +140,8 @@ class Px4Profile:
         self.check_position_targets(link)
 
     def check_position_targets(self, link: VehicleLink) -> None:
-        """Fly-backs on the vehicle's own position controller if it says it takes position targets."""
+        """Fly-backs on the vehicle's own position controller if [settle] fly_back asks for it and the vehicle
+        says it takes position targets; on our cascade otherwise."""
         self.position_targets = self.fly_back == "position_targets" and takes_position_targets(link)
         self.print("fly-back: " + ("the vehicle's own position controller (SET_POSITION_TARGET_LOCAL_NED)"
                                    if self.position_targets else "attitude and thrust setpoints (our position hold)")
