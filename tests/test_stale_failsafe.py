@@ -11,8 +11,8 @@ from __future__ import annotations
 import time
 
 import pytest
-
 from gcs_process import free_udp_port, start_plant, stop
+
 from ilc_gcs.fly.safety import SafetyAbort, SafetyLimits, SafetyMonitor
 from ilc_gcs.link import VehicleLink
 from ilc_gcs.link.connection import mavlink
