@@ -110,7 +110,8 @@ def _learner_config(args: argparse.Namespace, cfg: GcsConfig, max_specific_thrus
     same_names = ("control_rate_hz", "schedule", "schedule_s_max", "schedule_error_threshold_m", "feedback_learning",
                   "lead_samples", "thrust_headroom", "max_tilt_rate_rad_s", "height_first", "noisy_schedule_s_max",
                   "tilt_rate_acceleration", "velocity_noise_schedule_s_max", "velocity_noise_rate_position_gain_1_s",
-                  "model_residual_gain", "rectify_start_offset", "qfilter_even_thrust_start",
+                  "velocity_noise_kp_xy_scale", "model_residual_gain", "rectify_start_offset",
+                  "qfilter_even_thrust_start",
                   "initial_feedforward", "initial_tilt_advance_s", "initial_drag_1_s",
                   "max_tilt_rate_step_rad_s", "slewed_schedule_s_max",
                   "capped_height_reserve", "capped_height_full_m", "capped_tilt_gain_1_s", "capped_tilt_deadband_rad",
@@ -299,8 +300,8 @@ def _fly_connected(args: argparse.Namespace, plan: FlyPlan, memory: FlyMemory | 
             runner = FlyRunner(link, profile, learner, traj.initial_pos_m, desired, rate, learner.initial_yaw_rad,
                                safety, sink, lambda s: print(s, flush=True), label=traj.name,
                                annotate=lambda summary: observer.annotate(summary, runner.iteration_t0_ms(),
-                                                                          learner.repeat_note,
-                                                                          learner.capped_note))
+                                                                          (learner.repeat_note, learner.capped_note,
+                                                                           learner.stiff_note)))
 
             def retune() -> None:           # --identify: the response measured after arming replaces the default
                 nonlocal lcfg, tuned, learner

@@ -115,6 +115,8 @@ def tune(lcfg: LearnerConfig, cfg: GcsConfig, response: AttitudeResponse,
         print_fn(f"iteration-domain gain at most {out.max_learning_gain:g} (the {profile_name} profile's default)")
     if not cfg.has("learner", "schedule_s_max"):
         out = replace(out, schedule_s_max=chosen.schedule_s_max)
+    if not cfg.has("learner", "velocity_noise_kp_xy_scale"):     # the chosen Kp_xy holds the phase margin
+        out = replace(out, velocity_noise_kp_xy_scale=1.0)
     out = _xy_integral(out, cfg, chosen, profile_name, print_fn)
     if not cfg.has("learner", "qfilter_hz"):
         out = replace(out, qfilter_hz=chosen.qfilter_hz)

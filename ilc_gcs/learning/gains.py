@@ -52,3 +52,16 @@ def per_channel(kp_xyz: tuple[float, float, float], kd_xyz: tuple[float, float, 
     kx, ky, kz = kp_xyz
     dx, dy, dz = kd_xyz
     return [g * kz, kx, ky, kx, ky], [g * dz, dx, dy, dx, dy]
+
+
+def velocity_noise_kp_on(kp_on: tuple[float, ...], scale: float) -> tuple[float, ...]:
+    """The online Kp per channel (u1, ux, uy, dux, duy) with the x-y position gains (Kp_x, Kp_y on ux, uy,
+    dux, duy) times ``scale``: at low frequency a PD loop's position follows Kd / Kp times its velocity
+    estimate's error (LearnerConfig ``velocity_noise_kp_xy_scale``)."""
+    return (kp_on[0], *(scale * v for v in kp_on[1:5]))
+
+
+def stiffened_note(velocity_noise_m_s: float, scale: float, kp_xy: float, k: int) -> str:
+    """The operator's line when velocity_noise_kp_on first acts (iteration k)."""
+    return (f"velocity noise seen ({1e3 * velocity_noise_m_s:.1f} mm/s): x-y position gains x{scale:g} from iteration "
+            f"{k} (Kp_x, Kp_y {scale * kp_xy:g} 1/s^2; [learner] velocity_noise_kp_xy_scale)")

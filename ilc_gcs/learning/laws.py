@@ -149,6 +149,11 @@ class PDILC:
         self._offline_ff = mem.u + offline
         return self._factor
 
+    def set_online_kp(self, kp_on: Sequence[float]) -> None:
+        """Replace the online proportional gains (between iterations: a learner that stiffens its feedback)."""
+        self.gains = replace(self.gains, kp_on=tuple(float(v) for v in kp_on))
+        self._kp_on = np.asarray(self.gains.kp_on)
+
     def limit_factor(self, s_max: float) -> float:
         """Cap this iteration's s(k) at ``s_max`` (after ``begin_iteration``); returns the factor used."""
         self._factor = min(self._factor, s_max)

@@ -123,6 +123,14 @@ class LearnerConfig:
     the angle, so the position term of u_x, u_y barely holds the position, and the velocity estimate's slow
     error (with the model's acceleration along a noisy attitude) walked it off by up to 9 mm over an
     iteration (xy, 1 cm/s, 5 mm, 0.2 deg). 0 turns it off; without velocity noise it never acts.
+    ``velocity_noise_kp_xy_scale`` (dimensionless): from the iteration after velocity noise is seen, the x-y
+    position gains (Kp_x, Kp_y of u_x, u_y, du_x, du_y) are this many times the configured ones. Below its
+    bandwidth a PD loop's position follows Kd / Kp times the velocity estimate's error, and 1 cm/s of white
+    velocity noise leaves the Kalman estimate 1-2 mm/s off over half a second: at Kp = Kd = 2 the x-y error
+    wandered 5-6.5 mm at 0.2-0.3 Hz in single iterations, the feedback's answer, not the table's (frozen tables
+    gave the same). 3 (Kp 6) measured over 50 noisy iterations: 4.4-4.5 mm at most over iterations 10-50 on
+    take-off, landing, xy and xy_long (was 6.0-6.5 mm). 1 turns it off; without velocity noise it never acts.
+    The px4 and ardupilot profiles take 1: their gains are chosen for a phase margin (fly/tuning.py).
     ``tilt_keeps_direction``: the height-first tilt bound shortens (u_x, u_y) along its own direction
     (quad_outer ``bound_direction``) before the listing's per-axis clamps, once thrust-capped (session 6) or
     once the disturbance is judged not to repeat (session 7; ilc_gcs.estimation.repeat). Clamped per axis the
@@ -183,6 +191,7 @@ class LearnerConfig:
     tilt_rate_acceleration: str = "auto"
     velocity_noise_schedule_s_max: float = 0.5
     velocity_noise_rate_position_gain_1_s: float = 3.0
+    velocity_noise_kp_xy_scale: float = 3.0
     model_residual_gain: float = 0.2
     rectify_start_offset: bool = True
     qfilter_even_thrust_start: bool = False
@@ -236,6 +245,9 @@ class LearnerConfig:
                 and self.velocity_noise_rate_position_gain_1_s >= 0):
             raise ValueError("velocity_noise_rate_position_gain_1_s must be finite and >= 0, got "
                              f"{self.velocity_noise_rate_position_gain_1_s}")
+        if not (math.isfinite(self.velocity_noise_kp_xy_scale) and self.velocity_noise_kp_xy_scale > 0):
+            raise ValueError(f"velocity_noise_kp_xy_scale must be finite and > 0, got "
+                             f"{self.velocity_noise_kp_xy_scale}")
         if not (0.0 <= self.model_residual_gain <= 1.0):
             raise ValueError(f"model_residual_gain must lie in [0, 1], got {self.model_residual_gain}")
         for name in ("max_tilt_rate_rad_s", "max_tilt_rate_step_rad_s", "slewed_schedule_s_max", "noisy_schedule_s_max",

@@ -42,7 +42,7 @@ from ..estimation.kalman import StateEstimator, accel_command_thesis
 from ..estimation.noise import NoiseEstimate, NoiseMeter
 from ..estimation.probe import noise_power
 from ..estimation.repeat import RepeatMeter
-from .gains import LearningGains, OuterGains, per_channel
+from .gains import LearningGains, OuterGains, per_channel, stiffened_note, velocity_noise_kp_on
 from .heading import HeadingLearner
 from .initial_feedforward import drag_inclusive_acc_m_s2, initial_table
 from .laws import PDILC, LawConfig, make_law
@@ -94,6 +94,8 @@ class QuadLearner:
                             kd_off=tuple(np.add(law.gains.kd_off, lkd)))
             law = PDILC(gains, memory, law.config)
         self._law: PDILC = law
+        self._kp_on = law.gains.kp_on     # as configured (velocity_noise_kp_xy_scale acts on a copy)
+        self.stiff_note: str | None = None      # set once velocity noise stiffens the x-y gains
         self._pos = np.zeros((n, 3))
         self._ang = np.zeros((n, 3))
         self._tilt = TiltRateChannels(dt)
@@ -156,6 +158,7 @@ class QuadLearner:
             self._law.limit_factor(self.config.noisy_schedule_s_max)
         if self._estimator.velocity_noisy:
             self._law.limit_factor(self.config.velocity_noise_schedule_s_max)
+        self._stiffen(self._estimator.velocity_noisy)
         if not self._repeat.repeating:
             self._law.limit_factor(self.config.repeat.schedule_s_max)
             q_hz = self.config.repeat.qfilter_hz
@@ -263,6 +266,13 @@ class QuadLearner:
         p, q, r = body_rates_from_euler_rates(att.roll_rad, att.pitch_rad, min(max(roll_rate, -lim), lim),
                                               min(max(pitch_rate, -lim), lim), yaw_rate)
         return AttitudeThrustTarget(att.roll_rad, att.pitch_rad, yaw, p, q, r, thrust)
+
+    def _stiffen(self, noisy: bool) -> None:
+        """The x-y position gains for this iteration (LearnerConfig ``velocity_noise_kp_xy_scale``)."""
+        scale = self.config.velocity_noise_kp_xy_scale if noisy else 1.0
+        self._law.set_online_kp(velocity_noise_kp_on(self._kp_on, scale))
+        if scale != 1.0 and self.stiff_note is None and self.noise is not None:
+            self.stiff_note = stiffened_note(max(self.noise.velocity_m_s), scale, self._kp_on[1], self._law.k_next)
 
     def tilt_limit(self, u1_m_s2: float, e_z_m: float = 0.0) -> float:
         """The bound on the normalized horizontal inputs now (tilt_bound.tilt_limit)."""

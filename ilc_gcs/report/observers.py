@@ -16,6 +16,7 @@ or not; the annotation flushes them first).
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from typing import Any, Callable
 
@@ -193,22 +194,24 @@ class IterationObserver:
         self.saturation = SaturationMonitor(limits)
         self.infeasible = InfeasibilityWatch(print_fn, head=InfeasibilityWatch.STRETCHED_HEAD if stretched
                                              else InfeasibilityWatch.HEAD)
-        self.repeat = NoteOnce(print_fn)
-        self.kept = NoteOnce(print_fn)
+        self.print = print_fn
+        self._notes: list[NoteOnce] = []
 
     def feed(self, msg: Any) -> None:
         self.truth.feed(msg)
         self.saturation.feed(msg)
 
-    def annotate(self, summary: IterationSummary, t0_ms: int, note: str | None = None,
-                 kept_note: str | None = None) -> IterationSummary:
-        """The summary with true_max_position_error_m and saturated_fraction where known; ``note``
-        (the learner's, e.g. that the disturbance does not repeat) and ``kept_note`` (that the best table
-        is kept, QuadLearner.capped_note) are each printed once."""
+    def annotate(self, summary: IterationSummary, t0_ms: int,
+                 notes: Sequence[str | None] = ()) -> IterationSummary:
+        """The summary with true_max_position_error_m and saturated_fraction where known; ``notes``: the
+        learner's, one per kind and position (e.g. QuadLearner.repeat_note, that the disturbance does not repeat;
+        capped_note, that the best table is kept), each kind printed the first time it is not None."""
         if self.flush is not None:
             self.flush()
-        self.repeat.check(note)
-        self.kept.check(kept_note)
+        while len(self._notes) < len(notes):
+            self._notes.append(NoteOnce(self.print))
+        for once, note in zip(self._notes, notes, strict=False):
+            once.check(note)
         n = len(self.desired_pos_m)
         true = self.truth.true_positions(t0_ms, self.dt_ms, n, self.period_ms) if not summary.aborted else None
         true_err = None if true is None else float(np.nanmax(np.abs(self.desired_pos_m - true)))
