@@ -52,6 +52,7 @@ keys, wrong types and bad values are errors that name the file, section and key:
                               # dX_d - dX + this x (X_d - X) (1/s; 0: off)
     velocity_noise_kp_xy_scale = 3.0  # once velocity noise is seen, Kp_x, Kp_y times this (1: off; px4 and
                               # ardupilot profiles: 1, their gains hold a phase margin)
+    velocity_noise_qfilter_hz = 4.0  # once velocity noise is seen, the Q-filter's cutoff at most this (Hz; 0: off)
     tilt_rate_acceleration = "auto"  # du_x, du_y's acceleration: measured (differenced velocity), model
                               # (thrust along the measured attitude), auto (model once velocity is noisy)
     model_residual_gain = 0.2  # with the model's acceleration: the share of the last iteration's residual
@@ -225,7 +226,8 @@ SCHEMA: dict[str, dict[str, str]] = {
                 "max_tilt_rate_step_rad_s": NUM, "slewed_schedule_s_max": NUM,
                 "noisy_schedule_s_max": NUM, "velocity_noise_schedule_s_max": NUM,
                 "velocity_noise_rate_position_gain_1_s": NUM,
-                "velocity_noise_kp_xy_scale": NUM, "tilt_rate_acceleration": STR, "model_residual_gain": NUM,
+                "velocity_noise_kp_xy_scale": NUM, "velocity_noise_qfilter_hz": NUM,
+                "tilt_rate_acceleration": STR, "model_residual_gain": NUM,
                 "rectify_start_offset": BOOL, "qfilter_even_thrust_start": BOOL,
                 "heading_gain": NUM, "heading_lead_samples": INT,
                 "heading_max_offset_rad": NUM, "phase_margin_deg": NUM, "kp_over_kd_xy": NUM,

@@ -109,8 +109,8 @@ def test_noise_with_velocity_noise(velocity_noise_xy: list[dict]) -> None:
     2.4-4.1 mm over iterations 10-20 (was 3.8-8.7 mm: the rate channels held the velocity, not the position,
     and the position walked off over an iteration; frozen tables gave the same, so not the learning). Over 50
     iterations (scripts/bench_robustness.py's range, not this test's) 3 of 10-50 are above 5 mm, at most 7.15 mm;
-    session 8 (model_residual_gain): 3, at most 6.30 mm (iteration 22). Session 13 (velocity_noise_kp_xy_scale 3:
-    Kp_x, Kp_y 6 from iteration 2): none of 10-50, at most 4.44 mm; 2.1-4.1 mm over 10-20."""
+    session 8 (model_residual_gain): 3, at most 6.30 mm (iteration 22). Session 13 (from iteration 2 Kp_x, Kp_y 6
+    and the Q-filter at 4 Hz, velocity_noise_*): none of 10-50, at most 4.34 mm; 2.2-4.0 mm over 10-20."""
     assert max(true_errors(velocity_noise_xy)[9:]) < 5e-3
 
 
@@ -124,9 +124,9 @@ def test_velocity_noise_take_off_below_5_mm_by_iteration_10(tmp_path: Path) -> N
     (model_residual_gain, load 8-13): the same at 10-12, 2.5-6.3 mm over 13-50, 2 of 41 at or above 5 mm. Session 9
     (capped_noisy_free_learning_gain: its iterations 2+ never meet the thrust limit, so learned at 0.5 while falling):
     65, 61, 31, 15, 8.5, ..., 3.83, 2.36, 2.95 mm at 10-12 (start-offset rectification on); over 50 at most 6.52 mm.
-    Session 13 (x-y position gains x3 once velocity noise is seen, velocity_noise_kp_xy_scale): 2.6, 2.0, 2.5 mm at
-    10-12; over 50 at most 4.42 mm (iteration 22: 6.52 before; the x-y loop's 0.2-0.3 Hz answer to the velocity
-    estimate's slow error, Kd / Kp of it, now a third)."""
+    Session 13 (once velocity noise is seen x-y position gains x3 and the Q-filter at 4 Hz, velocity_noise_*): 2.6,
+    2.6, 2.5 mm at 10-12; over 50 at most 4.89 mm (iteration 30; iteration 22 4.4 mm, was 6.52: the x-y loop's
+    0.2-0.3 Hz answer to the velocity estimate's slow error, Kd / Kp of it, now a third)."""
     its, out = fly(tmp_path, [*EQ52, *NOISE, "--noise-vel-m-s", "0.01"], "takeoff", 12)
     assert len(its) == 12 and not any(it["aborted"] for it in its)
     e = true_errors(its)
@@ -143,11 +143,12 @@ def test_velocity_noise_other_missions_below_5_mm_by_iteration_10(tmp_path: Path
     12.2, 6.8, 4.9, 4.6, then 4.41, 3.99, 4.09 mm over 10-12 (was a strict xfail: 10.6, 9.7, 8.5 mm; its noisy
     iteration 1 latched the capped_* rules, whose gain of 0.3 took 0.7 x per iteration). xy_long was a strict xfail
     (session 8: 4.39, 4.47, 5.24 mm over 10-12; 9 of 10-50 at or above 5 mm, at most 6.04 mm at iteration 22, the
-    worst on every mission: the same noise draw). Session 13, with Kp_x, Kp_y x3 once velocity noise is seen
-    (velocity_noise_kp_xy_scale): landing 2.7, 2.4, 2.9 mm, none of 10-50 at or above 5 mm; xy_long 4.5, 3.2, 3.6 mm,
-    none of 10-50; the circle 4.8, 3.9, 4.8 mm (its iteration 2 88 mm, was 228), but 10 of 10-50 at 5.1-6.6 mm: its
-    z error at the thrust peak (15.5 m/s^2, t = 11.3 s), 4.4 mm of it repeating in the table kept once worse
-    (capped_keep_best), the rest the noise's."""
+    worst on every mission: the same noise draw). Session 13, once velocity noise is seen Kp_x, Kp_y x3 and the
+    Q-filter at 4 Hz (velocity_noise_kp_xy_scale, velocity_noise_qfilter_hz), over 50 iterations: landing 2.7, 2.2,
+    3.7 mm at 10-12, at most 4.61 mm over 10-50; xy_long 4.4, 3.2, 3.5 mm, at most 4.44; the circle 4.5, 3.7, 4.1
+    mm, at most 4.47 (iteration 2 88 mm, was 228; with the x3 alone 10 of 10-50 at 5.1-6.6 mm: its table, learned
+    at 10 Hz, took in each iteration's noise until worse twice, and was kept with 4.4 mm of z error repeating at
+    the thrust peak)."""
     its, _ = fly(tmp_path, [*EQ52, *NOISE, "--noise-vel-m-s", "0.01"], mission, 12)
     assert len(its) == 12 and not any(it["aborted"] for it in its)
     assert max(true_errors(its)[9:]) < 5e-3, true_errors(its)

@@ -1,5 +1,5 @@
-"""The x-y position gains under velocity noise (LearnerConfig ``velocity_noise_kp_xy_scale``): the learner's
-rule and the tuned profiles' exemption, in process. The flights it was measured on are tests/test_robustness.py's
+"""The x-y position gains and the Q-filter under velocity noise (LearnerConfig ``velocity_noise_kp_xy_scale``,
+``velocity_noise_qfilter_hz``): the learner's rules and the tuned profiles' exemption, in process. The flights it was measured on are tests/test_robustness.py's
 and scripts/bench_robustness.py's (noise+velocity)."""
 from __future__ import annotations
 
@@ -69,6 +69,20 @@ def test_gains_stay_as_configured_without_velocity_noise_or_with_scale_1(pos_noi
     assert learner.law.gains.kp_on == configured and learner.stiff_note is None
 
 
+@pytest.mark.parametrize("configured_hz, vel_noise_m_s, rule_hz, expected_hz", [
+    (10.0, 0.01, 4.0, 4.0),         # velocity noise: lowered to the rule's cutoff
+    (10.0, 0.0, 4.0, 10.0),         # position noise alone: unchanged
+    (2.0, 0.01, 4.0, 2.0),          # never raised (a tuned profile's 1.0-1.2 Hz stays)
+    (10.0, 0.01, 0.0, 10.0)])       # the rule off
+def test_velocity_noise_lowers_the_q_filter_from_the_next_iteration(configured_hz: float, vel_noise_m_s: float,
+                                                                   rule_hz: float, expected_hz: float) -> None:
+    learner = QuadLearner(get_mission("takeoff"), LearnerConfig(qfilter_hz=configured_hz,
+                                                                velocity_noise_qfilter_hz=rule_hz))
+    _hover_noisy(learner, 0.005, vel_noise_m_s)
+    q = learner.law.config.qfilter
+    assert q is not None and q.cutoff_hz == expected_hz
+
+
 def test_tuned_profiles_keep_their_phase_margin_gains_unless_the_config_says() -> None:
     """px4 and ardupilot choose Kp_xy for a phase margin against their attitude delay: x3 would spend it."""
     for name in ("px4", "ardupilot"):
@@ -84,6 +98,9 @@ def test_bad_scale_is_rejected() -> None:
     for bad in (0.0, -1.0, float("nan")):
         with pytest.raises(ValueError, match="velocity_noise_kp_xy_scale"):
             LearnerConfig(velocity_noise_kp_xy_scale=bad)
+    for bad in (-1.0, 50.0, float("inf")):
+        with pytest.raises(ValueError, match="velocity_noise_qfilter_hz"):
+            LearnerConfig(velocity_noise_qfilter_hz=bad)
 
 
 def test_the_observer_prints_each_kind_of_note_once() -> None:

@@ -131,6 +131,11 @@ class LearnerConfig:
     gave the same). 3 (Kp 6) measured over 50 noisy iterations: 4.4-4.5 mm at most over iterations 10-50 on
     take-off, landing, xy and xy_long (was 6.0-6.5 mm). 1 turns it off; without velocity noise it never acts.
     The px4 and ardupilot profiles take 1: their gains are chosen for a phase margin (fly/tuning.py).
+    ``velocity_noise_qfilter_hz`` (Hz; 0: off): from the iteration after velocity noise is seen, the Q-filter's
+    cutoff is at most this. Each table takes in the feedback's answer to that iteration's noise; at 10 Hz the
+    circle's (thrust-capped, learned at 0.5) rose from 3.1 mm at iteration 9 to 6.1 at 15 and the table was kept
+    there (capped_keep_best), 10 of iterations 10-50 at 5.1-6.6 mm; at 4 Hz none, at most 4.5 mm. The px4 and
+    ardupilot profiles' chosen cutoffs (1.0, 1.2 Hz) are lower already.
     ``tilt_keeps_direction``: the height-first tilt bound shortens (u_x, u_y) along its own direction
     (quad_outer ``bound_direction``) before the listing's per-axis clamps, once thrust-capped (session 6) or
     once the disturbance is judged not to repeat (session 7; ilc_gcs.estimation.repeat). Clamped per axis the
@@ -192,6 +197,7 @@ class LearnerConfig:
     velocity_noise_schedule_s_max: float = 0.5
     velocity_noise_rate_position_gain_1_s: float = 3.0
     velocity_noise_kp_xy_scale: float = 3.0
+    velocity_noise_qfilter_hz: float = 4.0
     model_residual_gain: float = 0.2
     rectify_start_offset: bool = True
     qfilter_even_thrust_start: bool = False
@@ -248,6 +254,10 @@ class LearnerConfig:
         if not (math.isfinite(self.velocity_noise_kp_xy_scale) and self.velocity_noise_kp_xy_scale > 0):
             raise ValueError(f"velocity_noise_kp_xy_scale must be finite and > 0, got "
                              f"{self.velocity_noise_kp_xy_scale}")
+        if not (math.isfinite(self.velocity_noise_qfilter_hz) and 0 <= self.velocity_noise_qfilter_hz
+                < 0.5 * self.control_rate_hz):
+            raise ValueError(f"velocity_noise_qfilter_hz must lie in [0, {0.5 * self.control_rate_hz:g}) Hz (0: off), "
+                             f"got {self.velocity_noise_qfilter_hz}")
         if not (0.0 <= self.model_residual_gain <= 1.0):
             raise ValueError(f"model_residual_gain must lie in [0, 1], got {self.model_residual_gain}")
         for name in ("max_tilt_rate_rad_s", "max_tilt_rate_step_rad_s", "slewed_schedule_s_max", "noisy_schedule_s_max",

@@ -15,9 +15,9 @@ duy      dY_d - dY       ddY_d - ddY (see below) Kp_y, Kd_y
 u1 is learned as specific thrust (m/s^2, hover = g), the thesis's (b/m) u1; the profile normalizes it. Measured
 acceleration is the reported velocity's backward difference, so vehicles of unknown mass still learn.
 
-With measurement noise (ilc_gcs.estimation): the errors are of the online Kalman estimate (below the noise
-floor: the raw telemetry); the recorded feedback enters the table only through the zero-phase Q-filter and the
-iteration-domain gain, and the summaries' errors are the estimate's (the plant's ground truth gives the true ones).
+With measurement noise (ilc_gcs.estimation): the errors are of the online Kalman estimate (below the noise floor:
+the raw telemetry); the feedback enters the table through the zero-phase Q-filter and the iteration-domain gain;
+once velocity noise is seen, stiffer x-y and a lower Q-filter (``velocity_noise_*``). Summaries: the estimate's error.
 
 du_x, du_y are roll and pitch *rates*: their acceleration error and slew are ``tilt_rate.TiltRateChannels``.
 A vehicle short of thrust (the thrust at its limit in the first iteration: ``thrust_capped``): height first with
@@ -158,12 +158,14 @@ class QuadLearner:
             self._law.limit_factor(self.config.noisy_schedule_s_max)
         if self._estimator.velocity_noisy:
             self._law.limit_factor(self.config.velocity_noise_schedule_s_max)
-        self._stiffen(self._estimator.velocity_noisy)
+            self._lower_qfilter(self.config.velocity_noise_qfilter_hz or None)
+        scale = self.config.velocity_noise_kp_xy_scale if self._estimator.velocity_noisy else 1.0
+        self._law.set_online_kp(velocity_noise_kp_on(self._kp_on, scale))      # LearnerConfig velocity_noise_*
+        if scale != 1.0 and self.stiff_note is None and self.noise is not None:     # said once
+            self.stiff_note = stiffened_note(max(self.noise.velocity_m_s), scale, self._kp_on[1], self._law.k_next)
         if not self._repeat.repeating:
             self._law.limit_factor(self.config.repeat.schedule_s_max)
-            q_hz = self.config.repeat.qfilter_hz
-            if q_hz is not None and (self.config.qfilter_hz is None or q_hz < self.config.qfilter_hz):
-                self._law.config = replace(self._law.config, qfilter=self._qfilter(q_hz))
+            self._lower_qfilter(self.config.repeat.qfilter_hz)
         if self.slewed_fraction:
             self._law.limit_factor(self.config.slewed_schedule_s_max)
         if self.thrust_capped:
@@ -267,16 +269,15 @@ class QuadLearner:
                                               min(max(pitch_rate, -lim), lim), yaw_rate)
         return AttitudeThrustTarget(att.roll_rad, att.pitch_rad, yaw, p, q, r, thrust)
 
-    def _stiffen(self, noisy: bool) -> None:
-        """The x-y position gains for this iteration (LearnerConfig ``velocity_noise_kp_xy_scale``)."""
-        scale = self.config.velocity_noise_kp_xy_scale if noisy else 1.0
-        self._law.set_online_kp(velocity_noise_kp_on(self._kp_on, scale))
-        if scale != 1.0 and self.stiff_note is None and self.noise is not None:
-            self.stiff_note = stiffened_note(max(self.noise.velocity_m_s), scale, self._kp_on[1], self._law.k_next)
-
     def tilt_limit(self, u1_m_s2: float, e_z_m: float = 0.0) -> float:
         """The bound on the normalized horizontal inputs now (tilt_bound.tilt_limit)."""
         return tilt_limit(self.config, self.thrust_capped, u1_m_s2, e_z_m)
+
+    def _lower_qfilter(self, cutoff_hz: float | None) -> None:
+        """The Q-filter at ``cutoff_hz`` from now on, where that is below the one in use (None: unchanged)."""
+        q = self._law.config.qfilter
+        if cutoff_hz is not None and (q is None or cutoff_hz < q.cutoff_hz):
+            self._law.config = replace(self._law.config, qfilter=self._qfilter(cutoff_hz))
 
     def _qfilter(self, cutoff_hz: float) -> QFilter:
         """The Q-filter at cutoff_hz; the thrust table's start mirrored evenly where asked (qfilter.py)."""
@@ -381,9 +382,8 @@ class QuadLearner:
         self._kept = table
         self.memory.u = table.copy()
         self.capped_note = (f"iteration {k} ({error_m:.3g} m) is worse than iteration {k_best} ({e_best:.3g} m)"
-                            + (" twice in a row" if free else " with the thrust at its limit")
-                            + f": flying iteration {k_best}'s table from now on,"
-                            " without learning (the best feasible version found)")
+                            + (" twice in a row" if free else " with the thrust at its limit") + f": flying iteration "
+                            f"{k_best}'s table from now on, without learning (the best feasible version found)")
 
     def abort_iteration(self, reason: str) -> None:
         self._law.abort_iteration()
