@@ -19,11 +19,13 @@ Session 8: the heavier vehicle's xy is flown x2, xy_long x2.25 and the circle x3
 missions/time_scaled.py): the circle's fixture is 7 iterations of 60 s of flight (was 30 s), xy 8 of 10 s (was 5),
 xy_long 5 of 22.5 s (was 15); the heavier-vehicle tests (-k heavier, -n 0): 8 passed in 179 s at load 12-13
 (about 110 s at load 5.6-7.8); the rest of the file after main's 2026-12-23 merges: 17 passed, 2 xfailed in
-6 min 38 s at load 5.4-7.6.
+6 min 38 s at load 5.4-7.6. Session 13: the velocity-noise claim over 50 iterations on all five missions (about 75 s of
+wall time together, quiet; was 12 iterations on four and 20 on xy).
 """
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 from pathlib import Path
 
@@ -83,10 +85,20 @@ def test_noise_other_missions_true_error_below_5_mm_by_iteration_10(tmp_path: Pa
 
 @pytest.fixture(scope="module")
 def velocity_noise_xy(tmp_path_factory: pytest.TempPathFactory) -> list[dict]:
-    """xy with 1 cm/s of velocity noise on top of 5 mm, 0.2 deg: one flight of 20 iterations for both tests
-    (12 iterations once passed by chance: iterations 10-12 at 4.1-4.6 mm, 14 at 8.7 mm)."""
-    its, _ = fly(tmp_path_factory.mktemp("velnoise"), [*EQ52, *NOISE, "--noise-vel-m-s", "0.01"], "xy", 20)
+    """xy with 1 cm/s of velocity noise on top of 5 mm, 0.2 deg: one flight of 50 iterations (issue 10's count;
+    about 8 s of wall time) for both tests (12 iterations once passed by chance: 10-12 at 4.1-4.6 mm, 14 at 8.7)."""
+    its, _ = fly(tmp_path_factory.mktemp("velnoise"), [*EQ52, *NOISE, "--noise-vel-m-s", "0.01"], "xy", 50,
+                 timeout_s=600.0)
     return its
+
+
+def _noise_claim(its: list[dict]) -> None:
+    """Issue 10's noise claim over 50 iterations: no abort, the true error below 5 mm from iteration 10 on, and
+    no creep (the max over 41-50 at most 1.25 x the max over 11-20)."""
+    assert len(its) == 50 and not any(it["aborted"] for it in its)
+    e = true_errors(its)
+    assert max(e[9:]) < 5e-3, e
+    assert max(e[40:50]) <= 1.25 * max(e[10:20]), e
 
 
 def test_velocity_noise_keeps_control_and_the_rotors_free(velocity_noise_xy: list[dict]) -> None:
@@ -96,7 +108,7 @@ def test_velocity_noise_keeps_control_and_the_rotors_free(velocity_noise_xy: lis
     then 3.8-8.7 mm, the rotors never saturated; session 6, with the rate channels' position term: 64, 10.7,
     then 2.4-4.4 mm, never saturated."""
     its = velocity_noise_xy
-    assert len(its) == 20 and not any(it["aborted"] for it in its)
+    assert len(its) == 50 and not any(it["aborted"] for it in its)
     e = true_errors(its)
     assert e[0] < 0.2, e
     assert max(e[2:]) < 0.015, e
@@ -104,17 +116,18 @@ def test_velocity_noise_keeps_control_and_the_rotors_free(velocity_noise_xy: lis
 
 
 def test_noise_with_velocity_noise(velocity_noise_xy: list[dict]) -> None:
-    """Below 5 mm by iteration 10 (issue 10). Session 6: with a position term in the du_x, du_y errors while
-    velocity noise is seen ([learner] velocity_noise_rate_position_gain_1_s = 3): 64, 10.7, 4.4 mm, then
-    2.4-4.1 mm over iterations 10-20 (was 3.8-8.7 mm: the rate channels held the velocity, not the position,
-    and the position walked off over an iteration; frozen tables gave the same, so not the learning). Over 50
-    iterations (scripts/bench_robustness.py's range, not this test's) 3 of 10-50 are above 5 mm, at most 7.15 mm;
+    """Below 5 mm from iteration 10 on, no creep, over 50 iterations (issue 10). Session 6: with a position term
+    in the du_x, du_y errors while velocity noise is seen ([learner] velocity_noise_rate_position_gain_1_s = 3):
+    64, 10.7, 4.4 mm, then 2.4-4.1 mm over iterations 10-20 (was 3.8-8.7 mm: the rate channels held the velocity,
+    not the position, and the position walked off over an iteration; frozen tables gave the same, so not the
+    learning). Over 50 iterations (then bench_robustness.py's range) 3 of 10-50 were above 5 mm, at most 7.15 mm;
     session 8 (model_residual_gain): 3, at most 6.30 mm (iteration 22). Session 13 (from iteration 2 Kp_x, Kp_y 6
-    and the Q-filter at 4 Hz, velocity_noise_*): none of 10-50, at most 4.34 mm; 2.2-4.0 mm over 10-20."""
-    assert max(true_errors(velocity_noise_xy)[9:]) < 5e-3
+    and the Q-filter at 4 Hz, velocity_noise_*): none of 10-50, at most 4.34 mm; 2.2-4.0 mm over 10-20; max of
+    41-50 / max of 11-20 0.92."""
+    _noise_claim(velocity_noise_xy)
 
 
-def test_velocity_noise_take_off_below_5_mm_by_iteration_10(tmp_path: Path) -> None:
+def test_velocity_noise_take_off_50_iterations(tmp_path: Path) -> None:
     """The take-off with 1 cm/s of velocity noise on top of 5 mm, 0.2 deg. Before (session 7): the z feedback
     answered the noise with a spell of iteration 1 at the thrust limit, the capped_* rules for a vehicle short
     of thrust latched, and capped_keep_best took iteration 9 (6.95 mm) as worse than 8 (6.56 mm) and froze the
@@ -127,17 +140,17 @@ def test_velocity_noise_take_off_below_5_mm_by_iteration_10(tmp_path: Path) -> N
     Session 13 (once velocity noise is seen x-y position gains x3 and the Q-filter at 4 Hz, velocity_noise_*): 2.6,
     2.6, 2.5 mm at 10-12; over 50 at most 4.89 mm (iteration 30; iteration 22 4.4 mm, was 6.52: the x-y loop's
     0.2-0.3 Hz answer to the velocity estimate's slow error, Kd / Kp of it, now a third)."""
-    its, out = fly(tmp_path, [*EQ52, *NOISE, "--noise-vel-m-s", "0.01"], "takeoff", 12)
-    assert len(its) == 12 and not any(it["aborted"] for it in its)
-    e = true_errors(its)
-    assert max(e[9:]) < 5e-3, e
-    assert "flying iteration" not in out            # no table kept: the learning goes on
+    its, out = fly(tmp_path, [*EQ52, *NOISE, "--noise-vel-m-s", "0.01"], "takeoff", 50)
+    _noise_claim(its)
+    kept = re.search(r"iteration (\d+) \([^)]*\) is worse than iteration \d+ .*flying iteration", out)
+    assert kept is None or int(kept.group(1)) > 12, out     # the learning goes on past iteration 12 (was: 9)
     assert out.count("x-y position gains x3 from iteration 2") == 1, out
 
 
 @pytest.mark.parametrize("mission", ["landing", "circle", "xy_long"])
-def test_velocity_noise_other_missions_below_5_mm_by_iteration_10(tmp_path: Path, mission: str) -> None:
-    """Issue 10's "by iteration 10" with 1 cm/s of velocity noise, over 12 iterations (50: bench_robustness.py).
+def test_velocity_noise_other_missions_50_iterations(tmp_path: Path, mission: str) -> None:
+    """Issue 10's noise claim with 1 cm/s of velocity noise, over 50 iterations (wall: landing 7 s, xy_long 22 s,
+    the circle 30 s; before session 13 over 12: the 50 were not met).
     The landing, measured (session 8, load 8-13): 52.7, 26.5, 9.4 mm, then 4.0, 2.2, 3.2 mm over iterations 10-12.
     The circle (session 9, capped_noisy_free_learning_gain 0.5; lockstep, so load-free): 1527, 228, 111, 55, 24,
     12.2, 6.8, 4.9, 4.6, then 4.41, 3.99, 4.09 mm over 10-12 (was a strict xfail: 10.6, 9.7, 8.5 mm; its noisy
@@ -149,9 +162,8 @@ def test_velocity_noise_other_missions_below_5_mm_by_iteration_10(tmp_path: Path
     mm, at most 4.47 (iteration 2 88 mm, was 228; with the x3 alone 10 of 10-50 at 5.1-6.6 mm: its table, learned
     at 10 Hz, took in each iteration's noise until worse twice, and was kept with 4.4 mm of z error repeating at
     the thrust peak)."""
-    its, _ = fly(tmp_path, [*EQ52, *NOISE, "--noise-vel-m-s", "0.01"], mission, 12)
-    assert len(its) == 12 and not any(it["aborted"] for it in its)
-    assert max(true_errors(its)[9:]) < 5e-3, true_errors(its)
+    its, _ = fly(tmp_path, [*EQ52, *NOISE, "--noise-vel-m-s", "0.01"], mission, 50, timeout_s=600.0)
+    _noise_claim(its)
 
 
 def _random_claim(its: list[dict]) -> None:

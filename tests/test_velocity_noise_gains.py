@@ -1,6 +1,6 @@
 """The x-y position gains and the Q-filter under velocity noise (LearnerConfig ``velocity_noise_kp_xy_scale``,
-``velocity_noise_qfilter_hz``): the learner's rules and the tuned profiles' exemption, in process. The flights it was measured on are tests/test_robustness.py's
-and scripts/bench_robustness.py's (noise+velocity)."""
+``velocity_noise_qfilter_hz``): the learner's rules and the tuned profiles' exemption, in process. The flights
+they were measured on are tests/test_robustness.py's and scripts/bench_robustness.py's (noise+velocity)."""
 from __future__ import annotations
 
 import numpy as np
