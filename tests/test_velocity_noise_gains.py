@@ -54,7 +54,7 @@ def test_velocity_noise_stiffens_x_y_from_the_next_iteration_and_says_so_once() 
     assert learner.law.gains.kd_on == configured_kd
     assert learner.stiff_note is not None
     assert "x-y position gains x3 from iteration 2" in learner.stiff_note
-    assert "Kp_x, Kp_y 6 1/s^2" in learner.stiff_note
+    assert "Kp_x, Kp_y 6 1/s^2, Q-filter 4 Hz" in learner.stiff_note
 
 
 @pytest.mark.parametrize("pos_noise_m, vel_noise_m_s, scale", [

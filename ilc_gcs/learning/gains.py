@@ -4,6 +4,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from .qfilter import QFilter
+
 
 def _check_xyz(what: str, kp_xyz: tuple[float, ...], kd_xyz: tuple[float, ...]) -> None:
     if len(kp_xyz) != 3 or len(kd_xyz) != 3:
@@ -61,7 +63,9 @@ def velocity_noise_kp_on(kp_on: tuple[float, ...], scale: float) -> tuple[float,
     return (kp_on[0], *(scale * v for v in kp_on[1:5]))
 
 
-def stiffened_note(velocity_noise_m_s: float, scale: float, kp_xy: float, k: int) -> str:
-    """The operator's line when velocity_noise_kp_on first acts (iteration k)."""
+def stiffened_note(velocity_noise_m_s: float, scale: float, kp_xy: float, k: int, qfilter: QFilter | None) -> str:
+    """The operator's line when velocity_noise_kp_on first acts (iteration k), with the Q-filter then in use."""
+    q = "" if qfilter is None else f", Q-filter {qfilter.cutoff_hz:g} Hz"
     return (f"velocity noise seen ({1e3 * velocity_noise_m_s:.1f} mm/s): x-y position gains x{scale:g} from iteration "
-            f"{k} (Kp_x, Kp_y {scale * kp_xy:g} 1/s^2; [learner] velocity_noise_kp_xy_scale)")
+            f"{k} (Kp_x, Kp_y {scale * kp_xy:g} 1/s^2{q}; [learner] velocity_noise_kp_xy_scale, "
+            "velocity_noise_qfilter_hz)")

@@ -128,8 +128,8 @@ class LearnerConfig:
     bandwidth a PD loop's position follows Kd / Kp times the velocity estimate's error, and 1 cm/s of white
     velocity noise leaves the Kalman estimate 1-2 mm/s off over half a second: at Kp = Kd = 2 the x-y error
     wandered 5-6.5 mm at 0.2-0.3 Hz in single iterations, the feedback's answer, not the table's (frozen tables
-    gave the same). 3 (Kp 6) measured over 50 noisy iterations: 4.4-4.5 mm at most over iterations 10-50 on
-    take-off, landing, xy and xy_long (was 6.0-6.5 mm). 1 turns it off; without velocity noise it never acts.
+    gave the same). 3 (Kp 6) with the Q-filter below, over 50 noisy iterations: 4.3-4.9 mm at most over
+    iterations 10-50 on all five missions (was 6.0-6.6 mm). 1 turns it off; without velocity noise it never acts.
     The px4 and ardupilot profiles take 1: their gains are chosen for a phase margin (fly/tuning.py).
     ``velocity_noise_qfilter_hz`` (Hz; 0: off): from the iteration after velocity noise is seen, the Q-filter's
     cutoff is at most this. Each table takes in the feedback's answer to that iteration's noise; at 10 Hz the

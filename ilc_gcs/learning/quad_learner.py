@@ -162,7 +162,8 @@ class QuadLearner:
         scale = self.config.velocity_noise_kp_xy_scale if self._estimator.velocity_noisy else 1.0
         self._law.set_online_kp(velocity_noise_kp_on(self._kp_on, scale))      # LearnerConfig velocity_noise_*
         if scale != 1.0 and self.stiff_note is None and self.noise is not None:     # said once
-            self.stiff_note = stiffened_note(max(self.noise.velocity_m_s), scale, self._kp_on[1], self._law.k_next)
+            self.stiff_note = stiffened_note(max(self.noise.velocity_m_s), scale, self._kp_on[1], self._law.k_next,
+                                             self._law.config.qfilter)
         if not self._repeat.repeating:
             self._law.limit_factor(self.config.repeat.schedule_s_max)
             self._lower_qfilter(self.config.repeat.qfilter_hz)
