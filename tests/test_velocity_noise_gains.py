@@ -83,6 +83,14 @@ def test_velocity_noise_lowers_the_q_filter_from_the_next_iteration(configured_h
     assert q is not None and q.cutoff_hz == expected_hz
 
 
+def test_a_cutoff_at_or_above_nyquist_is_not_applied() -> None:
+    """A 6 Hz learner without a Q-filter: 4 Hz is beyond its 3 Hz Nyquist, so velocity noise leaves it unfiltered
+    instead of failing the run."""
+    learner = QuadLearner(get_mission("takeoff"), LearnerConfig(control_rate_hz=6.0, qfilter_hz=None))
+    _hover_noisy(learner, 0.005, 0.01)
+    assert learner.estimator.velocity_noisy and learner.law.config.qfilter is None
+
+
 def test_tuned_profiles_keep_their_phase_margin_gains_unless_the_config_says() -> None:
     """px4 and ardupilot choose Kp_xy for a phase margin against their attitude delay: x3 would spend it."""
     for name in ("px4", "ardupilot"):
@@ -98,7 +106,7 @@ def test_bad_scale_is_rejected() -> None:
     for bad in (0.0, -1.0, float("nan")):
         with pytest.raises(ValueError, match="velocity_noise_kp_xy_scale"):
             LearnerConfig(velocity_noise_kp_xy_scale=bad)
-    for bad in (-1.0, 50.0, float("inf")):
+    for bad in (-1.0, float("nan"), float("inf")):
         with pytest.raises(ValueError, match="velocity_noise_qfilter_hz"):
             LearnerConfig(velocity_noise_qfilter_hz=bad)
 

@@ -254,9 +254,8 @@ class LearnerConfig:
         if not (math.isfinite(self.velocity_noise_kp_xy_scale) and self.velocity_noise_kp_xy_scale > 0):
             raise ValueError(f"velocity_noise_kp_xy_scale must be finite and > 0, got "
                              f"{self.velocity_noise_kp_xy_scale}")
-        if not (math.isfinite(self.velocity_noise_qfilter_hz) and 0 <= self.velocity_noise_qfilter_hz
-                < 0.5 * self.control_rate_hz):
-            raise ValueError(f"velocity_noise_qfilter_hz must lie in [0, {0.5 * self.control_rate_hz:g}) Hz (0: off), "
+        if not (math.isfinite(self.velocity_noise_qfilter_hz) and self.velocity_noise_qfilter_hz >= 0):
+            raise ValueError(f"velocity_noise_qfilter_hz must be finite and >= 0 Hz (0: off), "
                              f"got {self.velocity_noise_qfilter_hz}")
         if not (0.0 <= self.model_residual_gain <= 1.0):
             raise ValueError(f"model_residual_gain must lie in [0, 1], got {self.model_residual_gain}")

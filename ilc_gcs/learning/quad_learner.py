@@ -275,9 +275,9 @@ class QuadLearner:
         return tilt_limit(self.config, self.thrust_capped, u1_m_s2, e_z_m)
 
     def _lower_qfilter(self, cutoff_hz: float | None) -> None:
-        """The Q-filter at ``cutoff_hz`` from now on, where that is below the one in use (None: unchanged)."""
-        q = self._law.config.qfilter
-        if cutoff_hz is not None and (q is None or cutoff_hz < q.cutoff_hz):
+        """The Q-filter at ``cutoff_hz`` from now on where below the one in use and Nyquist (None: unchanged)."""
+        q, nyquist = self._law.config.qfilter, 0.5 * self.config.control_rate_hz
+        if cutoff_hz is not None and cutoff_hz < (nyquist if q is None else min(q.cutoff_hz, nyquist)):
             self._law.config = replace(self._law.config, qfilter=self._qfilter(cutoff_hz))
 
     def _qfilter(self, cutoff_hz: float) -> QFilter:
