@@ -2,7 +2,9 @@
 
 Prints, in one run, with the machine's load at the start and at the end:
 1. the bare pymavlink ping-pong rate: a SET_ATTITUDE_TARGET out, an ATTITUDE back, between two
-   processes on 127.0.0.1 (exchanges/s): the ceiling for any lockstep loop in Python;
+   processes on 127.0.0.1 (exchanges/s): the ceiling for any lockstep loop in Python; and the same answered
+   with a lockstep step's whole message set, all of it decoded: the ceiling of item 4's ratio with no physics
+   and no learner (the messages alone);
 2. the lockstep control steps/s of a minimal setpoint loop against a real sitl-plant process
    (one SET_ATTITUDE_TARGET, wait for the ATTITUDE of the new step; the client decodes only the
    ATTITUDE, as protocol.mavlink_io's ``accept_only`` reads a datagram), the real-time factor
@@ -154,6 +156,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"start: {load_text()}")
     pp = ping_pong(args.n)
     print(f"bare pymavlink ping-pong on loopback: {pp:8.0f} exchanges/s")
+    step_floor = ping_pong(args.n, step_messages=True)
+    print(f"the same, answered with a lockstep step's four messages, all decoded (no physics, no learner): "
+          f"{step_floor:8.0f} exchanges/s, ratio {step_floor / pp:.2f}: the ceiling of ilc-gcs fly's ratio below")
     base = lockstep(args.n, args.autopilot, extra)
     ls, plant_us = base.steps_per_s, base.plant_cpu_us
     print(f"lockstep plant ({args.autopilot}, {args.rate_hz:g} Hz control, 1 kHz physics): {ls:8.0f} steps/s "
