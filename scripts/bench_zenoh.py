@@ -25,8 +25,10 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Callable, TypeVar
 
 import numpy as np
+import zenoh
 
 from ilc_gcs.memory.client import MemoryClient
 from ilc_gcs.memory.store import MemoryStore
@@ -35,10 +37,18 @@ from protocol.summary import IterationSummary
 from protocol.zenoh_config import ZenohOptions, free_tcp_endpoint, open_session
 from protocol.zenoh_keys import iteration_key
 
-import zenoh
-
 FLEET_KEY = bytes(range(32))            # a benchmark key (--memory-key reads a file)
 
+
+T = TypeVar("T")
+
+
+def timed(into: list[float], fn: Callable[..., T], *args: object) -> T:
+    """fn(*args), its wall time appended to ``into``."""
+    t0 = time.perf_counter()
+    out = fn(*args)
+    into.append(time.perf_counter() - t0)
+    return out
 
 def make_record(k: int) -> IterationRecord:
     rng = np.random.default_rng(k)
@@ -120,8 +130,8 @@ def main() -> int:
     ep = free_tcp_endpoint()
     proc = None
     if not args.embedded:
-        proc = subprocess.Popen([sys.executable, "-m", "ilc_gcs.memory.store.cli", "--root", str(root), "--zenoh-listen", ep],
-                                stdout=subprocess.PIPE, text=True)
+        proc = subprocess.Popen([sys.executable, "-m", "ilc_gcs.memory.store.cli", "--root", str(root),
+                                 "--zenoh-listen", ep], stdout=subprocess.PIPE, text=True)
         assert proc.stdout is not None and "ready" in proc.stdout.readline()
     try:
         opts = ZenohOptions(listen=("none",), connect=(ep,)) if proc else ZenohOptions(listen=(ep,))
@@ -134,11 +144,11 @@ def main() -> int:
             enc, dec, put, stored, query, resume = [], [], [], [], [], []
             enc_signed, verify = [], []
             for rec in recs:
-                t0 = time.perf_counter(); data = encode_record(rec); enc.append(time.perf_counter() - t0)
-                t0 = time.perf_counter(); decode_record(data); dec.append(time.perf_counter() - t0)
-                t0 = time.perf_counter(); data = encode_record(rec, FLEET_KEY); enc_signed.append(time.perf_counter() - t0)
-                t0 = time.perf_counter(); verify_record(data, FLEET_KEY); verify.append(time.perf_counter() - t0)
-                t0 = time.perf_counter(); client.put_record(rec); stored.append(time.perf_counter() - t0)
+                data = timed(enc, encode_record, rec)
+                timed(dec, decode_record, data)
+                data = timed(enc_signed, encode_record, rec, FLEET_KEY)
+                timed(verify, verify_record, data, FLEET_KEY)
+                timed(stored, client.put_record, rec)
             for rec in recs:
                 t0 = time.perf_counter()
                 s.put(iteration_key("bench", "square", rec.k), encode_record(rec), encoding=RECORD_ENCODING,

@@ -117,13 +117,14 @@ class RealSitl:
         flags, script = sitl_shell(self.vehicle, self.bins, self.speedup, self.workdir)
         self.workdir.mkdir(parents=True, exist_ok=True)
         with open(self.log_path, "wb") as log:
-            self.proc = subprocess.Popen(["unshare", *flags, "bash", "-c", script], stdout=log, stderr=subprocess.STDOUT,
-                                         stdin=subprocess.DEVNULL, start_new_session=True)
+            self.proc = subprocess.Popen(["unshare", *flags, "bash", "-c", script], stdout=log,
+                                         stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
         self.started_mono = time.monotonic()
         deadline = time.monotonic() + 10.0          # the namespace exists once lo is up in it
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:
-                raise SitlUnavailable(f"{self.vehicle} SITL exited at start ({self.proc.returncode}): {self.log_tail()}")
+                raise SitlUnavailable(f"{self.vehicle} SITL exited at start ({self.proc.returncode}): "
+                                      f"{self.log_tail()}")
             if self._lo_up():
                 return self
             time.sleep(0.05)

@@ -13,7 +13,6 @@ import sys
 import time
 from pathlib import Path
 
-
 from ilc_gcs.benchmarks.mimo import mimo_report
 from ilc_gcs.learning.schedules import make_schedule
 from ilc_gcs.missions.thesis import MISSION_NAMES, get_mission
@@ -37,14 +36,16 @@ def table_5_1(out: Path, lines: list[str]) -> list[dict]:
         summaries = [it.summary for it in runner.run(max(TABLE_ITERATIONS))]
         ref = [ReferenceRow.from_values(k, TABLE_5_1[gains][k]) for k in TABLE_ITERATIONS]
         name = "[" + " ".join(f"{g:g}" for g in gains) + "]"
-        suspect = " (suspect in the thesis itself, see ERRATA; reported, not tuned to)" if gains == SUSPECT_GAIN_SET else ""
+        suspect = (" (suspect in the thesis itself, see ERRATA; reported, not tuned to)"
+                   if gains == SUSPECT_GAIN_SET else "")
         print(format_comparison(summaries, ref, title=f"gains {name}{suspect}"))
         lines.append(format_comparison(summaries, ref, title=f"gains {name}{suspect}", markdown=True) + "\n")
         rat = ratios(summaries, ref)
         for k in TABLE_ITERATIONS:
             s = summaries[k - 1]
             rows.append({"gains": list(gains), "k": k, **{c: getattr(s, c) for c in COLUMNS},
-                         "thesis": dict(zip(COLUMNS, TABLE_5_1[gains][k])), "ratio": rat[k], "suspect": bool(suspect)})
+                         "thesis": dict(zip(COLUMNS, TABLE_5_1[gains][k], strict=True)), "ratio": rat[k],
+                         "suspect": bool(suspect)})
     return rows
 
 
