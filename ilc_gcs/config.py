@@ -135,7 +135,8 @@ keys, wrong types and bad values are errors that name the file, section and key:
     max_start_offset_share = 0.25   # no position tolerance above this share of the position-error bound at the
                               # initial state (at most the height above ground): a start that far off aborts
     relax_after_share = 0.5   # a settle not passed after this share of timeout_s passes from then on within
-    relax_factor = 2.0        # ... this many times the criterion (the position at most the cap above; 1: never)
+    relax_factor = 2.0        # ... this many times the criterion, after half the time left within its square
+                              # (the position at most the cap above; 1: never)
     fly_back = "cascade"      # how PX4 flies back and settles: "cascade" (ours, attitude + thrust setpoints) or
                               # "position_targets" (its own position controller); ArduCopter: "cascade" only
     tilt_deg = 2.0

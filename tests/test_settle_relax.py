@@ -3,7 +3,8 @@
 Real processes in real time: sitl-plant with the px4 (or ardupilot) personality, whose reported position
 wanders in the air (``--position-wander-m``, sitl_plant/wander.py), and ilc-gcs flying a 2 s hop. PX4 SIH's
 hover held a 4.77 cm/s window against a 4.71 cm/s criterion for 60 s and ended the run (session 12): after
-relax_after_share of the timeout the settle passes within relax_factor x the criterion, and says so.
+relax_after_share of the timeout the settle passes within relax_factor x the criterion, once half the time left
+has gone too within its square (two CPU hogs held one just beyond 2 x, session 14), and says so.
 """
 from __future__ import annotations
 
@@ -36,6 +37,17 @@ def test_a_settle_the_wander_keeps_from_passing_passes_relaxed_and_says_so(tmp_p
     assert "settled within 100 x the criterion (not met in its first 3 s" in out
     its = read_report(report)["iterations"]
     assert len(its) == 2 and not any(it["aborted"] for it in its)
+
+
+def test_a_settle_still_not_passed_relaxes_once_more_and_says_how_far(tmp_path: Path) -> None:
+    """10 x (2 mm, 5 mm/s) after 6 s does not hold a 1 cm wander; 100 x after 9 s (half the time left) does."""
+    settle = TIGHT.replace("timeout_s = 6", "timeout_s = 12") + "relax_after_share = 0.5\nrelax_factor = 10\n"
+    rc, out, err, report = _hop(tmp_path, "px4", settle, 1)
+    assert rc == 0, f"{out}\n{err}"
+    assert "settled within 100 x the criterion (not met in its first 9 s" in out
+    assert "settled within 10 x" not in out
+    its = read_report(report)["iterations"]
+    assert len(its) == 1 and not its[0]["aborted"]
 
 
 def test_without_relaxing_the_same_settle_ends_the_run_naming_the_failing_test(tmp_path: Path) -> None:

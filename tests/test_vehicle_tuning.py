@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -105,11 +106,24 @@ def test_a_relaxed_settle_widens_every_tolerance_but_keeps_the_start_offset_cap(
     assert not any(judge.feed(s, target) for s in drifting)
     assert "speed (from position) 7.00 cm/s > 5.00 cm/s" in judge.failure()
     judge.relax(loose.position_tols_m(), loose.speed_tol_m_s, loose.tilt_tol_rad)
-    assert judge.relaxed and judge.feed(drifting[-1], target)
+    assert judge.relaxed and judge.relax_level == 1 and judge.feed(drifting[-1], target)
     with pytest.raises(ValueError, match="relax_factor must be finite and >= 1"):
         SettleCriterion(relax_factor=0.5)
     with pytest.raises(ValueError, match="relax_after_share must lie in"):
         SettleCriterion(relax_after_share=0.0)
+
+
+def test_a_settle_relaxes_twice_within_its_timeout_and_never_beyond_the_cap() -> None:
+    """relax_factor x the criterion after relax_after_share of the timeout, its square once half the time left
+    has gone too (two CPU hogs held a PX4 settle's best 2 x window at 188 mm against 173 mm, session 14)."""
+    c = SettleCriterion(position_tol_m=0.05, speed_tol_m_s=0.05, timeout_s=60.0).limited_by(0.6)
+    assert c.relax_starts() == (0.5, 0.75)
+    assert c.relaxed(2).speed_tol_m_s == pytest.approx(0.2)
+    assert c.relaxed(2).position_tols_m() == pytest.approx((0.15,) * 3)       # 4 x 0.05, capped at 0.25 x 0.6
+    assert c.describe_relaxed(2) == ("4 x the criterion (not met in its first 45 s: [settle] relax_after_share, "
+                                     "relax_factor)")
+    assert replace(c, relax_after_share=0.2, relax_factor=3.0).relax_starts() == (0.2, 0.6)
+    assert replace(c, relax_factor=1.0).relax_starts() == () and replace(c, relax_after_share=1.0).relax_starts() == ()
 
 
 def test_identification_recovers_delay_and_bandwidth() -> None:

@@ -72,9 +72,11 @@ class SettleCriterion:
     # hover wander) against a 1.6 m bound aborts in its first seconds (session 11)
     max_start_offset_share: float = 0.25
     start_bound_m: float = math.inf     # that bound, set by limited_by() once the ground is known
-    # a settle not passed after this share of timeout_s passes from then on within relax_factor x the criterion
-    # (the position at most the start-offset cap): PX4 SIH's hover wander held a 4.77 cm/s window against
-    # 4.71 cm/s for 60 s and ended the run (session 12); a start a little further off beats no run
+    # a settle not passed after this share of timeout_s passes from then on within relax_factor x the criterion,
+    # and once half the time left has gone too, within relax_factor^2 x (the position always at most the start-
+    # offset cap): PX4 SIH's hover wander held a 4.77 cm/s window against 4.71 cm/s for 60 s and ended the run
+    # (session 12); with two CPU hogs beside it a settle's best 2 x window was 188 mm against 173 mm and 7.27
+    # against 7.19 cm/s (session 14); a start a little further off beats no run
     relax_after_share: float = 0.5
     relax_factor: float = 2.0
 
@@ -86,11 +88,23 @@ class SettleCriterion:
         if not (math.isfinite(self.relax_factor) and self.relax_factor >= 1.0):
             raise ValueError(f"relax_factor must be finite and >= 1 (1: never relax), got {self.relax_factor!r}")
 
-    def relaxed(self) -> "SettleCriterion":
-        """Every tolerance times relax_factor (the position still at most the start-offset cap)."""
-        f = self.relax_factor
+    def relaxed(self, level: int = 1) -> "SettleCriterion":
+        """Every tolerance times relax_factor^level (the position still at most the start-offset cap)."""
+        f = self.relax_factor ** level
         return replace(self, axis_tol_m=vec3(f * t for t in self.position_tols_m()),
                        speed_tol_m_s=f * self.speed_tol_m_s, tilt_tol_rad=f * self.tilt_tol_rad)
+
+    def relax_starts(self) -> tuple[float, ...]:
+        """The shares of timeout_s at which relaxed(1) and relaxed(2) take over: relax_after_share, then half
+        of the time left; none when relax_factor is 1 (never relax) or relax_after_share is 1."""
+        if self.relax_factor <= 1.0 or self.relax_after_share >= 1.0:
+            return ()
+        return self.relax_after_share, (1.0 + self.relax_after_share) / 2.0
+
+    def describe_relaxed(self, level: int) -> str:
+        """What relaxed(level) is and since when, for the lines that say a settle passed (or failed) relaxed."""
+        return (f"{self.relax_factor ** level:g} x the criterion (not met in its first "
+                f"{self.relax_starts()[level - 1] * self.timeout_s:g} s: [settle] relax_after_share, relax_factor)")
 
     def position_tols_m(self) -> tuple[float, float, float]:
         """The position tolerance per axis (N, E, D), at most max_start_offset_share x start_bound_m."""

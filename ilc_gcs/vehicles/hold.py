@@ -179,11 +179,12 @@ def settle_by(stepper: Stepper, target_ned_m: NDArray[np.float64], criterion: Se
     deadline = time.monotonic() + criterion.timeout_s
     skips0 = stepper.skips if isinstance(stepper, VehicleClockStepper) else 0
     n_steps = int(math.ceil(criterion.timeout_s / stepper.dt_s))
-    relax_at = int(math.ceil(criterion.relax_after_share * n_steps)) if criterion.relax_factor > 1.0 else n_steps
+    # SettleCriterion.relax_starts: from each of these steps on, within relax_factor^level x the criterion
+    relax_at = {int(math.ceil(share * n_steps)): level for level, share in enumerate(criterion.relax_starts(), 1)}
     for i in range(n_steps):
-        if i == relax_at:           # SettleCriterion.relax_after_share: from here within relax_factor x it
-            loose = criterion.relaxed()
-            judge.relax(loose.position_tols_m(), loose.speed_tol_m_s, loose.tilt_tol_rad)
+        if i in relax_at:
+            loose = criterion.relaxed(relax_at[i])
+            judge.relax(loose.position_tols_m(), loose.speed_tol_m_s, loose.tilt_tol_rad, relax_at[i])
         if judge.feed(state, target):
             return state, judge
         if time.monotonic() > deadline:
@@ -199,8 +200,8 @@ def settle_by(stepper: Stepper, target_ned_m: NDArray[np.float64], criterion: Se
     if skipped:         # each skip starts the window again: a ground station always behind never judges one
         behind = (f"; {'the ground station could not keep up: ' if judge.best is None else ''}it fell more than "
                   f"{FLYBACK_MAX_LAG_S:g} s behind the vehicle's clock {skipped} times (skipped to its newest state)")
-    relaxed = f", {criterion.relax_factor:g} x it after {criterion.relax_after_share * criterion.timeout_s:g} s" \
-        if judge.relaxed else ""
+    relaxed = "".join(f", {criterion.relax_factor ** level:g} x it after {share * criterion.timeout_s:g} s"
+                      for level, share in enumerate(criterion.relax_starts()[:judge.relax_level], 1))
     raise LinkError(f"did not settle at the initial state {np.round(target, 3).tolist()} (NED) within "
                     f"{criterion.timeout_s:g} s: {judge.failure()} "
                     f"(criterion: {criterion.describe()}{relaxed}){behind}")

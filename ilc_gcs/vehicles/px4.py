@@ -264,9 +264,7 @@ class Px4Profile:
                          yaw_rad: float) -> VehicleState:
         state, judge = self._fly_back(stepper, initial_ned_m, yaw_rad)
         if judge.relaxed:
-            c = self.settle
-            self.print(f"settled within {c.relax_factor:g} x the criterion (not met in its first "
-                       f"{c.relax_after_share * c.timeout_s:g} s: [settle] relax_after_share, relax_factor)")
+            self.print(f"settled within {self.settle.describe_relaxed(judge.relax_level)}")
         self._correct_bias(stepper, judge, say=True)
         if isinstance(stepper, VehicleClockStepper):        # mission time 0 = the stamp of this state
             if self.position_targets:

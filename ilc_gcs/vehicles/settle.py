@@ -123,13 +123,19 @@ class SettleJudge:
         self.window: deque[VehicleState] = deque(maxlen=self.n)
         self.best: WindowStats | None = None
         self.last: WindowStats | None = None
-        self.relaxed = False
+        self.relax_level = 0
 
-    def relax(self, position_tols_m: tuple[float, float, float], speed_tol_m_s: float, tilt_tol_rad: float) -> None:
-        """Judge from now on against these (wider) tolerances (SettleCriterion.relaxed); ``relaxed`` says so."""
+    @property
+    def relaxed(self) -> bool:
+        """Judged against relaxed tolerances now (``relax_level`` says which)."""
+        return self.relax_level > 0
+
+    def relax(self, position_tols_m: tuple[float, float, float], speed_tol_m_s: float, tilt_tol_rad: float,
+              level: int = 1) -> None:
+        """Judge from now on against these (wider) tolerances (SettleCriterion.relaxed(level))."""
         self.axis_tols = np.asarray(position_tols_m, dtype=float)
         self.tols = (1.0, speed_tol_m_s, tilt_tol_rad)
-        self.best, self.relaxed = None, True
+        self.best, self.relax_level = None, level
 
     def stats(self, target_ned_m: NDArray[np.float64]) -> WindowStats:
         w = list(self.window)
