@@ -2,9 +2,11 @@
 
 - :func:`ping_pong`: the bare pymavlink ping-pong rate, a SET_ATTITUDE_TARGET out and an ATTITUDE back
   between two processes on 127.0.0.1 (exchanges/s): the ceiling for any lockstep loop in Python; with
-  ``step_messages``, the answer is a lockstep step's whole message set (ATTITUDE, LOCAL_POSITION_NED,
+  ``answer="step"``, the answer is a lockstep step's whole message set (ATTITUDE, LOCAL_POSITION_NED,
   ACTUATOR_OUTPUT_STATUS, the DEBUG_VECT ground truth: what sitl-plant sends ``ilc-gcs fly`` per step, in one
   datagram) and the client decodes all four: the ceiling of ``ilc-gcs fly`` with no physics and no learner;
+  with ``answer="state"``, only the two of them the ground station must have to close its loop each step
+  (ATTITUDE, LOCAL_POSITION_NED): the ceiling were the rotor outputs and the ground truth cut from the step;
 - :func:`lockstep`: the control steps/s of a minimal setpoint loop against a real sitl-plant process
   (one SET_ATTITUDE_TARGET, wait for the ATTITUDE of the new step; the client decodes only the
   ATTITUDE, as protocol.mavlink_io's ``accept_only`` reads a datagram), optionally signed, with each
@@ -54,7 +56,7 @@ mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
 s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
 s.bind(("127.0.0.1", int(sys.argv[1])))
 s.settimeout(10)
-step = len(sys.argv) > 2 and sys.argv[2] == "step"
+answer = sys.argv[2]
 print("ready", flush=True)
 t = 0
 while True:
@@ -66,13 +68,15 @@ while True:
         if m.get_type() == "SET_ATTITUDE_TARGET":
             t += 10
             out = mavlink.MAVLink_attitude_message(t, 0, 0, 0, 0, 0, 0).pack(mav)
-            if step:    # as sitl_plant.telemetry packs them (the unused actuator channels as -0.0)
-                out += (mavlink.MAVLink_local_position_ned_message(t, 1.0, 2.0, -3.0, 0.1, 0.2, 0.3).pack(mav)
-                        + mavlink.MAVLink_actuator_output_status_message(t * 1000, 4, [0.5] * 4 + [-0.0] * 28).pack(mav)
+            if answer != "attitude":
+                out += mavlink.MAVLink_local_position_ned_message(t, 1.0, 2.0, -3.0, 0.1, 0.2, 0.3).pack(mav)
+            if answer == "step":    # as sitl_plant.telemetry packs them (the unused actuator channels as -0.0)
+                out += (mavlink.MAVLink_actuator_output_status_message(t * 1000, 4, [0.5] * 4 + [-0.0] * 28).pack(mav)
                         + mavlink.MAVLink_debug_vect_message(b"TRUTH_NED", t * 1000, 1.0, 2.0, -3.0).pack(mav))
             s.sendto(out, addr)
 """
 STEP_MESSAGE_IDS = frozenset({30, 32, 375, 250})     # ATTITUDE, LOCAL_POSITION_NED, ACTUATOR_OUTPUT_STATUS, DEBUG_VECT
+ANSWERS = ("attitude", "state", "step")             # ping_pong's answers: 1, 2 or 4 messages
 
 
 class RawClient:
@@ -118,17 +122,18 @@ class RawClient:
         raise TimeoutError("no ATTITUDE")
 
 
-def ping_pong(n: int, step_messages: bool = False) -> float:
-    """Exchanges per second between two pymavlink processes; with ``step_messages``, each answer is a
-    lockstep step's message set, all four decoded (module docstring)."""
+def ping_pong(n: int, answer: str = "attitude") -> float:
+    """Exchanges per second between two pymavlink processes, each answered with ``answer``'s messages
+    (one of ANSWERS), all of them decoded (module docstring)."""
+    if answer not in ANSWERS:
+        raise ValueError(f"answer {answer!r}: one of {', '.join(ANSWERS)}")
     port = free_udp_port()
-    mode = ["step"] if step_messages else []
-    proc = subprocess.Popen([sys.executable, "-c", ECHO_SERVER, str(port), *mode], stdout=subprocess.PIPE, text=True)
+    proc = subprocess.Popen([sys.executable, "-c", ECHO_SERVER, str(port), answer], stdout=subprocess.PIPE, text=True)
     try:
         assert proc.stdout is not None
         if proc.stdout.readline().strip() != "ready":     # bound: on a busy machine a fixed sleep was too short
             raise RuntimeError("the ping-pong echo server did not start")
-        return _exchanges_per_s(RawClient(port, used=STEP_MESSAGE_IDS if step_messages else None), n, 0.5)
+        return _exchanges_per_s(RawClient(port, used=None if answer == "attitude" else STEP_MESSAGE_IDS), n, 0.5)
     finally:
         proc.terminate()
         proc.wait(timeout=5)

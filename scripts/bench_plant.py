@@ -4,7 +4,8 @@ Prints, in one run, with the machine's load at the start and at the end:
 1. the bare pymavlink ping-pong rate: a SET_ATTITUDE_TARGET out, an ATTITUDE back, between two
    processes on 127.0.0.1 (exchanges/s): the ceiling for any lockstep loop in Python; and the same answered
    with a lockstep step's whole message set, all of it decoded: the ceiling of item 4's ratio with no physics
-   and no learner (the messages alone);
+   and no learner (the messages alone); and with only the two messages the ground station must have each step
+   (ATTITUDE, LOCAL_POSITION_NED): the ceiling were the rotor outputs and the ground truth cut from the step;
 2. the lockstep control steps/s of a minimal setpoint loop against a real sitl-plant process
    (one SET_ATTITUDE_TARGET, wait for the ATTITUDE of the new step; the client decodes only the
    ATTITUDE, as protocol.mavlink_io's ``accept_only`` reads a datagram), the real-time factor
@@ -15,7 +16,8 @@ Prints, in one run, with the machine's load at the start and at the end:
    the CPU (process time, user + system) per control step: the ground station's in its flight loop
    and the plant's over the same spans (``FlyRunner._fly_iteration`` timed inside the ``ilc-gcs fly``
    process: its own ``time.process_time``, the plant's ``/proc/PID/stat``, 10 ms ticks).
-   Load on the machine affects CPU per step less than wall speed;
+   Load on the machine affects CPU per step less than wall speed; and what a step may take at the 0.60
+   target against what its messages alone take (item 1): the time left for both sides' work beside it;
 5. items 1 and 4 again with one CPU hog (``python -c 'while 1: pass'``) running, as on a busy machine;
 6. the lockstep steps/s again with MAVLink 2 signing on both sides beside off, and what signing costs
    in speed and in CPU per step, in rounds alternating signed and unsigned, medians
@@ -116,6 +118,17 @@ def compare_signed_fly(iterations: int, rounds: int) -> None:
           f"({100 * (g1 / g0 - 1):+.1f} %), plant {p1:.0f} against {p0:.0f} us ({100 * (p1 / p0 - 1):+.1f} %)")
 
 
+def budget_text(floor: float, step_floor: float, state_floor: float, steps_per_s: float) -> str:
+    """What a step may take at 0.60 of the floor, what its messages alone take (4, or the 2 the ground
+    station needs), and what is left beside them for both sides' work, against what that work takes now."""
+    allowed_us, step_us = 1e6 / (0.60 * floor), 1e6 / steps_per_s
+    four_us, two_us = 1e6 / step_floor, 1e6 / state_floor
+    return (f"at 0.60 of the floor a step may take {allowed_us:.0f} us; its messages alone take {four_us:.0f} us "
+            f"(four) or {two_us:.0f} us (two), leaving {allowed_us - four_us:.0f} or {allowed_us - two_us:.0f} us "
+            f"for both sides' physics, attitude loop, estimator, safety and learner, which take "
+            f"{step_us - four_us:.0f} us a step now ({step_us:.0f} us in all)")
+
+
 @contextlib.contextmanager
 def cpu_hog(on: bool) -> Iterator[None]:
     """One CPU-bound process for the duration (a build, a second test run: a busy machine)."""
@@ -156,9 +169,12 @@ def main(argv: list[str] | None = None) -> int:
     print(f"start: {load_text()}")
     pp = ping_pong(args.n)
     print(f"bare pymavlink ping-pong on loopback: {pp:8.0f} exchanges/s")
-    step_floor = ping_pong(args.n, step_messages=True)
+    step_floor = ping_pong(args.n, answer="step")
     print(f"the same, answered with a lockstep step's four messages, all decoded (no physics, no learner): "
           f"{step_floor:8.0f} exchanges/s, ratio {step_floor / pp:.2f}: the ceiling of ilc-gcs fly's ratio below")
+    state_floor = ping_pong(args.n, answer="state")
+    print(f"the same, answered with only ATTITUDE and LOCAL_POSITION_NED (the rotor outputs and ground truth cut): "
+          f"{state_floor:8.0f} exchanges/s, ratio {state_floor / pp:.2f}")
     base = lockstep(args.n, args.autopilot, extra)
     ls, plant_us = base.steps_per_s, base.plant_cpu_us
     print(f"lockstep plant ({args.autopilot}, {args.rate_hz:g} Hz control, 1 kHz physics): {ls:8.0f} steps/s "
@@ -174,6 +190,8 @@ def main(argv: list[str] | None = None) -> int:
               f"ping-pong floor {floor:6.0f}/s; ratio {x * args.rate_hz / floor:.2f} "
               f"(targets: >= 0.60 quiet, >= x20 with the hog); CPU per step: ground station {run.gcs_cpu_us:.0f} us "
               f"and plant {run.plant_cpu_us:.0f} us (in its flight loop)")
+        if not hog:
+            print(budget_text(pp, step_floor, state_floor, x * args.rate_hz))
     bench_signing.compare(args.signing_n, args.autopilot, extra, args.signing_rounds, args.rate_hz,
                           base.messages_per_step)
     compare_signed_fly(args.fly_iterations, args.signing_rounds)
