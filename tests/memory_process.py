@@ -10,6 +10,7 @@ import subprocess
 from pathlib import Path
 
 from gcs_process import gcs_command
+
 from protocol.records import IterationRecord, decode_record
 from protocol.zenoh_keys import ROOT, parse_memory_key
 

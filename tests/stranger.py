@@ -16,6 +16,7 @@ import threading
 from typing import Any
 
 from plant_process import mavlink
+
 from protocol import mavlink_profile as prof
 
 

@@ -6,8 +6,14 @@ import math
 import numpy as np
 import pytest
 
-from sitl_plant.disturbances import (Disturbance, MeasurementNoise, NoDisturbance, RandomBoundedDisturbance,
-                                     RepetitiveDisturbance, make_disturbance)
+from sitl_plant.disturbances import (
+    Disturbance,
+    MeasurementNoise,
+    NoDisturbance,
+    RandomBoundedDisturbance,
+    RepetitiveDisturbance,
+    make_disturbance,
+)
 from sitl_plant.inner_loop import AttitudeControlledPlant, AttitudeSetpoint
 from sitl_plant.params import OS4
 from sitl_plant.physics import make_state, simulate_rotor_commands, state_derivative

@@ -16,7 +16,6 @@ import time
 from pathlib import Path
 
 import pytest
-
 from gcs_process import gcs_command, start_plant, stop
 from plant_process import free_udp_port, mavlink
 

@@ -11,7 +11,6 @@ from typing import Any
 
 import numpy as np
 import pytest
-
 from gcs_process import GcsRun, gcs_command, read_report, start_plant, stop
 from plant_process import free_udp_port
 from udp_relay import TO_GCS, UdpRelay

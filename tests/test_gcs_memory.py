@@ -15,19 +15,19 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from gcs_process import gcs_command, max_errors, read_report, start_plant, stop
-from ilc_gcs.memory.sync import RecordContext
+from memory_process import PLANT, fly, received_by_plant, stored_files, stored_records
+from plant_process import free_udp_port
+from test_zenoh_session import Proc, start_router, start_store
+
 from ilc_gcs.learning.memory import IterationMemory
 from ilc_gcs.learning.quad_learner import CHANNELS
 from ilc_gcs.memory.store import DiskStore
-from protocol.zenoh_config import ZenohOptions, free_tcp_endpoint, open_session
-from memory_process import PLANT, fly, received_by_plant, stored_files, stored_records
-from plant_process import free_udp_port
+from ilc_gcs.memory.sync import RecordContext
 from protocol.records import _frame, _header, encode_record
 from protocol.summary import IterationSummary
+from protocol.zenoh_config import ZenohOptions, free_tcp_endpoint, open_session
 from protocol.zenoh_keys import iteration_key, latest_key, summary_key
-from test_zenoh_session import Proc, start_router, start_store
 
 pytestmark = pytest.mark.timeout(240)
 ARM = "COMMAND_LONG:400"          # MAV_CMD_COMPONENT_ARM_DISARM
@@ -81,7 +81,7 @@ def test_killed_mid_iteration_resumes_at_the_next_iteration(tmp_path: Path) -> N
     assert ref.returncode == 0, ref.stdout + ref.stderr
     e_ref = max_errors(read_report(tmp_path / "ref.json"))
     e_res = max_errors(report)
-    rel = [abs(a - b) / b for a, b in zip(e_res, e_ref[2:])]
+    rel = [abs(a - b) / b for a, b in zip(e_res, e_ref[2:], strict=True)]
     ref_recs = stored_records(root, "ref", "circle")
     table_rel = [float(np.max(np.abs(recs[f"iter/{k}"].inputs[ch] - ref_recs[f"iter/{k}"].inputs[ch]))
                        / (np.max(np.abs(ref_recs[f"iter/{k}"].inputs[ch])) + 1e-12)) for k in (3, 4) for ch in CHANNELS]

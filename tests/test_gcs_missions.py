@@ -10,7 +10,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-
 from gcs_process import GcsRun, max_errors, read_report
 
 pytestmark = pytest.mark.timeout(240)
@@ -52,9 +51,10 @@ def test_error_does_not_grow_over_30_iterations(tmp_path: Path) -> None:
 def test_a_second_run_on_the_same_plant_arms_after_the_first_landed(tmp_path: Path) -> None:
     """The first run ends in LAND (disarmed on the ground); LAND refuses arming, so the ground
     station must leave it before arming again."""
+    import subprocess
+
     from gcs_process import gcs_command, start_plant, stop
     from plant_process import free_udp_port
-    import subprocess
 
     port = free_udp_port()
     plant = start_plant(port, ["--autopilot", "px4", "--clock", "lockstep"])

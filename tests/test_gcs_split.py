@@ -11,8 +11,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from gcs_process import GcsRun, read_report
+
 from ilc_gcs.fly.mission import place_mission
 from ilc_gcs.learning.quad_learner import LearnerConfig, QuadLearner
 from ilc_gcs.missions import get_mission

@@ -5,12 +5,13 @@ went over the wire. A 2 s hop (1 m up) keeps the file short. Disturbance off.
 """
 from __future__ import annotations
 
+from itertools import pairwise
 from pathlib import Path
 from typing import Any
 
 import pytest
-
 from gcs_process import GcsRun, max_errors, read_report
+
 from protocol import mavlink_profile as prof
 
 pytestmark = pytest.mark.timeout(150)
@@ -129,7 +130,7 @@ def test_iteration_end_repeats_the_last_target_without_body_rates(tmp_path: Path
     _, _, _, msgs = _fly(tmp_path, "ardupilot", 2, diagonal)
     # a target with body rates, then the same attitude and thrust with zero rates (a hold's own commands change)
     sent = [m for m in msgs if m.get_type() == "SET_ATTITUDE_TARGET"]
-    held = [b for a, b in zip(sent, sent[1:]) if list(a.q) == list(b.q) and a.thrust == b.thrust and b.type_mask == 0
+    held = [b for a, b in pairwise(sent) if list(a.q) == list(b.q) and a.thrust == b.thrust and b.type_mask == 0
             and (a.body_roll_rate, a.body_pitch_rate) != (0.0, 0.0)
             and (b.body_roll_rate, b.body_pitch_rate, b.body_yaw_rate) == (0.0, 0.0, 0.0)]
     assert len(held) == 2, f"{len(held)} rate-free repeats of an iteration's last target (2 iterations)"

@@ -66,9 +66,11 @@ def test_unknown_heavier_vehicle_still_converges(mission: str) -> None:
 
 
 def test_random_disturbance_differs_between_iterations_and_repeats_between_runs():
-    from ilc_gcs.learning.quad_learner import LearnerConfig as _LC, QuadLearner as _QL
+    from ilc_gcs.learning.quad_learner import LearnerConfig as _LC
+    from ilc_gcs.learning.quad_learner import QuadLearner as _QL
     from ilc_gcs.missions.thesis import get_mission as _gm
-    from ilc_gcs.runner.inprocess import InProcessRunner as _IR, PlantSetup as _PS
+    from ilc_gcs.runner.inprocess import InProcessRunner as _IR
+    from ilc_gcs.runner.inprocess import PlantSetup as _PS
 
     def errors(seed):
         traj = _gm("takeoff")

@@ -1,10 +1,12 @@
 """The generic ILC engine (eq. 4.10 with some gains zero, SPD eq. 4.84) on simple scalar plants."""
 from __future__ import annotations
 
+from itertools import pairwise
+
 import numpy as np
 import pytest
 
-from ilc_gcs.learning.laws import LAW_NAMES, LawConfig, PDGains, PDILC, gains_for_law, make_law
+from ilc_gcs.learning.laws import LAW_NAMES, PDILC, LawConfig, PDGains, gains_for_law, make_law
 from ilc_gcs.learning.memory import IterationMemory
 from ilc_gcs.learning.qfilter import QFilter
 from ilc_gcs.learning.schedules import BoundedSchedule, LinearSchedule
@@ -35,7 +37,7 @@ def test_every_law_name_has_an_expected_pattern() -> None:
 def test_gains_for_law_zeroes_unused_terms(law: str) -> None:
     g = gains_for_law(law, KP, KD, KP_OFF, KD_OFF)
     given = (KP, KD, KP_OFF, KD_OFF)
-    for keep, name, value in zip(EXPECTED_TERMS[law], ("kp_on", "kd_on", "kp_off", "kd_off"), given):
+    for keep, name, value in zip(EXPECTED_TERMS[law], ("kp_on", "kd_on", "kp_off", "kd_off"), given, strict=True):
         assert getattr(g, name) == (tuple(value) if keep else (0.0, 0.0)), (law, name)
 
 
@@ -221,7 +223,7 @@ def _iterations_to(errors: list[float], level: float) -> int:
 
 def test_online_pd_converges_monotonically() -> None:
     err = _online("pd_on", None, 12)
-    assert all(e1 < e0 for e0, e1 in zip(err, err[1:])), err
+    assert all(e1 < e0 for e0, e1 in pairwise(err)), err
     assert err[0] > 0.5  # iteration 1 is feedback only: a large error
     assert err[-1] < 0.01 and err[-1] < err[0] / 50
 
@@ -229,7 +231,7 @@ def test_online_pd_converges_monotonically() -> None:
 def test_spd_converges_in_fewer_iterations_than_pd() -> None:
     pd = _online("pd_on", None, 12)
     spd = _online("spd", "k", 7)  # s(k) = k; the sampled D loop has its limit near s = 10
-    assert all(e1 < e0 for e0, e1 in zip(spd, spd[1:])), spd
+    assert all(e1 < e0 for e0, e1 in pairwise(spd)), spd
     assert spd[0] == pytest.approx(pd[0], rel=1e-12)  # s(1) = 1: identical first run
     assert _iterations_to(spd, 0.02) + 2 <= _iterations_to(pd, 0.02) <= 12
     assert spd[-1] < 2e-3
@@ -237,7 +239,7 @@ def test_spd_converges_in_fewer_iterations_than_pd() -> None:
 
 def test_bounded_spd_keeps_converging() -> None:
     spd = _online("spd", "bounded", 12)  # s(k) = min(k, 3), frozen once the error < 1 cm
-    assert all(e1 < e0 for e0, e1 in zip(spd, spd[1:])), spd
+    assert all(e1 < e0 for e0, e1 in pairwise(spd)), spd
     assert spd[-1] < 1e-3
 
 
@@ -251,13 +253,13 @@ def _offline_p(kp: float, lead: int, iterations: int) -> list[float]:
 
 def test_offline_p_with_lead_converges_when_eq_4_4_holds() -> None:
     err = _offline_p(0.8, lead=1, iterations=10)  # |1 - Kp b| = 0.2
-    assert all(e1 < e0 for e0, e1 in zip(err, err[1:])), err
+    assert all(e1 < e0 for e0, e1 in pairwise(err)), err
     assert err[-1] < 1e-6 * err[0]
 
 
 def test_offline_p_with_lead_diverges_when_eq_4_4_fails() -> None:
     err = _offline_p(2.5, lead=1, iterations=10)  # |1 - Kp b| = 1.5
-    assert all(e1 > e0 for e0, e1 in zip(err, err[1:])), err
+    assert all(e1 > e0 for e0, e1 in pairwise(err)), err
     assert err[-1] > 100 * err[0]
 
 

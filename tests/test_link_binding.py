@@ -19,12 +19,12 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-
 from gcs_process import gcs_command, start_plant, stop, wait_for_line
 from plant_process import free_udp_port, mavlink, mavutil
+from stranger import Stranger, datagrams
+
 from protocol import mavlink_profile as prof
 from protocol.peer_binding import PeerBinding
-from stranger import Stranger, datagrams
 
 pytestmark = pytest.mark.timeout(300)
 PLANT = ["--autopilot", "px4", "--clock", "lockstep", "--disturbance", "repetitive"]

@@ -14,12 +14,11 @@ import time
 from typing import Any
 
 import pytest
-
 from gcs_process import start_plant, stop
 from plant_process import free_udp_port, mavlink, mavutil
-from protocol import mavlink_profile as prof
 
 from ilc_gcs.link import LinkOptions, VehicleLink
+from protocol import mavlink_profile as prof
 
 pytestmark = pytest.mark.timeout(120)
 

@@ -17,8 +17,8 @@ import time
 from typing import Any, Callable, Iterator
 
 import pytest
-
 from plant_process import PlantProcess, free_udp_port, mavlink
+
 from protocol import mavlink_profile as prof
 
 mavsdk = pytest.importorskip("mavsdk", reason="the native mavsdk package is a test dependency: pip install -e '.[test]'")

@@ -8,11 +8,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ilc_gcs.memory.sync import (
-    CHANNEL_UNITS, MemoryMismatchError, RecordContext, memory_from_record, warm_memory_from_record,
-)
 from ilc_gcs.fly.mission import place_mission
 from ilc_gcs.learning.quad_learner import CHANNELS, LearnerConfig, QuadLearner
+from ilc_gcs.memory.sync import (
+    CHANNEL_UNITS,
+    MemoryMismatchError,
+    RecordContext,
+    memory_from_record,
+    warm_memory_from_record,
+)
 from ilc_gcs.missions import get_mission
 from ilc_gcs.runner.inprocess import InProcessRunner, PlantSetup
 from protocol.records import IterationRecord, decode_record, encode_record

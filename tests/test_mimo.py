@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 import math
+from itertools import pairwise
 from pathlib import Path
 
 import matplotlib.image as mpimg
@@ -10,8 +11,15 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from ilc_gcs.benchmarks.mimo import (CONVERGED_LEVEL, FIG44_LAWS, MimoConfig, log_area, mimo_report, run_mimo,
-                                     simulate_mimo)
+from ilc_gcs.benchmarks.mimo import (
+    CONVERGED_LEVEL,
+    FIG44_LAWS,
+    MimoConfig,
+    log_area,
+    mimo_report,
+    run_mimo,
+    simulate_mimo,
+)
 
 F0 = 5.0
 
@@ -102,7 +110,7 @@ def test_d_type_beats_p_type_online_at_every_gain(report: dict) -> None:
     for k_on in (1.0, 5.0, 10.0):
         p = _series(report["fig4_3"], "p_on", k_on=k_on)
         d = _series(report["fig4_3"], "d_on", k_on=k_on)
-        assert all(dk < pk for dk, pk in zip(d, p)), k_on
+        assert all(dk < pk for dk, pk in zip(d, p, strict=True)), k_on
         assert d[-1] < CONVERGED_LEVEL < p[-1]
     assert report["checks"]["d_below_p_every_iteration"] is True
 
@@ -110,7 +118,7 @@ def test_d_type_beats_p_type_online_at_every_gain(report: dict) -> None:
 def test_small_gain_p_type_is_not_monotone(report: dict) -> None:
     """Fig. 4-3: 'P-type alone cannot achieve monotonic convergence with gains chosen too small'."""
     p = _series(report["fig4_3"], "p_on", k_on=1.0)
-    assert any(b > a for a, b in zip(p, p[1:]))
+    assert any(b > a for a, b in pairwise(p))
 
 
 def test_higher_k_on_converges_faster(report: dict) -> None:
@@ -129,7 +137,7 @@ def test_pd_offline_is_the_worst_of_the_pd_family(report: dict) -> None:
         other = _series(rows, law, alpha0=0.0)
         assert max(off) > 2 * max(other) and log_area(off) > log_area(other) + 0.5
         assert _series(rows, "pd_off", alpha0=5.0)[-1] > _series(rows, law, alpha0=5.0)[-1]
-    assert any(b > a for a, b in zip(off, off[1:]))  # 'bad-good-bad' learning (sec. 4.1.2)
+    assert any(b > a for a, b in pairwise(off))  # 'bad-good-bad' learning (sec. 4.1.2)
     assert report["checks"]["pd_off_worst"] is True
 
 
@@ -159,7 +167,7 @@ def test_varying_noise_gives_larger_errors(report: dict) -> None:
     for law in FIG44_LAWS:
         rep, var = _series(rows, law, alpha0=0.0), _series(rows, law, alpha0=5.0)
         assert rep[0] == var[0]  # same noise in the first run (k = 0)
-        assert all(v > 2 * r for v, r in zip(var[1:], rep[1:])), law
+        assert all(v > 2 * r for v, r in zip(var[1:], rep[1:], strict=True)), law
         assert var[-1] > 10 * rep[-1], law
     assert report["checks"]["varying_noise_larger"] is True
 

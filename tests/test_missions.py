@@ -1,7 +1,6 @@
 """Missions: eq. 4.86 boundary conditions, analytic derivatives, thesis parameters, file loaders."""
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
@@ -176,7 +175,7 @@ def test_csv_round_trip_position_only(tmp_path: Path) -> None:
     ref = get_mission("circle")
     t = np.linspace(0.0, ref.duration_s, 401)
     s = ref.sample(t)
-    rows = [f"{ti:.17g},{p[0]:.17g},{p[1]:.17g},{p[2]:.17g}" for ti, p in zip(t, s.pos_m)]
+    rows = [f"{ti:.17g},{p[0]:.17g},{p[1]:.17g},{p[2]:.17g}" for ti, p in zip(t, s.pos_m, strict=True)]
     traj = load_trajectory(_write_csv(tmp_path / "c.csv", "t_s,x_m,y_m,z_m", rows))
     assert traj.name == "c" and traj.duration_s == pytest.approx(20.0)
     tq = np.linspace(0.0, 20.0, 1237)  # between the knots

@@ -4,8 +4,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sitl_plant.mixer import (ALLOCATION_MATRIX, MIX_COLLECTIVE_SHIFTED, MIX_ROLL_PITCH_SCALED,
-                              MIX_UNSATURATED, MIX_YAW_SCALED, forward, mix)
+from sitl_plant.mixer import (
+    ALLOCATION_MATRIX,
+    MIX_COLLECTIVE_SHIFTED,
+    MIX_ROLL_PITCH_SCALED,
+    MIX_UNSATURATED,
+    MIX_YAW_SCALED,
+    forward,
+    mix,
+)
 from sitl_plant.params import OS4
 
 P = OS4

@@ -10,8 +10,14 @@ from protocol.frames import euler_rates_from_body_rates, euler_to_quaternion, qu
 from sitl_plant.inner_loop import AttitudeControlledPlant, AttitudeGains, AttitudeSetpoint
 from sitl_plant.mixer import mix
 from sitl_plant.params import OS4
-from sitl_plant.physics import (PlantModel, euler_rates_into, make_state, quat_to_euler_into,
-                                simulate_rotor_commands, state_derivative)
+from sitl_plant.physics import (
+    PlantModel,
+    euler_rates_into,
+    make_state,
+    quat_to_euler_into,
+    simulate_rotor_commands,
+    state_derivative,
+)
 
 P = OS4
 G = P.gravity_m_s2

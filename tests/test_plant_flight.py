@@ -7,8 +7,8 @@ import time
 from typing import Any
 
 import pytest
-
 from plant_process import PlantProcess, lockstep_step, mavlink
+
 from protocol import mavlink_profile as prof
 from protocol.frames import euler_to_quaternion
 
@@ -155,7 +155,7 @@ def test_invalid_setpoints_are_rejected_and_previous_one_kept() -> None:
             texts = [m.text for m in got if m.get_type() == "STATUSTEXT"]
             assert any("Setpoint rejected" in t and why in t for t in texts), (why, texts)
             targets = [m for m in got if m.get_type() == "ATTITUDE_TARGET"]
-            assert targets and all(abs(a - b) < 1e-6 for a, b in zip(targets[-1].q, q_ok))
+            assert targets and all(abs(a - b) < 1e-6 for a, b in zip(targets[-1].q, q_ok, strict=True))
             assert abs(targets[-1].thrust - HOVER) < 1e-6
         assert plant.proc is not None and plant.proc.poll() is None
 

@@ -3,10 +3,10 @@ iteration of the online ILC of eq. 4.78, so the repetitive disturbance (eq. 5.2)
 from __future__ import annotations
 
 import pytest
-
 from plant_process import PlantProcess
-from protocol import mavlink_profile as prof
 from test_plant_flight import HOVER, lockstep_step, reset
+
+from protocol import mavlink_profile as prof
 
 pytestmark = pytest.mark.timeout(120)
 

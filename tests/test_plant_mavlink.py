@@ -8,8 +8,8 @@ import time
 from typing import Any
 
 import pytest
-
 from plant_process import PlantProcess, lockstep_step, mavlink
+
 from protocol import mavlink_profile as prof
 
 pytestmark = pytest.mark.timeout(90)

@@ -10,14 +10,25 @@ import zlib
 import numpy as np
 import pytest
 
+from protocol import zenoh_keys as zk
 from protocol.records import (
-    IterationRecord, RecordCorruptError, RecordError, RecordSchemaError, RecordTruncatedError, RecordVersionError,
-    _frame, _header, decode_json_payload, decode_record, decode_summary, encode_json_payload, encode_record,
+    IterationRecord,
+    RecordCorruptError,
+    RecordError,
+    RecordSchemaError,
+    RecordTruncatedError,
+    RecordVersionError,
+    _frame,
+    _header,
+    decode_json_payload,
+    decode_record,
+    decode_summary,
+    encode_json_payload,
+    encode_record,
     encode_summary,
 )
 from protocol.summary import IterationSummary
 from protocol.telemetry import TelemetrySample, decode_telemetry, encode_telemetry
-from protocol import zenoh_keys as zk
 
 INPUTS = ("u1", "ux", "uy", "dux", "duy", "u2", "u3", "u4")
 

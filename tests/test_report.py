@@ -57,7 +57,7 @@ def test_text_table_contains_every_number_in_thesis_format() -> None:
         assert title in lines[1]
     body = lines[3:]
     assert len(body) == 9
-    for s, line in zip(rows, body):
+    for s, line in zip(rows, body, strict=True):
         cells = line.split()
         assert cells[0] == str(s.k)
         assert cells[1:] == [f"{getattr(s, f):.4e}" for f in FIELDS]
@@ -81,7 +81,7 @@ def test_markdown_table_has_consistent_columns() -> None:
         # Unescaped pipes delimit cells: 7 columns -> 8 delimiters.
         assert len(re.findall(r"(?<!\\)\|", line)) == 8
     assert r"\|e_x\| (m)" in table[0]
-    for s, line in zip(rows, table[2:]):
+    for s, line in zip(rows, table[2:], strict=True):
         for f in FIELDS:
             assert f"{getattr(s, f):.4e}" in line
 
@@ -149,7 +149,7 @@ def test_convergence_figure_and_png(tmp_path: Path) -> None:
     np.testing.assert_allclose(top.get_lines()[0].get_ydata(), [s.max_position_error_m for s in pd])
     np.testing.assert_allclose(top.get_lines()[1].get_xdata(), range(1, 10))
     # Bottom panels: e_x, e_y, e_z, psi per series.
-    for ax, field in zip(axes[1:], ("e_x_m", "e_y_m", "e_z_m", "psi_deg")):
+    for ax, field in zip(axes[1:], ("e_x_m", "e_y_m", "e_z_m", "psi_deg"), strict=True):
         np.testing.assert_allclose(ax.get_lines()[1].get_ydata(), [getattr(s, field) for s in spd])
         assert ax.get_xlabel() == "iteration k"
     path = plots.plot_convergence({"PD online": pd, "SPD": spd}, tmp_path / "out" / "conv.png")

@@ -8,7 +8,13 @@ import pytest
 
 from ilc_gcs.learning.laws import make_law
 from ilc_gcs.learning.memory import IterationMemory
-from ilc_gcs.learning.schedules import BoundedSchedule, ConstantSchedule, FactorialSchedule, LinearSchedule, make_schedule
+from ilc_gcs.learning.schedules import (
+    BoundedSchedule,
+    ConstantSchedule,
+    FactorialSchedule,
+    LinearSchedule,
+    make_schedule,
+)
 
 
 def test_linear_schedule_is_k() -> None:

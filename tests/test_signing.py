@@ -193,7 +193,7 @@ def test_signing_plant_acts_on_no_forged_frame_while_a_signed_gcs_flies(tmp_path
     got = re.search(r"signing: rejected (\d+) frame\(s\) \(unsigned (\d+), bad signature (\d+), "
                     r"old timestamp (\d+), unknown link (\d+)\)", plant_log)
     assert got is not None, plant_log[-2000:]
-    counts = dict(zip(["unsigned", "bad signature", "old timestamp", "unknown link"], map(int, got.groups()[1:])))
+    counts = dict(zip(["unsigned", "bad signature", "old timestamp", "unknown link"], map(int, got.groups()[1:]), strict=True))
     assert counts == attacker.expected
     assert int(got.group(1)) == ATTACK_FRAMES
     state = json.loads((tmp_path / "key.state").read_text())

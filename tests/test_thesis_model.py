@@ -26,7 +26,7 @@ def table_runs():
 def test_table_5_1_iteration_1_within_7_4_percent(table_runs, gains):
     # README: iteration 1 is within 7.4 % of the table in every column (measured: 7.35 %)
     s = table_runs[gains][0]
-    for col, ref in zip(COLUMNS, TABLE_5_1[gains][1]):
+    for col, ref in zip(COLUMNS, TABLE_5_1[gains][1], strict=True):
         assert getattr(s, col) == pytest.approx(ref, rel=0.074), col
 
 
@@ -36,7 +36,7 @@ def test_table_5_1_later_iterations(table_runs, gains):
     # e_z within 1.83 (measured 0.90-1.83)
     for k in (3, 5, 9):
         s = table_runs[gains][k - 1]
-        for col, ref in zip(COLUMNS, TABLE_5_1[gains][k]):
+        for col, ref in zip(COLUMNS, TABLE_5_1[gains][k], strict=True):
             ratio = getattr(s, col) / ref
             if col == "psi_deg":
                 assert ratio == pytest.approx(1.0, abs=0.001), (k, col)

@@ -8,18 +8,24 @@ from pathlib import Path
 
 import pytest
 import zenoh
+from test_records import make_record
+from test_zenoh_session import client_options
 
 from ilc_gcs.memory.client import MemoryClient, MemoryUnavailableError, RecordNotFoundError
 from ilc_gcs.memory.store import DiskStore, MemoryStore
 from ilc_gcs.memory.store.disk import REJECTED_MAXLEN
-from protocol.zenoh_config import open_session
 from protocol.records import (
-    RECORD_ENCODING, RecordCorruptError, RecordError, RecordTruncatedError, RecordVersionError, _frame, _header,
+    RECORD_ENCODING,
+    RecordCorruptError,
+    RecordError,
+    RecordTruncatedError,
+    RecordVersionError,
+    _frame,
+    _header,
     encode_record,
 )
+from protocol.zenoh_config import open_session
 from protocol.zenoh_keys import iteration_key, latest_key
-from test_records import make_record
-from test_zenoh_session import client_options
 
 
 @pytest.fixture

@@ -6,14 +6,15 @@ import math
 import threading
 import time
 
+from test_zenoh_session import client_options
+
 from ilc_gcs.memory.watch import watch
-from protocol.zenoh_config import open_session
 from protocol.records import encode_summary
 from protocol.summary import IterationSummary
 from protocol.telemetry import decode_telemetry
+from protocol.zenoh_config import open_session
 from protocol.zenoh_keys import summary_key, telemetry_key
 from sitl_plant.telemetry_zenoh import TelemetryPublisher
-from test_zenoh_session import client_options
 
 
 def test_publishes_newest_sample_at_the_configured_rate() -> None:
