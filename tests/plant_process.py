@@ -131,7 +131,8 @@ class PlantProcess:
         return self.recv("STATUSTEXT", timeout_s, lambda m: contains in m.text)
 
     def heartbeat(self, timeout_s: float = 3.0, cond: Callable[[Any], bool] | None = None) -> Any:
-        return self.recv("HEARTBEAT", timeout_s, lambda m: m.get_srcSystem() == self.sysid and (cond is None or cond(m)))
+        return self.recv("HEARTBEAT", timeout_s,
+                         lambda m: m.get_srcSystem() == self.sysid and (cond is None or cond(m)))
 
     def send_attitude(self, roll_rad: float, pitch_rad: float, yaw_rad: float, thrust: float,
                       type_mask: int = 7, rates: tuple[float, float, float] = (0.0, 0.0, 0.0),

@@ -84,7 +84,8 @@ class DropSetpoint(Fault):
         self.seen = 0
 
     def apply(self, direction: str, data: bytes, msgs: list[Any]) -> bytes | None:
-        if direction == "to_plant" and self.t0_ms is not None and any(m.get_type() == "SET_ATTITUDE_TARGET" for m in msgs):
+        if direction == "to_plant" and self.t0_ms is not None \
+                and any(m.get_type() == "SET_ATTITUDE_TARGET" for m in msgs):
             self.seen += 1
             if self.seen == self.nth and not self.hits:
                 self.hits += 1

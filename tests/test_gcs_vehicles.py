@@ -34,7 +34,8 @@ def _messages(tlog: Path) -> list[Any]:
     return out
 
 
-def _fly(tmp_path: Path, autopilot: str, iterations: int, mission_toml: str = HOP_TOML) -> tuple[dict, str, str, list[Any]]:
+def _fly(tmp_path: Path, autopilot: str, iterations: int,
+         mission_toml: str = HOP_TOML) -> tuple[dict, str, str, list[Any]]:
     mission = tmp_path / "hop.toml"
     mission.write_text(mission_toml)
     report, tlog = tmp_path / "run.json", tmp_path / "gcs.tlog"

@@ -129,7 +129,8 @@ def test_drag_and_tilt_advance_shape_the_tilt_channels_only() -> None:
     u = dragged.memory.u
     assert np.allclose(u[:, 1] * u[:, 0], a[:, 0]) and np.allclose(u[:, 2] * u[:, 0], a[:, 1])
     mid = len(u) // 2                               # peak speed, no acceleration: the tilt is the drag's alone
-    assert math.degrees(math.atan(u[mid, 1] * u[mid, 0] / G)) > 15 > abs(math.degrees(math.atan(plain.memory.u[mid, 1])))
+    assert math.degrees(math.atan(u[mid, 1] * u[mid, 0] / G)) > 15 \
+        > abs(math.degrees(math.atan(plain.memory.u[mid, 1])))
     n = 29
     ahead = QuadLearner(mission, LearnerConfig(initial_feedforward="horizontal", initial_tilt_advance_s=n * 0.01))
     ua, up = ahead.memory.u, plain.memory.u

@@ -35,8 +35,8 @@ def test_spatial_circle_converges_where_the_rotors_can_fly_it() -> None:
     assert errors[2] < 1e-2 and errors[4] < 1e-3, errors
 
 
-@pytest.mark.xfail(strict=True, reason="infeasible: with eq. 5.2 at full level the spatial circle needs up to 17.6 m/s^2"
-                   " of specific thrust while the rotors give at most 15.6 m/s^2 besides the roll/pitch"
+@pytest.mark.xfail(strict=True, reason="infeasible: with eq. 5.2 at full level the spatial circle needs up to"
+                   " 17.6 m/s^2 of specific thrust while the rotors give at most 15.6 m/s^2 besides the roll/pitch"
                    " differentials that reject the disturbance (docs/gcs_gains.md)")
 def test_spatial_circle_full_disturbance() -> None:
     errors, _ = _fly("spatial_circle", 5)

@@ -269,7 +269,7 @@ def test_offline_p_without_lead_does_not_converge_on_relative_degree_one() -> No
     assert min(err) < 0.02 and err[-1] > 1.0
 
 
-# ---------------------------------------------------------------- regression: make_law once dropped an explicit SPD schedule
+# ------------------------------------------------ regression: make_law once dropped an explicit SPD schedule
 
 def test_make_law_keeps_an_explicit_config_schedule_for_spd() -> None:
     mem = IterationMemory.zeros(np.linspace(0, 1, 11), ("x",))

@@ -32,7 +32,8 @@ def _poll_until(link: VehicleLink, cond: Any, timeout_s: float) -> bool:
     return bool(cond())
 
 
-def test_gcs_moves_to_a_restarted_vehicle_only_after_the_old_one_went_silent(capsys: pytest.CaptureFixture[str]) -> None:
+def test_gcs_moves_to_a_restarted_vehicle_only_after_the_old_one_went_silent(
+        capsys: pytest.CaptureFixture[str]) -> None:
     port = free_udp_port()
     first = start_plant(port, ["--autopilot", "px4"])
     second = None

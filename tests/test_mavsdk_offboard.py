@@ -21,7 +21,8 @@ from plant_process import PlantProcess, free_udp_port, mavlink
 
 from protocol import mavlink_profile as prof
 
-mavsdk = pytest.importorskip("mavsdk", reason="the native mavsdk package is a test dependency: pip install -e '.[test]'")
+mavsdk = pytest.importorskip("mavsdk",
+                             reason="the native mavsdk package is a test dependency: pip install -e '.[test]'")
 from mavsdk.plugins.action import Action  # noqa: E402
 from mavsdk.plugins.offboard import Attitude, Offboard, OffboardError, OffboardResult  # noqa: E402
 from mavsdk.plugins.param import Param  # noqa: E402

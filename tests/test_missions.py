@@ -284,7 +284,8 @@ def test_toml_segments_round_trip(tmp_path: Path) -> None:
         ("[[segment]]\nduration_s = 2.0\nto = [1,0,0]\n", "segment 1: missing 'from'"),
         ("[[segment]]\nduration_s = 2.0\nfrom = [0,0]\nto = [1,0,0]\n", "must be a list of 3 numbers"),
         ("[[segment]]\nduration_s = nan\nfrom = [0,0,0]\nto = [1,0,0]\n", "finite number"),
-        ("[[segment]]\nduration_s = 1\nfrom = [0,0,0]\nto = [1,0,0]\n[[segment]]\nduration_s = 1\nfrom = [5,0,0]\nto = [6,0,0]\n",
+        ("[[segment]]\nduration_s = 1\nfrom = [0,0,0]\nto = [1,0,0]\n"
+         "[[segment]]\nduration_s = 1\nfrom = [5,0,0]\nto = [6,0,0]\n",
          "segment 2: 'from' [5.0, 0.0, 0.0] differs from the previous 'to'"),
         ('mission = "takeoff"\n[[segment]]\nduration_s = 1\nfrom = [0,0,0]\nto = [1,0,0]\n', "exactly one of"),
         ("", "exactly one of"),
@@ -302,7 +303,8 @@ def test_toml_bad_input(tmp_path: Path, text: str, problem: str) -> None:
 
 def test_toml_error_names_the_segment_line(tmp_path: Path) -> None:
     p = tmp_path / "bad.toml"
-    p.write_text("# ok\n[[segment]]\nduration_s = 1\nfrom = [0,0,0]\nto = [1,0,0]\n\n[[segment]]\nduration_s = -1\nto = [2,0,0]\n")
+    p.write_text("# ok\n[[segment]]\nduration_s = 1\nfrom = [0,0,0]\nto = [1,0,0]\n\n"
+                 "[[segment]]\nduration_s = -1\nto = [2,0,0]\n")
     with pytest.raises(TrajectoryFileError, match=rf"{p}:7: segment 2: duration_s must be > 0"):
         load_trajectory(p)
 

@@ -77,7 +77,7 @@ def test_positive_pitch_accelerates_south(pitch_deg: float) -> None:
 def eq_3_12_thesis_z_up(phi: float, theta: float, rates: np.ndarray, omega: np.ndarray) -> np.ndarray:
     """Right-hand side of eq. 3.12 (Z up, X north, Y east), written from the thesis text:
     returns (Xdd, Ydd, Zdd, phi_dd, theta_dd, psi_dd). Rotor speeds constant (dOmega_r/dt = 0)."""
-    b, l, d, m, jr = P.thrust_coeff_n_s2, P.arm_length_m, P.drag_coeff_nm_s2, P.mass_kg, P.rotor_inertia_kg_m2
+    b, arm, d, m, jr = P.thrust_coeff_n_s2, P.arm_length_m, P.drag_coeff_nm_s2, P.mass_kg, P.rotor_inertia_kg_m2
     ixx, iyy, izz = P.ixx_kg_m2, P.iyy_kg_m2, P.izz_kg_m2
     o1, o2, o3, o4 = omega
     dphi, dtheta, dpsi = rates
@@ -87,8 +87,8 @@ def eq_3_12_thesis_z_up(phi: float, theta: float, rates: np.ndarray, omega: np.n
         -math.sin(theta) * math.cos(phi) * sum_thrust / m,
         math.sin(phi) * sum_thrust / m,
         -G + math.cos(theta) * math.cos(phi) * sum_thrust / m,
-        (dtheta * dpsi * (iyy - izz) - dtheta * om_r * jr + l * b * (-o2**2 + o4**2)) / ixx,
-        (dphi * dpsi * (izz - ixx) + dphi * om_r * jr + l * b * (o1**2 - o3**2)) / iyy,
+        (dtheta * dpsi * (iyy - izz) - dtheta * om_r * jr + arm * b * (-o2**2 + o4**2)) / ixx,
+        (dphi * dpsi * (izz - ixx) + dphi * om_r * jr + arm * b * (o1**2 - o3**2)) / iyy,
         (dtheta * dphi * (ixx - iyy) + sum((-1) ** i * d * omega[i - 1] ** 2 for i in range(1, 5))) / izz,
     ])
 

@@ -109,7 +109,8 @@ def test_px4_offboard_rule_is_px4s_a_setpoint_within_com_of_loss_t() -> None:
 
 
 def test_px4_optional_stream_rule_then_hold() -> None:
-    with PlantProcess(["--autopilot", "px4", "--clock", "lockstep", "--param", f"{prof.PARAM_OFB_STREAM_S}=1"]) as plant:
+    with PlantProcess(["--autopilot", "px4", "--clock", "lockstep",
+                       "--param", f"{prof.PARAM_OFB_STREAM_S}=1"]) as plant:
         t_ms, _ = lockstep_step(plant, 0.0, 0.0, 0.0, 0.0, 0)
         ack = _set_offboard(plant)
         assert ack.result == mavlink.MAV_RESULT_DENIED

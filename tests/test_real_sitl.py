@@ -125,9 +125,9 @@ def assert_learns(rc: int, out: str, err: str, report: dict[str, Any]) -> None:
     if rc == 1 and "the ground station could not keep up" in report["reason"]:
         load = ", ".join(f"{v:.1f}" for v in os.getloadavg())
         pytest.xfail(f"measured: {report['reason'][-300:]} ([{shown}] mm, {report['reflights']} re-flights) at load "
-                     f"{load}: it fell behind the vehicle's clock so often that no settle window was judged (session 6: a "
-                     "ground station stopped 30 ms of every 50 did not settle in 45 s; before the drain fix it flew "
-                     "on states up to 0.6 s old instead and lost control, docs/real_autopilots.md)")
+                     f"{load}: it fell behind the vehicle's clock so often that no settle window was judged "
+                     "(session 6: a ground station stopped 30 ms of every 50 did not settle in 45 s; before the drain "
+                     "fix it flew on states up to 0.6 s old instead and lost control, docs/real_autopilots.md)")
     if rc == 1 and len(its) > 5 and its[-1]["aborted"] and "position error" in report["reason"]:
         pytest.xfail(f"measured: iteration {len(its)} blew up after {len(its) - 1} completed ({shown} mm): "
                      f"{report['reason'][:200]}; session 5: at x5 on a loaded machine (load 4-9 on 2 cores) the z loop "
@@ -139,7 +139,8 @@ def assert_learns(rc: int, out: str, err: str, report: dict[str, Any]) -> None:
     late, early = np.array(e[5:]), np.array(e[2:5])
     scatter = float(np.std(e[2:], ddof=1)) * math.sqrt(1 / len(late) + 1 / len(early))
     if not (late.mean() <= early.mean() + floor + 2 * scatter and late.max() <= max(e[:5])):
-        pytest.xfail(f"growth after iteration 5 (mean of 6-10 {late.mean() * 1e3:.1f} mm, of 3-5 {early.mean() * 1e3:.1f} mm, "
+        pytest.xfail(f"growth after iteration 5 (mean of 6-10 {late.mean() * 1e3:.1f} mm, "
+                     f"of 3-5 {early.mean() * 1e3:.1f} mm, "
                      f"worst later {late.max() * 1e3:.1f} mm): {shown} mm; measured: single outliers of 2-6x the "
                      "stall level on this shared machine (docs/real_autopilots.md)")
     if not e[-1] <= max(0.3 * e[0], floor):
@@ -149,7 +150,8 @@ def assert_learns(rc: int, out: str, err: str, report: dict[str, Any]) -> None:
 
 # ----- ArduCopter -----
 @pytest.fixture(scope="module")
-def ardupilot_takeoff(ardupilot_x5: Any, tmp_path_factory: pytest.TempPathFactory) -> tuple[int, str, str, dict[str, Any]]:
+def ardupilot_takeoff(ardupilot_x5: Any,
+                      tmp_path_factory: pytest.TempPathFactory) -> tuple[int, str, str, dict[str, Any]]:
     """The take-off at speedup 5, flown once by the ground station started together with the SITL."""
     return fly(ardupilot_x5, tmp_path_factory.mktemp("ac_takeoff"), "takeoff")
 
@@ -177,7 +179,8 @@ def test_ardupilot_loss_of_control_aborts_on_tilt_before_the_ground(ardupilot_x5
     levelled and landed, nothing of that iteration is stored, exit 1 with the reason in the json."""
     cfg = tmp_path / "absurd.toml"
     cfg.write_text("[gains]\nkp_xyz = [60.0, 60.0, 12.0]\nkd_xyz = [60.0, 60.0, 3.0]\n")
-    rc, out, err, report = fly(ardupilot_x5, tmp_path, "xy", 3, ["--config", str(cfg), "--tlog", str(tmp_path / "g.tlog")])
+    rc, out, err, report = fly(ardupilot_x5, tmp_path, "xy", 3,
+                               ["--config", str(cfg), "--tlog", str(tmp_path / "g.tlog")])
     assert rc == 1 and report["exit_status"] == 1, out + err
     assert "tilt" in report["reason"] and "beyond the limit 45 deg" in report["reason"], report["reason"]
     # the abort must come from the absurd gain, in iteration 1: not from the take-off or fly-back before it (a
@@ -191,7 +194,8 @@ def test_ardupilot_loss_of_control_aborts_on_tilt_before_the_ground(ardupilot_x5
     memory = tmp_path / "xy.npz"                         # --memory-out: the learner's memory, nothing learned
     assert not memory.exists() or int(np.load(memory)["k"]) == 0
     keys = subprocess.run([sys.executable, "-m", "ilc_gcs.cli", "memory", "ls", "sys1/xy", "--store-root",
-                           str(tmp_path / "store"), "--zenoh-listen", "none"], capture_output=True, text=True, timeout=60)
+                           str(tmp_path / "store"), "--zenoh-listen", "none"],
+                          capture_output=True, text=True, timeout=60)
     assert "iter/1" not in keys.stdout, keys.stdout
     # the witness: the vehicle stayed above the floor until the abort, and LAND (9) was asked for
     from pymavlink import mavutil
@@ -254,7 +258,8 @@ def test_calibrated_plant_predicts_arducopter(ardupilot_takeoff: tuple[int, str,
     ac = max_errors(ardupilot_takeoff[3])
     report = tmp_path / "plant.json"
     with GcsRun(["--autopilot", "ardupilot", "--calibrated", "--speed", "5"],
-                ["--vehicle", "ardupilot", "--mission", "takeoff", "--iterations", str(ITERATIONS), "--json", str(report)],
+                ["--vehicle", "ardupilot", "--mission", "takeoff", "--iterations", str(ITERATIONS),
+                 "--json", str(report)],
                 timeout_s=RUN_TIMEOUT_S) as run:
         rc, out, err = run.run()
     pl = max_errors(read_report(report))
@@ -264,7 +269,8 @@ def test_calibrated_plant_predicts_arducopter(ardupilot_takeoff: tuple[int, str,
                      "single iterations of 0.1-10.7 m in z after setpoints fell 0.3 s behind; session 4: 1 of 4 "
                      "(before the stop on a late iteration), 0 of 3 after (docs/real_autopilots.md)")
     assert rc == 0, out[-3000:] + err[-2000:]
-    shown = f"ArduCopter {', '.join(f'{v * 1e3:.1f}' for v in ac)} mm; plant {', '.join(f'{v * 1e3:.1f}' for v in pl)} mm"
+    shown = (f"ArduCopter {', '.join(f'{v * 1e3:.1f}' for v in ac)} mm; "
+             f"plant {', '.join(f'{v * 1e3:.1f}' for v in pl)} mm")
     assert 0.5 <= pl[0] / ac[0] <= 2.0, shown
     if not (max(pl[5:]) <= max(pl[:5]) and pl[-1] <= pl[0]):              # bounded, not diverging, as ArduCopter
         pytest.xfail(f"shape: the plant's error grew after iteration 5 (ArduCopter's did not): {shown}; measured: "
@@ -319,7 +325,8 @@ def assert_px4_learns(rc: int, out: str, err: str, report: dict[str, Any]) -> No
                      "at load 3-7: 1 of 7 (docs/real_autopilots.md)")
     if rc == 1:
         e = ", ".join(f"{v * 1e3:.0f}" for v in max_errors(report))
-        pytest.xfail(f"measured: aborted after {len(report['iterations'])} iteration(s) [{e} mm]: {report['reason'][:300]} "
+        pytest.xfail(f"measured: aborted after {len(report['iterations'])} iteration(s) [{e} mm]: "
+                     f"{report['reason'][:300]} "
                      "(PX4 SIH's EKF estimate wanders by decimetres within an iteration, the vehicle with it; at load "
                      "6-9, session 5, fly-backs on PX4's own position controller also went below the 0.7 m floor and "
                      "its simulated sensors timed out, 'BARO #0 failed: TIMEOUT!': docs/real_autopilots.md)")
@@ -341,8 +348,8 @@ def test_px4_started_together_learns_takeoff_x4(px4_takeoff: tuple[int, str, str
 def test_px4_xy_iteration_1_flies_against_sih_drag_x4(px4_x4: Any, px4_takeoff: tuple[int, str, str, dict[str, Any]],
                                                      tmp_path: Path) -> None:
     """xy after the take-off, on the same SITL boot. Iteration 1's table works against SIH's linear drag and tilts
-    ahead by the attitude response's lag: it flies to its end (measured 0.30-0.60 m at x4, 0.86 m at x1), where 5 of 6 runs aborted at
-    1.57 m within 2.6-2.8 s without (session 11, docs/real_autopilots.md); then the learning targets."""
+    ahead by the attitude response's lag: it flies to its end (measured 0.30-0.60 m at x4, 0.86 m at x1), where 5 of 6
+    runs aborted at 1.57 m within 2.6-2.8 s without (session 11, docs/real_autopilots.md); then the learning targets."""
     rc, out, err, report = fly(px4_x4, tmp_path, "xy")
     assert "iteration 1 feed-forward: horizontal, tilt 287 ms ahead, against a drag of 1 1/s" in out, out[-3000:]
     xfail_if_overloaded(report)

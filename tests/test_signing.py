@@ -193,7 +193,8 @@ def test_signing_plant_acts_on_no_forged_frame_while_a_signed_gcs_flies(tmp_path
     got = re.search(r"signing: rejected (\d+) frame\(s\) \(unsigned (\d+), bad signature (\d+), "
                     r"old timestamp (\d+), unknown link (\d+)\)", plant_log)
     assert got is not None, plant_log[-2000:]
-    counts = dict(zip(["unsigned", "bad signature", "old timestamp", "unknown link"], map(int, got.groups()[1:]), strict=True))
+    names = ["unsigned", "bad signature", "old timestamp", "unknown link"]
+    counts = dict(zip(names, map(int, got.groups()[1:]), strict=True))
     assert counts == attacker.expected
     assert int(got.group(1)) == ATTACK_FRAMES
     state = json.loads((tmp_path / "key.state").read_text())
@@ -232,7 +233,8 @@ MAVPROXY = os.environ.get("MAVPROXY", str(_BESIDE) if _BESIDE.exists() else "mav
 
 
 @pytest.mark.skipif(__import__("shutil").which(MAVPROXY) is None,
-                    reason="MAVProxy is not installed (pip install -e '.[test]' installs it; MAVPROXY=/path/to/mavproxy.py)")
+                    reason="MAVProxy is not installed "
+                           "(pip install -e '.[test]' installs it; MAVPROXY=/path/to/mavproxy.py)")
 @pytest.mark.parametrize("signed", [True, False], ids=["signing-setup", "no-signing"])
 def test_mavproxy_controls_a_signing_plant_only_with_signing_setup(tmp_path: Path, signed: bool) -> None:
     key = _key_file(tmp_path, b"staple-horse-42\n")          # MAVProxy hashes the first word only: no spaces
@@ -298,9 +300,11 @@ def test_a_frame_replayed_after_a_plant_restart_is_refused(tmp_path: Path) -> No
                                                        mavlink.MAV_PARAM_TYPE_REAL32).pack(mav))
     with PlantProcess(args, signing_key=key_bytes) as plant:
         plant.conn.port.sendto(recorded, ("127.0.0.1", plant.port))
-        assert plant.recv("PARAM_VALUE", 5, lambda m: m.param_id == prof.PARAM_FS_HOLD_S).param_value == pytest.approx(1.5)
+        hold = plant.recv("PARAM_VALUE", 5, lambda m: m.param_id == prof.PARAM_FS_HOLD_S)
+        assert hold.param_value == pytest.approx(1.5)
         plant.conn.mav.param_set_send(1, 1, prof.PARAM_FS_HOLD_S.encode(), 0.7, mavlink.MAV_PARAM_TYPE_REAL32)
-        assert plant.recv("PARAM_VALUE", 5, lambda m: m.param_id == prof.PARAM_FS_HOLD_S).param_value == pytest.approx(0.7)
+        hold = plant.recv("PARAM_VALUE", 5, lambda m: m.param_id == prof.PARAM_FS_HOLD_S)
+        assert hold.param_value == pytest.approx(0.7)
     with PlantProcess([*args, "--param", f"{prof.PARAM_FS_HOLD_S}=0.7"], signing_key=key_bytes) as plant:
         plant.conn.port.sendto(recorded, ("127.0.0.1", plant.port))   # the replay, first frame of its stream
         assert plant.param(prof.PARAM_FS_HOLD_S).param_value == pytest.approx(0.7)    # not acted on

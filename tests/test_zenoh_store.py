@@ -106,7 +106,8 @@ def test_client_refuses_corrupt_or_unknown_version_from_any_storage(linked) -> N
     q = serve_s.declare_queryable("mavilc/**/ilc/**", lambda query: query.reply(query.key_expr, current["payload"]))
     try:
         c = MemoryClient(client_s, timeout_s=5.0)
-        for name, exc, msg in [("corrupt", RecordCorruptError, "checksum"), ("truncated", RecordTruncatedError, "1000 of"),
+        for name, exc, msg in [("corrupt", RecordCorruptError, "checksum"),
+                               ("truncated", RecordTruncatedError, "1000 of"),
                                ("version", RecordVersionError, "schema version 3")]:
             current["payload"] = served[name]
             with pytest.raises(exc, match=msg) as info:

@@ -20,7 +20,8 @@ from sitl_plant.telemetry_zenoh import TelemetryPublisher
 def test_publishes_newest_sample_at_the_configured_rate() -> None:
     with open_session() as a, open_session(client_options(*a.listen)) as b:
         got = []
-        sub = b.session.declare_subscriber(telemetry_key("quad3"), lambda s: got.append(decode_telemetry(s.payload.to_bytes())))
+        sub = b.session.declare_subscriber(telemetry_key("quad3"),
+                                           lambda s: got.append(decode_telemetry(s.payload.to_bytes())))
         with TelemetryPublisher(a.session, "quad3", rate_hz=20.0) as pub:
             t0 = time.monotonic()
             offers = 0
@@ -43,7 +44,8 @@ def test_publishes_newest_sample_at_the_configured_rate() -> None:
 def test_bad_sample_is_dropped_and_publishing_goes_on() -> None:
     with open_session() as a:
         got = []
-        sub = a.session.declare_subscriber(telemetry_key("quad3"), lambda s: got.append(decode_telemetry(s.payload.to_bytes())))
+        sub = a.session.declare_subscriber(telemetry_key("quad3"),
+                                           lambda s: got.append(decode_telemetry(s.payload.to_bytes())))
         with TelemetryPublisher(a.session, "quad3", rate_hz=50.0) as pub:
             pub.offer(0.0, (0, 0, math.nan), (0, 0, 0), (0, 0, 0), (1, 1, 1, 1))      # returns at once
             deadline = time.monotonic() + 3
