@@ -174,9 +174,10 @@ def test_tracking_figure_and_png(tmp_path: Path) -> None:
     traces = _traces((1, 3, 6, 9))
     fig = plots.tracking_figure(traces)
     axes = fig.get_axes()
-    assert len(axes) == 4
-    assert [ax.get_ylabel() for ax in axes] == ["X (m)", "Y (m)", "Z (m)", r"$\psi$ (deg)"]
-    for i, ax in enumerate(axes):
+    assert len(axes) == 7
+    assert [ax.get_ylabel() for ax in axes] == ["X (m)", "Y (m)", "Z (m)", r"$\psi$ (deg)",
+                                                "$e_x$ (mm)", "$e_y$ (mm)", "$e_z$ (mm)"]
+    for i, ax in enumerate(axes[:4]):
         lines = ax.get_lines()
         assert len(lines) == 5  # four iterations + desired
         assert [ln.get_label() for ln in lines] == ["k = 1", "k = 3", "k = 6", "k = 9", "desired"]
@@ -184,6 +185,12 @@ def test_tracking_figure_and_png(tmp_path: Path) -> None:
             np.testing.assert_allclose(lines[-1].get_ydata(), traces[0].pos_d_m[:, i])
             np.testing.assert_allclose(lines[2].get_ydata(), traces[2].pos_m[:, i])
     np.testing.assert_allclose(axes[3].get_lines()[0].get_ydata(), np.degrees(traces[0].angles_rad[:, 2]))
+    for i, ax in enumerate(axes[4:]):   # the error row: e = xd - x of each iteration, in mm, and the zero line
+        lines = ax.get_lines()
+        assert [ln.get_label() for ln in lines[:4]] == ["k = 1", "k = 3", "k = 6", "k = 9"]
+        for trace, line in zip(traces, lines[:4], strict=True):
+            np.testing.assert_allclose(line.get_ydata(), 1e3 * (trace.pos_d_m[:, i] - trace.pos_m[:, i]))
+        assert list(lines[4].get_ydata()) == [0.0, 0.0]
     assert len(fig.legends) == 1
     path = plots.plot_tracking(traces, tmp_path / "track.png")
     _assert_png(path, tuple(fig.get_size_inches()))

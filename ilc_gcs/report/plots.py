@@ -108,25 +108,33 @@ def plot_convergence(series: Mapping[str, Sequence[IterationSummary]], path: str
 
 
 def tracking_figure(traces: Sequence[IterationTrace], title: str = "") -> Figure:
-    """X, Y, Z and psi against the desired values for chosen iterations (Fig. 5-6)."""
+    """X, Y, Z and psi against the desired values for chosen iterations (Fig. 5-6), and below them each
+    axis's error e = xd - x in mm: on a 10 m climb or a 2 m circle the millimetres the table reports are
+    too small to see against the path itself."""
     if not traces:
         raise ValueError("tracking_figure needs at least one trace")
-    fig = _new_figure(12.0, 7.5)
-    axes = fig.subplots(2, 2, sharex=True).ravel()
+    fig = _new_figure(12.0, 10.0)
+    # six columns: X and Y; Z and yaw (P); the three errors, e_x (a), e_y (b), e_z (c)
+    panels = fig.subplot_mosaic("XXXYYY;ZZZPPP;aabbcc", sharex=True)
+    path_axes = [panels[name] for name in "XYZP"]
+    error_axes = [panels[name] for name in "abc"]
     ref = traces[0]
     desired = (ref.pos_d_m[:, 0], ref.pos_d_m[:, 1], ref.pos_d_m[:, 2], np.degrees(ref.desired_yaw_rad))
     names = (("X (north)", "X (m)"), ("Y (east)", "Y (m)"), ("Z (up)", "Z (m)"), (r"yaw $\psi$", r"$\psi$ (deg)"))
     for j, tr in enumerate(traces):
         colour = SERIES_COLOURS[j % len(SERIES_COLOURS)]
         actual = (tr.pos_m[:, 0], tr.pos_m[:, 1], tr.pos_m[:, 2], np.degrees(tr.angles_rad[:, 2]))
-        for ax, y in zip(axes, actual, strict=True):
+        for ax, y in zip(path_axes, actual, strict=True):
             ax.plot(tr.t_s, y, color=colour, lw=1.4, alpha=0.9, label=tr.display_label)
-    for ax, yd, (name, unit) in zip(axes, desired, names, strict=True):
+        for ax, e_m in zip(error_axes, tr.error_m.T, strict=True):
+            ax.plot(tr.t_s, 1e3 * e_m, color=colour, lw=1.2, alpha=0.9, label=tr.display_label)
+    for ax, yd, (name, unit) in zip(path_axes, desired, names, strict=True):
         ax.plot(ref.t_s, yd, color="k", ls="--", lw=1.6, label="desired")
         _style(ax, name, unit)
-    for ax in axes[2:]:
-        ax.set_xlabel("time (s)")
-    handles, labels = axes[0].get_legend_handles_labels()
+    for ax, axis in zip(error_axes, "XYZ", strict=True):
+        ax.axhline(0.0, color="k", ls="--", lw=1.0)
+        _style(ax, f"{axis} error, desired - actual", f"$e_{axis.lower()}$ (mm)", "time (s)")
+    handles, labels = path_axes[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="outside right center", title="iteration", framealpha=0.9)
     fig.suptitle(title or "Tracking: actual vs desired", fontsize=13, fontweight="bold")
     return fig
